@@ -1,0 +1,46 @@
+"""udeslung: universal differential equations for cable tensions in multi-quadrotor
+slung-load systems.
+
+Importing udeslung enables JAX float64 (`jax_enable_x64`): the physics, the flatness
+map and the gradient checks need double precision. Arrays are float64 unless a
+function says otherwise.
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from . import presets as presets  # noqa: E402
+from . import rotations as rotations  # noqa: E402
+from .cables import AbstractCableModel as AbstractCableModel  # noqa: E402
+from .cables import CableForces as CableForces  # noqa: E402
+from .cables import ElasticCable as ElasticCable  # noqa: E402
+from .cables import RigidCable as RigidCable  # noqa: E402
+from .cables import rigid_tension_formula as rigid_tension_formula  # noqa: E402
+from .dynamics import SlungLoadSystem as SlungLoadSystem  # noqa: E402
+from .dynamics import evaluate as evaluate  # noqa: E402
+from .dynamics import external_wrenches as external_wrenches  # noqa: E402
+from .dynamics import gravity_energy as gravity_energy  # noqa: E402
+from .dynamics import kinetic_energy as kinetic_energy  # noqa: E402
+from .dynamics import momenta as momenta  # noqa: E402
+from .dynamics import vector_field as vector_field  # noqa: E402
+from .equilibrium import hover as hover  # noqa: E402
+from .equilibrium import hover_tensions as hover_tensions  # noqa: E402
+from .inputs import AbstractInputs as AbstractInputs  # noqa: E402
+from .inputs import ConstantInputs as ConstantInputs  # noqa: E402
+from .inputs import FunctionInputs as FunctionInputs  # noqa: E402
+from .inputs import SampledInputs as SampledInputs  # noqa: E402
+from .kinematics import Accelerations as Accelerations  # noqa: E402
+from .kinematics import Wrenches as Wrenches  # noqa: E402
+from .kinematics import attachment_points as attachment_points  # noqa: E402
+from .params import SystemParams as SystemParams  # noqa: E402
+from .params import wrench_map as wrench_map  # noqa: E402
+from .presets import get_preset as get_preset  # noqa: E402
+from .simulate import Solution as Solution  # noqa: E402
+from .simulate import simulate as simulate  # noqa: E402
+from .solvers import RK4 as RK4  # noqa: E402
+from .solvers import SolverConfig as SolverConfig  # noqa: E402
+from .state import BodyState as BodyState  # noqa: E402
+from .state import SystemState as SystemState  # noqa: E402
+
+__version__ = "0.1.0"

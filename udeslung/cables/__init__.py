@@ -1,0 +1,7 @@
+"""Cable models: each returns the cable forces on drones and load (world frame)."""
+
+from ._base import AbstractCableModel as AbstractCableModel
+from ._base import CableForces as CableForces
+from .elastic import ElasticCable as ElasticCable
+from .rigid import RigidCable as RigidCable
+from .rigid import rigid_tension_formula as rigid_tension_formula

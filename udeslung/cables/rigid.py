@@ -1,0 +1,78 @@
+import jax
+import jax.numpy as jnp
+
+from ..kinematics import (
+    Wrenches,
+    attachment_acceleration,
+    attachment_points,
+    body_accelerations,
+    cable_wrench_on_load,
+)
+from ._base import AbstractCableModel, CableForces
+
+
+def _cable_geometry(params, state):
+    p, pdot = attachment_points(params, state.load)
+    d = state.drones.pos - p  # attachment → drone, world
+    ddot = state.drones.vel - pdot
+    length = jnp.linalg.norm(d, axis=-1)
+    q = -d / length[:, None]  # unit vector drone → attachment point
+    return d, ddot, length, q
+
+
+class RigidCable(AbstractCableModel):
+    """Massless, inextensible, taut cables (Sreenath & Kumar 2013).
+
+    The tensions are the Lagrange multipliers of the holonomic constraints
+    `φ_i = ½(|x_i − p_i|² − l_i²) = 0` (p_i the attachment point on the load, world).
+    At every evaluation the n×n linear system
+    `φ̈_i + 2α φ̇_i + α² φ_i = 0` (Baumgarte stabilisation, rate `alpha` in 1/s)
+    is solved exactly for the tensions T_i, so cable-length drift decays instead of
+    growing. Negative T_i (the cable would have to push) is returned as such:
+    `simulate` reports it as slack rather than integrating on silently.
+    """
+
+    alpha: float = 10.0
+
+    def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
+        d, ddot, length, q = _cable_geometry(params, state)
+        phi = 0.5 * (length**2 - params.cable_length**2)
+        phid = jnp.sum(d * ddot, axis=-1)
+
+        def residual(tension):
+            on_drone = tension[:, None] * q
+            f_l, m_l = cable_wrench_on_load(params, state.load, -on_drone)
+            w = Wrenches(
+                drone_force=ext.drone_force + on_drone,
+                drone_moment=ext.drone_moment,
+                load_force=ext.load_force + f_l,
+                load_moment=ext.load_moment + m_l,
+            )
+            acc = body_accelerations(params, state.drones, state.load, w)
+            pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
+            phidd = jnp.sum(d * (acc.drone_acc - pdd), axis=-1) + jnp.sum(ddot * ddot, axis=-1)
+            return phidd + 2 * self.alpha * phid + self.alpha**2 * phi
+
+        zero = jnp.zeros_like(length)
+        r0 = residual(zero)
+        a = jax.jacfwd(residual)(zero)  # exact: the residual is affine in the tensions
+        tension = jnp.linalg.solve(a, -r0)
+        on_drone = tension[:, None] * q
+        return CableForces(on_drone=on_drone, on_load=-on_drone, tension=tension)
+
+
+def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):
+    """Direct formula `T_i = m_i l_i |ω_i|² − q_iᵀ(u_i − m_i a_i)` (physics.md) on the
+    constraint manifold, with `a_i = ẍ_L + g e₃ + R_L(Ω̇̂_L + Ω̂_L²)ρ_i`.
+
+    `thrust_force` (n,3, world) is every non-cable, non-gravity force on drone i;
+    `load_acc` (world) and `load_alpha` (body) the load's accelerations. An
+    independent check of `RigidCable`.
+    """
+    d, ddot, length, q = _cable_geometry(params, state)
+    omega_sq = jnp.sum(ddot**2, axis=-1) / length**2  # |q̇|² = |ω_i|²
+    pdd = attachment_acceleration(params, state.load, load_acc, load_alpha)
+    e3 = jnp.array([0.0, 0.0, 1.0])
+    a = pdd + params.g * e3
+    m = params.drone_mass
+    return m * params.cable_length * omega_sq - jnp.sum(q * (thrust_force - m[:, None] * a), axis=-1)

@@ -1,0 +1,104 @@
+"""The vector field of the n-drone slung-load system (paper eqs. 3a–3d, generalised).
+
+    m_i ẍ_i = f_i R_i e₃ − m_i g e₃ − c_i ẋ_i + F_i^cable          (world)
+    J_i Ω̇_i + Ω_i × J_i Ω_i = M_i                                    (drone body)
+    m_L ẍ_L = −m_L g e₃ − c_L ẋ_L + Σ_i F_{L,i}^cable                 (world)
+    J_L Ω̇_L + Ω_L × J_L Ω_L = Σ_i ρ_i × (R_Lᵀ F_{L,i}^cable)          (load body)
+
+with the cable forces `F^cable` from a pluggable cable model. For massless cables
+`F_{L,i} = −F_i = −T_i q_i`, which is the paper's form.
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .cables._base import AbstractCableModel, CableForces
+from .inputs import AbstractInputs
+from .kinematics import Wrenches, body_accelerations, cable_wrench_on_load
+from .params import SystemParams
+from .rotations import quat_derivative
+from .state import BodyState, SystemState
+
+E3 = jnp.array([0.0, 0.0, 1.0])
+
+
+class SlungLoadSystem(eqx.Module):
+    """Everything the vector field needs besides the state: the `args` PyTree."""
+
+    params: SystemParams
+    cable: AbstractCableModel
+    inputs: AbstractInputs
+    quat_gain: float = eqx.field(static=True, default=1.0)
+
+
+def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) -> Wrenches:
+    """Every non-cable force: thrust along body z, gravity, linear drag."""
+    rot = state.drones.rot
+    f_thrust = thrust[:, None] * rot[..., :, 2]
+    f_drone = (f_thrust - params.drone_mass[:, None] * params.g * E3
+               - params.drone_drag[:, None] * state.drones.vel)
+    f_load = -params.load_mass * params.g * E3 - params.load_drag * state.load.vel
+    return Wrenches(drone_force=f_drone, drone_moment=moment, load_force=f_load,
+                    load_moment=jnp.zeros(3, dtype=f_load.dtype))
+
+
+def evaluate(t, state: SystemState, system: SlungLoadSystem):
+    """Inputs, cable forces and body accelerations at one state.
+
+    Returns `(thrust (n,), moment (n,3), CableForces, Accelerations)`.
+    """
+    params = system.params
+    thrust, moment = system.inputs(t, state, params)
+    ext = external_wrenches(params, state, thrust, moment)
+    cf: CableForces = system.cable(t, state, params, ext)
+    f_l, m_l = cable_wrench_on_load(params, state.load, cf.on_load)
+    total = Wrenches(
+        drone_force=ext.drone_force + cf.on_drone,
+        drone_moment=ext.drone_moment,
+        load_force=ext.load_force + f_l,
+        load_moment=ext.load_moment + m_l,
+    )
+    acc = body_accelerations(params, state.drones, state.load, total)
+    return thrust, moment, cf, acc
+
+
+def vector_field(t, state: SystemState, system: SlungLoadSystem) -> SystemState:
+    """Pure right-hand side `ẏ = f(t, y, args)` for diffrax."""
+    _, _, cf, acc = evaluate(t, state, system)
+
+    def body_dot(b: BodyState, a, alpha):
+        return BodyState(pos=b.vel, vel=a, quat=quat_derivative(b.quat, b.omega, system.quat_gain),
+                         omega=alpha)
+
+    return SystemState(
+        drones=body_dot(state.drones, acc.drone_acc, acc.drone_alpha),
+        load=body_dot(state.load, acc.load_acc, acc.load_alpha),
+        cable=cf.state_dot,
+    )
+
+
+def kinetic_energy(params: SystemParams, state: SystemState) -> Float[Array, ""]:
+    """Kinetic energy of drones and load (J); cable beads are the cable model's."""
+    d, ld = state.drones, state.load
+    jw = jnp.einsum("nij,nj->ni", params.drone_inertia, d.omega)
+    ke = 0.5 * jnp.sum(params.drone_mass * jnp.sum(d.vel**2, -1)) + 0.5 * jnp.sum(d.omega * jw)
+    ke += 0.5 * params.load_mass * jnp.sum(ld.vel**2) + 0.5 * ld.omega @ params.load_inertia @ ld.omega
+    return ke
+
+
+def gravity_energy(params: SystemParams, state: SystemState) -> Float[Array, ""]:
+    return params.g * (jnp.sum(params.drone_mass * state.drones.pos[:, 2])
+                       + params.load_mass * state.load.pos[2])
+
+
+def momenta(params: SystemParams, state: SystemState):
+    """Total linear momentum (3, kg m/s) and angular momentum about the world origin
+    (3, kg m²/s), world frame, of drones and load."""
+    d, ld = state.drones, state.load
+    p = jnp.sum(params.drone_mass[:, None] * d.vel, 0) + params.load_mass * ld.vel
+    spin_d = jnp.einsum("nij,njk,nk->ni", d.rot, params.drone_inertia, d.omega)
+    spin_l = ld.rot @ (params.load_inertia @ ld.omega)
+    orbital = (jnp.sum(params.drone_mass[:, None] * jnp.cross(d.pos, d.vel), 0)
+               + params.load_mass * jnp.cross(ld.pos, ld.vel))
+    return p, orbital + jnp.sum(spin_d, 0) + spin_l

@@ -1,0 +1,71 @@
+"""Attachment-point kinematics and Newton–Euler accelerations of the rigid bodies."""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .params import SystemParams
+from .state import BodyState
+
+
+class Wrenches(eqx.Module):
+    """Forces on the bodies, all in the **world** frame except moments (body frames).
+
+    - `drone_force`: (n, 3) N, world.  `drone_moment`: (n, 3) N m, drone body frames.
+    - `load_force`: (3,) N, world, through the load's centre of mass.
+    - `load_moment`: (3,) N m, load body frame.
+    """
+
+    drone_force: Float[Array, "n 3"]
+    drone_moment: Float[Array, "n 3"]
+    load_force: Float[Array, " 3"]
+    load_moment: Float[Array, " 3"]
+
+
+class Accelerations(eqx.Module):
+    """`drone_acc` (n,3) and `load_acc` (3,) m/s² world; `drone_alpha` (n,3) and
+    `load_alpha` (3,) rad/s² body frames."""
+
+    drone_acc: Float[Array, "n 3"]
+    drone_alpha: Float[Array, "n 3"]
+    load_acc: Float[Array, " 3"]
+    load_alpha: Float[Array, " 3"]
+
+
+def attachment_points(params: SystemParams, load: BodyState):
+    """World position (n,3) and velocity (n,3) of the load's attachment points."""
+    r = load.rot
+    rho_w = jnp.einsum("ij,nj->ni", r, params.attach)
+    omega_w = r @ load.omega
+    return load.pos + rho_w, load.vel + jnp.cross(omega_w, rho_w)
+
+
+def attachment_acceleration(params: SystemParams, load: BodyState, load_acc, load_alpha):
+    """World acceleration (n,3) of the attachment points, given the load's
+    acceleration (world) and angular acceleration (body)."""
+    r = load.rot
+    w = load.omega
+    local = jnp.cross(load_alpha, params.attach) + jnp.cross(w, jnp.cross(w, params.attach))
+    return load_acc + jnp.einsum("ij,nj->ni", r, local)
+
+
+def cable_wrench_on_load(params: SystemParams, load: BodyState, on_load):
+    """Net force (3, world) and moment about the CoM (3, load frame) of cable forces
+    `on_load` (n,3, world) applied at the attachment points."""
+    f_body = jnp.einsum("ji,nj->ni", load.rot, on_load)  # R_Lᵀ f
+    return jnp.sum(on_load, axis=0), jnp.sum(jnp.cross(params.attach, f_body), axis=0)
+
+
+def body_accelerations(params: SystemParams, drones: BodyState, load: BodyState,
+                       wrenches: Wrenches) -> Accelerations:
+    """Newton–Euler: `m a = F`, `J Ω̇ + Ω × J Ω = M` for every body."""
+    drone_acc = wrenches.drone_force / params.drone_mass[:, None]
+    jw = jnp.einsum("nij,nj->ni", params.drone_inertia, drones.omega)
+    drone_alpha = jnp.linalg.solve(
+        params.drone_inertia, (wrenches.drone_moment - jnp.cross(drones.omega, jw))[..., None]
+    )[..., 0]
+    load_acc = wrenches.load_force / params.load_mass
+    jwl = params.load_inertia @ load.omega
+    load_alpha = jnp.linalg.solve(params.load_inertia, wrenches.load_moment - jnp.cross(load.omega, jwl))
+    return Accelerations(drone_acc=drone_acc, drone_alpha=drone_alpha, load_acc=load_acc,
+                         load_alpha=load_alpha)

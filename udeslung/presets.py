@@ -1,0 +1,101 @@
+"""Parameter presets (SI units).
+
+- `seed`: the numbers of the original paper's code (3 drones of 0.5 kg with an inertia
+  about 100× a real quadrotor's, 0.225 kg load, 1 m cables). Its listed cable mass
+  (0.1 kg) was never used there; here it is kept in `cable_mass` so that models with
+  cable mass can use it, while massless models ignore it.
+- `x500`: a realistic system: Holybro x500-class drones of 2.1 kg, a 1.66 kg load,
+  attachment points on a 0.1 m radius at 120°, 2.3 m cables of 0.05 kg.
+- `rotortm`: the payload/drone parameters of RotorTM's three-drone example.
+- `ring(n)`: n identical drones on a regular polygon of attachment points, for tests
+  and scaling studies with any n ≥ 2.
+"""
+
+import numpy as np
+
+from .params import SystemParams
+
+SEED_ATTACH = np.array([[-0.42, -0.27, 0.0], [0.48, -0.27, 0.0], [-0.06, 0.55, 0.0]])
+
+
+def seed(**overrides) -> SystemParams:
+    kw = dict(
+        drone_mass=0.5,  # kg
+        drone_inertia=np.diag([2.32, 2.32, 4.0]),  # kg m^2 (as in the paper's code)
+        load_mass=0.225,  # kg
+        load_inertia=np.diag([2.1, 1.87, 3.97]),  # kg m^2
+        attach=SEED_ATTACH,  # m, load frame
+        cable_length=1.0,  # m
+        cable_mass=0.1,  # kg (unused by massless models)
+        cable_ea=2.0e3,  # N; 1 m cable -> 2000 N/m
+        cable_damping=5.0,  # N s
+        g=9.81,
+    )
+    kw.update(overrides)
+    return SystemParams(**kw)
+
+
+def _ring_attach(n: int, radius: float, z: float = 0.0, phase: float = 0.0) -> np.ndarray:
+    ang = phase + 2 * np.pi * np.arange(n) / n
+    return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(n, z)], axis=-1)
+
+
+def x500(**overrides) -> SystemParams:
+    kw = dict(
+        drone_mass=2.1,
+        drone_inertia=np.diag([0.0217, 0.0217, 0.040]),
+        load_mass=1.66,
+        load_inertia=np.diag([0.0102, 0.0138, 0.0210]),
+        attach=_ring_attach(3, 0.1, phase=np.pi / 2),
+        cable_length=2.3,
+        cable_mass=0.05,
+        cable_ea=5.0e3,
+        cable_damping=10.0,
+        g=9.81,
+    )
+    kw.update(overrides)
+    return SystemParams(**kw)
+
+
+def rotortm(**overrides) -> SystemParams:
+    kw = dict(
+        drone_mass=0.25,
+        drone_inertia=np.diag([6.0e-4, 5.9e-4, 1.08e-3]),
+        load_mass=0.278,
+        load_inertia=np.diag([0.00625, 0.00625, 0.01246]),
+        attach=np.array([[-0.154, -0.267, 0.011], [0.308, 0.0, 0.011], [-0.154, 0.267, 0.011]]),
+        cable_length=1.0,
+        cable_mass=0.0,
+        cable_ea=2.0e3,
+        cable_damping=5.0,
+        g=9.81,
+    )
+    kw.update(overrides)
+    return SystemParams(**kw)
+
+
+def ring(n: int, *, radius: float = 0.3, **overrides) -> SystemParams:
+    """n identical drones (0.5 kg) on a regular n-gon of attachment points."""
+    kw = dict(
+        drone_mass=0.5,
+        drone_inertia=np.diag([0.01, 0.01, 0.02]),
+        load_mass=0.5,
+        load_inertia=np.diag([0.02, 0.02, 0.04]),
+        attach=_ring_attach(n, radius),
+        cable_length=1.0,
+        cable_mass=0.0,
+        cable_ea=2.0e3,
+        cable_damping=5.0,
+    )
+    kw.update(overrides)
+    return SystemParams(**kw)
+
+
+PRESETS = {"seed": seed, "x500": x500, "rotortm": rotortm}
+
+
+def get_preset(name: str, **overrides) -> SystemParams:
+    """A preset by name (`seed`, `x500`, `rotortm`), with field overrides."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: unknown preset {name!r}; allowed {sorted(PRESETS)}")
+    return PRESETS[name](**overrides)

@@ -1,0 +1,122 @@
+"""ODE solvers: diffrax's Tsit5 and Kvaerno5, and a classical fixed-step RK4.
+
+diffrax does not ship the classical 4th-order Runge–Kutta method, so `RK4` is written
+here as a Butcher tableau. It has no embedded error estimate: use it with
+`ConstantStepSize` (which `SolverConfig(method="rk4", dt=...)` does).
+"""
+
+from collections.abc import Callable
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import numpy as np
+from diffrax._local_interpolation import AbstractLocalInterpolation
+from diffrax._solver.runge_kutta import AbstractERK, ButcherTableau
+
+_RK4_TABLEAU = ButcherTableau(
+    a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
+    b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
+    b_error=np.zeros(4),
+    c=np.array([0.5, 0.5, 1.0]),
+)
+
+
+class _RK4Interpolation(AbstractLocalInterpolation):
+    """The classical RK4's 3rd-order continuous extension,
+    `y(t0 + θh) = y0 + Σ_j b_j(θ) k_j` with
+    `b1 = θ − 3θ²/2 + 2θ³/3`, `b2 = b3 = θ² − 2θ³/3`, `b4 = −θ²/2 + 2θ³/3`
+    (k_j are the stage increments h·f_j). It equals the RK4 step at θ = 1."""
+
+    t0: float
+    t1: float
+    y0: object
+    k: object
+
+    @classmethod
+    def from_k(cls, *, t0, t1, y0, y1, k):
+        del y1
+        return cls(t0=t0, t1=t1, y0=y0, k=k)
+
+    def evaluate(self, t0, t1=None, left=True):
+        del left
+        if t1 is not None:
+            return jtu.tree_map(lambda a, b: b - a, self.evaluate(t0), self.evaluate(t1))
+        th = (t0 - self.t0) / (self.t1 - self.t0)
+        th2, th3 = th * th, th * th * th
+        b = jnp.stack([th - 1.5 * th2 + 2 * th3 / 3, th2 - 2 * th3 / 3, th2 - 2 * th3 / 3,
+                       -0.5 * th2 + 2 * th3 / 3])
+        return jtu.tree_map(lambda y0, k: y0 + jnp.tensordot(b.astype(k.dtype), k, axes=1),
+                            self.y0, self.k)
+
+
+class RK4(AbstractERK):
+    """Classical 4th-order Runge–Kutta (Kutta 1901), 4 stages, fixed step only."""
+
+    tableau: ClassVar[ButcherTableau] = _RK4_TABLEAU
+    interpolation_cls: ClassVar[Callable[..., _RK4Interpolation]] = _RK4Interpolation.from_k
+
+    def order(self, terms):
+        del terms
+        return 4
+
+
+METHODS = ("tsit5", "rk4", "kvaerno5", "dopri8")
+ADJOINTS = ("recursive", "backsolve", "forward")
+
+
+class SolverConfig(eqx.Module):
+    """How to integrate.
+
+    - `method`: `"tsit5"` (adaptive, explicit 5(4)), `"rk4"` (fixed step `dt`),
+      `"kvaerno5"` (adaptive, implicit ESDIRK, for stiff cables), `"dopri8"`.
+    - `rtol`, `atol`: PID step-size controller tolerances (adaptive methods).
+    - `dt`: fixed step (s) for `"rk4"`; initial step for the others (None: automatic).
+    - `max_steps`: step budget; exceeding it is reported as a failure.
+    - `adjoint`: gradient method through the solver: `"recursive"` (discretise-then-
+      optimise with recursive checkpointing, default), `"backsolve"` (continuous
+      adjoint, optimise-then-discretise), `"forward"` (forward-mode autodiff).
+    """
+
+    method: str = eqx.field(static=True, default="tsit5")
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-10)
+    dt: float | None = eqx.field(static=True, default=None)
+    max_steps: int = eqx.field(static=True, default=100_000)
+    adjoint: str = eqx.field(static=True, default="recursive")
+
+    def __check_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"SolverConfig.method: expected one of {METHODS}, got {self.method!r}")
+        if self.adjoint not in ADJOINTS:
+            raise ValueError(f"SolverConfig.adjoint: expected one of {ADJOINTS}, got {self.adjoint!r}")
+        if not (self.rtol > 0 and self.atol > 0):
+            raise ValueError(f"SolverConfig.rtol/atol: must be > 0, got {self.rtol}, {self.atol}")
+        if self.method == "rk4" and (self.dt is None or not self.dt > 0):
+            raise ValueError(f"SolverConfig.dt: method 'rk4' needs a fixed step dt > 0 s, got {self.dt}")
+        if self.dt is not None and not self.dt > 0:
+            raise ValueError(f"SolverConfig.dt: must be > 0 s, got {self.dt}")
+        if int(self.max_steps) < 1:
+            raise ValueError(f"SolverConfig.max_steps: must be >= 1, got {self.max_steps}")
+
+    def solver(self) -> diffrax.AbstractSolver:
+        return {
+            "tsit5": diffrax.Tsit5,
+            "rk4": RK4,
+            "kvaerno5": diffrax.Kvaerno5,
+            "dopri8": diffrax.Dopri8,
+        }[self.method]()
+
+    def controller(self) -> diffrax.AbstractStepSizeController:
+        if self.method == "rk4":
+            return diffrax.ConstantStepSize()
+        return diffrax.PIDController(rtol=self.rtol, atol=self.atol)
+
+    def adjoint_obj(self) -> diffrax.AbstractAdjoint:
+        if self.adjoint == "backsolve":
+            return diffrax.BacksolveAdjoint(solver=self.solver(), stepsize_controller=self.controller())
+        if self.adjoint == "forward":
+            return diffrax.ForwardMode()
+        return diffrax.RecursiveCheckpointAdjoint()

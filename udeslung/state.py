@@ -1,0 +1,54 @@
+"""State PyTrees.
+
+Frames: positions and velocities in the **world** frame (z up, m and m/s); attitudes
+as unit quaternions (scalar-first, body→world); angular velocities in the **body**
+frame (rad/s).
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float, PyTree
+
+from .rotations import quat_to_rot
+
+
+class BodyState(eqx.Module):
+    """One rigid body, or a stack of them along leading axes.
+
+    - `pos`: (*b, 3) m, world frame, centre of mass.
+    - `vel`: (*b, 3) m/s, world frame.
+    - `quat`: (*b, 4) unit quaternion (w, x, y, z), body→world.
+    - `omega`: (*b, 3) rad/s, body frame.
+    """
+
+    pos: Float[Array, "*b 3"]
+    vel: Float[Array, "*b 3"]
+    quat: Float[Array, "*b 4"]
+    omega: Float[Array, "*b 3"]
+
+    @property
+    def rot(self) -> Float[Array, "*b 3 3"]:
+        """Rotation matrix body→world."""
+        return quat_to_rot(self.quat)
+
+    @classmethod
+    def at_rest(cls, pos, quat=None) -> "BodyState":
+        pos = jnp.asarray(pos, dtype=float)
+        if quat is None:
+            quat = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0, 0.0]), (*pos.shape[:-1], 4))
+        return cls(pos=pos, vel=jnp.zeros_like(pos), quat=jnp.asarray(quat, dtype=float),
+                   omega=jnp.zeros_like(pos))
+
+
+class SystemState(eqx.Module):
+    """The whole system.
+
+    - `drones`: `BodyState` with a leading axis of n drones.
+    - `load`: `BodyState` of the load.
+    - `cable`: internal state of the cable model (None for massless cables; bead
+      positions and velocities for cables with mass).
+    """
+
+    drones: BodyState
+    load: BodyState
+    cable: PyTree = None
