@@ -55,7 +55,7 @@ class SystemParams(eqx.Module):
     - `cable_ea`: (n,) N, > 0. Axial rigidity EA; a whole cable has stiffness EA/L.
     - `cable_damping`: (n,) N s, ≥ 0. Axial damping C: axial force = EA ε + C ε̇.
     - `drone_drag`, `load_drag`: (n,), () N s/m, ≥ 0. Linear aerodynamic drag −c v.
-    - `g`: () m/s², > 0. Gravity acts along −z (world frame, z up).
+    - `g`: () m/s², ≥ 0. Gravity acts along −z (world frame, z up); 0 switches it off.
     """
 
     drone_mass: Float[Array, " n"]
@@ -143,7 +143,7 @@ class SystemParams(eqx.Module):
         check("cable_damping", lambda v: np.all(v >= 0), ">= 0 N s")
         check("drone_drag", lambda v: np.all(v >= 0), ">= 0 N s/m")
         check("load_drag", lambda v: np.all(v >= 0), ">= 0 N s/m")
-        check("g", lambda v: np.all(v > 0), "> 0 m/s^2")
+        check("g", lambda v: np.all(v >= 0), ">= 0 m/s^2")
         check("attach", lambda v: True, "finite")
         for name in ("drone_inertia", "load_inertia"):
             v = _concrete(getattr(self, name))

@@ -70,8 +70,7 @@ def _result_message(code: int) -> str:
     return f"solver stopped with diffrax result code {code}"
 
 
-@eqx.filter_jit
-def simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
+def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
              solver: SolverConfig = SolverConfig()) -> Solution:
     """Integrate from `state0` at `ts[0]` and save at every time in `ts` (s, increasing).
 
@@ -105,3 +104,6 @@ def simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"
         num_steps=sol.stats["num_steps"], num_accepted_steps=sol.stats["num_accepted_steps"],
         num_rejected_steps=sol.stats["num_rejected_steps"],
     )
+
+
+simulate = eqx.filter_jit(_simulate)
