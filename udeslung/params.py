@@ -25,7 +25,14 @@ def _concrete(x) -> np.ndarray | None:
 
 
 def _fail(field: str, msg: str) -> None:
-    raise ValueError(f"SystemParams.{field}: {msg}")
+    raise ValueError(" ".join(f"SystemParams.{field}: {msg}".split()))  # one line (array reprs)
+
+
+def _as_float(field: str, x):
+    try:
+        return jnp.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        _fail(field, f"expected a number or a (nested) list of numbers, got {x!r}")
 
 
 def wrench_map(attach: Float[Array, "n 3"]) -> Float[Array, "6 3n"]:
@@ -87,13 +94,13 @@ class SystemParams(eqx.Module):
         load_drag=0.0,
         g=9.81,
     ):
-        attach = jnp.asarray(attach, dtype=float)
+        attach = _as_float("attach", attach)
         if attach.ndim != 2 or attach.shape[-1] != 3:
             _fail("attach", f"expected shape (n, 3), got {attach.shape}")
         n = attach.shape[0]
 
         def per_drone(name, x, shape=()):
-            x = jnp.asarray(x, dtype=float)
+            x = _as_float(name, x)
             full = (n, *shape)
             if x.shape == full:
                 return x
@@ -102,7 +109,7 @@ class SystemParams(eqx.Module):
             _fail(name, f"expected shape {full} or {shape} (broadcast), got {x.shape}")
 
         def scalar(name, x):
-            x = jnp.asarray(x, dtype=float)
+            x = _as_float(name, x)
             if x.shape != ():
                 _fail(name, f"expected a scalar, got shape {x.shape}")
             return x
@@ -111,7 +118,7 @@ class SystemParams(eqx.Module):
         self.drone_mass = per_drone("drone_mass", drone_mass)
         self.drone_inertia = per_drone("drone_inertia", drone_inertia, (3, 3))
         self.load_mass = scalar("load_mass", load_mass)
-        li = jnp.asarray(load_inertia, dtype=float)
+        li = _as_float("load_inertia", load_inertia)
         if li.shape != (3, 3):
             _fail("load_inertia", f"expected shape (3, 3), got {li.shape}")
         self.load_inertia = li
