@@ -93,7 +93,7 @@ class Dataset:
 
 
 def _err(source, msg):
-    raise DatasetError(f"dataset {source}: {msg}")
+    raise DatasetError(" ".join(f"dataset {source}: {msg}".split()))
 
 
 def _validate(ds: Dataset) -> None:

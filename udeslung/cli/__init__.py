@@ -55,7 +55,8 @@ def main(argv=None) -> int:
         if args.debug:
             raise
         if isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
-            print(f"udeslung {args.command}: error: {e}", file=sys.stderr)
+            one_line = " ".join(str(e).split())
+            print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
             return 2
         print(f"udeslung {args.command}: internal error: {type(e).__name__}: {e} "
               "(rerun with --debug for the traceback)", file=sys.stderr)
