@@ -1,0 +1,264 @@
+"""From arrays read out of a record (`Channel`s, each on its own timestamps) to a
+validated `Dataset` on one time base."""
+
+import dataclasses
+
+import numpy as np
+
+from ..dataset import OPTIONAL, REQUIRED, Dataset, DatasetError, make_meta
+from ..params import SystemParams
+from ..rotations import quat_to_rot
+from ._conventions import convert_frames
+from ._options import ImportOptions
+from ._signal import omega_from_quats, resample_cubic, resample_linear, slerp, smooth_derivative
+
+
+@dataclasses.dataclass(frozen=True)
+class Channel:
+    """One dataset array (or one drone's part of it) as read from a record, before
+    conversion and resampling.
+
+    - `name`: the dataset array it becomes (`load_pos`, `drone_quat`, `thrust`, ...).
+    - `t`: (T,) s, its own timestamps.
+    - `values`: (T, *shape) with the dataset array's per-sample shape (e.g. (T, n, 3) for
+      `drone_pos`), or, when `drone` is set, that drone's part ((T, 3) for `drone_pos`,
+      (T,) for `thrust`). Already in SI units with quaternions scalar-first, but still
+      in the record's world/body frames (`ImportOptions.world_frame`, `.body`).
+    - `origin`: where it came from (file and columns or keys), for error messages.
+    - `drone`: 0-based drone index for a one-drone part; None for a whole array.
+    - `omega_frame`: "body" or "world" (angular velocities only).
+    - `lines`: (T,) int, the file line of each sample (CSV), for error messages.
+    """
+
+    name: str
+    t: np.ndarray
+    values: np.ndarray
+    origin: str
+    drone: int | None = None
+    omega_frame: str = "body"
+    lines: np.ndarray | None = None
+
+    def where(self, i: int) -> str:
+        line = f" (line {int(self.lines[i])})" if self.lines is not None else ""
+        return f"sample {i}{line}"
+
+
+def trailing_shape(name: str, n: int) -> tuple[int, ...]:
+    """The per-sample shape of dataset array `name` for n drones."""
+    k = 4 if name.endswith("_quat") else 3
+    if name == "thrust":
+        return (n,)
+    if name.startswith("load_"):
+        return (k,)
+    return (n, k)
+
+
+_VEL_SOURCE = {"drone_vel": "drone_pos", "load_vel": "load_pos",
+               "drone_omega": "drone_quat", "load_omega": "load_quat"}
+
+Key = tuple[str, int | None]
+
+
+def _label(key: Key) -> str:
+    name, d = key
+    return name if d is None else f"{name} (drone {d + 1})"
+
+
+def _check_times(ch: Channel) -> None:
+    t = ch.t
+    if t.ndim != 1 or t.shape[0] < 2:
+        raise DatasetError(f"{ch.origin}: timestamps must have shape (T,) with T >= 2, got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        i = int(np.argmax(~np.isfinite(t)))
+        raise DatasetError(f"{ch.origin}: timestamp at {ch.where(i)} is {t[i]}; timestamps must be finite")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.argmax(dt <= 0))
+        what = "a duplicate" if dt[i] == 0 else "a decreasing"
+        raise DatasetError(
+            f"{ch.origin}: timestamps must be strictly increasing, got {what} timestamp: "
+            f"t = {t[i]:.9g} s at {ch.where(i)}, then t = {t[i + 1]:.9g} s at {ch.where(i + 1)}"
+        )
+
+
+def _split(ch: Channel, n: int, quat_tol: float) -> dict[Key, Channel]:
+    """Check `ch` and split a whole drone array into one part per drone."""
+    _check_times(ch)
+    full = trailing_shape(ch.name, n)
+    if ch.drone is not None and not 0 <= ch.drone < n:
+        raise DatasetError(f"{ch.origin}: drone {ch.drone + 1} does not exist; the params have n={n} drones")
+    shape = full if ch.drone is None or ch.name.startswith("load_") else full[1:]
+    expected = (ch.t.shape[0], *shape)
+    x = ch.values
+    if x.shape != expected:
+        raise DatasetError(f"{ch.origin}: array '{ch.name}' has shape {x.shape}, expected {expected} "
+                           f"(T={ch.t.shape[0]} timestamps, n={n} drones from the params)")
+    if not np.all(np.isfinite(x)):
+        bad = np.argwhere(~np.isfinite(x))[0]
+        raise DatasetError(f"{ch.origin}: array '{ch.name}' has a non-finite value (NaN or inf) at "
+                           f"{ch.where(int(bad[0]))}, index {tuple(int(b) for b in bad)}")
+    if ch.name.endswith("_quat"):
+        norm = np.linalg.norm(x, axis=-1)
+        dev = np.abs(norm - 1.0)
+        if np.max(dev) > quat_tol:
+            bad = np.unravel_index(int(np.argmax(dev)), dev.shape)
+            raise DatasetError(
+                f"{ch.origin}: array '{ch.name}' must hold unit quaternions (| |q| - 1 | <= quat_tol = "
+                f"{quat_tol:g}), got |q| = {norm[bad]:.6g} at {ch.where(int(bad[0]))}"
+            )
+        x = x / norm[..., None]
+    if ch.name.startswith("load_"):
+        return {(ch.name, None): dataclasses.replace(ch, values=x)}
+    if ch.drone is not None:
+        return {(ch.name, ch.drone): dataclasses.replace(ch, values=x)}
+    return {(ch.name, i): dataclasses.replace(ch, values=x[:, i], drone=i,
+                                              origin=f"{ch.origin} (drone {i + 1})")
+            for i in range(n)}
+
+
+def _describe_differentiator(src: str, opts: ImportOptions) -> str:
+    return (f"local-polynomial least-squares derivative of '{src}' (Savitzky-Golay on uniform "
+            f"timestamps): window {opts.window} samples, degree {opts.order}")
+
+
+def _time_base(parts: dict[Key, Channel], first: Channel, opts: ImportOptions) -> np.ndarray:
+    t0 = max(c.t[0] for c in parts.values())
+    t1 = min(c.t[-1] for c in parts.values())
+    if t1 <= t0:
+        spans = ", ".join(f"{_label(k)} [{c.t[0]:.6g}, {c.t[-1]:.6g}] s" for k, c in parts.items())
+        raise DatasetError(f"import: the arrays share no common time span ({spans})")
+    if opts.dt is not None:
+        count = int(np.floor((t1 - t0) / opts.dt * (1 + 1e-12))) + 1
+        base = t0 + opts.dt * np.arange(count)
+    else:
+        tol = 1e-9 * max(abs(t1), 1.0)
+        base = first.t[(first.t >= t0 - tol) & (first.t <= t1 + tol)]
+    if base.shape[0] < 2:
+        raise DatasetError(f"import: the common time span [{t0:.9g}, {t1:.9g}] s holds fewer than 2 "
+                           f"samples of the time base (dt = {opts.dt})")
+    return base
+
+
+def _resample(ch: Channel, base: np.ndarray, interp: str) -> np.ndarray:
+    if ch.t.shape == base.shape and np.array_equal(ch.t, base):
+        return ch.values
+    if ch.name.endswith("_quat"):
+        return slerp(ch.t, ch.values, base)
+    if interp == "cubic":
+        return resample_cubic(ch.t, ch.values, base)
+    return resample_linear(ch.t, ch.values, base)
+
+
+def _to_body_omega(parts: dict[Key, Channel]) -> None:
+    for key, om in list(parts.items()):
+        if not key[0].endswith("_omega") or om.omega_frame != "world":
+            continue
+        qkey = (key[0].replace("_omega", "_quat"), key[1])
+        qch = parts.get(qkey)
+        if qch is None:
+            raise DatasetError(f"{om.origin}: a world-frame '{key[0]}' needs '{qkey[0]}' to be taken to "
+                               "the body frame")
+        keep = (om.t >= qch.t[0]) & (om.t <= qch.t[-1])
+        if keep.sum() < 2:
+            raise DatasetError(f"{om.origin}: '{_label(key)}' and '{_label(qkey)}' share no time span")
+        rot = np.asarray(quat_to_rot(slerp(qch.t, qch.values, om.t[keep])))
+        w_body = np.einsum("...ji,...j->...i", rot, om.values[keep])
+        lines = None if om.lines is None else om.lines[keep]
+        parts[key] = dataclasses.replace(om, t=om.t[keep], values=w_body, omega_frame="body", lines=lines)
+
+
+def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions, settings: dict,
+             source: str) -> Dataset:
+    """Check, convert (frames, world→body angular velocity), derive missing velocities,
+    resample onto one time base, and build the validated `Dataset`.
+
+    The time base is `opts.dt`'s uniform grid, or the timestamps of `channels[0]`,
+    restricted to the span every array covers (no extrapolation). `settings` go into
+    the dataset's `params` JSON with the conversion settings added.
+    """
+    if not channels:
+        raise DatasetError(f"import {source}: the sources hold no arrays of the dataset format")
+    n = params.n
+    parts: dict[Key, Channel] = {}
+    for ch in channels:
+        for key, part in _split(ch, n, opts.quat_tol).items():
+            if key in parts:
+                raise DatasetError(f"import: '{_label(key)}' is given twice ({parts[key].origin} and "
+                                   f"{part.origin})")
+            parts[key] = part
+    first = next(iter(parts.values()))
+    for key, ch in parts.items():
+        parts[key] = dataclasses.replace(
+            ch, values=convert_frames(key[0], ch.values, opts.world_frame, opts.body, ch.omega_frame))
+    _to_body_omega(parts)
+
+    def keys_of(name):
+        return [(name, None)] if name.startswith("load_") else [(name, i) for i in range(n)]
+
+    derived = {}
+    missing = []
+    for name in REQUIRED[1:]:
+        for key in keys_of(name):
+            if key in parts:
+                continue
+            src = (_VEL_SOURCE.get(name), key[1])
+            if not opts.derive_velocities or src not in parts:
+                missing.append(_label(key))
+                continue
+            sch = parts[src]
+            try:
+                if name.endswith("_vel"):
+                    values = smooth_derivative(sch.t, sch.values, opts.window, opts.order)
+                else:
+                    values = omega_from_quats(sch.t, sch.values, opts.window, opts.order)
+            except ValueError as e:
+                raise DatasetError(f"{sch.origin}: cannot derive '{_label(key)}': {e}") from None
+            parts[key] = Channel(name, sch.t, values, f"{_label(key)} derived from {sch.origin}",
+                                 drone=key[1], lines=sch.lines)
+            derived[name] = _describe_differentiator(src[0], opts)
+    if missing:
+        hint = ""
+        if any(m.split()[0] in _VEL_SOURCE for m in missing) and not opts.derive_velocities:
+            hint = "; missing velocities can be derived from positions and quaternions (--derive-velocities)"
+        raise DatasetError(f"import {source}: missing required array(s) {missing}{hint}")
+    tension_keys = [k for name in OPTIONAL for k in keys_of(name)]
+    given = [k for k in tension_keys if k in parts]
+    if given and len(given) != len(tension_keys):
+        absent = [_label(k) for k in tension_keys if k not in parts]
+        raise DatasetError(f"import {source}: tensions are incomplete, missing {absent}; give "
+                           "'tension_drone' and 'tension_load' (world frame, N) for every drone, or none")
+
+    base = _time_base(parts, first, opts)
+    out = {}
+    for key, ch in parts.items():
+        try:
+            out[key] = _resample(ch, base, opts.interp)
+        except ValueError as e:
+            raise DatasetError(f"{ch.origin}: cannot resample '{_label(key)}': {e}") from None
+
+    def array(name):
+        keys = keys_of(name)
+        if keys[0] not in out:
+            return None
+        if name.startswith("load_"):
+            return out[keys[0]]
+        return np.stack([out[k] for k in keys], axis=1)
+
+    meta_settings = {
+        **settings,
+        "time_base": (f"uniform, dt = {opts.dt} s" if opts.dt is not None
+                      else f"timestamps of {first.origin}"),
+        "interpolation": {"vectors": "not-a-knot cubic spline" if opts.interp == "cubic" else "linear",
+                          "quaternions": "slerp"},
+        "world_frame": opts.world_frame,
+        "body_frame": opts.body,
+        "derived": derived,
+        "has_tensions": bool(given),
+    }
+    return Dataset(
+        t=base,
+        **{k: array(k) for k in REQUIRED[1:]},
+        **{k: array(k) for k in OPTIONAL},
+        meta=make_meta(params, "udeslung import", meta_settings),
+        source=source,
+    )

@@ -1,0 +1,160 @@
+"""Import options, and reading config files (JSON or TOML) such as the params file."""
+
+import dataclasses
+import json
+import math
+import os
+import tomllib
+
+import numpy as np
+
+from ..dataset import DatasetError
+from ..params import _FIELDS, SystemParams
+from ..presets import get_preset
+from ._conventions import BODY_FRAMES, OMEGA_FRAMES, QUAT_ORDERS, WORLD_FRAMES
+
+INTERPOLATIONS = ("cubic", "linear")
+
+
+def _opt_fail(name: str, msg: str):
+    raise ValueError(f"import option '{name}' (--{name.replace('_', '-')}): {msg}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportOptions:
+    """How an external record is converted (validated on construction).
+
+    - `dt`: s, > 0, or None. Time base: a uniform grid of step `dt` over the time span
+      every array covers; None: the timestamps of the first source's time column that
+      lie in that span.
+    - `interp`: "cubic" (not-a-knot cubic spline) or "linear" for vector arrays.
+      Quaternions are always interpolated by SLERP.
+    - `derive_velocities`: derive missing `*_vel` from positions and missing `*_omega`
+      from quaternions with the smoothing differentiator (flagged in the dataset's
+      `params` JSON, `settings.derived`); False: missing velocities are an error.
+    - `window` (odd, 3…201 samples), `order` (1 ≤ order < window): the differentiator's
+      local-polynomial window and degree.
+    - `world_frame`: "enu" or "ned"; `body_frame`: "flu", "frd", or None for the usual
+      pairing (flu with enu, frd with ned).
+    - `omega_frame`: "body" or "world", the frame of angular velocities (default for
+      every record; a mapping file may set it per array).
+    - `quat_order`: "wxyz" (scalar-first) or "xyzw" (scalar-last) for NPZ/HDF5 arrays
+      (default; a mapping file may set it per array). CSV columns are named, so CSV
+      needs no order.
+    - `quat_tol`: source quaternions must have |‖q‖ − 1| ≤ quat_tol (0 < quat_tol ≤ 0.1);
+      they are then normalised.
+    - `ignore_unknown`: ignore CSV columns that are not in the layout (otherwise an error).
+    """
+
+    dt: float | None = None
+    interp: str = "cubic"
+    derive_velocities: bool = False
+    window: int = 11
+    order: int = 3
+    world_frame: str = "enu"
+    body_frame: str | None = None
+    omega_frame: str = "body"
+    quat_order: str = "wxyz"
+    quat_tol: float = 1e-3
+    ignore_unknown: bool = False
+
+    def __post_init__(self):
+        if self.dt is not None:
+            if isinstance(self.dt, bool) or not isinstance(self.dt, int | float):
+                _opt_fail("dt", f"expected a number of seconds > 0, got {self.dt!r}")
+            if not (math.isfinite(self.dt) and self.dt > 0):
+                _opt_fail("dt", f"must be a finite number of seconds > 0, got {self.dt}")
+        for name, allowed in (("interp", INTERPOLATIONS), ("world_frame", WORLD_FRAMES),
+                              ("omega_frame", OMEGA_FRAMES), ("quat_order", QUAT_ORDERS)):
+            if getattr(self, name) not in allowed:
+                _opt_fail(name, f"must be one of {list(allowed)}, got {getattr(self, name)!r}")
+        if self.body_frame is not None and self.body_frame not in BODY_FRAMES:
+            _opt_fail("body_frame", f"must be one of {list(BODY_FRAMES)}, got {self.body_frame!r}")
+        for name in ("window", "order"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                _opt_fail(name, f"expected an integer, got {v!r}")
+        if not (3 <= self.window <= 201 and self.window % 2 == 1):
+            _opt_fail("window", f"must be an odd number of samples in [3, 201], got {self.window}")
+        if not 1 <= self.order < self.window:
+            _opt_fail("order", f"must be in [1, window - 1] = [1, {self.window - 1}], got {self.order}")
+        if isinstance(self.quat_tol, bool) or not isinstance(self.quat_tol, int | float) or not (
+            0 < self.quat_tol <= 0.1
+        ):
+            _opt_fail("quat_tol", f"must be in (0, 0.1], got {self.quat_tol!r}")
+        for name in ("derive_velocities", "ignore_unknown"):
+            if not isinstance(getattr(self, name), bool):
+                _opt_fail(name, f"expected true or false, got {getattr(self, name)!r}")
+
+    @property
+    def body(self) -> str:
+        """The body frame in effect ("flu" or "frd")."""
+        if self.body_frame is not None:
+            return self.body_frame
+        return "frd" if self.world_frame == "ned" else "flu"
+
+
+def read_config_file(path: str | os.PathLike, what: str) -> dict:
+    """A JSON (`.json`) or TOML (`.toml`) file holding one object, as a dict.
+
+    Raises `DatasetError` (a ValueError) naming the file for a missing, unreadable or
+    malformed file."""
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".json", ".toml"):
+        raise DatasetError(f"{what} {path}: expected a .json or .toml file, got extension {ext!r}")
+    if not os.path.exists(path):
+        raise DatasetError(f"{what} {path}: file not found")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
+        raise DatasetError(f"{what} {path}: cannot read the file ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+        data = json.loads(text) if ext == ".json" else tomllib.loads(text)
+    except UnicodeDecodeError:
+        raise DatasetError(f"{what} {path}: not a UTF-8 text file") from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        kind = "JSON" if ext == ".json" else "TOML"
+        raise DatasetError(f"{what} {path}: not valid {kind} ({e})") from None
+    if not isinstance(data, dict):
+        raise DatasetError(f"{what} {path}: the file must hold one object (key = value), "
+                           f"got {type(data).__name__}")
+    return data
+
+
+def params_from_config(d: dict, where: str = "params") -> SystemParams:
+    """`SystemParams` from a config dict: the SystemParams fields (SI units, udeslung
+    frames: `attach` in the load body frame, x forward, z up), optionally with
+    `preset = "<name>"`, whose fields the others then override."""
+    d = dict(d)
+    preset = d.pop("preset", None)
+    unknown = sorted(set(d) - set(_FIELDS))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: preset, {', '.join(_FIELDS)}")
+    values = {}
+    for k, v in d.items():
+        try:
+            a = np.asarray(v, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: field '{k}' must be a number or a (nested) list of numbers, "
+                             f"got {v!r}") from None
+        values[k] = a
+    try:
+        if preset is not None:
+            if not isinstance(preset, str):
+                raise ValueError(f"preset must be a preset name (a string), got {preset!r}")
+            return get_preset(preset, **values)
+        missing = [k for k in ("drone_mass", "drone_inertia", "load_mass", "load_inertia", "attach",
+                               "cable_length") if k not in values]
+        if missing:
+            raise ValueError(f"missing field(s) {missing} (or give preset = \"<name>\")")
+        return SystemParams(**values)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+def load_params_file(path: str | os.PathLike) -> SystemParams:
+    """`SystemParams` from a `.json` or `.toml` file (see `params_from_config`)."""
+    return params_from_config(read_config_file(path, "params file"), f"params file {os.fspath(path)}")
