@@ -10,6 +10,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from . import importing as importing  # noqa: E402
 from . import presets as presets  # noqa: E402
 from . import rotations as rotations  # noqa: E402
 from .cables import AbstractCableModel as AbstractCableModel  # noqa: E402
@@ -26,6 +27,9 @@ from .dynamics import momenta as momenta  # noqa: E402
 from .dynamics import vector_field as vector_field  # noqa: E402
 from .equilibrium import hover as hover  # noqa: E402
 from .equilibrium import hover_tensions as hover_tensions  # noqa: E402
+from .importing import ImportOptions as ImportOptions  # noqa: E402
+from .importing import import_record as import_record  # noqa: E402
+from .importing import load_params_file as load_params_file  # noqa: E402
 from .inputs import AbstractInputs as AbstractInputs  # noqa: E402
 from .inputs import ConstantInputs as ConstantInputs  # noqa: E402
 from .inputs import FunctionInputs as FunctionInputs  # noqa: E402
