@@ -1,0 +1,553 @@
+"""Gradient accuracy: reverse mode, forward mode and finite differences side by side.
+
+A generic engine for any scalar loss `f(θ)` of a PyTree `θ` of float arrays. It
+measures, against a reference gradient, every way of obtaining `∇f`:
+
+- automatic differentiation, as `ADMethod`s: reverse mode (`jax.grad`; through
+  diffrax with the adjoint the loss was built with: recursive checkpointing or
+  backsolve) and forward mode (`jax.jacfwd`; diffrax `ForwardMode`);
+- finite differences on the flat parameter vector: `"forward"` (first order,
+  `(f(x+h) − f(x))/h`), `"central"` (second order) and `"five_point"` (fourth order,
+  `(f(x−2h) − 8f(x−h) + 8f(x+h) − f(x+2h))/12h`), over a sweep of absolute steps h;
+- in float64 and float32. The loss must compute in the dtype of the `θ` it receives
+  (udeslung enables x64 globally, so a float32 run is requested by casting `θ`
+  explicitly; see `cast_floating`).
+
+The reference is float64 reverse mode of a separate `reference_loss` (the same
+model at tight solver tolerance), cross-checked against Richardson-extrapolated
+central differences of that loss (`richardson_gradient`).
+
+Error measures of a gradient `g` against the reference `r` (flat vectors):
+`rel_l2 = ‖g − r‖₂/‖r‖₂`, `cosine = g·r/(‖g‖‖r‖)`, `worst = max_i |g_i − r_i| / ‖r‖_∞`
+(the worst component, relative to the largest reference component). Timings are
+wall seconds per gradient after compilation (`block_until_ready`, one warm-up,
+median of `repeats`), with the compile time (lower + compile) reported apart.
+
+Finite-difference steps: `h` is absolute. The step actually taken in component i
+is `h_i = fl(x_i + h) − x_i` in the run's dtype (so `x_i + h_i` is representable
+and the quotient divides by the step really taken); where `h_i = 0` (h below the
+resolution of x_i, e.g. h = 1e-10 in float32) the estimate is NaN and reported as
+unresolved.
+"""
+
+import dataclasses
+import math
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .dynamics import vector_field
+from .solvers import SolverConfig
+from .state import SystemState
+
+FD_SCHEMES = ("forward", "central", "five_point")
+AD_MODES = ("reverse", "forward")
+DTYPES = {"float64": jnp.float64, "float32": jnp.float32}
+DEFAULT_STEPS = tuple(float(10.0**-k) for k in range(1, 13))  # 1e-1 … 1e-12
+
+
+# ---------------------------------------------------------------- PyTree helpers
+
+
+def cast_floating(tree, dtype):
+    """Cast every floating-point array leaf of `tree` to `dtype` (others untouched).
+
+    `eqx.Module`s are rebuilt without running `__init__`, so validated parameter
+    objects (e.g. `SystemParams`, which stores float64) can be cast to float32.
+    """
+
+    def cast(x):
+        if isinstance(x, jax.Array | np.ndarray) and jnp.issubdtype(x.dtype, jnp.floating):
+            return jnp.asarray(x, dtype=dtype)
+        return x
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+class FlatParams:
+    """Flatten a PyTree of float arrays to one vector and back, keeping the dtype of
+    the vector (unlike `jax.flatten_util.ravel_pytree`, whose inverse casts back to
+    the original leaf dtypes and would silently turn a float32 run into float64)."""
+
+    def __init__(self, theta):
+        leaves, self.treedef = jax.tree_util.tree_flatten(theta)
+        for x in leaves:
+            if not jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating):
+                raise ValueError(f"theta: every leaf must be a float array, got dtype {jnp.asarray(x).dtype}")
+        self.shapes = [jnp.shape(x) for x in leaves]
+        self.sizes = [math.prod(s) for s in self.shapes]
+        self.size = sum(self.sizes)
+        if self.size == 0:
+            raise ValueError("theta: has no parameters")
+        self.x0 = jnp.concatenate([jnp.ravel(jnp.asarray(x, dtype=jnp.float64)) for x in leaves])
+
+    def unravel(self, x):
+        parts = jnp.split(x, np.cumsum(self.sizes)[:-1]) if len(self.sizes) > 1 else [x]
+        return jax.tree_util.tree_unflatten(self.treedef,
+                                            [p.reshape(s) for p, s in zip(parts, self.shapes, strict=True)])
+
+
+def flat_loss(loss: Callable, flat: FlatParams) -> Callable:
+    """`x (p,) -> loss(unravel(x))`, computing in the dtype of `x`."""
+
+    def f(x):
+        y = jnp.asarray(loss(flat.unravel(x)))
+        if y.shape != ():
+            raise ValueError(f"loss: must return a scalar, got shape {y.shape}")
+        if y.dtype != x.dtype:
+            raise ValueError(f"loss: returned {y.dtype} for {x.dtype} parameters; it must compute in "
+                             "the parameters' dtype (cast its data with cast_floating)")
+        return y
+
+    return f
+
+
+# ---------------------------------------------------------------- error measures
+
+
+def compare(g, ref) -> dict:
+    """Relative L2 error, cosine similarity and worst-component error of `g` against
+    `ref` (flat float64 NumPy; NaN components make every measure NaN)."""
+    g = np.asarray(g, dtype=np.float64)
+    r = np.asarray(ref, dtype=np.float64)
+    if not np.all(np.isfinite(g)):
+        return {"rel_l2": math.nan, "cosine": math.nan, "worst": math.nan}
+    nr, ng = np.linalg.norm(r), np.linalg.norm(g)
+    return {
+        "rel_l2": float(np.linalg.norm(g - r) / nr),
+        "cosine": float(g @ r / (ng * nr)) if ng > 0 else math.nan,
+        "worst": float(np.max(np.abs(g - r)) / np.max(np.abs(r))),
+    }
+
+
+# ---------------------------------------------------------------- finite differences
+
+
+def _steps(x, h):
+    """Per-component step actually representable in x's dtype."""
+    return (x + jnp.asarray(h, x.dtype)) - x
+
+
+def _batched_eval(floss, batch: int):
+    """`points (m, p) -> f (m,)`, vmapped in chunks of `batch` rows (one compile per
+    dtype: the last chunk is padded)."""
+    f = jax.jit(jax.vmap(floss))
+
+    def run(points):
+        m = points.shape[0]
+        size = min(batch, m)
+        out = []
+        for start in range(0, m, size):
+            chunk = points[start:start + size]
+            k = chunk.shape[0]
+            if k < size:
+                chunk = jnp.concatenate([chunk, jnp.broadcast_to(chunk[:1], (size - k, chunk.shape[1]))])
+            out.append(f(chunk)[:k])
+        return jnp.concatenate(out)
+
+    return run
+
+
+def fd_points(x, h, scheme: str):
+    """Evaluation points (m, p) and the step vector (p,) of one FD gradient."""
+    hv = _steps(x, h)
+    e = jnp.diag(hv)
+    if scheme == "forward":
+        return jnp.concatenate([x[None], x + e]), hv
+    if scheme == "central":
+        return jnp.concatenate([x + e, x - e]), hv
+    if scheme == "five_point":
+        return jnp.concatenate([x + e, x - e, x + 2 * e, x - 2 * e]), hv
+    raise ValueError(f"scheme: expected one of {FD_SCHEMES}, got {scheme!r}")
+
+
+def fd_combine(f, hv, scheme: str):
+    """FD gradient (p,) from the loss values `f` at `fd_points`."""
+    p = hv.shape[0]
+    if scheme == "forward":
+        g = (f[1:] - f[0]) / hv
+    elif scheme == "central":
+        g = (f[:p] - f[p:]) / (2 * hv)
+    else:
+        fp, fm, f2p, f2m = f[:p], f[p:2 * p], f[2 * p:3 * p], f[3 * p:]
+        g = (f2m - 8 * fm + 8 * fp - f2p) / (12 * hv)
+    return jnp.where(hv != 0, g, jnp.nan)
+
+
+def fd_gradient(floss: Callable, x, h: float, scheme: str = "central", *, batch: int = 64):
+    """Finite-difference gradient of the flat loss `floss` at `x` (dtype of `x`)."""
+    pts, hv = fd_points(x, h, scheme)
+    return fd_combine(_batched_eval(floss, batch)(pts), hv, scheme)
+
+
+def fd_sweep(floss: Callable, x, steps: Sequence[float], *, batch: int = 64) -> dict:
+    """All three FD schemes at every step, sharing loss evaluations: per step the
+    loss is evaluated at `x`, `x ± h e_i`, `x ± 2h e_i` (4p + 1 points).
+
+    Returns `{scheme: array (len(steps), p)}` in the dtype of `x`.
+    """
+    return _sweep(_batched_eval(floss, batch), jax.jit(floss)(x), x, steps)
+
+
+def _sweep(ev, f0, x, steps):
+    out = {s: [] for s in FD_SCHEMES}
+    p = x.shape[0]
+    for h in steps:
+        pts, hv = fd_points(x, h, "five_point")
+        f = ev(pts)
+        out["five_point"].append(fd_combine(f, hv, "five_point"))
+        out["central"].append(fd_combine(f[:2 * p], hv, "central"))
+        out["forward"].append(fd_combine(jnp.concatenate([f0[None], f[:p]]), hv, "forward"))
+    return {s: np.asarray(jnp.stack(v)) for s, v in out.items()}
+
+
+def richardson_gradient(floss: Callable, x, h0: float = 1e-2, levels: int = 4, *, batch: int = 64):
+    """Richardson-extrapolated central differences: `D(h0/2^k)`, k < levels, combined
+    in a Neville tableau (eliminating h², h⁴, …). Returns `(gradient, error_estimate)`
+    where the error estimate is the difference of the last two diagonal entries."""
+    if levels < 2:
+        raise ValueError(f"levels: must be >= 2, got {levels}")
+    return _richardson(_batched_eval(floss, batch), x, h0, levels)
+
+
+def _richardson(ev, x, h0, levels):
+    rows = []
+    for k in range(levels):
+        pts, hv = fd_points(x, h0 / 2**k, "central")
+        d = [np.asarray(fd_combine(ev(pts), hv, "central"), dtype=np.float64)]
+        for j in range(1, k + 1):
+            d.append(d[j - 1] + (d[j - 1] - rows[k - 1][j - 1]) / (4**j - 1))
+        rows.append(d)
+    return rows[-1][-1], np.abs(rows[-1][-1] - rows[-2][-2])
+
+
+# ---------------------------------------------------------------- timing
+
+
+def time_compiled(fn: Callable, *args, repeats: int = 5):
+    """`(compiled, compile_s, median_s)`: the compiled `jax.jit(fn)`, its lower+compile
+    time and the median wall time of a call (after one warm-up), `block_until_ready`."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return compiled, compile_s, statistics.median(times)
+
+
+def time_python(fn: Callable, repeats: int = 3) -> float:
+    """Median wall time of `fn()` (already compiled inside), with `block_until_ready`."""
+    jax.block_until_ready(fn())
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+# ---------------------------------------------------------------- trajectory losses
+
+
+def _vector_field_in_dtype(t, y, system):
+    # Rounds the right-hand side to the state's dtype, so a float32 run stays float32
+    # even if a library constant is float64 (x64 is on globally).
+    out = vector_field(t, y, system)
+    return jax.tree_util.tree_map(lambda d, v: d.astype(v.dtype), out, y)
+
+
+def state_error(pred: SystemState, target: SystemState):
+    """Mean squared error over saved times and every drone and load state entry
+    (positions m, velocities m/s, quaternions, body rates rad/s), unweighted."""
+    leaves = lambda s: [s.drones.pos, s.drones.vel, s.drones.quat, s.drones.omega,
+                        s.load.pos, s.load.vel, s.load.quat, s.load.omega]
+    sq = [jnp.sum((a - b) ** 2) for a, b in zip(leaves(pred), leaves(target), strict=True)]
+    count = sum(a.size for a in leaves(target))
+    return sum(sq) / count
+
+
+def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: SystemState,
+                    solver: SolverConfig = SolverConfig()) -> Callable:
+    """A trajectory loss `θ -> state_error(solve(make_system(θ)), target)`.
+
+    - `make_system(θ) -> SlungLoadSystem`: the model as a function of the parameters.
+    - `state0`: initial `SystemState` at `ts[0]`; `ts` (T,) s; `target`: `SystemState`
+      with a leading T axis (the data).
+    - `solver`: method, tolerances and adjoint (`"forward"` for forward mode).
+
+    The loss computes in the dtype of θ's leaves: system, initial state, times and
+    target are cast to it. A failed solve (step budget exhausted) gives NaN.
+    """
+    ts = np.asarray(ts, dtype=np.float64)
+    if ts.ndim != 1 or ts.shape[0] < 2 or not np.all(np.diff(ts) > 0):
+        raise ValueError(f"ts: expected increasing times (T,), T >= 2, got shape {ts.shape}")
+
+    def loss(theta):
+        dtype = jax.tree_util.tree_leaves(theta)[0].dtype
+        system = cast_floating(make_system(theta), dtype)
+        y0 = cast_floating(state0, dtype)
+        tsd = jnp.asarray(ts, dtype=dtype)
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(_vector_field_in_dtype), solver.solver(), t0=tsd[0], t1=tsd[-1],
+            dt0=None if solver.dt is None else jnp.asarray(solver.dt, dtype), y0=y0, args=system,
+            saveat=diffrax.SaveAt(ts=tsd), stepsize_controller=solver.controller(),
+            max_steps=solver.max_steps, adjoint=solver.adjoint_obj(), throw=False)
+        err = state_error(sol.ys, cast_floating(target, dtype))
+        return jnp.where(sol.result == diffrax.RESULTS.successful, err, jnp.nan)
+
+    return loss
+
+
+# ---------------------------------------------------------------- the check
+
+
+@dataclasses.dataclass(frozen=True)
+class ADMethod:
+    """One automatic-differentiation method: `loss(θ)` differentiated with `mode`
+    (`"reverse"`: `jax.grad`, `"forward"`: `jax.jacfwd`). For a diffrax loss, build
+    `loss` with the matching adjoint (`SolverConfig(adjoint=...)`; forward mode needs
+    `adjoint="forward"`)."""
+
+    name: str
+    loss: Callable
+    mode: str = "reverse"
+
+    def __post_init__(self):
+        if self.mode not in AD_MODES:
+            raise ValueError(f"ADMethod.mode: expected one of {AD_MODES}, got {self.mode!r}")
+        if not self.name:
+            raise ValueError("ADMethod.name: must be non-empty")
+
+
+def _ad_grad(floss, mode):
+    return jax.grad(floss) if mode == "reverse" else jax.jacfwd(floss)
+
+
+def check_gradients(
+    theta,
+    *,
+    methods: Sequence[ADMethod],
+    fd_loss: Callable | None,
+    reference_loss: Callable,
+    steps: Sequence[float] = DEFAULT_STEPS,
+    dtypes: Sequence[str] = ("float64", "float32"),
+    richardson_h0: float = 1e-2,
+    richardson_levels: int = 4,
+    repeats: int = 5,
+    fd_repeats: int = 1,
+    batch: int = 64,
+    time_sequential_fd: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Measure every gradient method of a scalar loss at `θ` against the reference.
+
+    **Arguments:**
+
+    - `theta`: PyTree of float arrays, the point (p parameters in all).
+    - `methods`: AD methods to measure (each in every dtype of `dtypes`).
+    - `fd_loss`: the loss for finite differences (None: no FD); usually the same
+      model and solver settings as the methods.
+    - `reference_loss`: the loss whose float64 reverse-mode gradient is the
+      reference (same model at tight solver tolerance; may be one of the methods'
+      losses, then it is compiled once).
+    - `steps`: FD steps h (absolute). `dtypes`: subset of `"float64"`, `"float32"`.
+    - `richardson_h0`, `richardson_levels`: the Richardson cross-check.
+    - `repeats`: timing repeats for AD gradients and the loss; `fd_repeats` for FD
+      gradients. `batch`: vmap chunk for FD evaluations (rows per call).
+    - `time_sequential_fd`: also time a float64 central-difference gradient as 2p
+      separate calls of the compiled loss (how a finite-difference package runs).
+
+    Returns a JSON-ready dict (NaN as None): `n_params`, `reference`, `methods` (one
+    row per method and dtype; FD rows at their best step), `fd_sweep` (every step),
+    `timing` (loss evaluation, sequential FD, `ratios`).
+    """
+    say = progress or (lambda msg: None)
+    for d in dtypes:
+        if d not in DTYPES:
+            raise ValueError(f"dtypes: expected a subset of {tuple(DTYPES)}, got {d!r}")
+    steps = [float(h) for h in steps]
+    if not steps or any(not h > 0 for h in steps):
+        raise ValueError(f"steps: need at least one step, all > 0, got {steps}")
+    if not (richardson_h0 > 0 and richardson_levels >= 2):
+        raise ValueError(f"richardson_h0/levels: need h0 > 0 and levels >= 2, got {richardson_h0}, "
+                         f"{richardson_levels}")
+    flat = FlatParams(theta)
+    p = flat.size
+    xs = {d: flat.x0.astype(DTYPES[d]) for d in ("float64", *dtypes)}
+    chunk = max(1, min(int(batch), p + 1))
+    grads: dict = {}
+    evaluators: dict = {}
+
+    def ad(loss, mode, dname):
+        key = (id(loss), mode, dname)
+        if key not in grads:
+            compiled, c, t = time_compiled(_ad_grad(flat_loss(loss, flat), mode), xs[dname], repeats=repeats)
+            grads[key] = (np.asarray(compiled(xs[dname])), c, t)
+        return grads[key]
+
+    def evaluator(loss, dname):
+        key = (id(loss), dname)
+        if key not in evaluators:
+            evaluators[key] = _batched_eval(flat_loss(loss, flat), chunk)
+        return evaluators[key]
+
+    say(f"reference: float64 reverse mode of the reference loss ({p} parameters)")
+    ref, ref_c, ref_t = ad(reference_loss, "reverse", "float64")
+    ref = ref.astype(np.float64)
+    if not np.all(np.isfinite(ref)) or not np.any(ref != 0):
+        raise ValueError("reference gradient is not finite or is zero: cannot measure relative errors")
+    say(f"reference: Richardson central differences (h0 = {richardson_h0:g}, {richardson_levels} levels)")
+    rich, rich_err = _richardson(evaluator(reference_loss, "float64"), xs["float64"], richardson_h0,
+                                 richardson_levels)
+    reference = {
+        "method": "reverse mode, float64, reference loss",
+        "loss": float(jax.jit(flat_loss(reference_loss, flat))(xs["float64"])),
+        "norm": float(np.linalg.norm(ref)),
+        "compile_s": ref_c, "time_s": ref_t,
+        "richardson": {"h0": richardson_h0, "levels": richardson_levels,
+                       "error_estimate_rel": float(np.linalg.norm(rich_err) / np.linalg.norm(ref)),
+                       **compare(rich, ref)},
+    }
+
+    rows = []
+    timing = {}
+    loss_fns = {}
+    for dname in dtypes:
+        for m in methods:
+            say(f"{m.name}: {m.mode} mode, {dname}")
+            g, c, t = ad(m.loss, m.mode, dname)
+            rows.append({"name": m.name, "kind": m.mode, "dtype": dname, "step": None, "scheme": None,
+                         "time_s": t, "compile_s": c, **compare(g, ref)})
+        if fd_loss is not None:
+            compiled, c, t = time_compiled(flat_loss(fd_loss, flat), xs[dname], repeats=repeats)
+            loss_fns[dname] = compiled
+            timing[f"loss_{dname}_s"] = t
+            timing[f"loss_{dname}_compile_s"] = c
+            timing[f"loss_value_{dname}"] = float(compiled(xs[dname]))
+
+    sweep = {}
+    if fd_loss is not None:
+        for dname in dtypes:
+            say(f"finite differences, {dname}: {len(steps)} steps × {4 * p} evaluations")
+            x = xs[dname]
+            ev = evaluator(fd_loss, dname)
+            fd = _sweep(ev, loss_fns[dname](x), x, steps)
+            sweep[dname] = {}
+            for scheme in FD_SCHEMES:
+                errs = [compare(g, ref) for g in fd[scheme]]
+                rel = [e["rel_l2"] for e in errs]
+                finite = [i for i, r in enumerate(rel) if math.isfinite(r)]
+                best = min(finite, key=lambda i: rel[i]) if finite else None
+                sweep[dname][scheme] = {
+                    "steps": steps, "rel_l2": rel, "cosine": [e["cosine"] for e in errs],
+                    "worst": [e["worst"] for e in errs],
+                    "best_step": steps[best] if best is not None else None,
+                    "best_rel_l2": rel[best] if best is not None else None,
+                }
+                if best is None:
+                    continue
+                pts, hv = fd_points(x, steps[best], scheme)
+                fd_t = time_python(lambda pts=pts, hv=hv, ev=ev, scheme=scheme:
+                                   fd_combine(ev(pts), hv, scheme), repeats=fd_repeats)
+                rows.append({"name": f"fd-{scheme}", "kind": "finite-difference", "dtype": dname,
+                             "step": steps[best], "scheme": scheme, "time_s": fd_t, "compile_s": None,
+                             **errs[best]})
+        if time_sequential_fd:
+            if "float64" not in loss_fns:
+                loss_fns["float64"] = jax.jit(flat_loss(fd_loss, flat))
+            f = loss_fns["float64"]
+            h = sweep.get("float64", {}).get("central", {}).get("best_step") or 1e-6
+            pts, hv = fd_points(xs["float64"], h, "central")
+            pts_list = list(pts)
+            say(f"central differences as {len(pts_list)} sequential loss calls")
+            timing["fd_central_sequential_float64_s"] = time_python(
+                lambda: fd_combine(jnp.stack([f(q) for q in pts_list]), hv, "central"), repeats=fd_repeats)
+
+    ratios = {}
+    loss_t = timing.get("loss_float64_s")
+    f64 = [r for r in rows if r["dtype"] == "float64"]
+    for r in f64:
+        if r["kind"] in AD_MODES and loss_t:
+            ratios[f"{r['name']}_over_loss"] = r["time_s"] / loss_t
+    rev = [r["time_s"] for r in f64 if r["kind"] == "reverse"]
+    if rev:
+        cen = [r["time_s"] for r in f64 if r["name"] == "fd-central"]
+        if cen:
+            ratios["fd_central_batched_over_reverse"] = cen[0] / min(rev)
+        if "fd_central_sequential_float64_s" in timing:
+            seq = timing["fd_central_sequential_float64_s"]
+            ratios["fd_central_sequential_over_reverse"] = seq / min(rev)
+    timing["ratios"] = ratios
+    return _jsonable({"n_params": p, "reference": reference, "methods": rows, "fd_sweep": sweep,
+                      "timing": timing})
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+# ---------------------------------------------------------------- markdown
+
+
+def _fmt(v, spec=".2e"):
+    return "—" if v is None else format(v, spec)
+
+
+def markdown_table(report: dict, title: str | None = None) -> str:
+    """The report of one `check_gradients` call as Markdown."""
+    ref = report["reference"]
+    rich = ref["richardson"]
+    lines = []
+    if title:
+        lines += [f"### {title}", ""]
+    lines += [
+        f"{report['n_params']} parameters; reference: {ref['method']} (loss {ref['loss']:.6e}, "
+        f"‖∇‖ = {ref['norm']:.3e}). Richardson central differences (h0 = {rich['h0']:g}, "
+        f"{rich['levels']} levels) agree to {_fmt(rich['rel_l2'])} relative "
+        f"(cosine {_fmt(rich['cosine'], '.12f')}; own error estimate {_fmt(rich['error_estimate_rel'])}).",
+        "",
+        "| method | dtype | FD step | rel. L2 error | cosine | worst component | time / gradient (s) "
+        "| compile (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["methods"]:
+        lines.append(f"| {r['name']} | {r['dtype']} | {_fmt(r['step'], '.0e')} | {_fmt(r['rel_l2'])} "
+                     f"| {_fmt(r['cosine'], '.10f')} | {_fmt(r['worst'])} | {_fmt(r['time_s'], '.3e')} "
+                     f"| {_fmt(r['compile_s'], '.2f')} |")
+    t = report["timing"]
+    if "loss_float64_s" in t:
+        lines += ["", f"One loss evaluation (float64): {t['loss_float64_s']:.3e} s."]
+    if "fd_central_sequential_float64_s" in t:
+        lines.append(f"Central differences as {2 * report['n_params']} sequential loss calls (float64): "
+                     f"{t['fd_central_sequential_float64_s']:.3e} s.")
+    if t.get("ratios"):
+        lines += ["", "| ratio | value |", "|---|---|"]
+        lines += [f"| {k} | {v:.3g} |" for k, v in t["ratios"].items()]
+    if report["fd_sweep"]:
+        lines += ["", "Finite differences, relative L2 error against the reference, by step:", ""]
+        steps = next(iter(next(iter(report["fd_sweep"].values())).values()))["steps"]
+        lines.append("| dtype | scheme | " + " | ".join(f"{h:.0e}" for h in steps) + " |")
+        lines.append("|---|---|" + "---|" * len(steps))
+        for dname, by in report["fd_sweep"].items():
+            for scheme, s in by.items():
+                cells = [("**" + _fmt(v, ".1e") + "**") if (v is not None and v == s["best_rel_l2"])
+                         else _fmt(v, ".1e") for v in s["rel_l2"]]
+                lines.append(f"| {dname} | {scheme} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
