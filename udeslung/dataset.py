@@ -124,7 +124,8 @@ def _validate(ds: Dataset) -> None:
             _err(src, f"array '{name}' has shape {a.shape}, expected {shape} (T={T}, n={n})")
         if not np.all(np.isfinite(a)):
             bad = np.argwhere(~np.isfinite(a))[0]
-            _err(src, f"array '{name}' has a non-finite value (NaN or inf) at index {tuple(bad)}")
+            _err(src, f"array '{name}' has a non-finite value (NaN or inf) at index "
+                      f"{tuple(int(i) for i in bad)}")
     if (ds.tension_drone is None) != (ds.tension_load is None):
         _err(src, "arrays 'tension_drone' and 'tension_load' must be given together or not at all")
     dt = np.diff(t)

@@ -1,0 +1,455 @@
+"""Bad input gets a clear error, never a silent NaN or a traceback.
+
+Each class of bad input is run through the CLI (`udeslung.cli.main`: exit status 2, one
+line on stderr naming the file/field/array and the allowed range, no traceback) and
+through the library (a `ValueError` with the same words)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung.cli import main
+from udeslung.dataset import FORMAT_VERSION, DatasetError, load_dataset
+from udeslung.importing import ImportOptions, column_names, import_record, load_params_file, parse_mapping
+
+SEED = u.get_preset("seed")
+N = SEED.n
+T = 8
+
+
+def unit_of(name: str) -> str:
+    sfx = name.rsplit("_", 1)[-1]
+    if name == "t":
+        return "[s]"
+    if sfx in ("x", "y", "z"):
+        return "[m]"
+    if sfx in ("vx", "vy", "vz"):
+        return "[m/s]"
+    if sfx in ("wx", "wy", "wz"):
+        return "[rad/s]"
+    if sfx == "thrust" or name.startswith("cable"):
+        return "[N]"
+    if sfx in ("mx", "my", "mz"):
+        return "[N m]"
+    return ""
+
+
+def hover_columns() -> dict[str, list[str]]:
+    """A valid CSV record (a hover, no tensions): header cell → T value strings."""
+    cols = {}
+    for name in column_names(N):
+        if name.startswith("cable"):
+            continue
+        if name == "t":
+            v = [f"{0.1 * i:.3f}" for i in range(T)]
+        elif name.endswith("_qw"):
+            v = ["1"] * T
+        elif name.endswith("_z") and name.startswith("drone"):
+            v = ["1.0"] * T
+        elif name.endswith("_thrust"):
+            v = ["5.9"] * T
+        else:
+            v = ["0"] * T
+        cols[name + unit_of(name)] = v
+    return cols
+
+
+def write_csv(path, cols):
+    lines = [",".join(cols)] + [",".join(c[i] for c in cols.values()) for i in range(T)]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def dataset_arrays() -> dict:
+    t = 0.1 * np.arange(T)
+    q = np.zeros((T, 4))
+    q[:, 0] = 1.0
+    return {
+        "t": t, "drone_pos": np.zeros((T, N, 3)) + [0, 0, 1.0], "drone_vel": np.zeros((T, N, 3)),
+        "drone_quat": np.repeat(q[:, None], N, 1), "drone_omega": np.zeros((T, N, 3)),
+        "load_pos": np.zeros((T, 3)), "load_vel": np.zeros((T, 3)), "load_quat": q,
+        "load_omega": np.zeros((T, 3)), "thrust": np.full((T, N), 5.9), "moment": np.zeros((T, N, 3)),
+        "params": np.array(json.dumps({"format_version": FORMAT_VERSION, "params": SEED.to_dict(),
+                                       "generator": "test", "settings": {}})),
+    }
+
+
+def write_npz(path, arrays):
+    with open(path, "wb") as f:
+        np.savez(f, **arrays)
+    return str(path)
+
+
+def write_params(path, **changes):
+    d = {**SEED.to_dict(), **changes}
+    path.write_text(json.dumps(d))
+    return str(path)
+
+
+def cli_error(capsys, argv) -> str:
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "internal error" not in err
+    return lines[0]
+
+
+def check_both(capsys, argv, library, words):
+    """The CLI's one line and the library's ValueError both contain every one of `words`."""
+    line = cli_error(capsys, argv)
+    for w in words:
+        assert w in line, (w, line)
+    with pytest.raises(ValueError) as e:
+        library()
+    assert "\n" not in str(e.value)
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+
+
+@pytest.fixture
+def files(tmp_path):
+    """Paths of a valid CSV record and params file, and an output path."""
+    return {"csv": write_csv(tmp_path / "rec.csv", hover_columns()),
+            "params": write_params(tmp_path / "params.json"), "out": str(tmp_path / "out.npz"),
+            "dir": tmp_path}
+
+
+def import_argv(files, csv=None, params=None, *more):
+    return ["import", "csv", csv or files["csv"], "--params", params or files["params"],
+            "--out", files["out"], *more]
+
+
+def test_the_baseline_record_is_valid(files, capsys):
+    assert main(import_argv(files)) == 0
+    ds = load_dataset(files["out"])
+    assert ds.t.shape == (T,) and not ds.has_tensions
+
+
+# --- files -------------------------------------------------------------------------
+
+
+def test_missing_files(files, capsys):
+    missing = str(files["dir"] / "nope.csv")
+    check_both(capsys, import_argv(files, csv=missing),
+               lambda: import_record("csv", missing, SEED), [missing, "file not found"])
+    missing_p = str(files["dir"] / "nope.toml")
+    check_both(capsys, import_argv(files, params=missing_p),
+               lambda: load_params_file(missing_p), ["params file", missing_p, "file not found"])
+    missing_d = str(files["dir"] / "nope.npz")
+    check_both(capsys, ["simulate", "--data", missing_d, "--out", files["out"]],
+               lambda: load_dataset(missing_d), [missing_d, "file not found"])
+
+
+def test_unreadable_files(files, capsys):
+    d = str(files["dir"])
+    check_both(capsys, import_argv(files, csv=d), lambda: import_record("csv", d, SEED),
+               ["is a directory"])
+    binary = files["dir"] / "binary.csv"
+    binary.write_bytes(bytes(range(256)) * 4)
+    check_both(capsys, import_argv(files, csv=str(binary)),
+               lambda: import_record("csv", binary, SEED), ["not a UTF-8 text file"])
+    bad_toml = files["dir"] / "p.toml"
+    bad_toml.write_text("drone_mass = = 1\n")
+    check_both(capsys, import_argv(files, params=str(bad_toml)),
+               lambda: load_params_file(bad_toml), ["params file", "not valid TOML", "line 1"])
+    wrong_ext = files["dir"] / "p.yaml"
+    wrong_ext.write_text("drone_mass: 1\n")
+    check_both(capsys, import_argv(files, params=str(wrong_ext)),
+               lambda: load_params_file(wrong_ext), [".json or .toml"])
+
+
+def test_not_an_npz(files, capsys):
+    text = files["dir"] / "text.npz"
+    text.write_text("t,load_x\n0,1\n")
+    mapping = {"load_pos": {"key": "p", "time": "t"}}
+    (files["dir"] / "m.toml").write_text('[load_pos]\nkey = "p"\ntime = "t"\n')
+    check_both(capsys, ["import", "npz", str(text), "--map", str(files["dir"] / "m.toml"),
+                        "--params", files["params"], "--out", files["out"]],
+               lambda: import_record("npz", text, SEED, mapping=mapping), ["not a readable .npz file"])
+    check_both(capsys, ["simulate", "--data", str(text), "--out", files["out"]],
+               lambda: load_dataset(text), ["not a readable .npz file"])
+    npy = files["dir"] / "one.npy"
+    np.save(npy, np.zeros(3))
+    with pytest.raises(DatasetError, match="single .npy array"):
+        import_record("npz", npy, SEED, mapping=mapping)
+
+
+def test_missing_array(files, capsys):
+    arrays = dataset_arrays()
+    del arrays["thrust"]
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["missing array 'thrust'"])
+    cols = hover_columns()
+    del cols["drone2_qz"]
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["['drone2_qz'] are missing", "drone_quat"])
+    cols = {k: v for k, v in hover_columns().items() if "_thrust" not in k}
+    csv = write_csv(files["dir"] / "r2.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["missing required array(s)", "thrust (drone 1)"])
+    cols = {k: v for k, v in hover_columns().items() if "_v" not in k}
+    csv = write_csv(files["dir"] / "r3.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["load_vel", "--derive-velocities"])
+    src = write_npz(files["dir"] / "src.npz", {"t": np.arange(5.0), "p": np.zeros((5, 3))})
+    mapping = files["dir"] / "m.toml"
+    mapping.write_text('[load_pos]\nkey = "pos"\ntime = "t"\n')
+    check_both(capsys, ["import", "npz", src, "--map", str(mapping), "--params", files["params"],
+                        "--out", files["out"]],
+               lambda: import_record("npz", src, SEED, mapping=mapping),
+               ["missing array 'pos'", "needed for load_pos"])
+
+
+def test_wrong_shape_or_dtype(files, capsys):
+    arrays = dataset_arrays()
+    arrays["drone_vel"] = np.zeros((T, N, 2))
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["'drone_vel'", f"({T}, {N}, 2)", f"expected ({T}, {N}, 3)"])
+    arrays = dataset_arrays()
+    arrays["thrust"] = np.full((T, N), 6, dtype=np.int64)
+    path = write_npz(files["dir"] / "ds2.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["'thrust'", "floating-point", "int64"])
+    src = write_npz(files["dir"] / "src.npz", {"t": np.arange(5.0), "p": np.zeros((5, 2)),
+                                               "name": np.array(["a"] * 5)})
+    mapping = files["dir"] / "m.json"
+    mapping.write_text(json.dumps({"load_pos": {"key": "p", "time": "t"}}))
+    argv = ["import", "npz", src, "--map", str(mapping), "--params", files["params"], "--out", files["out"]]
+    check_both(capsys, argv, lambda: import_record("npz", src, SEED, mapping=mapping),
+               ["'load_pos'", "(5, 2)", "expected (5, 3)"])
+    mapping.write_text(json.dumps({"load_pos": {"key": "name", "time": "t"}}))
+    check_both(capsys, argv, lambda: import_record("npz", src, SEED, mapping=mapping),
+               ["'name'", "dtype <U1", "numeric"])
+    mapping.write_text(json.dumps({"load_pos": {"key": "p", "time": "p"}}))
+    check_both(capsys, argv, lambda: import_record("npz", src, SEED, mapping=mapping),
+               ["timestamps must have shape (T,)"])
+    cols = hover_columns()
+    cols["drone1_x[m]"][3] = "1.0.2"
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["line 5", "'drone1_x'", "'1.0.2' is not a number"])
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_nan_or_inf(files, capsys, value):
+    cols = hover_columns()
+    cols["load_vy[m/s]"][2] = value
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["'load_vel'", "non-finite", "sample 2 (line 4)"])
+    arrays = dataset_arrays()
+    arrays["load_omega"][5, 1] = float(value)
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["'load_omega'", "non-finite", "(5, 1)"])
+
+
+@pytest.mark.parametrize("kind", ["duplicate", "decreasing"])
+def test_non_increasing_timestamps(files, capsys, kind):
+    cols = hover_columns()
+    cols["t[s]"][4] = cols["t[s]"][3] if kind == "duplicate" else "0.1"
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["strictly increasing", kind, "sample 3 (line 5)", "sample 4 (line 6)"])
+    arrays = dataset_arrays()
+    arrays["t"][4] = arrays["t"][3] if kind == "duplicate" else 0.1
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["'t'", "strictly increasing", "t[3]"])
+
+
+def test_non_unit_quaternions(files, capsys):
+    cols = hover_columns()
+    cols["drone3_qw"][6] = "1.1"
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["'drone_quat'", "unit quaternions", "quat_tol = 0.001", "|q| = 1.1", "line 8"])
+    # within --quat-tol they are normalised, and the dataset holds unit quaternions
+    cols["drone3_qw"][6] = "1.0004"
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    ds = import_record("csv", csv, SEED)
+    np.testing.assert_allclose(np.linalg.norm(ds.drone_quat, axis=-1), 1.0, atol=1e-15)
+    arrays = dataset_arrays()
+    arrays["load_quat"][1] = [0.5, 0.5, 0.0, 0.0]
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["'load_quat'", "unit quaternions", "within 1e-6"])
+
+
+# --- physical parameters -------------------------------------------------------------
+
+BAD_PARAMS = [
+    ({"drone_mass": [0.5, -0.1, 0.5]}, ["drone_mass", "> 0 kg"]),
+    ({"load_mass": 0.0}, ["load_mass", "> 0 kg"]),
+    ({"cable_length": [1.0, 0.0, 1.0]}, ["cable_length", "> 0 m"]),
+    ({"cable_mass": -0.1}, ["cable_mass", ">= 0 kg"]),
+    ({"cable_ea": 0.0}, ["cable_ea", "> 0 N"]),
+    ({"load_inertia": [[0.0, 0, 0], [0, 0, 0], [0, 0, 0]]}, ["load_inertia", "positive definite"]),
+    ({"drone_inertia": [[1.0, 0, 0], [0, 1, 0], [0, 0, -1]]}, ["drone_inertia", "positive definite"]),
+    ({"load_inertia": [[1.0, 2.0, 0], [2.0, 1, 0], [0, 0, 1]]}, ["load_inertia", "positive definite"]),
+    ({"load_inertia": [[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]]}, ["load_inertia", "symmetric"]),
+    ({"attach": [[-0.5, 0, 0], [0.0, 0, 0], [0.5, 0, 0]]}, ["attach", "rank 5 < 6", "collinear"]),
+    ({"attach": [[0.1, 0, 0], [0.1, 0, 0], [0.5, 0, 0]]}, ["attach", "pairwise distinct"]),
+    ({"drone_mass": [0.5, 0.5]}, ["drone_mass", "expected shape (3,)"]),
+    ({"load_mass": "heavy"}, ["load_mass", "number"]),
+    ({"g": -9.81}, ["SystemParams.g", ">= 0"]),
+    ({"drone_mas": 1.0}, ["unknown key(s) ['drone_mas']", "allowed", "drone_mass"]),
+]
+
+
+@pytest.mark.parametrize("changes, words", BAD_PARAMS, ids=[str(list(c)[0]) for c, _ in BAD_PARAMS])
+def test_bad_params_file(files, capsys, changes, words):
+    path = write_params(files["dir"] / "p.json", **changes)
+    check_both(capsys, import_argv(files, params=path), lambda: load_params_file(path),
+               ["params file", *words])
+
+
+def test_bad_params_direct_construction():
+    with pytest.raises(ValueError, match=r"SystemParams.drone_mass: must be > 0 kg"):
+        u.SystemParams(**{**SEED.to_dict(), "drone_mass": -1.0})
+    with pytest.raises(ValueError, match=r"SystemParams.load_mass: expected a number"):
+        u.SystemParams(**{**SEED.to_dict(), "load_mass": "heavy"})
+
+
+def test_params_file_needs_an_object_and_required_fields(files, capsys):
+    p = files["dir"] / "list.json"
+    p.write_text("[1, 2, 3]")
+    check_both(capsys, import_argv(files, params=str(p)), lambda: load_params_file(p),
+               ["must hold one object"])
+    p = files["dir"] / "few.toml"
+    p.write_text("load_mass = 1.0\n")
+    check_both(capsys, import_argv(files, params=str(p)), lambda: load_params_file(p),
+               ["missing field(s)", "drone_mass", "preset"])
+    p = files["dir"] / "preset.toml"
+    p.write_text('preset = "x600"\n')
+    check_both(capsys, import_argv(files, params=str(p)), lambda: load_params_file(p),
+               ["unknown preset 'x600'", "seed"])
+
+
+def test_record_with_other_n_than_params(files, capsys):
+    cols = hover_columns()
+    cols["drone4_x[m]"] = ["0"] * T
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["'drone4_x'", "drone 4", "n=3"])
+    arrays = dataset_arrays()
+    arrays["params"] = np.array(json.dumps({"format_version": FORMAT_VERSION,
+                                            "params": u.presets.ring(4).to_dict()}))
+    path = write_npz(files["dir"] / "ds.npz", arrays)
+    check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
+               lambda: load_dataset(path), ["n=4", "n=3"])
+
+
+# --- options and config keys -----------------------------------------------------------
+
+BAD_OPTIONS = [
+    (["--window", "4"], {"window": 4}, ["'window' (--window)", "odd", "[3, 201]"]),
+    (["--window", "five"], {"window": "five"}, ["'window'", "integer"]),
+    (["--order", "11"], {"order": 11}, ["'order' (--order)", "[1, 10]"]),
+    (["--dt", "-0.01"], {"dt": -0.01}, ["'dt' (--dt)", "> 0"]),
+    (["--dt", "fast"], {"dt": "fast"}, ["'dt'", "number"]),
+    (["--interp", "quadratic"], {"interp": "quadratic"}, ["'interp'", "['cubic', 'linear']"]),
+    (["--world-frame", "nwu"], {"world_frame": "nwu"}, ["'world_frame' (--world-frame)", "['enu', 'ned']"]),
+    (["--body-frame", "up"], {"body_frame": "up"}, ["'body_frame'", "['flu', 'frd']"]),
+    (["--omega-frame", "imu"], {"omega_frame": "imu"}, ["'omega_frame'", "['body', 'world']"]),
+    (["--quat-order", "wzyx"], {"quat_order": "wzyx"}, ["'quat_order'", "['wxyz', 'xyzw']"]),
+    (["--quat-tol", "1"], {"quat_tol": 1.0}, ["'quat_tol' (--quat-tol)", "(0, 0.1]"]),
+]
+
+
+@pytest.mark.parametrize("argv, kw, words", BAD_OPTIONS, ids=[a[0] + a[1] for a, _, _ in BAD_OPTIONS])
+def test_out_of_range_import_options(files, capsys, argv, kw, words):
+    check_both(capsys, import_argv(files, None, None, *argv), lambda: ImportOptions(**kw), words)
+
+
+def test_cli_argument_errors_are_one_line(files, capsys):
+    for argv, words in [
+        (["import", "xls", files["csv"], "--params", files["params"], "--out", files["out"]],
+         ["FORMAT", "['csv', 'npz', 'hdf5']"]),
+        (["import", "csv", files["csv"], "--out", files["out"]], ["--params is required"]),
+        (["import", "csv", files["csv"], "--params", files["params"]], ["--out is required"]),
+        (["import", "csv", files["csv"], "--params", files["params"], "--out", "x.csv"], ["--out", ".npz"]),
+        (["import", "npz", files["csv"], "--params", files["params"], "--out", files["out"]],
+         ["needs a key mapping", "--map"]),
+    ]:
+        line = cli_error(capsys, argv)
+        for w in words:
+            assert w in line, (w, line)
+
+
+def test_bad_csv_header(files, capsys):
+    for change, words in [
+        (("load_qW", None), ["unknown column 'load_qW'", "--ignore-unknown"]),
+        (("load_x[kg]", "load_x[m]"), ["column 'load_x'", "unit [kg]", "[m], [cm], [mm]"]),
+        (("load_x", "load_x[m]"), ["column 'load_x' needs a unit", "[m], [cm], [mm]"]),
+        (("load_qw[deg]", "load_qw"), ["column 'load_qw'", "unit [deg]"]),
+        (("t[h]", "t[s]"), ["column 't'", "[s], [ms], [us]"]),
+    ]:
+        cols = hover_columns()
+        new, old = change
+        if old is None:
+            cols[new] = ["0"] * T
+        else:
+            cols = {(new if k == old else k): v for k, v in cols.items()}
+        csv = write_csv(files["dir"] / "r.csv", cols)
+        check_both(capsys, import_argv(files, csv=csv), lambda c=csv: import_record("csv", c, SEED), words)
+    csv = write_csv(files["dir"] / "r.csv", hover_columns())
+    with open(csv) as f:
+        text = f.read()
+    with open(csv, "w") as f:
+        f.write(text.replace("load_y[m]", "load_x[m]", 1))
+    check_both(capsys, import_argv(files, csv=csv), lambda: import_record("csv", csv, SEED),
+               ["'load_x' appears twice"])
+    cols = hover_columns()
+    cols["battery[V]"] = ["12"] * T
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    assert main(import_argv(files, csv, None, "--ignore-unknown")) == 0
+
+
+BAD_MAPPINGS = [
+    ({"load_position": {"key": "p", "time": "t"}}, ["unknown array(s) ['load_position']", "load_pos"]),
+    ({"load_pos": {"key": "p", "time": "t", "units": "mm"}}, ["[load_pos]", "unknown key(s) ['units']",
+                                                              "allowed"]),
+    ({"load_pos": {"key": "p", "time": "t", "unit": "furlong"}},
+     ["[load_pos]", "[furlong]", "[m], [cm], [mm]"]),
+    ({"load_pos": {"time": "t"}}, ["[load_pos]", "exactly one of 'key'"]),
+    ({"load_pos": {"key": "p"}}, ["[load_pos]", "missing 'time'"]),
+    ({"load_pos": {"key": "p", "time": "t", "order": "xyzw"}}, ["'order' applies to quaternion"]),
+    ({"load_quat": {"key": "q", "time": "t", "order": "wzyx"}}, ["'order' must be one of", "xyzw"]),
+    ({"load_omega": {"key": "w", "time": "t", "frame": "imu"}}, ["'frame' must be one of", "world"]),
+    ({"drone_pos": {"keys": ["a", "b"], "time": ["t1", "t2", "t3"]}}, ["one per entry of 'keys'"]),
+    ({"load_pos": {"key": 3, "time": "t"}}, ["'key' must be a source key"]),
+    ({"load_pos": {"key": "p", "time": "t", "time_unit": "min"}}, ["time_unit", "[s], [ms], [us]"]),
+]
+
+
+@pytest.mark.parametrize("mapping, words", BAD_MAPPINGS, ids=[str(i) for i in range(len(BAD_MAPPINGS))])
+def test_bad_mapping(files, capsys, mapping, words):
+    src = write_npz(files["dir"] / "src.npz", {"t": np.arange(5.0), "p": np.zeros((5, 3))})
+    path = files["dir"] / "m.json"
+    path.write_text(json.dumps(mapping))
+    check_both(capsys, ["import", "npz", src, "--map", str(path), "--params", files["params"],
+                        "--out", files["out"]], lambda: parse_mapping(path), words)
+
+
+def test_console_script_exit_status_and_one_line(files):
+    """The real process: exit status 2, one line on stderr, no traceback."""
+    params = write_params(files["dir"] / "p.json", load_mass=-1.0)
+    code = "import sys; from udeslung.cli import main; sys.exit(main(sys.argv[1:]))"
+    proc = subprocess.run([sys.executable, "-c", code, *import_argv(files, params=params)],
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert "load_mass" in lines[0] and "> 0 kg" in lines[0]
