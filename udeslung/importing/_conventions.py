@@ -62,12 +62,15 @@ def reorder_quat(q: np.ndarray, order: str) -> np.ndarray:
     return q if order == "wxyz" else q[..., [3, 0, 1, 2]]
 
 
+_I = np.eye(3)
+
+
 def world_matrix(world_frame: str) -> np.ndarray:
-    return _M if world_frame == "ned" else np.eye(3)
+    return _M if world_frame == "ned" else _I
 
 
 def body_matrix(body_frame: str) -> np.ndarray:
-    return _B if body_frame == "frd" else np.eye(3)
+    return _B if body_frame == "frd" else _I
 
 
 def convert_frames(name: str, x: np.ndarray, world_frame: str, body_frame: str,
@@ -84,9 +87,11 @@ def convert_frames(name: str, x: np.ndarray, world_frame: str, body_frame: str,
             q = np.asarray(quat_mul(q, np.broadcast_to(_Q_B, q.shape)))
         return q
     if name.endswith("_omega"):
-        return x @ (M.T if omega_frame == "world" else B.T)
-    if name == "moment":
-        return x @ B.T
-    if name == "thrust":
+        A = M if omega_frame == "world" else B
+    elif name == "moment":
+        A = B
+    elif name == "thrust":
         return x
-    return x @ M.T
+    else:
+        A = M
+    return x if A is _I else x @ A.T

@@ -15,6 +15,8 @@ values `x` (T, ...) with any trailing shape.
 None of them extrapolates: query times must lie in `[t[0], t[-1]]`.
 """
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..rotations import quat_mul
@@ -48,10 +50,8 @@ def resample_linear(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
 
 
 def _not_a_knot_slopes(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Knot slopes (T, m) of the not-a-knot cubic spline through `y` (T, m), T ≥ 4.
-
-    Solves the tridiagonal slope system by the Thomas algorithm (vectorised over m).
-    """
+    """Knot slopes (T, m) of the not-a-knot cubic spline through `y` (T, m), T ≥ 4
+    (the tridiagonal slope system of `scipy.interpolate.CubicSpline`)."""
     T = t.shape[0]
     dx = np.diff(t)
     slope = np.diff(y, axis=0) / dx[:, None]
@@ -69,19 +69,9 @@ def _not_a_knot_slopes(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     d1 = t[-1] - t[-3]
     diag[-1], lower[-1] = dx[-2], d1
     rhs[-1] = (dx[-1] ** 2 * slope[-2] + (2.0 * d1 + dx[-1]) * dx[-2] * slope[-1]) / d1
-    c = np.zeros(T)
-    d = np.zeros_like(y)
-    c[0] = upper[0] / diag[0]
-    d[0] = rhs[0] / diag[0]
-    for i in range(1, T):
-        den = diag[i] - lower[i] * c[i - 1]
-        c[i] = upper[i] / den
-        d[i] = (rhs[i] - lower[i] * d[i - 1]) / den
-    s = np.empty_like(y)
-    s[-1] = d[-1]
-    for i in range(T - 2, -1, -1):
-        s[i] = d[i] - c[i] * s[i + 1]
-    return s
+    s = jax.lax.linalg.tridiagonal_solve(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper),
+                                         jnp.asarray(rhs))
+    return np.asarray(s)
 
 
 def resample_cubic(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
