@@ -453,3 +453,27 @@ def test_console_script_exit_status_and_one_line(files):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert "load_mass" in lines[0] and "> 0 kg" in lines[0]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["import"], ["required", "FORMAT, SOURCE"]),
+    (["import", "csv", "r.csv", "--window"], ["--window", "expected one argument"]),
+    (["import", "csv", "r.csv", "--no-such-option"], ["unrecognized arguments", "--no-such-option"]),
+])
+def test_argparse_usage_errors_are_one_line(capsys, argv, words):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err
+
+
+def test_not_an_hdf5_file(files, capsys):
+    mapping = files["dir"] / "m.toml"
+    mapping.write_text('[load_pos]\nkey = "p"\ntime = "t"\n')
+    check_both(capsys, ["import", "hdf5", files["csv"], "--map", str(mapping), "--params", files["params"],
+                        "--out", files["out"]],
+               lambda: import_record("hdf5", files["csv"], SEED, mapping=mapping),
+               ["HDF5", "not a readable HDF5 file"])

@@ -15,6 +15,13 @@ class UserError(Exception):
     """An error in what the user asked for: reported in one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors in one line (exit status 2), like every other error."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _commands():
     pkg = sys.modules[__name__]
     names = sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name.startswith("cmd_"))
@@ -22,7 +29,7 @@ def _commands():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="udeslung",
         description="Universal differential equations for multi-quadrotor slung-load cable tensions.",
     )
