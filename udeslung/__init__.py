@@ -10,9 +10,11 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from . import flatness as flatness  # noqa: E402
 from . import importing as importing  # noqa: E402
 from . import presets as presets  # noqa: E402
 from . import rotations as rotations  # noqa: E402
+from . import trajectories as trajectories  # noqa: E402
 from .cables import AbstractCableModel as AbstractCableModel  # noqa: E402
 from .cables import CableForces as CableForces  # noqa: E402
 from .cables import ElasticCable as ElasticCable  # noqa: E402
@@ -27,6 +29,10 @@ from .dynamics import momenta as momenta  # noqa: E402
 from .dynamics import vector_field as vector_field  # noqa: E402
 from .equilibrium import hover as hover  # noqa: E402
 from .equilibrium import hover_tensions as hover_tensions  # noqa: E402
+from .flatness import DroneReference as DroneReference  # noqa: E402
+from .flatness import FlatnessMap as FlatnessMap  # noqa: E402
+from .flatness import FlatSample as FlatSample  # noqa: E402
+from .flatness import generate_dataset as generate_dataset  # noqa: E402
 from .importing import ImportOptions as ImportOptions  # noqa: E402
 from .importing import import_record as import_record  # noqa: E402
 from .importing import load_params_file as load_params_file  # noqa: E402

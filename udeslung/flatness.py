@@ -367,3 +367,78 @@ def min_tension_pretension(params: SystemParams, trajectory: AbstractTrajectory,
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return float(hi)
+
+
+def _settings_of(module: eqx.Module) -> dict:
+    """JSON-ready dict of a trajectory's fields (nested modules as dicts)."""
+    out = {"type": type(module).__name__}
+    for k, v in vars(module).items():
+        out[k] = _settings_of(v) if isinstance(v, eqx.Module) else np.asarray(v).tolist()
+    return out
+
+
+def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *,
+                     internal_force: str = "min-norm", pretension: float = 0.0,
+                     min_tension: float = 1e-3, drone_yaw=0.0, settings: dict | None = None):
+    """A `Dataset` sampled at times `ts` (T,) s from the exact flatness map.
+
+    **Arguments:**
+
+    - `params`: `SystemParams`, n ≥ 3. `trajectory`: the load pose reference.
+    - `internal_force`: `"min-norm"`, `"pretension"` (with `pretension` N) or
+      `"min-tension"` (the smallest pretension keeping every cable at or above
+      `min_tension` at the sampled times and on a 10× finer grid).
+    - `min_tension`: N; every tension must be above it, otherwise `ValueError`
+      naming the time and cable (the cable would go slack).
+    - `drone_yaw`: () or (n,) rad. `settings`: extra entries for `meta["settings"]`.
+
+    Besides the format's arrays (both tension arrays included) the dataset holds the
+    extras `rel_pos`, `rel_vel`, `rel_acc` (T, n, 3, load-frame axes; the paper's
+    network inputs), `tension` (T, n) N, `drone_acc`, `drone_jerk`, `drone_snap`
+    (T, n, 3) world, `drone_alpha` (T, n, 3) body, `load_acc` (T, 3) world and
+    `load_alpha` (T, 3) load body frame.
+    """
+    from .dataset import Dataset, make_meta
+
+    ts_np = np.asarray(ts, dtype=float)
+    if ts_np.ndim != 1 or ts_np.shape[0] < 2 or np.any(np.diff(ts_np) <= 0):
+        raise ValueError("generate_dataset.ts: expected strictly increasing times of shape (T,), T >= 2")
+    if internal_force not in POLICIES:
+        raise ValueError(f"generate_dataset.internal_force: expected one of {POLICIES}, "
+                         f"got {internal_force!r}")
+    if internal_force == "min-tension":
+        fine = np.linspace(ts_np[0], ts_np[-1], 10 * (ts_np.shape[0] - 1) + 1)
+        pretension = min_tension_pretension(params, trajectory, np.union1d(ts_np, fine), min_tension)
+        policy = "pretension"
+    else:
+        policy = internal_force
+        if internal_force == "min-norm":
+            pretension = 0.0
+    fm = FlatnessMap(params, trajectory, policy, pretension=pretension, drone_yaw=drone_yaw)
+    fm.check(ts_np, min_tension)
+    s = sample(fm, ts_np)
+    f = lambda x: np.asarray(x, dtype=np.float64)
+    d = s.drones
+    drone_quat = f(rot_to_quat(d.rot))
+    info = {
+        "trajectory": _settings_of(trajectory),
+        "internal_force": internal_force,
+        "pretension": float(pretension),
+        "min_tension": float(min_tension),
+        "drone_yaw": np.asarray(fm.drone_yaw).tolist(),
+        "derivatives": "exact (Taylor-mode autodiff, jax.experimental.jet)",
+        **(settings or {}),
+    }
+    extras = {
+        "rel_pos": f(s.rel_pos), "rel_vel": f(s.rel_vel), "rel_acc": f(s.rel_acc),
+        "tension": f(s.tension), "drone_acc": f(d.acc), "drone_jerk": f(d.jerk),
+        "drone_snap": f(s.snap), "drone_alpha": f(d.alpha), "load_acc": f(s.load_acc),
+        "load_alpha": f(s.load_alpha),
+    }
+    return Dataset(
+        t=ts_np, drone_pos=f(d.pos), drone_vel=f(d.vel), drone_quat=drone_quat, drone_omega=f(d.omega),
+        load_pos=f(s.load.pos), load_vel=f(s.load.vel), load_quat=f(s.load.quat),
+        load_omega=f(s.load.omega), thrust=f(d.thrust), moment=f(d.moment),
+        tension_drone=f(s.on_drone), tension_load=f(s.on_load),
+        meta=make_meta(params, "udeslung.flatness.generate_dataset", info), extras=extras,
+    )
