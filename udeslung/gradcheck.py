@@ -157,12 +157,13 @@ def fd_points(x, h, scheme: str):
     """Evaluation points (m, p) and the step vector (p,) of one FD gradient."""
     hv = _steps(x, h)
     e = jnp.diag(hv)
+    xx = jnp.broadcast_to(x[None, :], e.shape)
     if scheme == "forward":
-        return jnp.concatenate([x[None], x + e]), hv
+        return jnp.concatenate([x[None, :], xx + e]), hv
     if scheme == "central":
-        return jnp.concatenate([x + e, x - e]), hv
+        return jnp.concatenate([xx + e, xx - e]), hv
     if scheme == "five_point":
-        return jnp.concatenate([x + e, x - e, x + 2 * e, x - 2 * e]), hv
+        return jnp.concatenate([xx + e, xx - e, xx + 2 * e, xx - 2 * e]), hv
     raise ValueError(f"scheme: expected one of {FD_SCHEMES}, got {scheme!r}")
 
 
@@ -412,6 +413,7 @@ def check_gradients(
         "method": "reverse mode, float64, reference loss",
         "loss": float(jax.jit(flat_loss(reference_loss, flat))(xs["float64"])),
         "norm": float(np.linalg.norm(ref)),
+        "gradient": ref.tolist(),
         "compile_s": ref_c, "time_s": ref_t,
         "richardson": {"h0": richardson_h0, "levels": richardson_levels,
                        "error_estimate_rel": float(np.linalg.norm(rich_err) / np.linalg.norm(ref)),

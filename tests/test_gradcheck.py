@@ -1,0 +1,176 @@
+import json
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung import gradcheck as gc
+
+# ---------------------------------------------------------------- analytic
+
+
+def _loss(th):
+    return jnp.sum(jnp.sin(th["a"]) ** 2) + jnp.sum(jnp.exp(th["b"]) * th["c"])
+
+
+def _grad(th):
+    a, b, c = (np.asarray(th[k], dtype=np.float64) for k in "abc")
+    return np.concatenate([np.sin(2 * a), (np.exp(b) * c).ravel(), np.exp(b).ravel()])
+
+
+THETA = {"a": jnp.linspace(0.1, 1.0, 4), "b": jnp.array([[0.3, -0.2], [0.5, 0.7]]),
+         "c": jnp.array([[1.0, 2.0], [-0.5, 0.25]])}
+
+
+@pytest.fixture(scope="module")
+def analytic_report():
+    methods = [gc.ADMethod("rev", _loss), gc.ADMethod("fwd", _loss, "forward")]
+    return gc.check_gradients(THETA, methods=methods, fd_loss=_loss, reference_loss=_loss, repeats=1)
+
+
+def test_flat_params_roundtrip_keeps_dtype():
+    flat = gc.FlatParams(THETA)
+    assert flat.size == 12
+    for dt in (jnp.float64, jnp.float32):
+        back = flat.unravel(flat.x0.astype(dt))
+        for k in THETA:
+            assert back[k].dtype == dt and back[k].shape == THETA[k].shape
+            np.testing.assert_allclose(back[k], THETA[k], rtol=1e-6)
+    with pytest.raises(ValueError, match="theta"):
+        gc.FlatParams({"n": jnp.arange(3)})
+
+
+def test_cast_floating_rebuilds_params_in_float32():
+    p = gc.cast_floating(u.get_preset("seed"), jnp.float32)
+    assert p.drone_mass.dtype == jnp.float32 and p.attach.dtype == jnp.float32
+
+
+def test_compare_measures():
+    r = np.array([1.0, -2.0, 3.0])
+    assert gc.compare(r, r) == {"rel_l2": 0.0, "cosine": pytest.approx(1.0, abs=1e-15), "worst": 0.0}
+    m = gc.compare(np.array([1.0, -2.0, 3.3]), r)
+    assert m["rel_l2"] == pytest.approx(0.3 / np.sqrt(14), rel=1e-12)
+    assert m["worst"] == pytest.approx(0.1, rel=1e-12)
+    assert gc.compare(-r, r)["cosine"] == pytest.approx(-1.0, abs=1e-15)
+    assert gc.compare(np.array([np.nan, 0, 0]), r)["rel_l2"] != gc.compare(r, r)["rel_l2"]
+
+
+def test_fd_orders_of_accuracy():
+    flat = gc.FlatParams(THETA)
+    f = gc.flat_loss(_loss, flat)
+    exact = _grad(THETA)
+    for scheme, order in (("forward", 1), ("central", 2), ("five_point", 4)):
+        e1 = np.linalg.norm(gc.fd_gradient(f, flat.x0, 2e-2, scheme) - exact)
+        e2 = np.linalg.norm(gc.fd_gradient(f, flat.x0, 1e-2, scheme) - exact)
+        assert np.log2(e1 / e2) == pytest.approx(order, abs=0.15), scheme
+
+
+def test_richardson_matches_exact():
+    flat = gc.FlatParams(THETA)
+    g, err = gc.richardson_gradient(gc.flat_loss(_loss, flat), flat.x0, 1e-1, 5)
+    exact = _grad(THETA)
+    assert np.linalg.norm(g - exact) / np.linalg.norm(exact) < 1e-11
+    assert np.all(err < 1e-8)
+
+
+def test_analytic_report(analytic_report):
+    r = analytic_report
+    assert r["n_params"] == 12
+    assert r["reference"]["richardson"]["rel_l2"] < 1e-11
+    rows = {(m["name"], m["dtype"]): m for m in r["methods"]}
+    assert rows[("rev", "float64")]["rel_l2"] == 0.0
+    assert rows[("fwd", "float64")]["rel_l2"] < 1e-15
+    assert 1e-9 < rows[("rev", "float32")]["rel_l2"] < 1e-6  # float32 round-off
+    sw = r["fd_sweep"]
+    assert sw["float64"]["central"]["best_rel_l2"] < 1e-9
+    assert sw["float64"]["five_point"]["best_rel_l2"] < 1e-11
+    assert sw["float32"]["central"]["best_rel_l2"] > 1e-6
+    # steps below float32 resolution of x (|x| ≤ 2, eps 1.2e-7) are unresolved, not silent zeros
+    assert sw["float32"]["central"]["rel_l2"][-1] is None
+    assert all(v is not None for v in sw["float64"]["central"]["rel_l2"])
+    # the U-shape: truncation error falls, round-off error rises
+    rel = sw["float64"]["central"]["rel_l2"]
+    i = rel.index(sw["float64"]["central"]["best_rel_l2"])
+    assert rel[0] > 100 * rel[i] and rel[-1] > 100 * rel[i]
+    json.dumps(r, allow_nan=False)
+    md = gc.markdown_table(r, "analytic")
+    assert "| fd-central | float64 |" in md and "| rev | float32 |" in md
+
+
+def test_validation():
+    with pytest.raises(ValueError, match="ADMethod.mode"):
+        gc.ADMethod("x", _loss, mode="sideways")
+    with pytest.raises(ValueError, match="steps"):
+        gc.check_gradients(THETA, methods=[], fd_loss=_loss, reference_loss=_loss, steps=[0.0])
+    with pytest.raises(ValueError, match="dtypes"):
+        gc.check_gradients(THETA, methods=[], fd_loss=_loss, reference_loss=_loss, dtypes=["float16"])
+    leaky = lambda th: jnp.sum(th["a"].astype(jnp.float64))
+    with pytest.raises(ValueError, match="dtype"):
+        gc.flat_loss(leaky, gc.FlatParams(THETA))(gc.FlatParams(THETA).x0.astype(jnp.float32))
+    with pytest.raises(ValueError, match="reference gradient"):
+        gc.check_gradients(THETA, methods=[], fd_loss=None, reference_loss=lambda th: 0.0 * _loss(th))
+
+
+# ---------------------------------------------------------------- trajectory loss through diffrax
+
+
+def _elastic_problem(solver):
+    """Cable stiffness (EA = 100 θ_ea N) and damping (θ_c N s) of three elastic cables,
+    fitted to a 0.3 s trajectory of the same model with EA = 150 N, C = 2 N s."""
+    p = u.get_preset("seed")
+    p = eqx.tree_at(lambda q: (q.cable_ea, q.cable_damping), p, (jnp.full(3, 150.0), jnp.full(3, 2.0)))
+    s0, inputs, _ = u.hover(p, elastic=True)
+    s0 = eqx.tree_at(lambda s: s.load.vel, s0, jnp.array([0.3, -0.2, 0.1]))
+    ts = np.linspace(0.0, 0.3, 4)
+
+    def make(th):
+        q = eqx.tree_at(lambda q: (q.cable_ea, q.cable_damping), p, (100.0 * th["ea"], th["c"]))
+        return u.SlungLoadSystem(params=q, cable=u.ElasticCable(), inputs=inputs)
+
+    truth = {"ea": jnp.full(3, 1.5), "c": jnp.full(3, 2.0)}
+    target = u.simulate(make(truth), s0, ts, u.SolverConfig(method="rk4", dt=0.01)).states
+    return make, s0, ts, target, truth
+
+
+THETA_CABLE = {"ea": jnp.array([1.0, 1.2, 1.4]), "c": jnp.array([1.0, 1.5, 0.5])}
+
+
+@pytest.fixture(scope="module")
+def elastic():
+    rk4 = u.SolverConfig(method="rk4", dt=0.01)
+    make, s0, ts, target, truth = _elastic_problem(rk4)
+    loss = gc.trajectory_loss(make, s0, ts, target, rk4)
+    fwd = gc.trajectory_loss(make, s0, ts, target, u.SolverConfig(method="rk4", dt=0.01, adjoint="forward"))
+    report = gc.check_gradients(
+        THETA_CABLE, methods=[gc.ADMethod("reverse", loss), gc.ADMethod("forward", fwd, "forward")],
+        fd_loss=loss, reference_loss=loss, dtypes=["float64"], steps=[1e-2, 1e-4, 1e-5, 1e-6, 1e-8],
+        repeats=1, time_sequential_fd=False)
+    return loss, truth, report
+
+
+@pytest.mark.slow
+def test_trajectory_loss_gradients(elastic):
+    loss, truth, r = elastic
+    assert float(loss(truth)) == pytest.approx(0.0, abs=1e-20)  # same model, same solver: zero
+    rows = {m["name"]: m for m in r["methods"]}
+    # independent check of reverse mode through diffrax: Richardson central differences
+    assert r["reference"]["richardson"]["rel_l2"] < 1e-8
+    assert rows["forward"]["rel_l2"] < 1e-12
+    assert rows["fd-central"]["rel_l2"] < 1e-7
+    assert rows["fd-forward"]["rel_l2"] > 10 * rows["fd-central"]["rel_l2"]
+
+
+@pytest.mark.slow
+def test_trajectory_loss_float32(elastic):
+    loss, _, r = elastic
+    l64 = loss(THETA_CABLE)
+    l32 = loss(gc.cast_floating(THETA_CABLE, jnp.float32))
+    assert l32.dtype == jnp.float32 and l64.dtype == jnp.float64
+    assert abs(float(l32) - float(l64)) / float(l64) < 1e-3
+    flat = gc.FlatParams(THETA_CABLE)
+    g32 = gc.fd_gradient(gc.flat_loss(loss, flat), flat.x0.astype(jnp.float32), 1e-3, "central")
+    assert g32.dtype == jnp.float32
+    err = gc.compare(g32, r["reference"]["gradient"])["rel_l2"]
+    assert 1e-5 < err < 1.0  # float32 central differences: far worse than float64, still a gradient
