@@ -1,0 +1,284 @@
+"""Cables with mass: a lumped-mass (bead) chain per cable.
+
+Cable i is a chain of N point masses ("beads") joined by N + 1 tension-only
+spring–dampers, from drone i's centre of mass (node 0) to the load's attachment point
+ρ_i (node N + 1):
+
+    nodes      x_0 = drone i,  x_1 … x_N = beads,  x_{N+1} = attachment point (world)
+    segment j  joins x_j → x_{j+1},  rest length l_j = l_i / N inside, l_i / (2N) at the ends
+    force      f_j = max(0, k_j s_j + c_j ṡ_j) while s_j = |x_{j+1} − x_j| − l_j > 0, else 0
+               k_j = EA_i / l_j (N/m),  c_j = C_i / l_j (N s/m)   (axial force = EA ε + C ε̇)
+    bead b     m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − c_lin v_b − c_quad |v_b| v_b
+
+with u_j the unit vector along segment j and m_b = m_c,i / N (`SystemParams.cable_mass`
+split over the beads). Each bead sits at the middle of the cable element whose mass it
+carries (unstretched arclength (b − ½) l_i / N from the drone, b = 1 … N): this
+midpoint rule makes static end forces converge as 1/N² to the continuous cable's
+(equal segments l_i/(N+1) would converge only as 1/N). The force on the drone is the
+drone-end segment's `f_0 u_0`, the force on the load the load-end segment's `−f_N u_N`:
+the two differ by the cable's
+weight and the rate of change of its momentum. Slack happens by itself (f_j = 0).
+
+Frames: bead positions and velocities are in the **world** frame (m, m/s).
+
+Stiffness: the fastest axial mode has ω ≈ 2 √(k / m_b) and, with damping, a real
+eigenvalue ≈ −4 c / m_b; explicit solvers need a step below ≈ 2.8 / |λ|. A cable
+with zero mass would have infinitely fast modes, so the **inertia** of each bead is
+floored at `min_bead_mass` (gravity always uses the true m_b). See `docs/cables.md`
+for the solver choice.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..equilibrium import hover_tensions
+from ..inputs import ConstantInputs
+from ..kinematics import attachment_points
+from ..params import SystemParams
+from ..state import BodyState, SystemState
+from ._base import AbstractCableModel, CableForces
+
+_E3 = jnp.array([0.0, 0.0, 1.0])
+
+
+def segment_rest(cable_length, beads: int):
+    """Rest lengths (n, N + 1) m of the segments of cables of length `cable_length`
+    (n,): l/(2N) at both ends, l/N between beads (they sum to l)."""
+    inner = jnp.ones(beads + 1, dtype=float).at[0].set(0.5).at[-1].set(0.5)
+    return cable_length[:, None] * (inner / beads)[None, :]
+
+
+class LumpedCableState(eqx.Module):
+    """Bead states of all n cables: `pos`, `vel` (n, N, 3), world frame (m, m/s).
+
+    Bead 0 is next to the drone, bead N − 1 next to the load."""
+
+    pos: Float[Array, "n N 3"]
+    vel: Float[Array, "n N 3"]
+
+
+class ChainForces(eqx.Module):
+    """Segment forces of the chains (world frame).
+
+    - `on_a` (n, 3): force on the first node (the drone).
+    - `on_beads` (n, N, 3): spring–damper force on each bead (no gravity, no drag).
+    - `on_b` (n, 3): force on the last node (the load's attachment point).
+    - `segment` (n, N + 1): axial force f_j ≥ 0 of each segment, N (index 0 at the drone).
+    - `stretch` (n, N + 1): s_j = length − rest length, m.
+    """
+
+    on_a: Float[Array, "n 3"]
+    on_beads: Float[Array, "n N 3"]
+    on_b: Float[Array, "n 3"]
+    segment: Float[Array, "n N+1"]
+    stretch: Float[Array, "n N+1"]
+
+
+def chain_forces(a_pos, a_vel, beads: LumpedCableState, b_pos, b_vel, rest, stiffness, damping,
+                 tension_only: bool = True) -> ChainForces:
+    """Forces of n chains of tension-only spring–dampers between end nodes a and b.
+
+    **Arguments** (world frame): `a_pos`, `a_vel`, `b_pos`, `b_vel` (n, 3) end nodes;
+    `beads` the N inner nodes of each chain; `rest` (n, N + 1) m segment rest lengths;
+    `stiffness` (n, N + 1) N/m, `damping` (n, N + 1) N s/m. `tension_only=False`
+    makes the segments two-sided springs (used by `static_chain`'s Newton solve).
+    """
+    x = jnp.concatenate([a_pos[:, None, :], beads.pos, b_pos[:, None, :]], axis=1)
+    v = jnp.concatenate([a_vel[:, None, :], beads.vel, b_vel[:, None, :]], axis=1)
+    d = x[:, 1:] - x[:, :-1]
+    dv = v[:, 1:] - v[:, :-1]
+    length = jnp.sqrt(jnp.sum(d * d, axis=-1) + 1e-30)
+    u = d / length[..., None]
+    stretch = length - rest
+    rate = jnp.sum(u * dv, axis=-1)
+    raw = stiffness * stretch + damping * rate
+    f = jnp.where(stretch > 0, jnp.maximum(raw, 0.0), 0.0) if tension_only else raw
+    seg = f[..., None] * u  # on node j from segment j, pointing to node j + 1
+    zero = jnp.zeros_like(seg[:, :1])
+    node = jnp.concatenate([seg, zero], axis=1) - jnp.concatenate([zero, seg], axis=1)
+    return ChainForces(on_a=node[:, 0], on_beads=node[:, 1:-1], on_b=node[:, -1], segment=f,
+                       stretch=stretch)
+
+
+class LumpedCable(AbstractCableModel):
+    """Cables with mass, stretch and slack: N beads per cable (module docstring).
+
+    **Fields:**
+
+    - `beads`: N ≥ 1 beads per cable (static).
+    - `drag_linear`: ≥ 0, N s/m, linear aerodynamic drag of a whole cable, split
+      equally over its beads (`−c v_b`).
+    - `drag_quadratic`: ≥ 0, N s²/m², quadratic drag of a whole cable, split over
+      the beads (`−c |v_b| v_b`).
+    - `min_bead_mass`: > 0 kg, floor of each bead's inertia (regularises light and
+      massless cables; gravity uses the true bead mass). Default 1e-3 kg.
+
+    The state (`SystemState.cable`) is a `LumpedCableState`. `CableForces.tension`
+    is the drone-end segment force (≥ 0); `|on_load|` is the load-end one.
+    """
+
+    beads: int = eqx.field(static=True, default=4)
+    drag_linear: float = 0.0
+    drag_quadratic: float = 0.0
+    min_bead_mass: float = 1e-3
+
+    def __check_init__(self):
+        if not isinstance(self.beads, int | np.integer) or self.beads < 1:
+            raise ValueError(f"LumpedCable.beads: must be an integer >= 1, got {self.beads!r}")
+        for name in ("drag_linear", "drag_quadratic"):
+            v = getattr(self, name)
+            if isinstance(v, int | float) and not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"LumpedCable.{name}: must be finite and >= 0, got {v}")
+        v = self.min_bead_mass
+        if isinstance(v, int | float) and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"LumpedCable.min_bead_mass: must be finite and > 0 kg, got {v}")
+
+    # --- per-cable constants ------------------------------------------------------
+    def segment_rest(self, params: SystemParams):
+        """Rest lengths (n, N + 1) m of the segments, drone end first."""
+        return segment_rest(params.cable_length, self.beads)
+
+    def segment_stiffness(self, params: SystemParams):
+        """Axial stiffness k (n, N + 1) N/m and damping c (n, N + 1) N s/m of the segments."""
+        rest = self.segment_rest(params)
+        return params.cable_ea[:, None] / rest, params.cable_damping[:, None] / rest
+
+    def bead_mass(self, params: SystemParams):
+        """`(gravity mass, inertial mass)` of each bead, (n,) kg each."""
+        m = params.cable_mass / self.beads
+        return m, jnp.maximum(m, self.min_bead_mass)
+
+    # --- state --------------------------------------------------------------------
+    def init_state(self, params: SystemParams, drones: BodyState, load: BodyState) -> LumpedCableState:
+        """Beads at their midpoint stations (b − ½)/N on the straight line drone →
+        attachment point, moving with the velocity interpolated linearly between the
+        two ends."""
+        p, pdot = attachment_points(params, load)
+        s = ((jnp.arange(self.beads, dtype=p.dtype) + 0.5) / self.beads)[None, :, None]
+        pos = drones.pos[:, None, :] + s * (p - drones.pos)[:, None, :]
+        vel = drones.vel[:, None, :] + s * (pdot - drones.vel)[:, None, :]
+        return LumpedCableState(pos=pos, vel=vel)
+
+    def chain(self, params: SystemParams, state: SystemState) -> ChainForces:
+        """Segment forces of every cable in `state`."""
+        p, pdot = attachment_points(params, state.load)
+        k, c = self.segment_stiffness(params)
+        return chain_forces(state.drones.pos, state.drones.vel, state.cable, p, pdot,
+                            self.segment_rest(params), k, c)
+
+    def bead_accelerations(self, params: SystemParams, beads: LumpedCableState, on_beads):
+        """World accelerations (n, N, 3) of the beads under the spring forces
+        `on_beads`, gravity and drag."""
+        m_g, m_i = self.bead_mass(params)
+        v = beads.vel
+        speed = jnp.sqrt(jnp.sum(v * v, axis=-1, keepdims=True) + 1e-30)
+        drag = -(self.drag_linear / self.beads) * v - (self.drag_quadratic / self.beads) * speed * v
+        grav = -(m_g * params.g)[:, None, None] * _E3[None, None, :]
+        return (on_beads + grav + drag) / m_i[:, None, None]
+
+    def __call__(self, t, state, params, ext) -> CableForces:
+        cf = self.chain(params, state)
+        acc = self.bead_accelerations(params, state.cable, cf.on_beads)
+        return CableForces(on_drone=cf.on_a, on_load=cf.on_b, tension=cf.segment[:, 0],
+                           state_dot=LumpedCableState(pos=state.cable.vel, vel=acc))
+
+    # --- energy -------------------------------------------------------------------
+    def kinetic_energy(self, params: SystemParams, state: SystemState):
+        """Σ ½ m v² of the beads (inertial mass), J."""
+        _, m_i = self.bead_mass(params)
+        return 0.5 * jnp.sum(m_i[:, None] * jnp.sum(state.cable.vel**2, axis=-1))
+
+    def potential_energy(self, params: SystemParams, state: SystemState):
+        """Gravity energy of the beads plus elastic energy Σ ½ k s₊² of the segments, J."""
+        m_g, _ = self.bead_mass(params)
+        grav = params.g * jnp.sum(m_g[:, None] * state.cable.pos[..., 2])
+        k, _ = self.segment_stiffness(params)
+        s = jnp.maximum(self.chain(params, state).stretch, 0.0)
+        return grav + jnp.sum(0.5 * k * s**2)
+
+
+def lumped_hover(params: SystemParams, cable: LumpedCable, *, load_pos=(0.0, 0.0, 0.0)):
+    """Exact static hover with vertical cables that have mass.
+
+    The load-end segment of cable i carries the massless hover tension T_i
+    (`hover_tensions`); each bead above adds its weight, so segment j (counted from
+    the drone) carries `T_i + (N − j) m_b g` and is stretched by that over k. The
+    drone carries `m_i g + T_i + m_c,i g`. Returns `(SystemState, ConstantInputs,
+    load_end_tension (n,), drone_end_tension (n,))`, NumPy tensions in N.
+    """
+    t_load = hover_tensions(params)
+    n, nb = params.n, cable.beads
+    m_b = np.asarray(params.cable_mass) / nb
+    g = float(params.g)
+    rest = np.asarray(cable.segment_rest(params))
+    k = np.asarray(params.cable_ea)[:, None] / rest
+    # segment j from the drone (j = 0 … N) carries T + (N − j) m_b g
+    seg = t_load[:, None] + (nb - np.arange(nb + 1))[None, :] * (m_b * g)[:, None]
+    lengths = rest + seg / k  # (n, N+1)
+    load_pos = np.asarray(load_pos, dtype=float)
+    attach_w = load_pos[None, :] + np.asarray(params.attach)  # level load, identity attitude
+    heights = np.cumsum(lengths[:, ::-1], axis=1)[:, ::-1]  # height of node j above the attachment
+    bead_z = attach_w[:, 2:3] + heights[:, 1:]
+    bead_pos = np.concatenate([np.broadcast_to(attach_w[:, None, :2], (n, nb, 2)), bead_z[..., None]],
+                              axis=-1)
+    drone_pos = attach_w + heights[:, 0:1] * np.array([[0.0, 0.0, 1.0]])
+    state = SystemState(
+        drones=BodyState.at_rest(drone_pos),
+        load=BodyState.at_rest(load_pos),
+        cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros((n, nb, 3))),
+    )
+    t_drone = seg[:, 0]
+    thrust = np.asarray(params.drone_mass) * g + t_drone
+    inputs = ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((n, 3)))
+    return state, inputs, t_load, t_drone
+
+
+def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterations: int = 50):
+    """Static equilibrium of one bead chain hung between fixed points `a`, `b` (3,) m.
+
+    The same segment law as `LumpedCable` (N = `beads` beads of `mass / N` kg, N + 1
+    segments with the rest lengths of `segment_rest` and stiffness `ea / rest`),
+    solved for the bead positions by Newton's method on the force balance, from
+    `guess` (N, 3) (default: beads on the straight line a → b, sagged slightly). The
+    solve treats the segments as two-sided springs; a solution with every segment
+    stretched is then also the tension-only chain's. Returns `(bead positions (N, 3),
+    ChainForces)`: `on_a`, `on_b` (1, 3) are the forces the chain applies to the
+    supports. Raises `ValueError` (outside `jit`) if the force residual stays above
+    1e-9 N or a segment ends up compressed (the chain would go slack).
+    """
+    a = jnp.asarray(a, dtype=float)
+    b = jnp.asarray(b, dtype=float)
+    rest = segment_rest(jnp.asarray([length], dtype=float), beads)
+    k = ea / rest
+    m_b = mass / beads
+    if guess is None:
+        s = (jnp.arange(beads, dtype=float)[:, None] + 0.5) / beads
+        sag = jnp.array([[0.0, 0.0, 1e-3]]) * length * jnp.sin(np.pi * s)
+        guess = a[None, :] + s * (b - a)[None, :] - sag
+    zero = jnp.zeros((1, 3))
+
+    def forces(x):
+        beads_state = LumpedCableState(pos=x.reshape(1, beads, 3), vel=jnp.zeros((1, beads, 3)))
+        return chain_forces(a[None, :], zero, beads_state, b[None, :], zero, rest, k, jnp.zeros_like(k),
+                            tension_only=False)
+
+    def residual(x):
+        return (forces(x).on_beads[0] - m_b * g * _E3[None, :]).reshape(-1)
+
+    def step(_, x):
+        return x - jnp.linalg.solve(jax.jacfwd(residual)(x), residual(x))
+
+    x = jax.lax.fori_loop(0, iterations, step, jnp.asarray(guess, dtype=float).reshape(-1))
+    res = jnp.max(jnp.abs(residual(x)))
+    f = forces(x)
+    if not isinstance(res, jax.core.Tracer):
+        if not float(res) < 1e-9:
+            raise ValueError("static_chain: Newton iteration did not converge "
+                             f"(force residual {float(res):.3g} N)")
+        if float(jnp.min(f.stretch)) <= 0:
+            raise ValueError("static_chain: a segment is compressed at equilibrium "
+                             "(the chain would go slack)")
+    return x.reshape(beads, 3), f
