@@ -36,7 +36,7 @@ def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) 
     """Every non-cable force: thrust along body z, gravity, linear drag."""
     rot = state.drones.rot
     f_thrust = thrust[:, None] * rot[..., :, 2]
-    f_drone = (f_thrust - params.drone_mass[:, None] * params.g * E3
+    f_drone = (f_thrust - params.drone_mass[:, None] * params.g * E3[None, :]
                - params.drone_drag[:, None] * state.drones.vel)
     f_load = -params.load_mass * params.g * E3 - params.load_drag * state.load.vel
     return Wrenches(drone_force=f_drone, drone_moment=moment, load_force=f_load,

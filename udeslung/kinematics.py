@@ -36,17 +36,18 @@ def attachment_points(params: SystemParams, load: BodyState):
     """World position (n,3) and velocity (n,3) of the load's attachment points."""
     r = load.rot
     rho_w = jnp.einsum("ij,nj->ni", r, params.attach)
-    omega_w = r @ load.omega
-    return load.pos + rho_w, load.vel + jnp.cross(omega_w, rho_w)
+    omega_w = jnp.broadcast_to(r @ load.omega, rho_w.shape)
+    return load.pos[None, :] + rho_w, load.vel[None, :] + jnp.cross(omega_w, rho_w)
 
 
 def attachment_acceleration(params: SystemParams, load: BodyState, load_acc, load_alpha):
     """World acceleration (n,3) of the attachment points, given the load's
     acceleration (world) and angular acceleration (body)."""
     r = load.rot
-    w = load.omega
-    local = jnp.cross(load_alpha, params.attach) + jnp.cross(w, jnp.cross(w, params.attach))
-    return load_acc + jnp.einsum("ij,nj->ni", r, local)
+    rho = params.attach
+    w = jnp.broadcast_to(load.omega, rho.shape)
+    local = jnp.cross(jnp.broadcast_to(load_alpha, rho.shape), rho) + jnp.cross(w, jnp.cross(w, rho))
+    return load_acc[None, :] + jnp.einsum("ij,nj->ni", r, local)
 
 
 def cable_wrench_on_load(params: SystemParams, load: BodyState, on_load):

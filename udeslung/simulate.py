@@ -22,8 +22,9 @@ class Solution(eqx.Module):
     - `cable`: `CableForces` at each saved time (world frame).
     - `acc`: `Accelerations` at each saved time.
     - `success`: the solver finished and every saved state is finite.
-    - `slack`: some cable would have had to push (`tension < 0`) at a saved time; for
-      the rigid model the trajectory past that point is not physical.
+    - `slack`: some cable would have had to push (tension below −1e-9 of the system's
+      weight) at a saved time; for the rigid model the trajectory past that point is
+      not physical.
     - `result`: diffrax's result code; `num_steps`, `num_accepted_steps`,
       `num_rejected_steps`: step statistics.
     """
@@ -47,15 +48,14 @@ class Solution(eqx.Module):
         slack = np.asarray(self.slack)
         if np.all(ok) and not np.any(slack):
             return self
-        msgs = []
         codes = np.asarray(self.result._value)
-        for idx in zip(*np.nonzero(~ok), strict=False) if ok.ndim else ([()] if not ok else []):
-            code = int(codes[idx]) if codes.ndim else int(codes)
-            why = _result_message(code)
-            msgs.append(f"member {idx}: {why}" if idx != () else why)
-        for idx in zip(*np.nonzero(slack), strict=False) if slack.ndim else ([()] if slack else []):
-            msgs.append(f"member {idx}: a cable went slack (negative constraint tension)"
-                        if idx != () else "a cable went slack (negative constraint tension)")
+        msgs = []
+        for idx in np.ndindex(ok.shape):
+            where = f"member {idx}: " if idx else ""
+            if not ok[idx]:
+                msgs.append(where + _result_message(int(codes[idx])))
+            elif slack[idx]:
+                msgs.append(where + "a cable went slack (negative constraint tension)")
         raise RuntimeError("simulate failed: " + "; ".join(msgs))
 
 
@@ -97,7 +97,9 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
     thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
     success = (sol.result == diffrax.RESULTS.successful) & finite
-    slack = jnp.any(cf.tension < 0.0)
+    # Round-off tolerance: 1e-9 of the system's weight (or of its mass, with g = 0).
+    scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
+    slack = jnp.any(cf.tension < -1e-9 * scale)
     return Solution(
         ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
         success=success, slack=slack, result=sol.result,

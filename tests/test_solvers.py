@@ -1,0 +1,84 @@
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+
+
+def _swinging_seed():
+    params = u.presets.seed()
+    state, inputs, _ = u.hover(params)
+    state = eqx.tree_at(lambda s: s.load.vel, state, jnp.array([0.6, -0.3, 0.0]))
+    return u.SlungLoadSystem(params=params, cable=u.RigidCable(), inputs=inputs), state
+
+
+def _flat(state):
+    return jnp.concatenate([x.ravel() for x in jax.tree_util.tree_leaves(state)])
+
+
+def test_rk4_fourth_order_convergence_and_agreement_with_tsit5():
+    system, state = _swinging_seed()
+    t1 = 1.0
+    ref = u.simulate(system, state, jnp.array([0.0, t1]),
+                     u.SolverConfig(method="dopri8", rtol=1e-13, atol=1e-13))
+    ref_y = _flat(jax.tree_util.tree_map(lambda x: x[-1], ref.states))
+
+    @jax.jit
+    def rk4_end(dt):
+        sol = diffrax.diffeqsolve(diffrax.ODETerm(u.vector_field), u.RK4(), 0.0, t1, dt, state,
+                                  args=system, saveat=diffrax.SaveAt(t1=True), max_steps=1000)
+        return _flat(jax.tree_util.tree_map(lambda x: x[-1], sol.ys))
+
+    dts = np.array([1 / 25, 1 / 50, 1 / 100, 1 / 200])
+    errs = np.array([float(jnp.max(jnp.abs(rk4_end(dt) - ref_y))) for dt in dts])
+    slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert abs(slope - 4.0) < 0.3, (slope, errs)
+    assert errs[-1] < 1e-8
+
+    tsit = u.simulate(system, state, jnp.array([0.0, t1]), u.SolverConfig(rtol=1e-11, atol=1e-12))
+    tsit_y = _flat(jax.tree_util.tree_map(lambda x: x[-1], tsit.states))
+    np.testing.assert_allclose(tsit_y, ref_y, atol=1e-8)
+
+
+def test_rk4_dense_output_between_steps():
+    """The RK4 continuous extension is 3rd order: at off-grid save times with dt = 1e-3
+    it is within ~dt³ of the reference, and it reproduces the step exactly on-grid."""
+    system, state = _swinging_seed()
+    ts = jnp.array([0.0, 0.1234, 0.2505, 0.5])
+    rk4 = u.simulate(system, state, ts, u.SolverConfig(method="rk4", dt=1e-3))
+    ref = u.simulate(system, state, ts, u.SolverConfig(method="dopri8", rtol=1e-12, atol=1e-12))
+    assert rk4.success
+    err = jnp.max(jnp.abs(rk4.states.load.pos - ref.states.load.pos))
+    assert float(err) < 1e-8
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(method="euler"), "method"),
+        (dict(method="rk4"), "dt"),
+        (dict(method="rk4", dt=-1.0), "dt"),
+        (dict(rtol=0.0), "rtol"),
+        (dict(adjoint="magic"), "adjoint"),
+        (dict(max_steps=0), "max_steps"),
+    ],
+)
+def test_solver_config_validation(kwargs, field):
+    with pytest.raises(ValueError, match=f"SolverConfig.{field}"):
+        u.SolverConfig(**kwargs)
+
+
+def test_kvaerno5_agrees_on_stiff_elastic_hover():
+    params = u.presets.ring(3, cable_ea=2.0e5, cable_damping=50.0)
+    state, inputs, _ = u.hover(params, elastic=True)
+    state = eqx.tree_at(lambda s: s.load.vel, state, jnp.array([0.2, 0.0, 0.0]))
+    system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
+    ts = jnp.linspace(0.0, 0.5, 6)
+    imp = u.simulate(system, state, ts, u.SolverConfig(method="kvaerno5", rtol=1e-8, atol=1e-10))
+    exp = u.simulate(system, state, ts, u.SolverConfig(method="tsit5", rtol=1e-10, atol=1e-12))
+    imp.raise_if_failed()
+    exp.raise_if_failed()
+    np.testing.assert_allclose(imp.states.load.pos, exp.states.load.pos, atol=1e-6)
