@@ -362,7 +362,7 @@ BAD_OPTIONS = [
     (["--world-frame", "nwu"], {"world_frame": "nwu"}, ["'world_frame' (--world-frame)", "['enu', 'ned']"]),
     (["--body-frame", "up"], {"body_frame": "up"}, ["'body_frame'", "['flu', 'frd']"]),
     (["--omega-frame", "imu"], {"omega_frame": "imu"}, ["'omega_frame'", "['body', 'world']"]),
-    (["--quat-order", "wzyx"], {"quat_order": "wzyx"}, ["'quat_order'", "['wxyz', 'xyzw']"]),
+    (["--quat-order", "wzyx"], {"quat_order": "wzyx"}, ["'quat_order'", "['wxyz', 'xyzw', 'rpy']"]),
     (["--quat-tol", "1"], {"quat_tol": 1.0}, ["'quat_tol' (--quat-tol)", "(0, 0.1]"]),
 ]
 

@@ -219,9 +219,9 @@ def record(n=3, T=40, dt=0.02, seed=0):
         rpy = 0.3 * wave(0, i)
         bodies.append(dict(pos=wave(1, i) + [0, 0, 1.0 + i], vel=wave(2, i),
                            quat=np.asarray(rot_to_quat(np.asarray(rpy_to_rot(rpy)))),
-                           omega=wave(3, i)))
+                           omega=wave(3, i), rpy=rpy))
     d = {"t": t}
-    for k in ("pos", "vel", "quat", "omega"):
+    for k in ("pos", "vel", "quat", "omega", "rpy"):
         d[f"load_{k}"] = bodies[0][k]
         d[f"drone_{k}"] = np.stack([b[k] for b in bodies[1:]], 1)
     d["thrust"] = 5.0 + wave(0, 0)[:, :1] * np.arange(1, n + 1)
@@ -245,12 +245,13 @@ def write_csv(path, d, columns, n):
             sfx = m.group(3)
             kinds = {"x": ("pos", 0), "y": ("pos", 1), "z": ("pos", 2), "vx": ("vel", 0), "vy": ("vel", 1),
                      "vz": ("vel", 2), "qw": ("quat", 0), "qx": ("quat", 1), "qy": ("quat", 2),
-                     "qz": ("quat", 3), "wx": ("omega", 0), "wy": ("omega", 1), "wz": ("omega", 2)}
+                     "qz": ("quat", 3), "wx": ("omega", 0), "wy": ("omega", 1), "wz": ("omega", 2),
+                     "roll": ("rpy", 0), "pitch": ("rpy", 1), "yaw": ("rpy", 2)}
             if sfx in kinds:
                 kind, j = kinds[sfx]
                 arr = d[f"load_{kind}"] if d_i is None else d[f"drone_{kind}"][:, d_i]
-                unit = {"pos": "m", "vel": "m/s", "quat": None, "omega": "rad/s"}[kind]
-                values.append(arr[:, j])
+                unit = {"pos": "m", "vel": "m/s", "quat": None, "omega": "rad/s", "rpy": "deg"}[kind]
+                values.append(np.degrees(arr[:, j]) if kind == "rpy" else arr[:, j])
             elif sfx == "thrust":
                 values.append(d["thrust"][:, d_i])
                 unit = "N"
@@ -380,3 +381,32 @@ def test_cli_import_writes_a_loadable_dataset(tmp_path, capsys):
     assert ds.t.shape == (79,) and ds.has_tensions
     np.testing.assert_allclose(ds.t[1] - ds.t[0], 0.01, atol=1e-15)
     assert ds.meta["settings"]["interpolation"] == {"vectors": "linear", "quaternions": "slerp"}
+
+
+def test_csv_attitudes_as_roll_pitch_yaw_in_degrees(tmp_path):
+    n = 3
+    d = record(n)
+    write_csv(tmp_path / "r.csv", d, column_names(n, attitude="rpy"), n)
+    assert "load_roll[deg]" in (tmp_path / "r.csv").read_text().splitlines()[0]
+    ds = import_record("csv", tmp_path / "r.csv", u.get_preset("seed"))
+    for k in ("load_quat", "drone_quat"):
+        R, ref = np.asarray(quat_to_rot(getattr(ds, k))), np.asarray(quat_to_rot(d[k]))
+        np.testing.assert_allclose(R, ref, rtol=0, atol=1e-13, err_msg=k)
+
+
+def test_mapping_rpy_order_in_degrees(tmp_path):
+    n = 3
+    d = record(n)
+    src = {"t": d["t"], "att_deg": np.degrees(d["drone_rpy"]), "q": d["load_quat"]}
+    for k in ("load_pos", "load_vel", "load_omega", "drone_pos", "drone_vel", "drone_omega", "thrust",
+              "moment"):
+        src[k] = d[k]
+    np.savez(tmp_path / "r.npz", **src)
+    mapping = {k: {"key": k, "time": "t"} for k in src if k not in ("t", "att_deg", "q")}
+    mapping["drone_quat"] = {"key": "att_deg", "time": "t", "order": "rpy", "unit": "deg"}
+    mapping["load_quat"] = {"key": "q", "time": "t"}
+    ds = import_record("npz", tmp_path / "r.npz", u.get_preset("seed"), mapping=mapping)
+    R, ref = np.asarray(quat_to_rot(ds.drone_quat)), np.asarray(quat_to_rot(d["drone_quat"]))
+    np.testing.assert_allclose(R, ref, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match=r"\[drone_quat\].*unit \[mm\] is not a unit of angle"):
+        parse_mapping({"drone_quat": {"key": "att_deg", "time": "t", "order": "rpy", "unit": "mm"}})

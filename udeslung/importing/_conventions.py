@@ -16,13 +16,14 @@ Thrust magnitudes are unchanged (thrust along body +z in flu, along body −z in
 
 import numpy as np
 
-from ..rotations import quat_mul
+from ..rotations import quat_mul, rpy_to_quat
 
 UNITS = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
     "velocity": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3},
     "rate": {"rad/s": 1.0, "deg/s": np.pi / 180.0},
+    "angle": {"rad": 1.0, "deg": np.pi / 180.0},
     "force": {"N": 1.0},
     "moment": {"N m": 1.0, "Nm": 1.0, "N mm": 1e-3, "Nmm": 1e-3},
     "none": {"": 1.0, "-": 1.0, "1": 1.0},
@@ -38,7 +39,7 @@ ARRAY_KINDS = {
 
 WORLD_FRAMES = ("enu", "ned")
 BODY_FRAMES = ("flu", "frd")
-QUAT_ORDERS = ("wxyz", "xyzw")
+QUAT_ORDERS = ("wxyz", "xyzw", "rpy")
 OMEGA_FRAMES = ("body", "world")
 
 _M = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -53,12 +54,15 @@ def unit_factor(quantity: str, unit: str, where: str) -> float:
     key = unit.strip()
     if key not in table:
         allowed = ", ".join(f"[{u}]" for u in table if u) or "none"
-        raise ValueError(f"{where}: unit [{unit}] is not a {quantity} unit; allowed {allowed}")
+        raise ValueError(f"{where}: unit [{unit}] is not a unit of {quantity}; allowed {allowed}")
     return table[key]
 
 
 def reorder_quat(q: np.ndarray, order: str) -> np.ndarray:
-    """Quaternions (..., 4) in `order` ("wxyz" or "xyzw") → scalar-first (w, x, y, z)."""
+    """Attitudes in `order` → scalar-first quaternions (..., 4): "wxyz" (as is), "xyzw"
+    (scalar-last), or "rpy": (..., 3) roll, pitch, yaw in radians, R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    if order == "rpy":
+        return np.asarray(rpy_to_quat(q))
     return q if order == "wxyz" else q[..., [3, 0, 1, 2]]
 
 

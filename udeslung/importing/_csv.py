@@ -10,6 +10,7 @@ columns beside it, so files may have different sample rates.
 | `load_x, load_y, load_z` | `load_pos` | [m] [cm] [mm] |
 | `load_vx, load_vy, load_vz` | `load_vel` | [m/s] [cm/s] [mm/s] |
 | `load_qw, load_qx, load_qy, load_qz` | `load_quat` (body→world) | none |
+| or `load_roll, load_pitch, load_yaw` | `load_quat` (R = Rz(yaw) Ry(pitch) Rx(roll)) | [rad] [deg] |
 | `load_wx, load_wy, load_wz` | `load_omega` | [rad/s] [deg/s] |
 | `drone{i}_x` … `drone{i}_wz` (same suffixes) | `drone_*` | as for the load |
 | `drone{i}_thrust` | `thrust` | [N] |
@@ -27,6 +28,7 @@ import re
 import numpy as np
 
 from ..dataset import DatasetError
+from ..rotations import rpy_to_quat
 from ._assemble import Channel
 from ._conventions import ARRAY_KINDS, UNITS, unit_factor
 
@@ -35,6 +37,7 @@ _BODY_SUFFIXES = {
     "vel": ("vx", "vy", "vz"),
     "quat": ("qw", "qx", "qy", "qz"),
     "omega": ("wx", "wy", "wz"),
+    "rpy": ("roll", "pitch", "yaw"),  # alternative to quat: intrinsic Z-Y'-X'' angles
 }
 _DRONE_ONLY = {"thrust": ("thrust",), "moment": ("mx", "my", "mz")}
 _CABLE = {"tension_drone": "drone", "tension_load": "load"}
@@ -56,12 +59,15 @@ def _suffix_table() -> dict[str, tuple[str, int]]:
 _SUFFIX = _suffix_table()
 
 
-def column_names(n: int) -> list[str]:
-    """Every column name of the layout for n drones (without units), in a natural order."""
+def column_names(n: int, attitude: str = "quat") -> list[str]:
+    """Every column name of the layout for n drones (without units), in a natural order;
+    attitudes as quaternions (`attitude="quat"`) or roll-pitch-yaw angles ("rpy")."""
     names = ["t"]
+    skip = "rpy" if attitude == "quat" else "quat"
     for body in ["load"] + [f"drone{i}" for i in range(1, n + 1)]:
-        for sfx in _BODY_SUFFIXES.values():
-            names += [f"{body}_{s}" for s in sfx]
+        for kind, sfx in _BODY_SUFFIXES.items():
+            if kind != skip:
+                names += [f"{body}_{s}" for s in sfx]
         if body != "load":
             names += [f"{body}_{s}" for sfx in _DRONE_ONLY.values() for s in sfx]
     for i in range(1, n + 1):
@@ -207,10 +213,12 @@ def read_csv(path: str | os.PathLike, n: int, ignore_unknown: bool = False,
         if absent:
             raise DatasetError(f"CSV {path}: columns {absent} are missing (the columns of "
                                f"'{array}' must all be in the same file)")
-        quantity = ARRAY_KINDS[array]
+        quantity = "angle" if array.endswith("_rpy") else ARRAY_KINDS[array]
         vals = np.stack([data[:, comps[k]] * factor(comps[k], quantity) for k in range(len(cols))], -1)
         if array == "thrust":
             vals = vals[:, 0]
+        if array.endswith("_rpy"):
+            array, vals = array.replace("_rpy", "_quat"), np.asarray(rpy_to_quat(vals))
         label = f"{cols[0]}…{cols[-1]}" if len(cols) > 1 else cols[0]
         channels.append(Channel(array, t, vals, f"CSV {path} columns {label}", drone=d,
                                 omega_frame=omega_frame, lines=lines))

@@ -12,7 +12,7 @@ time_unit = "s"               # optional: s, ms, us
 [drone_quat]
 keys = ["uav1/q", "uav2/q", "uav3/q"]   # one (T_i, 4) source array per drone ...
 time = ["uav1/t", "uav2/t", "uav3/t"]   # ... each with its own timestamps (or one key)
-order = "xyzw"                          # quaternions only: wxyz (default) or xyzw
+order = "xyzw"                          # quaternions only: wxyz (default), xyzw, or rpy
 
 [drone_omega]
 key = "imu/gyro"              # (T, n, 3) for all drones at once
@@ -79,7 +79,13 @@ def _entry(array: str, spec, where: str) -> MappingEntry:
     time = strings("time", spec["time"])
     if len(time) != 1 and (not per_drone or len(time) != len(keys)):
         raise ValueError(f"{w}: 'time' must be one key, or one per entry of 'keys' ({len(keys)})")
-    quantity = ARRAY_KINDS[array]
+    order = spec.get("order")
+    if order is not None:
+        if not array.endswith("_quat"):
+            raise ValueError(f"{w}: 'order' applies to quaternion arrays only")
+        if order not in QUAT_ORDERS:
+            raise ValueError(f"{w}: 'order' must be one of {list(QUAT_ORDERS)}, got {order!r}")
+    quantity = "angle" if order == "rpy" else ARRAY_KINDS[array]
     unit = spec.get("unit", next(iter(UNITS[quantity])))
     if not isinstance(unit, str):
         raise ValueError(f"{w}: 'unit' must be a string, got {unit!r}")
@@ -88,12 +94,6 @@ def _entry(array: str, spec, where: str) -> MappingEntry:
     if not isinstance(time_unit, str):
         raise ValueError(f"{w}: 'time_unit' must be a string, got {time_unit!r}")
     unit_factor("time", time_unit, f"{w} time_unit")
-    order = spec.get("order")
-    if order is not None:
-        if not array.endswith("_quat"):
-            raise ValueError(f"{w}: 'order' applies to quaternion arrays only")
-        if order not in QUAT_ORDERS:
-            raise ValueError(f"{w}: 'order' must be one of {list(QUAT_ORDERS)}, got {order!r}")
     frame = spec.get("frame")
     if frame is not None:
         if not array.endswith("_omega"):
@@ -193,7 +193,9 @@ def read_mapped(paths, mapping, fmt: str, quat_order: str = "wxyz",
     try:
         channels = []
         for e in entries:
-            factor = unit_factor(ARRAY_KINDS[e.array], e.unit, e.array)
+            rpy = e.order == "rpy" or (e.order is None and quat_order == "rpy")
+            quantity = "angle" if rpy and e.array.endswith("_quat") else ARRAY_KINDS[e.array]
+            factor = unit_factor(quantity, e.unit, e.array)
             tfactor = unit_factor("time", e.time_unit, e.array)
             for i, key in enumerate(e.keys):
                 label = f"{e.array} (drone {i + 1})" if e.per_drone else e.array
@@ -207,9 +209,10 @@ def read_mapped(paths, mapping, fmt: str, quat_order: str = "wxyz",
                                        f"T={t.shape[0]} samples (the first axis must be time)")
                 x = x * factor
                 if e.array.endswith("_quat"):
-                    if x.shape[-1] != 4:
-                        raise DatasetError(f"{origin}: quaternions need a last axis of 4, got shape "
-                                           f"{x.shape}")
+                    k = 3 if rpy else 4
+                    if x.shape[-1] != k:
+                        what = "roll-pitch-yaw angles" if rpy else "quaternions"
+                        raise DatasetError(f"{origin}: {what} need a last axis of {k}, got shape {x.shape}")
                     x = reorder_quat(x, e.order or quat_order)
                 channels.append(Channel(e.array, t * tfactor, x, origin, drone=i if e.per_drone else None,
                                         omega_frame=e.frame or omega_frame))

@@ -14,6 +14,7 @@ from ..presets import get_preset
 from ._conventions import BODY_FRAMES, OMEGA_FRAMES, QUAT_ORDERS, WORLD_FRAMES
 
 INTERPOLATIONS = ("cubic", "linear")
+_REAL = int | float | np.integer | np.floating
 
 
 def _opt_fail(name: str, msg: str):
@@ -38,9 +39,9 @@ class ImportOptions:
       pairing (flu with enu, frd with ned).
     - `omega_frame`: "body" or "world", the frame of angular velocities (default for
       every record; a mapping file may set it per array).
-    - `quat_order`: "wxyz" (scalar-first) or "xyzw" (scalar-last) for NPZ/HDF5 arrays
-      (default; a mapping file may set it per array). CSV columns are named, so CSV
-      needs no order.
+    - `quat_order`: "wxyz" (scalar-first), "xyzw" (scalar-last) or "rpy" (roll, pitch,
+      yaw angles, R = Rz(yaw) Ry(pitch) Rx(roll)) for NPZ/HDF5 attitude arrays (default;
+      a mapping file may set it per array). CSV columns are named, so CSV needs no order.
     - `quat_tol`: source quaternions must have |‖q‖ − 1| ≤ quat_tol (0 < quat_tol ≤ 0.1);
       they are then normalised.
     - `ignore_unknown`: ignore CSV columns that are not in the layout (otherwise an error).
@@ -60,7 +61,7 @@ class ImportOptions:
 
     def __post_init__(self):
         if self.dt is not None:
-            if isinstance(self.dt, bool) or not isinstance(self.dt, int | float):
+            if isinstance(self.dt, bool) or not isinstance(self.dt, _REAL):
                 _opt_fail("dt", f"expected a number of seconds > 0, got {self.dt!r}")
             if not (math.isfinite(self.dt) and self.dt > 0):
                 _opt_fail("dt", f"must be a finite number of seconds > 0, got {self.dt}")
@@ -78,13 +79,18 @@ class ImportOptions:
             _opt_fail("window", f"must be an odd number of samples in [3, 201], got {self.window}")
         if not 1 <= self.order < self.window:
             _opt_fail("order", f"must be in [1, window - 1] = [1, {self.window - 1}], got {self.order}")
-        if isinstance(self.quat_tol, bool) or not isinstance(self.quat_tol, int | float) or not (
+        if isinstance(self.quat_tol, bool) or not isinstance(self.quat_tol, _REAL) or not (
             0 < self.quat_tol <= 0.1
         ):
             _opt_fail("quat_tol", f"must be in (0, 0.1], got {self.quat_tol!r}")
         for name in ("derive_velocities", "ignore_unknown"):
             if not isinstance(getattr(self, name), bool):
                 _opt_fail(name, f"expected true or false, got {getattr(self, name)!r}")
+        # plain Python numbers (NumPy scalars would not serialise to the dataset's JSON)
+        object.__setattr__(self, "dt", None if self.dt is None else float(self.dt))
+        object.__setattr__(self, "quat_tol", float(self.quat_tol))
+        object.__setattr__(self, "window", int(self.window))
+        object.__setattr__(self, "order", int(self.order))
 
     @property
     def body(self) -> str:
