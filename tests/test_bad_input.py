@@ -379,6 +379,8 @@ def test_cli_argument_errors_are_one_line(files, capsys):
         (["import", "csv", files["csv"], "--out", files["out"]], ["--params is required"]),
         (["import", "csv", files["csv"], "--params", files["params"]], ["--out is required"]),
         (["import", "csv", files["csv"], "--params", files["params"], "--out", "x.csv"], ["--out", ".npz"]),
+        (["import", "csv", files["csv"], "--params", files["params"], "--out",
+          str(files["dir"] / "no" / "x.npz")], ["--out", "does not exist"]),
         (["import", "npz", files["csv"], "--params", files["params"], "--out", files["out"]],
          ["needs a key mapping", "--map"]),
     ]:
@@ -477,3 +479,10 @@ def test_not_an_hdf5_file(files, capsys):
                         "--out", files["out"]],
                lambda: import_record("hdf5", files["csv"], SEED, mapping=mapping),
                ["HDF5", "not a readable HDF5 file"])
+
+
+def test_hdf5_without_h5py_says_how_to_install(files, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "h5py", None)  # as if h5py were not installed
+    mapping = {"load_pos": {"key": "p", "time": "t"}}
+    with pytest.raises(ValueError, match=r"needs the h5py package: pip install 'udeslung\[hdf5\]'"):
+        import_record("hdf5", files["csv"], SEED, mapping=mapping)

@@ -1,5 +1,7 @@
 """`udeslung import FORMAT SOURCE... --params PARAMS --out FILE.npz` (see docs/import.md)."""
 
+import os
+
 from ..dataset import save_dataset
 from ..importing import FORMATS, ImportOptions, import_record
 from . import UserError
@@ -54,8 +56,11 @@ def run(args) -> int:
         raise UserError("--params is required: a .json or .toml file of SystemParams fields")
     if not args.out:
         raise UserError("--out is required: the output dataset file (.npz)")
-    if not args.out.endswith(".npz"):
+    if not args.out.endswith(".npz") or os.path.isdir(args.out):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
+    parent = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(parent):
+        raise UserError(f"--out: the folder {parent} does not exist")
     options = ImportOptions(
         dt=args.dt, interp=args.interp, derive_velocities=args.derive_velocities, window=args.window,
         order=args.order, world_frame=args.world_frame, body_frame=args.body_frame,
