@@ -172,9 +172,17 @@ def test_not_an_npz(files, capsys):
     (files["dir"] / "m.toml").write_text('[load_pos]\nkey = "p"\ntime = "t"\n')
     check_both(capsys, ["import", "npz", str(text), "--map", str(files["dir"] / "m.toml"),
                         "--params", files["params"], "--out", files["out"]],
-               lambda: import_record("npz", text, SEED, mapping=mapping), ["not a readable .npz file"])
+               lambda: import_record("npz", text, SEED, mapping=mapping),
+               ["not a readable .npz file", "not a zip archive"])
     check_both(capsys, ["simulate", "--data", str(text), "--out", files["out"]],
                lambda: load_dataset(text), ["not a readable .npz file"])
+    good = write_npz(files["dir"] / "good.npz", dataset_arrays())
+    with open(good, "rb") as f:
+        data = f.read()
+    truncated = files["dir"] / "truncated.npz"
+    truncated.write_bytes(data[: len(data) // 2])
+    check_both(capsys, ["simulate", "--data", str(truncated), "--out", files["out"]],
+               lambda: load_dataset(truncated), ["not a readable .npz file"])
     npy = files["dir"] / "one.npy"
     np.save(npy, np.zeros(3))
     with pytest.raises(DatasetError, match="single .npy array"):

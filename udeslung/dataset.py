@@ -166,6 +166,8 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise DatasetError(f"dataset {path}: file not found")
+    if not zipfile.is_zipfile(path):
+        raise DatasetError(f"dataset {path}: not a readable .npz file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}

@@ -121,10 +121,12 @@ def parse_mapping(mapping: dict | str | os.PathLike) -> tuple[MappingEntry, ...]
 class _Store:
     """Named arrays of one or more NPZ/HDF5 files, read on demand."""
 
-    def __init__(self, paths, fmt: str):
+    def __init__(self, fmt: str):
         self.fmt = fmt
         self.files: dict[str, list[str]] = {}
         self.handles = []
+
+    def open_all(self, paths) -> None:
         for p in paths:
             p = os.fspath(p)
             for k in self._open(p):
@@ -137,12 +139,15 @@ class _Store:
         if os.path.isdir(path):
             raise DatasetError(f"{what} {path}: is a directory, not a file")
         if self.fmt == "npz":
+            if not zipfile.is_zipfile(path):
+                with open(path, "rb") as f:
+                    single = f.read(6) == b"\x93NUMPY"
+                raise DatasetError(f"NPZ {path}: " + ("is a single .npy array, not an .npz archive of named "
+                                   "arrays" if single else "not a readable .npz file (not a zip archive)"))
             try:
                 z = np.load(path, allow_pickle=False)
             except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
                 raise DatasetError(f"NPZ {path}: not a readable .npz file ({e})") from None
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise DatasetError(f"NPZ {path}: is a single .npy array, not an .npz archive of named arrays")
             self.handles.append((path, z))
             return list(z.files)
         try:
@@ -189,8 +194,9 @@ def read_mapped(paths, mapping, fmt: str, quat_order: str = "wxyz",
     (`fmt="hdf5"`) files `paths`, in SI units (record's frames). `quat_order` and
     `omega_frame` are the defaults for entries that set no `order` / `frame`."""
     entries = parse_mapping(mapping)
-    store = _Store(paths, fmt)
+    store = _Store(fmt)
     try:
+        store.open_all(paths)
         channels = []
         for e in entries:
             rpy = e.order == "rpy" or (e.order is None and quat_order == "rpy")
