@@ -494,3 +494,15 @@ def test_hdf5_without_h5py_says_how_to_install(files, monkeypatch, capsys):
     mapping = {"load_pos": {"key": "p", "time": "t"}}
     with pytest.raises(ValueError, match=r"needs the h5py package: pip install 'udeslung\[hdf5\]'"):
         import_record("hdf5", files["csv"], SEED, mapping=mapping)
+
+
+def test_trajectory_needing_a_slack_cable():
+    """A load pulled down faster than g would need pushing cables: refused, naming the cable."""
+    from udeslung.flatness import generate_dataset
+    from udeslung.trajectories import Lissajous
+
+    bouncing = Lissajous(amplitude=(0.0, 0.0, 0.2), omega=(1.0, 1.0, 10.0))  # 20 m/s² > g
+    with pytest.raises(ValueError) as e:
+        generate_dataset(SEED, bouncing, np.linspace(0.0, 1.0, 11))
+    msg = str(e.value)
+    assert "slack" in msg and "cable" in msg and "t = " in msg and "\n" not in msg
