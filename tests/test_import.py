@@ -192,7 +192,7 @@ def test_docs_worked_example(tmp_path, monkeypatch, capsys):
             assert argv[0] == "udeslung"
             assert main(argv[1:]) == 0
     out = capsys.readouterr().out.split("\n")
-    assert out[:3] == ["0.013000000000000001 1.9729999999999999 (197,)",
+    assert out[:3] == ["0.013 1.973 (197,)",
                        "['drone_vel', 'load_omega', 'load_vel']", "False"]
     ds, truth = ns["ds"], ns["truth"]
     # the derived drone velocities against a central difference of the analytic flight
