@@ -38,12 +38,15 @@ def add_arguments(p):
                    "quaternions always use SLERP")
     p.add_argument("--derive-velocities", action="store_true",
                    help="derive missing velocities and angular velocities (flagged in the dataset)")
-    p.add_argument("--window", type=_integer, default=11, help="differentiator window, odd (samples)")
-    p.add_argument("--order", type=_integer, default=3, help="differentiator polynomial degree")
+    p.add_argument("--window", type=_integer, default=11,
+                   help="differentiator window, odd, 3-201 samples (default 11)")
+    p.add_argument("--order", type=_integer, default=3,
+                   help="differentiator polynomial degree, 1 to window-1 (default 3)")
     p.add_argument("--world-frame", default="enu", help="enu (default) or ned")
     p.add_argument("--body-frame", default=None, help="flu or frd (default: flu with enu, frd with ned)")
     p.add_argument("--omega-frame", default="body", help="frame of angular velocities: body or world")
-    p.add_argument("--quat-order", default="wxyz", help="npz/hdf5 default quaternion order: wxyz or xyzw")
+    p.add_argument("--quat-order", default="wxyz",
+                   help="npz/hdf5 default attitude order: wxyz, xyzw or rpy (angles)")
     p.add_argument("--quat-tol", type=_number, default=1e-3,
                    help="allowed | |q| - 1 | of source quaternions (they are then normalised)")
     p.add_argument("--ignore-unknown", action="store_true", help="csv: skip columns not in the layout")
