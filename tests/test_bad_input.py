@@ -506,3 +506,26 @@ def test_trajectory_needing_a_slack_cable():
         generate_dataset(SEED, bouncing, np.linspace(0.0, 1.0, 11))
     msg = str(e.value)
     assert "slack" in msg and "cable" in msg and "t = " in msg and "\n" not in msg
+
+
+def test_too_few_samples_for_cubic_or_the_differentiator(files, capsys):
+    cols = hover_columns()
+    inputs = {k: v[:3] for k, v in cols.items() if k == "t[s]" or "_thrust" in k or "_m" in k}
+    rest = {k: v for k, v in cols.items() if k not in inputs or k == "t[s]"}
+    mocap = write_csv(files["dir"] / "mocap.csv", rest)
+    path = files["dir"] / "log.csv"
+    path.write_text("\n".join([",".join(inputs)] + [",".join(c[i] for c in inputs.values())
+                                                    for i in range(3)]) + "\n")
+    argv = ["import", "csv", mocap, str(path), "--params", files["params"], "--out", files["out"],
+            "--dt", "0.05"]
+    check_both(capsys, argv, lambda: import_record("csv", [mocap, path], SEED, ImportOptions(dt=0.05)),
+               ["cubic interpolation needs at least 4 samples, got 3"])
+    assert main(argv + ["--interp", "linear"]) == 0
+    capsys.readouterr()
+    cols = {k: v for k, v in hover_columns().items() if "_v" not in k}
+    csv = write_csv(files["dir"] / "r.csv", cols)
+    check_both(capsys, import_argv(files, csv, None, "--derive-velocities"),
+               lambda: import_record("csv", csv, SEED, ImportOptions(derive_velocities=True)),
+               ["cannot derive", "at least window = 11 samples, got 8"])
+    assert main(import_argv(files, csv, None, "--derive-velocities", "--window", "5", "--order", "2")) == 0
+    assert sorted(load_dataset(files["out"]).meta["settings"]["derived"]) == ["drone_vel", "load_vel"]
