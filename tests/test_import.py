@@ -410,3 +410,22 @@ def test_mapping_rpy_order_in_degrees(tmp_path):
     np.testing.assert_allclose(R, ref, rtol=0, atol=1e-13)
     with pytest.raises(ValueError, match=r"\[drone_quat\].*unit \[mm\] is not a unit of angle"):
         parse_mapping({"drone_quat": {"key": "att_deg", "time": "t", "order": "rpy", "unit": "mm"}})
+
+
+def test_csv_drones_in_separate_files_at_different_rates(tmp_path):
+    n = 3
+    d = record(n, T=100, dt=0.01)  # file A: 100 Hz
+    e = record(n, T=80, dt=0.0125)  # file B: 80 Hz, same flight (record is a function of t)
+    names = column_names(n)
+    first = [c for c in names if c == "t" or c.startswith(("load_", "drone1_"))]
+    others = ["t"] + [c for c in names if c.startswith(("drone2_", "drone3_"))]
+    write_csv(tmp_path / "a.csv", d, first, n)
+    write_csv(tmp_path / "b.csv", e, others, n)
+    ds = import_record("csv", [tmp_path / "a.csv", tmp_path / "b.csv"], u.get_preset("seed"))
+    keep = d["t"] <= e["t"][-1] + 1e-12
+    np.testing.assert_array_equal(ds.t, d["t"][keep])
+    np.testing.assert_allclose(ds.drone_pos[:, 0], d["drone_pos"][keep, 0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ds.drone_pos[:, 1:], d["drone_pos"][keep, 1:], rtol=0, atol=1e-5)
+    R, ref = np.asarray(quat_to_rot(ds.drone_quat)), np.asarray(quat_to_rot(d["drone_quat"][keep]))
+    assert np.max(np.abs(R - ref)) < 1e-3  # SLERP between 80 Hz samples
+    assert "a.csv" in ds.meta["settings"]["time_base"]
