@@ -11,6 +11,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import udeslung as u
 from udeslung.cli import main
@@ -529,3 +531,23 @@ def test_too_few_samples_for_cubic_or_the_differentiator(files, capsys):
                ["cannot derive", "at least window = 11 samples, got 8"])
     assert main(import_argv(files, csv, None, "--derive-velocities", "--window", "5", "--order", "2")) == 0
     assert sorted(load_dataset(files["out"]).meta["settings"]["derived"]) == ["drone_vel", "load_vel"]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cell=st.tuples(st.integers(0, T - 1), st.integers(0, 200)),
+       token=st.sampled_from(["", "nan", "1e400", "-inf", "abc", "0x10", "1,2", " 7 ", "-0", "1e-300",
+                              "2", "--1", "1e", "∞"]))
+def test_any_corrupted_cell_gives_a_value_error_or_a_valid_dataset(tmp_path, cell, token):
+    """Never another exception type (that would be a traceback in the CLI), never NaN out."""
+    cols = hover_columns()
+    row, j = cell
+    name = list(cols)[j % len(cols)]
+    cols[name][row] = token
+    csv = write_csv(tmp_path / "fuzz.csv", cols)
+    try:
+        ds = import_record("csv", csv, SEED, ImportOptions(interp="linear"))
+    except ValueError as e:
+        assert "\n" not in str(e)
+        return
+    for k in ("t", "drone_pos", "drone_quat", "load_pos", "thrust", "moment"):
+        assert np.all(np.isfinite(getattr(ds, k)))
