@@ -551,3 +551,19 @@ def test_any_corrupted_cell_gives_a_value_error_or_a_valid_dataset(tmp_path, cel
         return
     for k in ("t", "drone_pos", "drone_quat", "load_pos", "thrust", "moment"):
         assert np.all(np.isfinite(getattr(ds, k)))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(field=st.sampled_from(sorted(SEED.to_dict())),
+       value=st.sampled_from([-1.0, 0.0, float("nan"), float("inf"), "x", [], [[1.0]], None, {"a": 1},
+                              [1.0, "2", 3.0], [[1.0, 0.0], [0.0, 1.0]], 1e308]))
+def test_any_bad_params_field_gives_a_value_error_naming_it(tmp_path, field, value):
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({**SEED.to_dict(), field: value}))
+    try:
+        p = load_params_file(path)
+    except ValueError as e:
+        assert field in str(e) and "\n" not in str(e)
+        return
+    for k, v in p.to_dict().items():  # accepted: then every field is finite
+        assert np.all(np.isfinite(v)), k
