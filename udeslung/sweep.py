@@ -1,0 +1,274 @@
+"""Sweeps over cable mass: many closed-loop truth simulations as one jitted `vmap`.
+
+Every member flies the same load trajectory with the geometric controller
+(`udeslung.control`) following the massless flatness reference, with lumped-mass
+cables (`udeslung.cables.LumpedCable`) whose mass is the swept value. The grid is
+split into chunks of `batch` members (the last one padded, so one compiled program
+serves every chunk); each chunk is one `jax.jit(jax.vmap(simulate))` call.
+
+With a fixed-step explicit solver (the default: RK4, dt = 1 ms) the lightest cables
+set the stiffest axial mode, so each bead's inertia is floored at the smallest mass
+that keeps that mode inside RK4's stability region at this step
+(`explicit_bead_mass_floor`); gravity always uses the true mass. The floor used is
+recorded in every dataset's settings.
+"""
+
+import dataclasses
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .cables.lumped import LumpedCable, segment_rest
+from .control import ControllerGains, GeometricController, SampledReference
+from .dataset import Dataset, make_meta
+from .dynamics import SlungLoadSystem
+from .flatness import FlatnessMap, _settings_of
+from .params import SystemParams
+from .simulate import simulate
+from .solvers import SolverConfig
+from .state import SystemState
+
+RK4_STABILITY = 2.5
+"""|λ| dt allowed for RK4 (its stability region reaches 2.78 on the negative real
+axis and 2.83 on the imaginary axis)."""
+
+
+def explicit_bead_mass_floor(params: SystemParams, beads: int, dt: float,
+                             stability: float = RK4_STABILITY) -> float:
+    """Smallest bead inertia (kg) for which every axial mode of every cable, with
+    fixed ends, has |λ| dt ≤ `stability`.
+
+    Stiffness and damping matrices are both proportional to the segment graph
+    Laplacian K̃ (k_j = EA/l_j, c_j = C/l_j), so each mode σ of K̃ obeys
+    `m λ² + C σ λ + EA σ = 0`; the largest σ gives the largest |λ|. Bisection on m.
+    """
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"explicit_bead_mass_floor.dt: must be > 0 s, got {dt}")
+    rest = np.asarray(segment_rest(params.cable_length, beads))  # (n, N+1)
+    worst = 0.0
+    for i in range(params.n):
+        inv = 1.0 / rest[i]
+        lap = np.diag(inv[:-1] + inv[1:]) - np.diag(inv[1:-1], 1) - np.diag(inv[1:-1], -1)
+        sigma = float(np.max(np.linalg.eigvalsh(lap)))
+        ea, c = float(params.cable_ea[i]), float(params.cable_damping[i])
+
+        def lam(m, c=c, ea=ea, sigma=sigma):
+            return float(np.max(np.abs(np.roots([m, c * sigma, ea * sigma]))))
+
+        lo, hi = 1e-12, 1e3
+        for _ in range(200):
+            mid = np.sqrt(lo * hi)
+            if lam(mid) * dt > stability:
+                lo = mid
+            else:
+                hi = mid
+        worst = max(worst, hi)
+    return worst
+
+
+def parse_grid(spec: str) -> np.ndarray:
+    """`"START:STOP:COUNT"` (inclusive linspace) or a comma list of values, kg, ≥ 0."""
+    try:
+        if ":" in spec:
+            a, b, k = spec.split(":")
+            k = int(k)
+            if k < 1:
+                raise ValueError
+            out = np.linspace(float(a), float(b), k)
+        else:
+            out = np.array([float(x) for x in spec.split(",")])
+    except ValueError:
+        raise ValueError(f"--cable-mass: expected START:STOP:COUNT or a comma list, got {spec!r}") from None
+    if out.size == 0 or not np.all(np.isfinite(out)) or np.any(out < 0):
+        raise ValueError(f"--cable-mass: masses must be finite and >= 0 kg, got {spec!r}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """Result of `cable_mass_sweep` (NumPy arrays, B members, T saved times, n drones,
+    N beads; world frame unless stated).
+
+    - `masses` (B,) kg per cable; `ts` (T,) s; `success` (B,) bool.
+    - `drone_pos`, `drone_vel` (B, T, n, 3); `drone_quat` (B, T, n, 4); `drone_omega`
+      (B, T, n, 3) body; the same for `load_*` (B, T, 3 or 4).
+    - `thrust` (B, T, n) N, `moment` (B, T, n, 3) N m body: the controller's output.
+    - `on_drone`, `on_load` (B, T, n, 3) N: cable forces at both ends.
+    - `bead_pos`, `bead_vel` (B, T, n, N, 3).
+    - `ref_drone_pos` (T, n, 3), `ref_load_pos` (T, 3): the reference.
+    - `num_steps` (B,); `wall_s`: wall time of the solves, s; `settings`: dict.
+    """
+
+    masses: np.ndarray
+    ts: np.ndarray
+    success: np.ndarray
+    arrays: dict
+    ref_drone_pos: np.ndarray
+    ref_load_pos: np.ndarray
+    num_steps: np.ndarray
+    wall_s: float
+    params: SystemParams
+    settings: dict
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    def summary(self) -> list[dict]:
+        """One row per member: mass, success, max/mean of |drone-end| and |load-end|
+        force (N, over time and cables), their mean difference (N), max drone and
+        load tracking errors (m)."""
+        fd = np.linalg.norm(self.on_drone, axis=-1)
+        fl = np.linalg.norm(self.on_load, axis=-1)
+        ed = np.linalg.norm(self.drone_pos - self.ref_drone_pos[None], axis=-1)
+        el = np.linalg.norm(self.load_pos - self.ref_load_pos[None], axis=-1)
+        rows = []
+        for b, m in enumerate(self.masses):
+            ok = bool(self.success[b])
+            f = (lambda x: float(x)) if ok else (lambda x: float("nan"))
+            rows.append({
+                "cable_mass": float(m), "success": ok, "num_steps": int(self.num_steps[b]),
+                "drone_end_max": f(fd[b].max()), "drone_end_mean": f(fd[b].mean()),
+                "load_end_max": f(fl[b].max()), "load_end_mean": f(fl[b].mean()),
+                "end_difference_mean": f((fd[b] - fl[b]).mean()),
+                "end_difference_max": f(np.abs(fd[b] - fl[b]).max()),
+                "drone_tracking_max": f(ed[b].max()), "load_tracking_max": f(el[b].max()),
+            })
+        return rows
+
+    def dataset(self, b: int) -> Dataset:
+        """Member `b` in the dataset format, with the extras `cable_bead_pos`,
+        `cable_bead_vel` (T, n, N, 3) world, `tension_drone_end`, `tension_load_end`
+        (T, n) N and `ref_drone_pos` (T, n, 3). Raises `ValueError` for a failed member."""
+        if not self.success[b]:
+            raise ValueError(f"sweep member {b} (cable mass {self.masses[b]:.6g} kg) failed: no dataset")
+        a = {k: v[b] for k, v in self.arrays.items()}
+        p = eqx.tree_at(lambda q: q.cable_mass, self.params,
+                        jnp.full((self.params.n,), float(self.masses[b])))
+        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b))
+        return Dataset(
+            t=self.ts,
+            **{f"drone_{k}": a[f"drone_{k}"] for k in ("pos", "vel", "quat", "omega")},
+            **{f"load_{k}": a[f"load_{k}"] for k in ("pos", "vel", "quat", "omega")},
+            thrust=a["thrust"], moment=a["moment"],
+            tension_drone=a["on_drone"], tension_load=a["on_load"],
+            meta=make_meta(p, "udeslung sweep", settings),
+            extras={"cable_bead_pos": a["bead_pos"], "cable_bead_vel": a["bead_vel"],
+                    "tension_drone_end": np.linalg.norm(a["on_drone"], axis=-1),
+                    "tension_load_end": np.linalg.norm(a["on_load"], axis=-1),
+                    "ref_drone_pos": self.ref_drone_pos},
+        )
+
+
+def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration: float,
+                      min_bead_mass: float = 1e-3, reference_dt: float = 2e-3,
+                      internal_force: str = "min-norm", pretension: float = 0.0):
+    """The pieces of a closed-loop lumped-cable run: `(flatness map, tabulated
+    reference, cable, state0)`.
+
+    The flatness reference of `trajectory` (massless cables) is tabulated on
+    [0, duration]; the initial state is the reference state at t = 0 with the beads
+    on the straight cable lines.
+    """
+    fm = FlatnessMap(params, trajectory, internal_force, pretension=pretension)
+    ref = SampledReference.tabulate(fm, 0.0, float(duration), reference_dt)
+    cable = LumpedCable(beads=beads, min_bead_mass=min_bead_mass)
+    s0 = fm.state(0.0)
+    state0 = SystemState(drones=s0.drones, load=s0.load, cable=cable.init_state(params, s0.drones, s0.load))
+    return fm, ref, cable, state0
+
+
+def _member(mass, params, ref, cable, state0, ts, solver, gains):
+    """One closed-loop simulation with every cable of mass `mass` (kg)."""
+    n = params.n
+    p = eqx.tree_at(lambda q: q.cable_mass, params, jnp.broadcast_to(mass, (n,)))
+    k = ControllerGains.default(p) if gains is None else gains
+    system = SlungLoadSystem(params=p, cable=cable, inputs=GeometricController(ref, k))
+    return simulate(system, state0, ts, solver)
+
+
+def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: float = 2.5,
+                     save_dt: float = 0.01, beads: int = 2,
+                     solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
+                     batch: int = 64, min_bead_mass: float | None = None,
+                     gains: ControllerGains | None = None,
+                     progress: Callable[[str], None] | None = None) -> SweepResult:
+    """Closed-loop lumped-cable simulations for every cable mass in `masses` (kg,
+    the same for every cable).
+
+    **Arguments:**
+
+    - `params`: base `SystemParams` (its `cable_mass` is replaced per member).
+    - `trajectory`: a `udeslung.trajectories` load trajectory (massless flatness
+      reference for the controller).
+    - `duration` s, `save_dt` s: saved times `0, save_dt, …, duration`.
+    - `beads`: N per cable. `solver`: `SolverConfig` (default RK4 at 1 ms).
+    - `batch`: members per vmapped chunk (memory ∝ batch · T).
+    - `min_bead_mass`: bead inertia floor, kg; default: `explicit_bead_mass_floor`
+      for a fixed-step RK4 solver, 1e-3 kg otherwise.
+    - `gains`: controller gains; default `ControllerGains.default` per member.
+    - `progress`: called with a one-line message after each chunk.
+
+    Failed members (solver failure or non-finite state) are flagged in `success`,
+    never raised.
+    """
+    import time
+
+    masses = np.asarray(masses, dtype=float).reshape(-1)
+    if masses.size == 0 or np.any(~np.isfinite(masses)) or np.any(masses < 0):
+        raise ValueError("cable_mass_sweep.masses: expected finite cable masses >= 0 kg")
+    if not int(batch) >= 1:
+        raise ValueError(f"cable_mass_sweep.batch: must be >= 1, got {batch}")
+    if not (duration > 0 and save_dt > 0):
+        raise ValueError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
+    if min_bead_mass is None:
+        min_bead_mass = (explicit_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
+                         else 1e-3)
+    batch = int(min(batch, masses.size))
+    ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
+    fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
+                                               min_bead_mass=min_bead_mass)
+    one = lambda m, p, r, s0, t: _member(m, p, r, cable, s0, t, solver, gains)
+    run = eqx.filter_jit(jax.vmap(one, in_axes=(0, None, None, None, None)))
+    out = []
+    t_wall = time.perf_counter()
+    nchunks = -(-masses.size // batch)
+    for c in range(nchunks):
+        chunk = masses[c * batch:(c + 1) * batch]
+        padded = np.concatenate([chunk, np.full(batch - chunk.size, chunk[-1])])
+        sol = run(jnp.asarray(padded), params, ref, state0, jnp.asarray(ts))
+        sol = jax.block_until_ready(sol)
+        out.append(jax.tree_util.tree_map(lambda x, k=chunk.size: np.asarray(x)[:k], sol))
+        if progress is not None:
+            done = min((c + 1) * batch, masses.size)
+            el = time.perf_counter() - t_wall
+            progress(f"sweep: {done}/{masses.size} members ({c + 1}/{nchunks} chunks), {el:.1f} s")
+    wall = time.perf_counter() - t_wall
+    cat = lambda f: np.concatenate([f(s) for s in out], axis=0)
+    body = ("pos", "vel", "quat", "omega")
+    arrays = {
+        **{f"drone_{k}": cat(lambda s, k=k: getattr(s.states.drones, k)) for k in body},
+        **{f"load_{k}": cat(lambda s, k=k: getattr(s.states.load, k)) for k in body},
+        "thrust": cat(lambda s: s.thrust), "moment": cat(lambda s: s.moment),
+        "on_drone": cat(lambda s: s.cable.on_drone), "on_load": cat(lambda s: s.cable.on_load),
+        "bead_pos": cat(lambda s: s.states.cable.pos), "bead_vel": cat(lambda s: s.states.cable.vel),
+    }
+    success = cat(lambda s: s.success)
+    finite = np.all(np.stack([np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
+                              for v in arrays.values()]), axis=0)
+    refs = jax.vmap(fm.drone_reference)(jnp.asarray(ts))
+    settings = {
+        "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
+        "solver": solver.method, "step": solver.dt, "rtol": solver.rtol, "atol": solver.atol,
+        "duration": float(duration), "save_dt": float(save_dt), "controller": "geometric SE(3) (Lee 2010)",
+        "trajectory": _settings_of(trajectory),
+    }
+    return SweepResult(masses=masses, ts=ts, success=success & finite, arrays=arrays,
+                       ref_drone_pos=np.asarray(refs.pos),
+                       ref_load_pos=np.asarray(jax.vmap(trajectory.position)(jnp.asarray(ts))),
+                       num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings)
