@@ -11,6 +11,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from . import flatness as flatness  # noqa: E402
+from . import gradcheck as gradcheck  # noqa: E402
 from . import importing as importing  # noqa: E402
 from . import presets as presets  # noqa: E402
 from . import rotations as rotations  # noqa: E402

@@ -43,7 +43,7 @@ import numpy as np
 
 from .dynamics import vector_field
 from .solvers import SolverConfig
-from .state import SystemState
+from .state import BodyState, SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
 AD_MODES = ("reverse", "forward")
@@ -308,6 +308,123 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
     return loss
 
 
+# ---------------------------------------------------------------- the paper network's UDE loss
+
+
+@dataclasses.dataclass(frozen=True)
+class UDEProblem:
+    """A UDE trajectory-loss problem for the gradient check.
+
+    - `theta`: trainable arrays of the tension network (`udeslung.ude.split`).
+    - `make_system(θ) -> SlungLoadSystem` with the network as cable model.
+    - `state0`, `ts`, `target`: start state, sample times (s) and recorded states.
+    - `direct_loss(θ)`: the direct tension loss on the record's labels (for
+      `train_direct`).
+    - `info`: JSON-ready description (preset, trajectory, parameters, training).
+    """
+
+    theta: object
+    make_system: Callable
+    state0: SystemState
+    ts: np.ndarray
+    target: SystemState
+    direct_loss: Callable
+    info: dict
+
+    def loss(self, solver: SolverConfig) -> Callable:
+        return trajectory_loss(self.make_system, self.state0, self.ts, self.target, solver)
+
+    def at(self, theta) -> "UDEProblem":
+        return dataclasses.replace(self, theta=theta)
+
+
+def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float = 5.0,
+                      horizon: float = 1.0, sample_dt: float = 0.1, width: int = 20, depth: int = 1,
+                      seed: int = 0) -> UDEProblem:
+    """The paper's UDE: its tension network (massless, free 3-vector output, 9 inputs
+    → `depth` × `width` tanh → 3; 263 parameters by default) as the cable model of
+    the `preset` system, and its load circle (`radius` m, `speed` m/s, exact
+    flatness data) sampled every `sample_dt` s over `horizon` s, the recorded thrusts
+    and moments replayed (cubic interpolation). The network is at random
+    initialisation (PRNG `seed`), inputs normalised on the record, force unit the
+    record's RMS tension. The loss is `state_error` (MSE over all state entries)."""
+    import equinox as eqx
+
+    from .dataset import initial_state
+    from .dynamics import SlungLoadSystem, external_wrenches
+    from .flatness import generate_dataset
+    from .inputs import SampledInputs
+    from .presets import get_preset
+    from .trajectories import Circle
+    from .ude import ModelSpec, TensionNetwork, cable_features, split
+    from .ude.features import fit_normalisation
+
+    if not (horizon > 0 and sample_dt > 0 and horizon >= sample_dt):
+        raise ValueError(f"horizon/sample_dt: need horizon >= sample_dt > 0 s, got {horizon}, {sample_dt}")
+    params = get_preset(preset)
+    ts = np.arange(0.0, horizon + 0.5 * sample_dt, sample_dt)
+    ds = generate_dataset(params, Circle(radius=radius, speed=speed), ts)
+    body = lambda pre: BodyState(**{k: jnp.asarray(getattr(ds, f"{pre}_{k}"))
+                                    for k in ("pos", "vel", "quat", "omega")})
+    target = SystemState(drones=body("drone"), load=body("load"))
+    inputs = SampledInputs(ds.t, ds.thrust, ds.moment)
+    spec = ModelSpec(width=width, depth=depth)
+
+    def feats(state, thrust, moment):
+        ext = external_wrenches(params, state, thrust, moment)
+        return cable_features(params, state, ext, use_accel=True, cable_inputs=False)
+
+    x = jax.vmap(feats)(target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment)).reshape(-1, spec.in_size)
+    rms_t = float(np.sqrt(np.mean(np.sum(ds.tension_drone**2, axis=-1))))
+    norm = fit_normalisation(np.asarray(x), rms_t, use_accel=True, cable_inputs=False)
+    model = TensionNetwork(spec, norm, key=jax.random.PRNGKey(seed))
+    theta, static = split(model)
+
+    def make_system(th):
+        return SlungLoadSystem(params=params, cable=eqx.combine(th, static), inputs=inputs)
+
+    n_params = int(sum(a.size for a in jax.tree_util.tree_leaves(theta)))
+    info = {"preset": preset, "trajectory": {"type": "Circle", "radius": radius, "speed": speed},
+            "horizon_s": horizon, "sample_dt_s": sample_dt, "samples": int(ts.shape[0]),
+            "network": {"inputs": spec.in_size, "width": width, "depth": depth, "outputs": spec.out_size,
+                        "activation": spec.activation, "parameters": n_params},
+            "init_seed": seed, "force_scale_N": rms_t}
+    tension = jnp.asarray(ds.tension_drone)
+
+    def direct_loss(th):
+        cable = eqx.combine(th, static)
+
+        def one(t, state, thrust, moment):
+            return cable(t, state, params, external_wrenches(params, state, thrust, moment)).on_drone
+
+        pred = jax.vmap(one)(jnp.asarray(ds.t), target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment))
+        return jnp.mean(jnp.sum((pred - tension) ** 2, -1)) / rms_t**2
+
+    return UDEProblem(theta=theta, make_system=make_system, state0=initial_state(ds), ts=ts,
+                      target=target, direct_loss=direct_loss, info=info)
+
+
+def train_direct(problem: UDEProblem, iterations: int = 500, learning_rate: float = 1e-2) -> tuple:
+    """Train the problem's network directly on the record's tension labels (the
+    paper's section IV-B: Adam, MSE of the force on each drone over the label RMS²).
+    Returns `(trained UDEProblem, final direct loss)`."""
+    import optax
+
+    loss = problem.direct_loss
+    opt = optax.adam(learning_rate)
+
+    @jax.jit
+    def step(th, st):
+        val, g = jax.value_and_grad(loss)(th)
+        upd, st = opt.update(g, st, th)
+        return optax.apply_updates(th, upd), st, val
+
+    th, st = problem.theta, opt.init(problem.theta)
+    for _ in range(int(iterations)):
+        th, st, _ = step(th, st)
+    return problem.at(th), float(jax.jit(loss)(th))
+
+
 # ---------------------------------------------------------------- the check
 
 
@@ -348,6 +465,7 @@ def check_gradients(
     batch: int = 64,
     time_sequential_fd: bool = True,
     progress: Callable[[str], None] | None = None,
+    cache: dict | None = None,
 ) -> dict:
     """Measure every gradient method of a scalar loss at `θ` against the reference.
 
@@ -366,6 +484,9 @@ def check_gradients(
       gradients. `batch`: vmap chunk for FD evaluations (rows per call).
     - `time_sequential_fd`: also time a float64 central-difference gradient as 2p
       separate calls of the compiled loss (how a finite-difference package runs).
+    - `cache`: a dict kept across calls at several points θ of the same structure
+      (same loss objects) so that each function is compiled once; the compile time
+      reported is the first one.
 
     Returns a JSON-ready dict (NaN as None): `n_params`, `reference`, `methods` (one
     row per method and dtype; FD rows at their best step), `fd_sweep` (every step),
@@ -385,21 +506,33 @@ def check_gradients(
     p = flat.size
     xs = {d: flat.x0.astype(DTYPES[d]) for d in ("float64", *dtypes)}
     chunk = max(1, min(int(batch), p + 1))
-    grads: dict = {}
-    evaluators: dict = {}
+    cache = {} if cache is None else cache
+    results: dict = {}
+
+    def compiled(kind, loss, dname, build):
+        """Compile once per (function, dtype) across calls sharing `cache`; time here."""
+        key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+        x = xs[dname]
+        if key not in cache:
+            fn, c, t = time_compiled(build(), x, repeats=repeats)
+            cache[key] = (fn, c)
+        else:
+            fn, c = cache[key]
+            t = time_python(lambda: fn(x), repeats=repeats)
+        return fn, c, t
 
     def ad(loss, mode, dname):
         key = (id(loss), mode, dname)
-        if key not in grads:
-            compiled, c, t = time_compiled(_ad_grad(flat_loss(loss, flat), mode), xs[dname], repeats=repeats)
-            grads[key] = (np.asarray(compiled(xs[dname])), c, t)
-        return grads[key]
+        if key not in results:
+            fn, c, t = compiled(mode, loss, dname, lambda: _ad_grad(flat_loss(loss, flat), mode))
+            results[key] = (np.asarray(fn(xs[dname])), c, t)
+        return results[key]
 
     def evaluator(loss, dname):
-        key = (id(loss), dname)
-        if key not in evaluators:
-            evaluators[key] = _batched_eval(flat_loss(loss, flat), chunk)
-        return evaluators[key]
+        key = ("vmap", id(loss), dname, flat.treedef, tuple(flat.shapes), chunk)
+        if key not in cache:
+            cache[key] = _batched_eval(flat_loss(loss, flat), chunk)
+        return cache[key]
 
     say(f"reference: float64 reverse mode of the reference loss ({p} parameters)")
     ref, ref_c, ref_t = ad(reference_loss, "reverse", "float64")
@@ -411,7 +544,8 @@ def check_gradients(
                                  richardson_levels)
     reference = {
         "method": "reverse mode, float64, reference loss",
-        "loss": float(jax.jit(flat_loss(reference_loss, flat))(xs["float64"])),
+        "loss": float(compiled("loss", reference_loss, "float64",
+                               lambda: flat_loss(reference_loss, flat))[0](xs["float64"])),
         "norm": float(np.linalg.norm(ref)),
         "gradient": ref.tolist(),
         "compile_s": ref_c, "time_s": ref_t,
@@ -430,11 +564,11 @@ def check_gradients(
             rows.append({"name": m.name, "kind": m.mode, "dtype": dname, "step": None, "scheme": None,
                          "time_s": t, "compile_s": c, **compare(g, ref)})
         if fd_loss is not None:
-            compiled, c, t = time_compiled(flat_loss(fd_loss, flat), xs[dname], repeats=repeats)
-            loss_fns[dname] = compiled
+            fn, c, t = compiled("loss", fd_loss, dname, lambda: flat_loss(fd_loss, flat))
+            loss_fns[dname] = fn
             timing[f"loss_{dname}_s"] = t
             timing[f"loss_{dname}_compile_s"] = c
-            timing[f"loss_value_{dname}"] = float(compiled(xs[dname]))
+            timing[f"loss_value_{dname}"] = float(fn(xs[dname]))
 
     sweep = {}
     if fd_loss is not None:
@@ -464,9 +598,8 @@ def check_gradients(
                              "step": steps[best], "scheme": scheme, "time_s": fd_t, "compile_s": None,
                              **errs[best]})
         if time_sequential_fd:
-            if "float64" not in loss_fns:
-                loss_fns["float64"] = jax.jit(flat_loss(fd_loss, flat))
-            f = loss_fns["float64"]
+            f = loss_fns.get("float64") or compiled("loss", fd_loss, "float64",
+                                                    lambda: flat_loss(fd_loss, flat))[0]
             h = sweep.get("float64", {}).get("central", {}).get("best_step") or 1e-6
             pts, hv = fd_points(xs["float64"], h, "central")
             pts_list = list(pts)

@@ -1,0 +1,237 @@
+"""`udeslung gradcheck [CONFIG] --out REPORT.json` (+ REPORT.md, REPORT.png)."""
+
+import dataclasses
+import os
+import time
+import tomllib
+
+from ..solvers import METHODS, SolverConfig
+from . import UserError
+from ._common import progress, write_json
+
+HELP = ("gradient accuracy of the paper network's UDE trajectory loss: reverse mode, forward mode "
+        "and finite differences against a reference (JSON + Markdown + PNG)")
+
+ADJOINT_NAMES = {"recursive": "reverse-checkpoint", "backsolve": "reverse-backsolve", "forward": "forward"}
+
+
+def _keys(where: str, table: dict, allowed: set):
+    unknown = set(table) - allowed
+    if unknown:
+        raise UserError(f"{where}: unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
+
+
+def _pos(where, v):
+    if not isinstance(v, int | float) or isinstance(v, bool) or not v > 0:
+        raise UserError(f"{where}: must be a number > 0, got {v!r}")
+    return float(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One solver configuration to check: `method` with `rtol`/`atol` (adaptive) or
+    `dt` (fixed step, s); the reference at `reference_rtol`/`reference_atol`
+    (adaptive methods; a fixed-step method's reference is the same discrete loss)."""
+
+    name: str
+    method: str
+    dt: float | None = None
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    reference_rtol: float = 1e-12
+    reference_atol: float = 1e-14
+    dtypes: tuple = ("float64", "float32")
+    adjoints: tuple = ("recursive", "backsolve", "forward")
+    fd: bool = True
+
+    @classmethod
+    def from_dict(cls, d: dict, i: int) -> "Case":
+        where = f"case[{i}]"
+        _keys(where, d, {f.name for f in dataclasses.fields(cls)})
+        if "name" not in d or "method" not in d:
+            raise UserError(f"{where}: needs 'name' and 'method'")
+        if d["method"] not in METHODS:
+            raise UserError(f"{where}.method: expected one of {METHODS}, got {d['method']!r}")
+        kw = dict(d)
+        for k in ("dt", "rtol", "atol", "reference_rtol", "reference_atol"):
+            if k in kw:
+                kw[k] = _pos(f"{where}.{k}", kw[k])
+        if d["method"] == "rk4" and "dt" not in kw:
+            raise UserError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
+        for k, allowed in (("dtypes", ("float64", "float32")), ("adjoints", tuple(ADJOINT_NAMES))):
+            if k in kw:
+                v = kw[k]
+                if not isinstance(v, list) or not v or any(x not in allowed for x in v):
+                    raise UserError(f"{where}.{k}: expected a non-empty list from {allowed}, got {v!r}")
+                kw[k] = tuple(v)
+        if "float64" not in kw.get("dtypes", ("float64",)):
+            raise UserError(f"{where}.dtypes: must include 'float64' (the reference dtype)")
+        return cls(**kw)
+
+    def solver(self, adjoint="recursive", reference=False) -> SolverConfig:
+        if self.method == "rk4":
+            return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=100_000)
+        rtol, atol = (self.reference_rtol, self.reference_atol) if reference else (self.rtol, self.atol)
+        return SolverConfig(method=self.method, rtol=rtol, atol=atol, dt=self.dt, adjoint=adjoint,
+                            max_steps=100_000)
+
+
+PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "sample_dt": 0.1,
+                "width": 20, "depth": 1, "seed": 0, "train_iterations": 500, "learning_rate": 1e-2,
+                "points": ["random", "trained"]}
+CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": 1e-2, "richardson_levels": 4,
+              "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True}
+
+
+def load_config(path: str | None) -> dict:
+    """Read and validate the TOML config; returns the resolved config dict."""
+    raw = {}
+    if path is not None:
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"config file not found: {path}")
+        try:
+            with open(path, "rb") as f:
+                raw = tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise UserError(f"{path}: not valid TOML: {e}") from None
+    _keys("config", raw, {"problem", "check", "case"})
+    prob = {**PROBLEM_KEYS, **raw.get("problem", {})}
+    _keys("problem", prob, set(PROBLEM_KEYS))
+    for k in ("radius", "speed", "horizon", "sample_dt", "learning_rate"):
+        prob[k] = _pos(f"problem.{k}", prob[k])
+    for k in ("width", "train_iterations"):
+        if not isinstance(prob[k], int) or prob[k] < (1 if k == "width" else 0):
+            raise UserError(f"problem.{k}: must be an integer >= {1 if k == 'width' else 0}, got {prob[k]!r}")
+    if not isinstance(prob["points"], list) or not prob["points"] or \
+            any(p not in ("random", "trained") for p in prob["points"]):
+        raise UserError(f"problem.points: expected a non-empty list from ['random', 'trained'], "
+                        f"got {prob['points']!r}")
+    chk = {**CHECK_KEYS, **raw.get("check", {})}
+    _keys("check", chk, set(CHECK_KEYS))
+    if not isinstance(chk["steps"], list) or not chk["steps"]:
+        raise UserError(f"check.steps: expected a non-empty list of steps > 0, got {chk['steps']!r}")
+    chk["steps"] = [_pos("check.steps[]", h) for h in chk["steps"]]
+    chk["richardson_h0"] = _pos("check.richardson_h0", chk["richardson_h0"])
+    for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1)):
+        if not isinstance(chk[k], int) or chk[k] < lo:
+            raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
+    cases_raw = raw.get("case", [{"name": "rk4", "method": "rk4", "dt": 0.01}])
+    if not isinstance(cases_raw, list) or not cases_raw:
+        raise UserError("case: expected one or more [[case]] tables")
+    cases = [Case.from_dict(c, i) for i, c in enumerate(cases_raw)]
+    if len({c.name for c in cases}) != len(cases):
+        raise UserError("case: names must be unique")
+    return {"problem": prob, "check": chk, "case": [dataclasses.asdict(c) for c in cases]}
+
+
+def add_arguments(p):
+    p.add_argument("config", nargs="?", default=None,
+                   help="TOML config (see experiments/gradcheck.toml; default: one RK4 case, "
+                        "built-in settings)")
+    p.add_argument("--out", default="gradcheck.json",
+                   help="report JSON; the Markdown table and the PNG are written beside it")
+
+
+def _summary(points: dict) -> dict:
+    """The acceptance figures, per point and case."""
+    out = {}
+    for pname, pt in points.items():
+        for cname, rep in pt["cases"].items():
+            rows = {(r["name"], r["dtype"]): r for r in rep["methods"]}
+            s = {"richardson_vs_reference": rep["reference"]["richardson"]["rel_l2"]}
+            for (name, dname), r in rows.items():
+                s[f"{name}_{dname}_rel_l2"] = r["rel_l2"]
+            for dname, by in rep["fd_sweep"].items():
+                c = by.get("central")
+                if c:
+                    s[f"central_best_{dname}"] = {"step": c["best_step"], "rel_l2": c["best_rel_l2"]}
+            s.update(rep["timing"].get("ratios", {}))
+            out[f"{pname}/{cname}"] = s
+    return out
+
+
+def run(args) -> int:
+    cfg = load_config(args.config)
+    out = args.out
+    if not out.endswith(".json"):
+        raise UserError(f"--out: expected a .json path, got {out!r}")
+    from .. import gradcheck as gc
+    from ..plotting_gradcheck import plot_fd_sweeps
+
+    prob_cfg, chk = cfg["problem"], cfg["check"]
+    cases = [Case(**{**c, "dtypes": tuple(c["dtypes"]), "adjoints": tuple(c["adjoints"])}) for c in cfg["case"]]
+    t_start = time.perf_counter()
+    progress(args, "building the paper-network UDE problem (flatness data, network) ...")
+    base = gc.paper_ude_problem(**{k: prob_cfg[k] for k in ("preset", "radius", "speed", "horizon",
+                                                             "sample_dt", "width", "depth", "seed")})
+    problems = {}
+    if "random" in prob_cfg["points"]:
+        problems["random"] = (base, {"point": "random initialisation", "seed": prob_cfg["seed"]})
+    if "trained" in prob_cfg["points"]:
+        progress(args, f"training directly on tensions ({prob_cfg['train_iterations']} Adam iterations) ...")
+        trained, dl = gc.train_direct(base, prob_cfg["train_iterations"], prob_cfg["learning_rate"])
+        problems["trained"] = (trained, {"point": "trained directly on tension labels (paper IV-B)",
+                                         "iterations": prob_cfg["train_iterations"],
+                                         "direct_loss": dl})
+    losses = {}  # one loss object per solver configuration: compiled once for every point
+
+    def loss(solver: SolverConfig):
+        key = (solver.method, solver.rtol, solver.atol, solver.dt, solver.max_steps, solver.adjoint)
+        if key not in losses:
+            losses[key] = base.loss(solver)
+        return losses[key]
+
+    caches = {c.name: {} for c in cases}
+    points = {}
+    panels = []
+    for pname, (prob, pinfo) in problems.items():
+        points[pname] = {"info": pinfo, "cases": {}}
+        for case in cases:
+            progress(args, f"[{pname} / {case.name}]")
+            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(a)),
+                                   "forward" if a == "forward" else "reverse") for a in case.adjoints]
+            rep = gc.check_gradients(
+                prob.theta, methods=methods, fd_loss=loss(case.solver()) if case.fd else None,
+                reference_loss=loss(case.solver(reference=True)), steps=chk["steps"], dtypes=case.dtypes,
+                richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
+                repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
+                time_sequential_fd=chk["sequential_fd"] and case.fd, cache=caches[case.name],
+                progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
+            rep["case"] = dataclasses.asdict(case)
+            points[pname]["cases"][case.name] = rep
+            if rep["fd_sweep"]:
+                panels.append((f"{pname} / {case.name}", rep["fd_sweep"], rep["methods"]))
+    report = {"config": cfg, "problem": base.info, "points": points, "summary": _summary(points),
+              "wall_s": time.perf_counter() - t_start}
+    write_json(out, report)
+    stem = out[:-5]
+    with open(stem + ".md", "w") as f:
+        f.write(markdown_report(report))
+    if panels:
+        plot_fd_sweeps(panels, stem + ".png")
+    progress(args, f"wrote {out}, {stem}.md" + (f", {stem}.png" if panels else "")
+             + f" ({report['wall_s']:.0f} s)")
+    return 0
+
+
+def markdown_report(report: dict) -> str:
+    from ..gradcheck import markdown_table
+
+    info = report["problem"]
+    net = info["network"]
+    lines = ["# Gradient check", "",
+             f"UDE trajectory loss of the paper's tension network ({net['inputs']} → {net['depth']}×"
+             f"{net['width']} {net['activation']} → {net['outputs']}, {net['parameters']} parameters), "
+             f"preset `{info['preset']}`, load circle r = {info['trajectory']['radius']} m at "
+             f"{info['trajectory']['speed']} m/s, {info['horizon_s']} s sampled every "
+             f"{info['sample_dt_s']} s.", ""]
+    for pname, pt in report["points"].items():
+        lines += [f"## {pname}: {pt['info']['point']}", ""]
+        for cname, rep in pt["cases"].items():
+            c = rep["case"]
+            solver = (f"{c['method']}, dt = {c['dt']} s" if c["method"] == "rk4" else
+                      f"{c['method']}, rtol = {c['rtol']:g}, atol = {c['atol']:g} (reference "
+                      f"rtol = {c['reference_rtol']:g}, atol = {c['reference_atol']:g})")
+            lines.append(markdown_table(rep, f"{cname}: {solver}"))
+    lines.append(f"Wall time of the whole check: {report['wall_s']:.0f} s.")
+    return "\n".join(lines) + "\n"
