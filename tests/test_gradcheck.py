@@ -174,3 +174,50 @@ def test_trajectory_loss_float32(elastic):
     assert g32.dtype == jnp.float32
     err = gc.compare(g32, r["reference"]["gradient"])["rel_l2"]
     assert 1e-5 < err < 1.0  # float32 central differences: far worse than float64, still a gradient
+
+
+# ---------------------------------------------------------------- report files and the command line
+
+
+def test_fd_sweep_figure(analytic_report, tmp_path):
+    from udeslung.plotting_gradcheck import plot_fd_sweeps
+
+    path = tmp_path / "sweep.png"
+    plot_fd_sweeps([("analytic", analytic_report["fd_sweep"], analytic_report["methods"])], str(path))
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_config_resolves_defaults():
+    from udeslung.cli.cmd_gradcheck import load_config
+
+    cfg = load_config("experiments/gradcheck.toml")
+    assert [c["name"] for c in cfg["case"]] == ["rk4", "tsit5", "tsit5-loose"]
+    assert cfg["check"]["steps"][0] == 0.1 and cfg["check"]["steps"][-1] == 1e-12
+    assert load_config(None)["problem"]["width"] == 20
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[problem]\nwidht = 3\n", "unknown key"),
+    ("[[case]]\nname = 'a'\nmethod = 'rk4'\n", "dt"),
+    ("[[case]]\nname = 'a'\nmethod = 'euler'\n", "method"),
+    ("[[case]]\nname = 'a'\nmethod = 'tsit5'\ndtypes = ['float32']\n", "float64"),
+    ("[check]\nsteps = [1e-3, -1.0]\n", "steps"),
+    ("[problem]\npoints = ['best']\n", "points"),
+    ("not toml = = 1", "TOML"),
+])
+def test_cli_config_errors(tmp_path, capsys, text, match):
+    from udeslung.cli import main
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    assert main(["gradcheck", str(cfg), "--out", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err and err.count("\n") == 1
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_cli_missing_config(tmp_path, capsys):
+    from udeslung.cli import main
+
+    assert main(["gradcheck", str(tmp_path / "none.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
