@@ -176,22 +176,23 @@ class FlatnessMap(eqx.Module):
         """Derivatives at `t` of the load position, `[x_L, ẋ_L, …, x_L⁽⁶⁾]` (7 × (3,),
         world), and attitude, `[R_L, Ṙ_L, …, R_L⁽⁶⁾]` (7 × (3,3), body→world)."""
         t = jnp.asarray(t, dtype=float)
-        return (jnp.stack(_jet(self.trajectory.position, t, 6)),
-                jnp.stack(_jet(self.trajectory.rot, t, 6)))
+        return jnp.stack(_jet(self.trajectory.position, t, 6)), self.trajectory.rot_series(t, 6)
 
     def load_wrench(self, t) -> Float[Array, " 6"]:
         """(6,) `W` = (force N, moment N m) the cables must apply, load frame."""
         t = jnp.asarray(t, dtype=float)
         xs = _jet(self.trajectory.position, t, 2)
-        rs = _jet(self.trajectory.rot, t, 2)
-        return _wrench(self.params, xs[1], xs[2], *rs)
+        rs = self.trajectory.rot_series(t, 2)
+        return _wrench(self.params, xs[1], xs[2], rs[0], rs[1], rs[2])
 
     def cable_forces_load_frame(self, t) -> Float[Array, "n 3"]:
         """(n, 3) N: `μ_i`, the force of cable i on the load, load frame."""
         return _mu(self._static(), self.load_wrench(t))
 
     def _static(self):
-        return _Static(self.params, self.internal_force, self.pretension, self.drone_yaw)
+        used = self.internal_force == "pretension"
+        return _Static(self.params, self.pretension if used else jnp.zeros_like(self.pretension),
+                       self.drone_yaw)
 
     def sample(self, t) -> FlatSample:
         """Every flat quantity at time `t` (s); see `FlatSample`."""
@@ -220,28 +221,44 @@ class FlatnessMap(eqx.Module):
 
     def tensions(self, ts) -> Float[Array, "T n"]:
         """(T, n) N: cable tensions at times `ts` (cheap: no drone derivatives)."""
-        fn = lambda t: jnp.linalg.norm(self.cable_forces_load_frame(t), axis=-1)
-        return jax.vmap(fn)(jnp.asarray(ts, dtype=float))
+        return jnp.linalg.norm(_cable_forces(self, jnp.asarray(ts, dtype=float)), axis=-1)
 
     def check(self, ts, min_tension: float = 0.0) -> None:
-        """Raise `ValueError` naming the first time and cable where the tension is
-        not above `min_tension` (N) (the cable would go slack) or not finite."""
+        """Raise `ValueError` naming the time and cable where a cable would go slack:
+        its tension is not above `min_tension` (N) at one of the times `ts`, or its
+        force reverses direction (> 90°) between two consecutive times, which means
+        the tension passed through zero between them. Use a fine grid of `ts`."""
         ts = np.asarray(ts, dtype=float)
-        tens = np.asarray(self.tensions(ts))
+        mu = np.asarray(_cable_forces(self, jnp.asarray(ts)))
+        tens = np.linalg.norm(mu, axis=-1)
+        where = f"({type(self.trajectory).__name__}, internal force {self.internal_force!r})"
+        hint = "use a gentler trajectory or internal_force='min-tension'"
         bad = ~(np.isfinite(tens) & (tens > min_tension))
         if np.any(bad):
             k, i = np.argwhere(bad)[0]
             raise ValueError(
                 f"flatness: cable {i} would go slack at t = {ts[k]:.6g} s: tension {tens[k, i]:.4g} N "
-                f"is not above the minimum {min_tension:.4g} N ({type(self.trajectory).__name__}, "
-                f"internal force {self.internal_force!r}); use a slower trajectory or "
-                "internal_force='min-tension'"
+                f"is not above the minimum {min_tension:.4g} N {where}; {hint}"
+            )
+        flip = np.sum(mu[1:] * mu[:-1], axis=-1) <= 0.0
+        if np.any(flip):
+            k, i = np.argwhere(flip)[0]
+            raise ValueError(
+                f"flatness: cable {i} would go slack between t = {ts[k]:.6g} s and {ts[k + 1]:.6g} s: "
+                f"its force reverses direction, so its tension passes through zero {where}; {hint}"
             )
 
 
+@eqx.filter_jit
+def _cable_forces(fm: FlatnessMap, ts):
+    return jax.vmap(fm.cable_forces_load_frame)(ts)
+
+
 class _Static(eqx.Module):
+    """What the second stage needs; no static fields, so one compilation serves every
+    policy (min-norm is pretension 0)."""
+
     params: SystemParams
-    internal_force: str = eqx.field(static=True)
     pretension: Float[Array, ""]
     drone_yaw: Float[Array, " n"]
 
@@ -256,9 +273,7 @@ def _wrench(p: SystemParams, v, a, r, rd, rdd):
 def _mu(s: _Static, wrench):
     p = s.params
     mu = (jnp.linalg.pinv(wrench_map(p.attach)) @ wrench).reshape(p.n, 3)
-    if s.internal_force == "pretension":
-        mu = mu + s.pretension * internal_force_pattern(p.attach)
-    return mu
+    return mu + s.pretension * internal_force_pattern(p.attach)
 
 
 def _flat_from_series(s: _Static, xs, rs) -> FlatSample:
@@ -268,12 +283,10 @@ def _flat_from_series(s: _Static, xs, rs) -> FlatSample:
     pattern = internal_force_pattern(p.attach)
 
     def geometry(x, v, a, r, rd, rdd):
-        mu = (pinv @ _wrench(p, v, a, r, rd, rdd)).reshape(p.n, 3)
-        if s.internal_force == "pretension":
-            mu = mu + s.pretension * pattern
+        mu = (pinv @ _wrench(p, v, a, r, rd, rdd)).reshape(p.n, 3) + s.pretension * pattern
         f = jnp.einsum("ij,nj->ni", r, mu)
         tension = jnp.linalg.norm(f, axis=-1)
-        pos = x + jnp.einsum("ij,nj->ni", r, p.attach) + p.cable_length[:, None] * f / tension[:, None]
+        pos = x[None] + jnp.einsum("ij,nj->ni", r, p.attach) + p.cable_length[:, None] * f / tension[:, None]
         return f, pos
 
     # drone position needs derivatives up to the snap (order 4)
@@ -282,7 +295,7 @@ def _flat_from_series(s: _Static, xs, rs) -> FlatSample:
     (f, pos), (fser, ds) = jet.jet(geometry, primals, series)
     vel, acc, jerk, snap = ds
     m, c = p.drone_mass[:, None], p.drone_drag[:, None]
-    u = m * (acc + p.g * E3) + c * vel + f
+    u = m * (acc + p.g * E3[None]) + c * vel + f
     u1 = m * jerk + c * acc + fser[0]
     u2 = m * snap + c * jerk + fser[1]
     r, (rd, rdd) = jet.jet(lambda u: thrust_attitude(u, s.drone_yaw), (u,), ((u1, u2),))
@@ -297,14 +310,14 @@ def _flat_from_series(s: _Static, xs, rs) -> FlatSample:
     rl = rs[0]
     wl, wdl = vee(rl.T @ rs[1]), vee(rl.T @ rs[2])
     rho_w = jnp.einsum("ij,nj->ni", rl, p.attach)
-    av = vl + jnp.cross(rl @ wl, rho_w)
-    local = jnp.cross(wdl, p.attach) + jnp.cross(wl, jnp.cross(wl, p.attach))
-    aa = al + jnp.einsum("ij,nj->ni", rl, local)
+    av = vl[None] + jnp.cross((rl @ wl)[None], rho_w)
+    local = jnp.cross(wdl[None], p.attach) + jnp.cross(wl[None], jnp.cross(wl[None], p.attach))
+    aa = al[None] + jnp.einsum("ij,nj->ni", rl, local)
     to_load = lambda v: jnp.einsum("ji,nj->ni", rl, v)
     load = BodyState(pos=xl, vel=vl, quat=rot_to_quat(rl), omega=wl)
     return FlatSample(
         drones=drones, snap=snap, load=load, load_acc=al, load_alpha=wdl, on_load=f,
-        on_drone=-f, tension=jnp.linalg.norm(f, axis=-1), rel_pos=to_load(pos - xl - rho_w),
+        on_drone=-f, tension=jnp.linalg.norm(f, axis=-1), rel_pos=to_load(pos - xl[None] - rho_w),
         rel_vel=to_load(vel - av), rel_acc=to_load(acc - aa),
     )
 
@@ -323,8 +336,13 @@ def sample(fm: FlatnessMap, ts) -> FlatSample:
     Two jitted, vmapped stages: the load's derivatives (per trajectory), then the
     rest (compiled once per parameter shape and policy, whatever the trajectory).
     """
-    xs, rs = _load_series(fm, jnp.asarray(ts, dtype=float))
-    return _from_series(fm._static(), xs, rs)
+    ts = jnp.asarray(ts, dtype=float)
+    size = ts.shape[0]
+    bucket = max(32, 1 << (size - 1).bit_length())  # pad: one compilation for many lengths
+    padded = jnp.concatenate([ts, jnp.broadcast_to(ts[-1], (bucket - size,))])
+    xs, rs = _load_series(fm, padded)
+    out = _from_series(fm._static(), xs, rs)
+    return jax.tree_util.tree_map(lambda x: x[:size], out)
 
 
 @eqx.filter_jit
@@ -345,7 +363,7 @@ def min_tension_pretension(params: SystemParams, trajectory: AbstractTrajectory,
         raise ValueError(f"min_tension: must be > 0 N for the 'min-tension' policy, got {min_tension}")
     fm = FlatnessMap(params, trajectory)
     ts = jnp.asarray(ts, dtype=float)
-    mu0 = np.asarray(jax.vmap(fm.cable_forces_load_frame)(ts))  # (T, n, 3)
+    mu0 = np.asarray(_cable_forces(fm, ts))  # (T, n, 3)
     e = np.asarray(internal_force_pattern(params.attach))
     if np.min(np.linalg.norm(e, axis=-1)) < 1e-6:
         raise ValueError("internal_force 'min-tension': an attachment point has no outward squeeze "
@@ -366,7 +384,7 @@ def min_tension_pretension(params: SystemParams, trajectory: AbstractTrajectory,
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
-    return float(hi)
+    return float(hi) * (1 + 1e-9)  # strictly above min_tension, as `check` requires
 
 
 def _settings_of(module: eqx.Module) -> dict:
@@ -388,8 +406,8 @@ def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *
     - `internal_force`: `"min-norm"`, `"pretension"` (with `pretension` N) or
       `"min-tension"` (the smallest pretension keeping every cable at or above
       `min_tension` at the sampled times and on a 10× finer grid).
-    - `min_tension`: N; every tension must be above it, otherwise `ValueError`
-      naming the time and cable (the cable would go slack).
+    - `min_tension`: N; every tension must be above it (checked at `ts` and on a
+      10× finer grid), otherwise `ValueError` naming the time and cable.
     - `drone_yaw`: () or (n,) rad. `settings`: extra entries for `meta["settings"]`.
 
     Besides the format's arrays (both tension arrays included) the dataset holds the
@@ -415,7 +433,8 @@ def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *
         if internal_force == "min-norm":
             pretension = 0.0
     fm = FlatnessMap(params, trajectory, policy, pretension=pretension, drone_yaw=drone_yaw)
-    fm.check(ts_np, min_tension)
+    fm.check(np.union1d(ts_np, np.linspace(ts_np[0], ts_np[-1], 10 * (ts_np.shape[0] - 1) + 1)),
+             min_tension)
     s = sample(fm, ts_np)
     f = lambda x: np.asarray(x, dtype=np.float64)
     d = s.drones

@@ -125,6 +125,55 @@ class AbstractTrajectory(eqx.Module):
     def rot(self, t) -> Float[Array, "3 3"]:
         return rpy_to_rot(self.attitude(t))
 
+    def rot_series(self, t, order: int) -> Float[Array, "k 3 3"]:
+        """(order+1, 3, 3): `[R_L, Ṙ_L, …, R_L⁽ᵒʳᵈᵉʳ⁾]` at `t`, exact.
+
+        Same values as differentiating `rot`, computed cheaply: the cosine and sine
+        series of the three angles (Taylor mode), each elementary rotation linear in
+        them, and the product `Rz Ry Rx` by the Leibniz rule.
+        """
+        from jax.experimental import jet
+
+        t = jnp.asarray(t, dtype=float)
+        one, zero = jnp.ones_like(t), jnp.zeros_like(t)
+        tser = ((one,) + (zero,) * (order - 1),)
+        c0, cs = jet.jet(lambda t: jnp.cos(self.attitude(t)), (t,), tser)
+        s0, ss = jet.jet(lambda t: jnp.sin(self.attitude(t)), (t,), tser)
+        c = jnp.stack([c0, *cs])  # (K+1, 3): roll, pitch, yaw
+        s = jnp.stack([s0, *ss])
+        unit = jnp.zeros(order + 1).at[0].set(1.0)
+        elem = [jnp.einsum("k,ij->kij", c[:, a], _COS[a]) + jnp.einsum("k,ij->kij", s[:, a], _SIN[a])
+                + jnp.einsum("k,ij->kij", unit, _ONE[a]) for a in range(3)]
+        b = jnp.asarray(_leibniz(order))
+        ryx = jnp.einsum("kij,iab,jbc->kac", b, elem[1], elem[0])
+        return jnp.einsum("kij,iab,jbc->kac", b, elem[2], ryx)
+
+
+def _axis_parts():
+    """Rx, Ry, Rz as `cos·COS + sin·SIN + ONE` (constant 3×3 matrices)."""
+    cos = np.zeros((3, 3, 3))
+    sin = np.zeros((3, 3, 3))
+    one = np.zeros((3, 3, 3))
+    for a in range(3):
+        i, j = [k for k in range(3) if k != a]
+        cos[a, i, i] = cos[a, j, j] = 1.0
+        sign = -1.0 if a == 1 else 1.0  # Ry has +sin above the diagonal
+        sin[a, j, i], sin[a, i, j] = sign, -sign
+        one[a, a, a] = 1.0
+    return cos, sin, one
+
+
+_COS, _SIN, _ONE = _axis_parts()
+
+
+def _leibniz(order: int) -> np.ndarray:
+    """(K+1, K+1, K+1) with `b[k, j, k−j] = C(k, j)`: `(fg)⁽ᵏ⁾ = Σ_jk b f⁽ʲ⁾ g⁽ˡ⁾`."""
+    b = np.zeros((order + 1,) * 3)
+    for k in range(order + 1):
+        for j in range(k + 1):
+            b[k, j, k - j] = math.comb(k, j)
+    return b
+
 
 def taylor(fn, order: int):
     """`t ↦ (fn(t), fn'(t), …, fn⁽ᵒʳᵈᵉʳ⁾(t))` by nested forward-mode autodiff.
