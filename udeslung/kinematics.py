@@ -57,16 +57,25 @@ def cable_wrench_on_load(params: SystemParams, load: BodyState, on_load):
     return jnp.sum(on_load, axis=0), jnp.sum(jnp.cross(params.attach, f_body), axis=0)
 
 
+def solve_spd3(j: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
+    """`j⁻¹ v` for (batches of) 3×3 inertia matrices by the adjugate formula: plain
+    elementwise arithmetic, much cheaper on CPU than a LAPACK call per evaluation."""
+    c0 = jnp.cross(j[..., 1, :], j[..., 2, :])
+    c1 = jnp.cross(j[..., 2, :], j[..., 0, :])
+    c2 = jnp.cross(j[..., 0, :], j[..., 1, :])
+    det = jnp.sum(j[..., 0, :] * c0, axis=-1, keepdims=True)
+    adj_t = jnp.stack([c0, c1, c2], axis=-1)  # inverse = adj_t / det (columns are cofactors)
+    return jnp.einsum("...ij,...j->...i", adj_t, v) / det
+
+
 def body_accelerations(params: SystemParams, drones: BodyState, load: BodyState,
                        wrenches: Wrenches) -> Accelerations:
     """Newton–Euler: `m a = F`, `J Ω̇ + Ω × J Ω = M` for every body."""
     drone_acc = wrenches.drone_force / params.drone_mass[:, None]
     jw = jnp.einsum("nij,nj->ni", params.drone_inertia, drones.omega)
-    drone_alpha = jnp.linalg.solve(
-        params.drone_inertia, (wrenches.drone_moment - jnp.cross(drones.omega, jw))[..., None]
-    )[..., 0]
+    drone_alpha = solve_spd3(params.drone_inertia, wrenches.drone_moment - jnp.cross(drones.omega, jw))
     load_acc = wrenches.load_force / params.load_mass
     jwl = params.load_inertia @ load.omega
-    load_alpha = jnp.linalg.solve(params.load_inertia, wrenches.load_moment - jnp.cross(load.omega, jwl))
+    load_alpha = solve_spd3(params.load_inertia, wrenches.load_moment - jnp.cross(load.omega, jwl))
     return Accelerations(drone_acc=drone_acc, drone_alpha=drone_alpha, load_acc=load_acc,
                          load_alpha=load_alpha)
