@@ -137,7 +137,7 @@ def _validate(ds: Dataset) -> None:
         if np.max(dev) > 1e-6:
             _err(src, f"array '{name}' must hold unit quaternions (|q| = 1 within 1e-6), "
                       f"worst |q| - 1 = {np.max(dev):.3g}")
-    if not isinstance(ds.meta, dict) or "params" not in ds.meta:
+    if not isinstance(ds.meta, dict) or not isinstance(ds.meta.get("params"), dict):
         _err(src, "'params' JSON must be an object with a 'params' entry (the SystemParams fields)")
     version = ds.meta.get("format_version")
     if version != FORMAT_VERSION:
@@ -168,17 +168,32 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
         raise DatasetError(f"dataset {path}: file not found")
     if not zipfile.is_zipfile(path):
         raise DatasetError(f"dataset {path}: not a readable .npz file (not a zip archive)")
+    data = {}
     try:
         with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
+            for k in z.files:
+                try:
+                    data[k] = z[k]
+                except ValueError as e:  # object arrays need pickle, which is never allowed
+                    raise DatasetError(f"dataset {path}: array '{k}' cannot be read without pickle "
+                                       f"(object dtype?): {e}") from None
+                if not isinstance(data[k], np.ndarray):  # a zip member that is not .npy
+                    raise DatasetError(f"dataset {path}: array '{k}' is not a .npy array")
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
         raise DatasetError(f"dataset {path}: not a readable .npz file ({e})") from None
     if "params" not in data:
         raise DatasetError(f"dataset {path}: missing array 'params'")
+    raw = data.pop("params")
+    if raw.shape != () or raw.dtype.kind not in "US":
+        raise DatasetError(f"dataset {path}: array 'params' must be a 0-d string holding JSON, got dtype "
+                           f"{raw.dtype} and shape {raw.shape}")
     try:
-        meta = json.loads(str(data.pop("params")))
+        meta = json.loads(str(raw))
     except json.JSONDecodeError as e:
         raise DatasetError(f"dataset {path}: 'params' is not valid JSON ({e})") from None
+    for k, v in data.items():
+        if k not in REQUIRED + OPTIONAL and v.dtype.kind not in "fiub":
+            raise DatasetError(f"dataset {path}: extra array '{k}' must be numeric, got dtype {v.dtype}")
     for k in REQUIRED:
         if k not in data:
             raise DatasetError(f"dataset {path}: missing array '{k}'")
