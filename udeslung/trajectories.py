@@ -50,15 +50,19 @@ def _check(cls, name, x, cond, allowed):
 
 
 def _smoothstep_coeffs(k: int = BLEND_ORDER):
-    """Polynomial coefficients (highest first) of S(u) with S(0)=0, S(1)=1 and
-    S⁽ʲ⁾(0)=S⁽ʲ⁾(1)=0 for j = 1…k (S' ∝ uᵏ(1−u)ᵏ), and of its integral I(u)=∫₀ᵘS."""
-    d = np.polynomial.polynomial.polypow([0.0, 1.0], k)
-    e = np.polynomial.polynomial.polypow([1.0, -1.0], k)
-    ds = np.polynomial.polynomial.polymul(d, e)
-    s = np.polynomial.polynomial.polyint(ds)
-    s = s / np.polynomial.polynomial.polyval(1.0, s)
-    i = np.polynomial.polynomial.polyint(s)
-    return tuple(s[::-1].tolist()), tuple(i[::-1].tolist())
+    """Polynomial coefficients (highest first, exact rationals rounded once) of S(u)
+    with S(0)=0, S(1)=1 and S⁽ʲ⁾(0)=S⁽ʲ⁾(1)=0 for j = 1…k (S' ∝ uᵏ(1−u)ᵏ), and of
+    its integral I(u)=∫₀ᵘS."""
+    from fractions import Fraction
+
+    ds = [Fraction(0)] * (2 * k + 1)  # ascending powers of uᵏ(1−u)ᵏ
+    for i in range(k + 1):
+        ds[k + i] = Fraction(math.comb(k, i) * (-1) ** i)
+    s = [Fraction(0)] + [c / (p + 1) for p, c in enumerate(ds)]
+    total = sum(s)
+    s = [c / total for c in s]
+    i = [Fraction(0)] + [c / (p + 1) for p, c in enumerate(s)]
+    return tuple(float(c) for c in s[::-1]), tuple(float(c) for c in i[::-1])
 
 
 _S_COEFFS, _I_COEFFS = _smoothstep_coeffs()

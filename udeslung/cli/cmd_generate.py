@@ -1,0 +1,116 @@
+"""`udeslung generate TRAJECTORY ... --out FILE.npz`: exact training data by differential
+flatness (see docs/flatness.md and docs/dataset.md)."""
+
+import math
+
+import numpy as np
+
+from ..presets import PRESETS, get_preset
+from ..trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
+from . import UserError
+from ._common import positive_float, progress
+
+HELP = "generate an exact dataset for a load trajectory by differential flatness"
+
+POLICY_CHOICES = ("min-norm", "pretension", "min-tension")
+
+# which trajectory takes which option (anything else is an error naming the option)
+_OPTIONS = {
+    "hover": {"height"},
+    "circle": {"radius", "speed", "period", "height", "phase"},
+    "hover-then-circle": {"radius", "speed", "period", "ramp", "height", "phase"},
+    "figure8": {"amplitude", "period", "height"},
+    "lissajous": {"height"},
+    "rest-to-rest": {"height"},
+}
+
+
+def add_arguments(p):
+    p.add_argument("trajectory", metavar="TRAJECTORY", choices=sorted(TRAJECTORIES),
+                   help=f"one of {', '.join(sorted(TRAJECTORIES))}")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="seed")
+    p.add_argument("--radius", type=positive_float("radius"), help="circle radius, m (default 2)")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--speed", type=positive_float("speed"), help="circle speed, m/s (default 5)")
+    speed.add_argument("--period", type=positive_float("period"), help="circle or figure-8 period, s")
+    p.add_argument("--amplitude", type=positive_float("amplitude"), help="figure-8 amplitude, m (default 2)")
+    p.add_argument("--ramp", type=positive_float("ramp"), help="hover-then-circle spin-up, s (default 2)")
+    p.add_argument("--height", type=float, help="load height (world z), m (default 0)")
+    p.add_argument("--phase", type=float, help="circle phase at t = 0, rad (default 0)")
+    p.add_argument("--yaw-rate", type=float, default=0.0, help="load yaw rate, rad/s")
+    p.add_argument("--tilt", type=float, default=0.0, help="load tilt oscillation amplitude, rad")
+    p.add_argument("--tilt-freq", type=float, default=1.0, help="load tilt oscillation frequency, rad/s")
+    p.add_argument("--duration", type=positive_float("duration"),
+                   help="s (default: one period for circles and figure-8, ramp + one period for "
+                        "hover-then-circle, the move for rest-to-rest, else 5)")
+    p.add_argument("--dt", type=positive_float("dt"), default=0.1, help="sample interval, s (default 0.1)")
+    p.add_argument("--internal-force", choices=POLICY_CHOICES, default="min-norm",
+                   help="internal-force policy (default min-norm, the paper's)")
+    p.add_argument("--pretension", type=float, default=0.0, help="N, for --internal-force pretension")
+    p.add_argument("--min-tension", type=positive_float("min-tension"), default=1e-3,
+                   help="N: every cable must stay above it (default 1e-3); the target of min-tension")
+    p.add_argument("--drone-yaw", type=float, default=0.0, help="drone heading, rad (all drones)")
+    p.add_argument("--out", required=True, help="output dataset (.npz)")
+
+
+def trajectory_from_args(args):
+    """The trajectory named by `args.trajectory` with the options given."""
+    name = args.trajectory
+    given = {k for k in ("radius", "speed", "period", "amplitude", "ramp", "height", "phase")
+             if getattr(args, k, None) is not None}
+    extra = given - _OPTIONS[name]
+    if extra:
+        opts = ", ".join(f"--{k}" for k in sorted(extra))
+        raise UserError(f"{opts} does not apply to trajectory {name!r} "
+                        f"(it takes {', '.join('--' + k for k in sorted(_OPTIONS[name])) or 'no options'})")
+    kw = {k: getattr(args, k) for k in given}
+    attitude = LoadAttitude(yaw_rate=args.yaw_rate, tilt=args.tilt, tilt_freq=args.tilt_freq)
+    if name == "hover":
+        return make_trajectory(name, pos=(0.0, 0.0, kw.get("height", 0.0)), attitude=attitude)
+    if name == "lissajous":
+        return make_trajectory(name, center=(0.0, 0.0, kw.get("height", 0.0)), attitude=attitude)
+    if name == "rest-to-rest":
+        h = kw.get("height", 0.0)
+        return make_trajectory(name, start=(0.0, 0.0, h), end=(2.0, 0.0, h + 1.0),
+                               duration=args.duration or 3.0, attitude=attitude)
+    return make_trajectory(name, attitude=attitude, **kw)
+
+
+def default_duration(traj) -> float:
+    name = type(traj).__name__
+    if name in ("Circle", "Figure8"):
+        return 2 * math.pi / float(traj.omega)
+    if name == "HoverThenCircle":
+        return float(traj.ramp) + 2 * math.pi / float(traj.omega)
+    if name == "RestToRest":
+        return float(traj.duration)
+    return 5.0
+
+
+def sample_times(duration: float, dt: float) -> np.ndarray:
+    """`0, dt, 2dt, …` up to `duration` (the paper: 0:0.1:2.513, 26 samples)."""
+    count = int(math.floor(duration / dt + 1e-9)) + 1
+    if count < 2:
+        raise UserError(f"--duration {duration} s is shorter than one --dt {dt} s: need at least 2 samples")
+    return dt * np.arange(count)
+
+
+def run(args) -> int:
+    from ..dataset import save_dataset
+    from ..flatness import generate_dataset
+
+    if not args.out.endswith(".npz"):
+        raise UserError(f"--out must name a .npz file, got {args.out!r}")
+    params = get_preset(args.preset)
+    traj = trajectory_from_args(args)
+    ts = sample_times(args.duration or default_duration(traj), args.dt)
+    progress(args, f"generating {args.trajectory} on preset {args.preset}: {ts.size} samples, "
+                   f"t = 0 … {ts[-1]:.6g} s ...")
+    settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
+    ds = generate_dataset(params, traj, ts, internal_force=args.internal_force, pretension=args.pretension,
+                          min_tension=args.min_tension, drone_yaw=args.drone_yaw, settings=settings)
+    save_dataset(args.out, ds)
+    tension = ds.extras["tension"]
+    progress(args, f"wrote {args.out} ({ts.size} samples, n={ds.n}, tension {tension.min():.4g}–"
+                   f"{tension.max():.4g} N, thrust {ds.thrust.min():.4g}–{ds.thrust.max():.4g} N)")
+    return 0
