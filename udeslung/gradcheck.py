@@ -231,8 +231,10 @@ def _richardson(ev, x, h0, levels):
 
 
 def time_compiled(fn: Callable, *args, repeats: int = 5):
-    """`(compiled, compile_s, median_s)`: the compiled `jax.jit(fn)`, its lower+compile
-    time and the median wall time of a call (after one warm-up), `block_until_ready`."""
+    """`(compiled, compile_s, (median_s, min_s))`: the compiled `jax.jit(fn)`, its
+    lower+compile time and the median and fastest wall time of a call (after one
+    warm-up), with `block_until_ready`. On a shared machine the minimum is the better
+    estimate of the intrinsic cost; both are reported."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -242,18 +244,19 @@ def time_compiled(fn: Callable, *args, repeats: int = 5):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return compiled, compile_s, statistics.median(times)
+    return compiled, compile_s, (statistics.median(times), min(times))
 
 
-def time_python(fn: Callable, repeats: int = 3) -> float:
-    """Median wall time of `fn()` (already compiled inside), with `block_until_ready`."""
+def time_python(fn: Callable, repeats: int = 3) -> tuple[float, float]:
+    """`(median_s, min_s)` wall time of `fn()` (compiled inside; one warm-up call),
+    with `block_until_ready`."""
     jax.block_until_ready(fn())
     times = []
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
         jax.block_until_ready(fn())
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return statistics.median(times), min(times)
 
 
 # ---------------------------------------------------------------- trajectory losses
@@ -277,13 +280,16 @@ def state_error(pred: SystemState, target: SystemState):
 
 
 def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: SystemState,
-                    solver: SolverConfig = SolverConfig()) -> Callable:
+                    solver: SolverConfig = SolverConfig(), checkpoints: int | None = None) -> Callable:
     """A trajectory loss `θ -> state_error(solve(make_system(θ)), target)`.
 
     - `make_system(θ) -> SlungLoadSystem`: the model as a function of the parameters.
     - `state0`: initial `SystemState` at `ts[0]`; `ts` (T,) s; `target`: `SystemState`
       with a leading T axis (the data).
     - `solver`: method, tolerances and adjoint (`"forward"` for forward mode).
+    - `checkpoints`: for `adjoint="recursive"`, the number of steps diffrax stores
+      for the backward pass (None: its default, O(√max_steps); `solver.max_steps`
+      stores every step, so nothing is recomputed).
 
     The loss computes in the dtype of θ's leaves: system, initial state, times and
     target are cast to it. A failed solve (step budget exhausted) gives NaN.
@@ -291,6 +297,11 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
     ts = np.asarray(ts, dtype=np.float64)
     if ts.ndim != 1 or ts.shape[0] < 2 or not np.all(np.diff(ts) > 0):
         raise ValueError(f"ts: expected increasing times (T,), T >= 2, got shape {ts.shape}")
+
+    if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
+        raise ValueError(f"checkpoints: must be None or an integer >= 1, got {checkpoints!r}")
+    adjoint = (diffrax.RecursiveCheckpointAdjoint(checkpoints=checkpoints)
+               if solver.adjoint == "recursive" else solver.adjoint_obj())
 
     def loss(theta):
         dtype = jax.tree_util.tree_leaves(theta)[0].dtype
@@ -301,7 +312,7 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
             diffrax.ODETerm(_vector_field_in_dtype), solver.solver(), t0=tsd[0], t1=tsd[-1],
             dt0=None if solver.dt is None else jnp.asarray(solver.dt, dtype), y0=y0, args=system,
             saveat=diffrax.SaveAt(ts=tsd), stepsize_controller=solver.controller(),
-            max_steps=solver.max_steps, adjoint=solver.adjoint_obj(), throw=False)
+            max_steps=solver.max_steps, adjoint=adjoint, throw=False)
         err = state_error(sol.ys, cast_floating(target, dtype))
         return jnp.where(sol.result == diffrax.RESULTS.successful, err, jnp.nan)
 
@@ -331,8 +342,8 @@ class UDEProblem:
     direct_loss: Callable
     info: dict
 
-    def loss(self, solver: SolverConfig) -> Callable:
-        return trajectory_loss(self.make_system, self.state0, self.ts, self.target, solver)
+    def loss(self, solver: SolverConfig, checkpoints: int | None = None) -> Callable:
+        return trajectory_loss(self.make_system, self.state0, self.ts, self.target, solver, checkpoints)
 
     def at(self, theta) -> "UDEProblem":
         return dataclasses.replace(self, theta=theta)
@@ -433,15 +444,20 @@ class ADMethod:
     """One automatic-differentiation method: `loss(θ)` differentiated with `mode`
     (`"reverse"`: `jax.grad`, `"forward"`: `jax.jacfwd`). For a diffrax loss, build
     `loss` with the matching adjoint (`SolverConfig(adjoint=...)`; forward mode needs
-    `adjoint="forward"`)."""
+    `adjoint="forward"`). `dtypes`: the dtypes to measure it in (None: all of the
+    check's)."""
 
     name: str
     loss: Callable
     mode: str = "reverse"
+    dtypes: tuple | None = None
 
     def __post_init__(self):
         if self.mode not in AD_MODES:
             raise ValueError(f"ADMethod.mode: expected one of {AD_MODES}, got {self.mode!r}")
+        if self.dtypes is not None and any(d not in DTYPES for d in self.dtypes):
+            raise ValueError(f"ADMethod.dtypes: expected None or a subset of {tuple(DTYPES)}, "
+                             f"got {self.dtypes!r}")
         if not self.name:
             raise ValueError("ADMethod.name: must be non-empty")
 
@@ -548,7 +564,7 @@ def check_gradients(
                                lambda: flat_loss(reference_loss, flat))[0](xs["float64"])),
         "norm": float(np.linalg.norm(ref)),
         "gradient": ref.tolist(),
-        "compile_s": ref_c, "time_s": ref_t,
+        "compile_s": ref_c, "time_s": ref_t[0], "time_min_s": ref_t[1],
         "richardson": {"h0": richardson_h0, "levels": richardson_levels,
                        "error_estimate_rel": float(np.linalg.norm(rich_err) / np.linalg.norm(ref)),
                        **compare(rich, ref)},
@@ -559,14 +575,16 @@ def check_gradients(
     loss_fns = {}
     for dname in dtypes:
         for m in methods:
+            if m.dtypes is not None and dname not in m.dtypes:
+                continue
             say(f"{m.name}: {m.mode} mode, {dname}")
             g, c, t = ad(m.loss, m.mode, dname)
             rows.append({"name": m.name, "kind": m.mode, "dtype": dname, "step": None, "scheme": None,
-                         "time_s": t, "compile_s": c, **compare(g, ref)})
+                         "time_s": t[0], "time_min_s": t[1], "compile_s": c, **compare(g, ref)})
         if fd_loss is not None:
             fn, c, t = compiled("loss", fd_loss, dname, lambda: flat_loss(fd_loss, flat))
             loss_fns[dname] = fn
-            timing[f"loss_{dname}_s"] = t
+            timing[f"loss_{dname}_s"], timing[f"loss_{dname}_min_s"] = t
             timing[f"loss_{dname}_compile_s"] = c
             timing[f"loss_value_{dname}"] = float(fn(xs[dname]))
 
@@ -595,8 +613,8 @@ def check_gradients(
                 fd_t = time_python(lambda pts=pts, hv=hv, ev=ev, scheme=scheme:
                                    fd_combine(ev(pts), hv, scheme), repeats=fd_repeats)
                 rows.append({"name": f"fd-{scheme}", "kind": "finite-difference", "dtype": dname,
-                             "step": steps[best], "scheme": scheme, "time_s": fd_t, "compile_s": None,
-                             **errs[best]})
+                             "step": steps[best], "scheme": scheme, "time_s": fd_t[0], "time_min_s": fd_t[1],
+                             "compile_s": None, **errs[best]})
         if time_sequential_fd:
             f = loss_fns.get("float64") or compiled("loss", fd_loss, "float64",
                                                     lambda: flat_loss(fd_loss, flat))[0]
@@ -604,24 +622,27 @@ def check_gradients(
             pts, hv = fd_points(xs["float64"], h, "central")
             pts_list = list(pts)
             say(f"central differences as {len(pts_list)} sequential loss calls")
-            timing["fd_central_sequential_float64_s"] = time_python(
-                lambda: fd_combine(jnp.stack([f(q) for q in pts_list]), hv, "central"), repeats=fd_repeats)
+            seq = time_python(lambda: fd_combine(jnp.stack([f(q) for q in pts_list]), hv, "central"),
+                              repeats=fd_repeats)
+            timing["fd_central_sequential_float64_s"], timing["fd_central_sequential_float64_min_s"] = seq
 
-    ratios = {}
-    loss_t = timing.get("loss_float64_s")
     f64 = [r for r in rows if r["dtype"] == "float64"]
-    for r in f64:
-        if r["kind"] in AD_MODES and loss_t:
-            ratios[f"{r['name']}_over_loss"] = r["time_s"] / loss_t
-    rev = [r["time_s"] for r in f64 if r["kind"] == "reverse"]
-    if rev:
-        cen = [r["time_s"] for r in f64 if r["name"] == "fd-central"]
-        if cen:
-            ratios["fd_central_batched_over_reverse"] = cen[0] / min(rev)
-        if "fd_central_sequential_float64_s" in timing:
-            seq = timing["fd_central_sequential_float64_s"]
-            ratios["fd_central_sequential_over_reverse"] = seq / min(rev)
-    timing["ratios"] = ratios
+    for stat, suffix in (("ratios", "s"), ("ratios_min", "min_s")):
+        ratios = {}
+        loss_t = timing.get(f"loss_float64_{suffix}")
+        key = f"time_{suffix}"
+        for r in f64:
+            if r["kind"] in AD_MODES and loss_t:
+                ratios[f"{r['name']}_over_loss"] = r[key] / loss_t
+        rev = [r[key] for r in f64 if r["kind"] == "reverse"]
+        if rev:
+            cen = [r[key] for r in f64 if r["name"] == "fd-central"]
+            if cen:
+                ratios["fd_central_batched_over_reverse"] = cen[0] / min(rev)
+            seq = timing.get(f"fd_central_sequential_float64_{suffix}")
+            if seq:
+                ratios["fd_central_sequential_over_reverse"] = seq / min(rev)
+        timing[stat] = ratios
     return _jsonable({"n_params": p, "reference": reference, "methods": rows, "fd_sweep": sweep,
                       "timing": timing})
 
@@ -658,23 +679,27 @@ def markdown_table(report: dict, title: str | None = None) -> str:
         f"{rich['levels']} levels) agree to {_fmt(rich['rel_l2'])} relative "
         f"(cosine {_fmt(rich['cosine'], '.12f')}; own error estimate {_fmt(rich['error_estimate_rel'])}).",
         "",
-        "| method | dtype | FD step | rel. L2 error | cosine | worst component | time / gradient (s) "
-        "| compile (s) |",
+        "| method | dtype | FD step | rel. L2 error | cosine | worst component | time / gradient, median "
+        "(min) (s) | compile (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in report["methods"]:
         lines.append(f"| {r['name']} | {r['dtype']} | {_fmt(r['step'], '.0e')} | {_fmt(r['rel_l2'])} "
                      f"| {_fmt(r['cosine'], '.10f')} | {_fmt(r['worst'])} | {_fmt(r['time_s'], '.3e')} "
+                     f"({_fmt(r.get('time_min_s'), '.3e')}) "
                      f"| {_fmt(r['compile_s'], '.2f')} |")
     t = report["timing"]
     if "loss_float64_s" in t:
-        lines += ["", f"One loss evaluation (float64): {t['loss_float64_s']:.3e} s."]
+        lines += ["", f"One loss evaluation (float64): {t['loss_float64_s']:.3e} s median, "
+                  f"{t['loss_float64_min_s']:.3e} s min."]
     if "fd_central_sequential_float64_s" in t:
         lines.append(f"Central differences as {2 * report['n_params']} sequential loss calls (float64): "
-                     f"{t['fd_central_sequential_float64_s']:.3e} s.")
+                     f"{t['fd_central_sequential_float64_s']:.3e} s median, "
+                     f"{t['fd_central_sequential_float64_min_s']:.3e} s min.")
     if t.get("ratios"):
-        lines += ["", "| ratio | value |", "|---|---|"]
-        lines += [f"| {k} | {v:.3g} |" for k, v in t["ratios"].items()]
+        lines += ["", "| time ratio | from medians | from minima |", "|---|---|---|"]
+        lines += [f"| {k} | {v:.3g} | {_fmt(t.get('ratios_min', {}).get(k), '.3g')} |"
+                  for k, v in t["ratios"].items()]
     if report["fd_sweep"]:
         lines += ["", "Finite differences, relative L2 error against the reference, by step:", ""]
         steps = next(iter(next(iter(report["fd_sweep"].values())).values()))["steps"]

@@ -28,7 +28,8 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str) -> Non
     for ax, (title, sweep, ad_rows) in zip(axes.flat, panels, strict=False):
         for dname, by in sweep.items():
             for scheme, s in by.items():
-                pts = [(h, e) for h, e in zip(s["steps"], s["rel_l2"], strict=True) if e is not None and e > 0]
+                pts = [(h, e) for h, e in zip(s["steps"], s["rel_l2"], strict=True)
+                       if e is not None and e > 0]
                 if not pts:
                     continue
                 marker, color = _STYLE.get(scheme, ("x", "k"))

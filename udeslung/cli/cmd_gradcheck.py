@@ -5,6 +5,8 @@ import os
 import time
 import tomllib
 
+import numpy as np
+
 from ..solvers import METHODS, SolverConfig
 from . import UserError
 from ._common import progress, write_json
@@ -31,7 +33,9 @@ def _pos(where, v):
 class Case:
     """One solver configuration to check: `method` with `rtol`/`atol` (adaptive) or
     `dt` (fixed step, s); the reference at `reference_rtol`/`reference_atol`
-    (adaptive methods; a fixed-step method's reference is the same discrete loss)."""
+    (adaptive methods; a fixed-step method's reference is the same discrete loss).
+    `max_steps`: the solver's step budget, which also sizes diffrax's checkpoint
+    buffers (None: the exact step count for rk4, 4096 for adaptive methods)."""
 
     name: str
     method: str
@@ -42,7 +46,9 @@ class Case:
     reference_atol: float = 1e-14
     dtypes: tuple = ("float64", "float32")
     adjoints: tuple = ("recursive", "backsolve", "forward")
+    float32_adjoints: tuple = ("recursive",)
     fd: bool = True
+    max_steps: int | None = None
 
     @classmethod
     def from_dict(cls, d: dict, i: int) -> "Case":
@@ -56,24 +62,29 @@ class Case:
         for k in ("dt", "rtol", "atol", "reference_rtol", "reference_atol"):
             if k in kw:
                 kw[k] = _pos(f"{where}.{k}", kw[k])
+        if "max_steps" in kw and (not isinstance(kw["max_steps"], int) or kw["max_steps"] < 1):
+            raise UserError(f"{where}.max_steps: must be an integer >= 1, got {kw['max_steps']!r}")
         if d["method"] == "rk4" and "dt" not in kw:
             raise UserError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
-        for k, allowed in (("dtypes", ("float64", "float32")), ("adjoints", tuple(ADJOINT_NAMES))):
+        for k, allowed in (("dtypes", ("float64", "float32")), ("adjoints", tuple(ADJOINT_NAMES)),
+                           ("float32_adjoints", tuple(ADJOINT_NAMES))):
             if k in kw:
                 v = kw[k]
-                if not isinstance(v, list) or not v or any(x not in allowed for x in v):
+                if not isinstance(v, list) or (not v and k != "float32_adjoints") or \
+                        any(x not in allowed for x in v):
                     raise UserError(f"{where}.{k}: expected a non-empty list from {allowed}, got {v!r}")
                 kw[k] = tuple(v)
         if "float64" not in kw.get("dtypes", ("float64",)):
             raise UserError(f"{where}.dtypes: must include 'float64' (the reference dtype)")
         return cls(**kw)
 
-    def solver(self, adjoint="recursive", reference=False) -> SolverConfig:
+    def solver(self, horizon: float, adjoint="recursive", reference=False) -> SolverConfig:
         if self.method == "rk4":
-            return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=100_000)
+            steps = self.max_steps or int(np.ceil(horizon / self.dt - 1e-9)) + 1
+            return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=steps)
         rtol, atol = (self.reference_rtol, self.reference_atol) if reference else (self.rtol, self.atol)
         return SolverConfig(method=self.method, rtol=rtol, atol=atol, dt=self.dt, adjoint=adjoint,
-                            max_steps=100_000)
+                            max_steps=self.max_steps or 4096)
 
 
 PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "sample_dt": 0.1,
@@ -146,6 +157,7 @@ def _summary(points: dict) -> dict:
                 if c:
                     s[f"central_best_{dname}"] = {"step": c["best_step"], "rel_l2": c["best_rel_l2"]}
             s.update(rep["timing"].get("ratios", {}))
+            s.update({f"{k}_min": v for k, v in rep["timing"].get("ratios_min", {}).items()})
             out[f"{pname}/{cname}"] = s
     return out
 
@@ -159,7 +171,8 @@ def run(args) -> int:
     from ..plotting_gradcheck import plot_fd_sweeps
 
     prob_cfg, chk = cfg["problem"], cfg["check"]
-    cases = [Case(**{**c, "dtypes": tuple(c["dtypes"]), "adjoints": tuple(c["adjoints"])}) for c in cfg["case"]]
+    cases = [Case(**{**c, **{k: tuple(c[k]) for k in ("dtypes", "adjoints", "float32_adjoints")}})
+             for c in cfg["case"]]
     t_start = time.perf_counter()
     progress(args, "building the paper-network UDE problem (flatness data, network) ...")
     base = gc.paper_ude_problem(**{k: prob_cfg[k] for k in ("preset", "radius", "speed", "horizon",
@@ -181,21 +194,25 @@ def run(args) -> int:
             losses[key] = base.loss(solver)
         return losses[key]
 
-    caches = {c.name: {} for c in cases}
+    cache = {}  # compiled functions, shared by every point and case (keyed by loss object and dtype)
     points = {}
     panels = []
     for pname, (prob, pinfo) in problems.items():
         points[pname] = {"info": pinfo, "cases": {}}
         for case in cases:
             progress(args, f"[{pname} / {case.name}]")
-            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(a)),
-                                   "forward" if a == "forward" else "reverse") for a in case.adjoints]
+            hz = prob_cfg["horizon"]
+            both = ("float64", "float32")
+            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(hz, a)),
+                                   "forward" if a == "forward" else "reverse",
+                                   dtypes=both if a in case.float32_adjoints else ("float64",))
+                       for a in case.adjoints]
             rep = gc.check_gradients(
-                prob.theta, methods=methods, fd_loss=loss(case.solver()) if case.fd else None,
-                reference_loss=loss(case.solver(reference=True)), steps=chk["steps"], dtypes=case.dtypes,
+                prob.theta, methods=methods, fd_loss=loss(case.solver(hz)) if case.fd else None,
+                reference_loss=loss(case.solver(hz, reference=True)), steps=chk["steps"], dtypes=case.dtypes,
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
-                time_sequential_fd=chk["sequential_fd"] and case.fd, cache=caches[case.name],
+                time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
                 progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
             points[pname]["cases"][case.name] = rep
