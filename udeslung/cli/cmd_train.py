@@ -1,0 +1,152 @@
+"""`udeslung train CONFIG.toml --out RUN_DIR`.
+
+RUN_DIR receives: `config.json` (the resolved configuration), `checkpoint.ckpt`
+(atomic; model, optimiser and PRNG state, counters, loss history), `model.json` +
+`model.eqx` (the trained network), `history.json` (loss per iteration),
+`metrics.json` and `loss.png`, `rollout.png`. SIGINT saves a checkpoint and stops
+(exit 130); `--resume` continues from the checkpoint bit-identically.
+"""
+
+import json
+import os
+import signal
+
+from ..dataset import load_dataset
+from . import UserError
+from ._common import progress, write_json
+
+HELP = "train a tension network (direct, UDE, or UDE warm-started from direct) from a TOML config"
+
+
+def enable_compile_cache() -> None:
+    """Persistent XLA compilation cache (`$UDESLUNG_CACHE`, default
+    `~/.cache/udeslung/jax`; set `UDESLUNG_CACHE=off` to disable): reruns, resumes and
+    evaluations of the same problem skip recompiling."""
+    import jax
+
+    where = os.environ.get("UDESLUNG_CACHE", os.path.expanduser("~/.cache/udeslung/jax"))
+    if where.lower() in ("off", "0", "none", ""):
+        return
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def add_arguments(p):
+    p.add_argument("config", help="training configuration (.toml)")
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.ckpt")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set training.iterations=50 (repeatable)")
+    p.add_argument("--iterations", type=int, help="= --set training.iterations=N")
+    p.add_argument("--seed", type=int, help="= --set seed=S")
+    p.add_argument("--progress-every", type=int, default=10, help="progress line every K iterations")
+
+
+def _resolved(args):
+    from ..ude.config import load_config
+
+    overrides = list(args.set)
+    if args.iterations is not None:
+        overrides.append(f"training.iterations={args.iterations}")
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    return load_config(args.config, overrides)
+
+
+def run(args) -> int:
+    from ..ude.checkpoint import CheckpointError
+    from ..ude.training import CHECKPOINT, Trainer, TrainingError
+
+    cfg = _resolved(args)
+    if args.progress_every < 1:
+        raise UserError(f"--progress-every: must be >= 1, got {args.progress_every}")
+    run_dir = args.out
+    cfg_path = os.path.join(run_dir, "config.json")
+    ckpt = os.path.join(run_dir, CHECKPOINT)
+    if args.resume:
+        if not os.path.exists(ckpt):
+            raise UserError(f"--resume: no checkpoint in {run_dir} ({ckpt} not found)")
+        with open(cfg_path) as f:
+            saved = json.load(f)
+        if saved != json.loads(json.dumps(cfg.to_dict())):
+            diff = sorted(k for k in set(saved) | set(cfg.to_dict())
+                          if saved.get(k) != json.loads(json.dumps(cfg.to_dict())).get(k))
+            raise UserError(f"--resume: the configuration differs from the run's {cfg_path} "
+                            f"in section(s) {diff}")
+    elif os.path.exists(ckpt):
+        raise UserError(f"--out: {run_dir} already holds a run; use --resume to continue it "
+                        "or choose another directory")
+    os.makedirs(run_dir, exist_ok=True)
+    write_json(cfg_path, cfg.to_dict())
+    datasets = [load_dataset(p) for p in cfg.train]
+    enable_compile_cache()
+
+    stop = {"flag": False}
+
+    def on_sigint(signum, frame):
+        if stop["flag"]:
+            raise KeyboardInterrupt
+        stop["flag"] = True
+        progress(args, "SIGINT: stopping after this iteration (press again to abort) ...")
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=lambda m: progress(args, m),
+                          should_stop=lambda: stop["flag"], progress_every=args.progress_every)
+        progress(args, f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/"
+                       f"{cfg.model.physics}) on {len(datasets)} record(s), {trainer.total} iterations")
+        result = trainer.run(resume=args.resume)
+    except CheckpointError as e:
+        raise UserError(str(e)) from None
+    except TrainingError as e:
+        print(f"udeslung train: error: {e}", flush=True, file=__import__("sys").stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGINT, old)
+    write_json(os.path.join(run_dir, "history.json"), result.history)
+    if result.interrupted:
+        return 130
+    finish(cfg, result, datasets, run_dir, args)
+    return 0
+
+
+def finish(cfg, result, datasets, run_dir, args) -> dict:
+    """Save the model, evaluate it on the training records, write metrics and plots."""
+    import numpy as np
+
+    from ..ude.evaluation import evaluate_model, trajectory_errors
+    from ..ude.models import num_parameters
+    from ..ude.plotting import plot_loss, plot_rollout
+    from ..ude.serialization import save_model
+
+    save_model(os.path.join(run_dir, "model"), result.model, result.n,
+               extra={"trained_on": list(cfg.train), "seed": cfg.seed})
+    progress(args, "evaluating on the training records (whole-record open-loop rollouts) ...")
+    solver = cfg.solver_config()
+    ev = evaluate_model(result.model, datasets, solver)
+    metrics = {
+        "load_position_rmse_m": ev["load_position_rmse_m"],
+        "drone_position_rmse_m": ev["drone_position_rmse_m"],
+        "tension_drone_rel_rmse": ev["tension_drone_rel_rmse"],
+        "tension_load_rel_rmse": ev["tension_load_rel_rmse"],
+        "iterations": result.iterations, "wall_s": result.wall_s, "final_loss": result.final_loss,
+        "seed": cfg.seed, "mode": cfg.training.mode, "model": cfg.model.to_dict(),
+        "num_parameters": num_parameters(result.model), "evaluated_on": "training records",
+        "records": ev["records"], "failed_windows": ev["failed_windows"],
+    }
+    write_json(os.path.join(run_dir, "metrics.json"), metrics)
+    try:
+        plot_loss(result.history, os.path.join(run_dir, "loss.png"))
+        el, ed, ok, pred, w = trajectory_errors(result.model, datasets[0], solver)
+        plot_rollout(np.asarray(w.ts[0]), np.asarray(w.target.load.pos[0]), np.asarray(pred.load.pos[0]),
+                     np.asarray(w.target.drones.pos[0]), np.asarray(pred.drones.pos[0]),
+                     os.path.join(run_dir, "rollout.png"), title=f"{datasets[0].source}: open-loop rollout")
+    except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
+        progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
+    fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
+    progress(args, f"done: {result.iterations} iterations in {result.wall_s:.1f} s, final loss "
+                   f"{result.final_loss:.3e}; load RMSE {fmt(metrics['load_position_rmse_m'])} m, drone RMSE "
+                   f"{fmt(metrics['drone_position_rmse_m'])} m, tension rel RMSE drone "
+                   f"{fmt(metrics['tension_drone_rel_rmse'])} load {fmt(metrics['tension_load_rel_rmse'])}"
+                   f" -> {run_dir}/metrics.json")
+    return metrics

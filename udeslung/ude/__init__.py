@@ -1,0 +1,35 @@
+"""The UDE: learned cable-tension networks embedded in the slung-load dynamics and
+trained through the solver (see `docs/ude.md`)."""
+
+from .checkpoint import CheckpointError as CheckpointError
+from .config import TrainConfig as TrainConfig
+from .config import config_from_dict as config_from_dict
+from .config import load_config as load_config
+from .data import Samples as Samples
+from .data import Windows as Windows
+from .data import make_samples as make_samples
+from .data import make_windows as make_windows
+from .evaluation import evaluate_model as evaluate_model
+from .features import Normalisation as Normalisation
+from .features import cable_features as cable_features
+from .features import relative_motion as relative_motion
+from .losses import ChannelScales as ChannelScales
+from .losses import LossStatic as LossStatic
+from .losses import fit_channel_scales as fit_channel_scales
+from .losses import predict_forces as predict_forces
+from .losses import tension_loss as tension_loss
+from .losses import trajectory_loss as trajectory_loss
+from .losses import trajectory_loss_terms as trajectory_loss_terms
+from .models import ModelSpec as ModelSpec
+from .models import TensionNetwork as TensionNetwork
+from .models import num_parameters as num_parameters
+from .models import split as split
+from .models import trainable_filter as trainable_filter
+from .serialization import ModelFileError as ModelFileError
+from .serialization import load_model as load_model
+from .serialization import save_model as save_model
+from .training import Trainer as Trainer
+from .training import TrainingError as TrainingError
+from .training import TrainResult as TrainResult
+from .training import build_model as build_model
+from .training import train as train

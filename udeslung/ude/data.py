@@ -1,0 +1,159 @@
+"""Training batches from datasets: trajectory windows (for the UDE loss) and tension
+samples (for direct training). Everything here is host-side NumPy → JAX arrays with
+a leading batch axis, ready for `vmap`.
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..dataset import Dataset
+from ..inputs import AbstractInputs
+from ..params import SystemParams
+from ..state import BodyState, SystemState
+
+_BODY = ("pos", "vel", "quat", "omega")
+CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
+"""State channels of a record: `load_pos`, …, `drone_omega` (dataset array names)."""
+
+
+class WindowInputs(AbstractInputs):
+    """Thrust and moment on one window: the record's C¹ cubic Hermite interpolant
+    (diffrax `backward_hermite_coefficients` of the **whole** record, sliced), so a
+    window sees exactly the inputs a whole-record rollout sees."""
+
+    ts: Float[Array, " H1"]
+    coeffs: tuple
+
+    def __call__(self, t, state, params):
+        interp = diffrax.CubicInterpolation(self.ts, self.coeffs)
+        v = interp.evaluate(jnp.clip(t, self.ts[0], self.ts[-1]))
+        return v[..., 0], v[..., 1:]
+
+
+def record_states(ds: Dataset) -> SystemState:
+    """All samples of a record as a `SystemState` with a leading T axis."""
+    body = lambda pre: BodyState(**{k: jnp.asarray(getattr(ds, f"{pre}_{k}")) for k in _BODY})
+    return SystemState(drones=body("drone"), load=body("load"))
+
+
+def _input_coeffs(ds: Dataset):
+    values = np.concatenate([ds.thrust[..., None], ds.moment], axis=-1)  # (T, n, 4)
+    return tuple(np.asarray(c) for c in
+                 diffrax.backward_hermite_coefficients(jnp.asarray(ds.t), jnp.asarray(values)))
+
+
+def stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+class Windows(eqx.Module):
+    """B trajectory windows of H+1 samples each (leading axis B on every leaf).
+
+    - `ts`: (B, H+1) s. `target`: `SystemState` (B, H+1, …), recorded states; the
+      rollout of window b starts from `target[b, 0]`.
+    - `inputs`: `WindowInputs` (B, …). `params`: `SystemParams` (B, …).
+    - `record`, `start`: (B,) int: which record and sample index the window starts at.
+    """
+
+    ts: Float[Array, "B H1"]
+    target: SystemState
+    inputs: WindowInputs
+    params: SystemParams
+    record: Array
+    start: Array
+
+    @property
+    def size(self) -> int:
+        return self.ts.shape[0]
+
+    def take(self, idx) -> "Windows":
+        idx = jnp.asarray(idx)
+        return jax.tree_util.tree_map(lambda x: x[idx], self)
+
+
+def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: int | None = None
+                 ) -> Windows:
+    """Windows of `horizon_samples` intervals starting every `stride` samples
+    (default: `horizon_samples`, i.e. back to back) in every record; `None` means the
+    whole record (all records must then have the same length)."""
+    parts = []
+    for ri, ds in enumerate(datasets):
+        T = ds.t.shape[0]
+        h = T - 1 if horizon_samples is None else int(horizon_samples)
+        if h < 1 or h > T - 1:
+            raise ValueError(f"training.horizon: {h} sample intervals does not fit record {ri} "
+                             f"({ds.source}, {T} samples); allowed 1..{T - 1}")
+        st = h if stride is None else int(stride)
+        if st < 1:
+            raise ValueError(f"training.stride: must be >= 1 sample, got {st}")
+        starts = np.arange(0, T - h, st)
+        idx = starts[:, None] + np.arange(h + 1)[None, :]  # (W, h+1)
+        states = jax.tree_util.tree_map(np.asarray, record_states(ds))
+        coeffs = _input_coeffs(ds)
+        params = ds.system_params()
+        w = len(starts)
+        parts.append(dict(
+            ts=ds.t[idx],
+            target=jax.tree_util.tree_map(lambda x, idx=idx: x[idx], states),
+            inputs=WindowInputs(ts=ds.t[idx], coeffs=tuple(c[idx[:, :-1]] for c in coeffs)),
+            params=jax.tree_util.tree_map(lambda x, w=w: np.broadcast_to(np.asarray(x), (w, *x.shape)),
+                                          params),
+            record=np.full(w, ri), start=starts))
+    if not parts:
+        raise ValueError("training data: no windows (records too short for the horizon)")
+    cat = lambda *xs: jnp.asarray(np.concatenate(xs))
+    return Windows(**{k: jax.tree_util.tree_map(cat, *[p[k] for p in parts]) for k in parts[0]})
+
+
+class Samples(eqx.Module):
+    """B recorded samples with their inputs and (optional) tension labels, for direct
+    training and tension evaluation. `state` (B, …), `thrust` (B, n) N, `moment`
+    (B, n, 3) N m body, `params` (B, …), `tension_drone`/`tension_load` (B, n, 3) N world."""
+
+    t: Float[Array, " B"]
+    state: SystemState
+    thrust: Array
+    moment: Array
+    params: SystemParams
+    tension_drone: Array | None
+    tension_load: Array | None
+
+
+def make_samples(datasets: list[Dataset], require_labels: bool = False) -> Samples:
+    ts, states, thrust, moment, params, td, tl = [], [], [], [], [], [], []
+    labels = all(ds.has_tensions for ds in datasets)
+    if require_labels and not labels:
+        bad = [ds.source for ds in datasets if not ds.has_tensions]
+        raise ValueError(f"training.mode 'direct' needs tension labels; missing in {bad}")
+    for ds in datasets:
+        T = ds.t.shape[0]
+        ts.append(ds.t)
+        states.append(record_states(ds))
+        thrust.append(ds.thrust)
+        moment.append(ds.moment)
+        p = ds.system_params()
+        params.append(jax.tree_util.tree_map(lambda x, T=T: jnp.broadcast_to(x, (T, *x.shape)), p))
+        if labels:
+            td.append(ds.tension_drone)
+            tl.append(ds.tension_load)
+    cat = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *xs)
+    return Samples(t=jnp.asarray(np.concatenate(ts)), state=cat(states),
+                   thrust=jnp.asarray(np.concatenate(thrust)), moment=jnp.asarray(np.concatenate(moment)),
+                   params=cat(params),
+                   tension_drone=jnp.asarray(np.concatenate(td)) if labels else None,
+                   tension_load=jnp.asarray(np.concatenate(tl)) if labels else None)
+
+
+def check_compatible(datasets: list[Dataset], n: int | None = None) -> int:
+    """All records have the same number of drones (and `n` if given); returns it."""
+    ns = {ds.n for ds in datasets}
+    if len(ns) != 1:
+        raise ValueError(f"training data: records have different numbers of drones {sorted(ns)}")
+    (m,) = ns
+    if n is not None and m != n:
+        raise ValueError(f"dataset has n={m} drones but the model was trained for n={n}")
+    return m

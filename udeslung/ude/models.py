@@ -1,0 +1,193 @@
+"""Learned tension models: equinox MLPs embedded as cable models in the dynamics.
+
+One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
+
+- `kind="massless"` (paper eqs. 4–5): one MLP shared by all cables maps the features
+  of cable i (`features.py`: relative position, velocity and cable-free relative
+  acceleration, load frame) to a force; force on the load = −(force on the drone).
+- `kind="massive"`: the MLP has separate drone-end and load-end outputs, and the
+  cable's mass and length as extra inputs, so one model covers a range of cables.
+- `output="vector"`: the network's output is the free force 3-vector (load frame,
+  in units of `force_scale`), as in the paper.
+- `output="structured"`: force on drone `T q_i + c_d`, force on load `−T q_i + c_l`
+  with `q_i` the unit vector drone → attachment point, `T ≥ 0` a magnitude along the
+  cable and `c_d`, `c_l` learned corrections (massless: `c_l = −c_d`).
+- `physics="elastic"`: `T = soft₊(T_spring + ΔT_net)` with the known spring–damper law
+  (`ElasticCable`) and a learned correction. `physics="rigid"`: the rigid constraint
+  tension is solved exactly (`RigidCable`) *with the learned corrections `c_d`, `c_l`
+  applied as known extra forces*, so the cables keep their length; the network learns
+  only what the constraint does not give (sag, cable inertia, drag).
+  `physics="none"` with `output="structured"`: `T = soft₊(force_scale·(1 + z₀))`.
+
+`soft₊(x) = ε·log(1 + eˣ/ε)` with ε = 1 % of `force_scale` keeps T ≥ 0 and is exact to
+within 1e-40 N for a taut cable.
+"""
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ..cables._base import AbstractCableModel, CableForces
+from ..cables.rigid import RigidCable, _cable_geometry
+from ..kinematics import Wrenches, cable_wrench_on_load
+from .features import Normalisation, cable_features
+
+KINDS = ("massless", "massive")
+OUTPUTS = ("vector", "structured")
+PHYSICS = ("none", "elastic", "rigid")
+ACTIVATIONS = {"tanh": jnp.tanh, "softplus": jax.nn.softplus, "gelu": jax.nn.gelu,
+               "swish": jax.nn.swish}
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelSpec:
+    """Hyper-parameters of a tension network (validated on construction).
+
+    - `kind`: `"massless"` | `"massive"`. `output`: `"vector"` | `"structured"`.
+    - `physics`: `"none"` | `"elastic"` | `"rigid"` (needs `output="structured"`).
+    - `width` (≥ 1), `depth` (hidden layers, ≥ 0), `activation` (tanh, softplus, gelu, swish).
+    - `use_accel`: feed the cable-free relative acceleration (paper's 9 inputs).
+    - `final_init`: scale of the last layer's initial weights (its bias starts at 0).
+    - `rigid_alpha`: Baumgarte rate (1/s) for `physics="rigid"`.
+    """
+
+    kind: str = "massless"
+    output: str = "vector"
+    physics: str = "none"
+    width: int = 20
+    depth: int = 1
+    activation: str = "tanh"
+    use_accel: bool = True
+    final_init: float = 1.0
+    rigid_alpha: float = 10.0
+
+    def __post_init__(self):
+        for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
+                              ("activation", tuple(ACTIVATIONS))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"model.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        if self.physics != "none" and self.output != "structured":
+            raise ValueError(f"model.output: physics={self.physics!r} needs output='structured'")
+        if not (isinstance(self.width, int) and self.width >= 1):
+            raise ValueError(f"model.width: must be an integer >= 1, got {self.width!r}")
+        if not (isinstance(self.depth, int) and self.depth >= 0):
+            raise ValueError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
+        if not self.final_init >= 0:
+            raise ValueError(f"model.final_init: must be >= 0, got {self.final_init}")
+        if not self.rigid_alpha > 0:
+            raise ValueError(f"model.rigid_alpha: must be > 0 1/s, got {self.rigid_alpha}")
+
+    @property
+    def massive(self) -> bool:
+        return self.kind == "massive"
+
+    @property
+    def in_size(self) -> int:
+        return (9 if self.use_accel else 6) + (2 if self.massive else 0)
+
+    @property
+    def out_size(self) -> int:
+        if self.output == "vector":
+            return 6 if self.massive else 3
+        return 1 + (6 if self.massive else 3)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelSpec":
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - fields
+        if unknown:
+            raise ValueError(f"model: unknown key(s) {sorted(unknown)}; allowed {sorted(fields)}")
+        return cls(**d)
+
+
+def _soft_plus(x, eps):
+    return eps * jax.nn.softplus(x / eps)
+
+
+class TensionNetwork(AbstractCableModel):
+    """A learned cable model (see the module docstring). Stateless.
+
+    - `mlp`: the trained network, `in_size → out_size`, applied to every cable.
+    - `norm`: `Normalisation` of its inputs and unit of its outputs (not trained).
+    - `spec`: `ModelSpec` (static).
+    """
+
+    mlp: eqx.nn.MLP
+    norm: Normalisation
+    spec: ModelSpec = eqx.field(static=True)
+
+    def __init__(self, spec: ModelSpec, norm: Normalisation, *, key):
+        if norm.mean.shape != (spec.in_size,):
+            raise ValueError(f"model.norm: expected {spec.in_size} features, got {norm.mean.shape}")
+        mlp = eqx.nn.MLP(spec.in_size, spec.out_size, spec.width, spec.depth,
+                         activation=ACTIVATIONS[spec.activation], key=key)
+        last = mlp.layers[-1]
+        mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
+                          (last.weight * spec.final_init, jnp.zeros_like(last.bias)))
+        self.mlp = mlp
+        self.norm = norm
+        self.spec = spec
+
+    def raw_outputs(self, params, state, ext):
+        """Network outputs (n, out_size), dimensionless, for every cable."""
+        x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
+                           cable_inputs=self.spec.massive)
+        return jax.vmap(self.mlp)(self.norm(x))
+
+    def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
+        spec = self.spec
+        s = self.norm.force_scale
+        z = self.raw_outputs(params, state, ext)
+        rot = state.load.rot
+        to_world = lambda f: jnp.einsum("ij,nj->ni", rot, f)
+        if spec.output == "vector":
+            on_drone = to_world(s * z[:, 0:3])
+            on_load = to_world(s * z[:, 3:6]) if spec.massive else -on_drone
+            tension = jnp.linalg.norm(on_drone, axis=-1)
+            return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
+
+        d, ddot, length, q = _cable_geometry(params, state)
+        c_d = to_world(s * z[:, 1:4])
+        c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
+        if spec.physics == "rigid":
+            f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
+            ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,
+                             load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+            tension = RigidCable(alpha=spec.rigid_alpha)(t, state, params, ext_c).tension
+        else:
+            if spec.physics == "elastic":
+                l0 = params.cable_length
+                stretch = length - l0
+                rate = jnp.sum(d * ddot, axis=-1) / length
+                base = (params.cable_ea * stretch + params.cable_damping * rate) / l0
+                base = jnp.where(stretch > 0, base, 0.0)
+                raw = base + s * z[:, 0]
+            else:
+                raw = s * (1.0 + z[:, 0])
+            tension = _soft_plus(raw, 0.01 * s)
+        on_drone = tension[:, None] * q + c_d
+        on_load = -tension[:, None] * q + c_l
+        return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
+
+
+def trainable_filter(model: TensionNetwork):
+    """Filter spec (PyTree of bools): True for the MLP's arrays, False for the
+    normalisation. Use with `eqx.partition(model, trainable_filter(model))`."""
+    spec = jax.tree_util.tree_map(eqx.is_inexact_array, model)
+    return eqx.tree_at(lambda m: m.norm, spec,
+                       replace=jax.tree_util.tree_map(lambda _: False, model.norm))
+
+
+def split(model: TensionNetwork):
+    """`(params, static)`: the trainable arrays and everything else."""
+    return eqx.partition(model, trainable_filter(model))
+
+
+def num_parameters(model: TensionNetwork) -> int:
+    params, _ = split(model)
+    return int(sum(x.size for x in jax.tree_util.tree_leaves(params)))

@@ -1,0 +1,387 @@
+"""Training tension networks: `direct` (tension labels), `ude` (trajectories through
+the solver) and `direct+ude` (UDE warm-started from direct training).
+
+**Default trajectory scheme: windowed shooting with a horizon curriculum.** The
+recorded state is the full state, so every window of the record starts from its
+recorded state (multiple shooting with the shooting nodes pinned to the data: no
+extra node variables, no continuity penalty needed). The window length starts short
+(0.2 s) and grows (0.5 s, 1 s, the whole record) when the loss plateaus. Short
+windows keep the open-loop error, which grows exponentially for a quadrotor system
+replaying recorded thrusts, in the regime where the loss is nearly quadratic in the
+network's error; the last stage fits the whole record, which is what is judged.
+
+Gradients are reverse-mode autodiff through `diffrax.diffeqsolve` with the adjoint of
+`SolverConfig.adjoint` (recursive checkpointing by default). Windows are batched
+under `vmap`. One jitted step per curriculum stage: no recompiles inside a stage.
+
+**Determinism.** Network initialisation and mini-batches come from one PRNG key
+(`seed`): the key for iteration k is `fold_in(key, k)`, so a resumed run draws the
+same batches as an uninterrupted one. Checkpoints hold the model, optimiser state,
+key, counters and loss history; resuming from any checkpoint reproduces the
+uninterrupted run bit for bit on the same machine.
+"""
+
+import dataclasses
+import functools
+import math
+import os
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..dataset import Dataset
+from ..dynamics import external_wrenches
+from .checkpoint import load_checkpoint, read_header, save_checkpoint
+from .config import TrainConfig
+from .data import Samples, Windows, check_compatible, make_samples, make_windows
+from .features import cable_features, fit_normalisation
+from .losses import (
+    LossStatic,
+    fit_channel_scales,
+    substeps_for,
+    tension_loss,
+    tension_static,
+    trajectory_loss_terms,
+)
+from .models import TensionNetwork, split
+
+CHECKPOINT = "checkpoint.ckpt"
+
+
+class TrainingError(RuntimeError):
+    """Training stopped: non-finite loss or gradient, or a failed solve."""
+
+
+def force_scale(datasets: list[Dataset]) -> float:
+    """Unit of the network's force outputs (N): the hover share of the suspended
+    weight, `(m_L + Σ m_c) g / n`, averaged over the records (label-free)."""
+    vals = []
+    for ds in datasets:
+        p = ds.system_params()
+        vals.append((float(p.load_mass) + float(np.sum(p.cable_mass))) * float(p.g) / p.n)
+    return float(np.mean(vals))
+
+
+def training_features(spec, samples: Samples) -> np.ndarray:
+    def one(state, thrust, moment, p):
+        ext = external_wrenches(p, state, thrust, moment)
+        return cable_features(p, state, ext, use_accel=spec.use_accel, cable_inputs=spec.massive)
+
+    f = jax.jit(jax.vmap(one))(samples.state, samples.thrust, samples.moment, samples.params)
+    return np.asarray(f).reshape(-1, spec.in_size)
+
+
+def build_model(cfg: TrainConfig, datasets: list[Dataset], key) -> TensionNetwork:
+    """A freshly initialised network with its normalisation fitted to `datasets`."""
+    samples = make_samples(datasets)
+    norm = fit_normalisation(training_features(cfg.model, samples), force_scale(datasets),
+                             cfg.model.use_accel, cfg.model.massive)
+    return TensionNetwork(cfg.model, norm, key=key)
+
+
+def make_optimizer(cfg: TrainConfig, steps: int) -> optax.GradientTransformation:
+    """The optax optimiser of `cfg.optimizer` for a phase of `steps` iterations
+    (cached: the same settings give the same object, so jitted steps are reused)."""
+    return _optimizer(cfg.optimizer, int(steps))
+
+
+@functools.lru_cache(maxsize=64)
+def _optimizer(o, steps: int) -> optax.GradientTransformation:
+    if o.name == "lbfgs":
+        opt = optax.lbfgs()  # step length from its zoom line search
+    else:
+        steps = max(int(steps), 1)
+        if o.schedule == "cosine":
+            lr = optax.cosine_decay_schedule(o.learning_rate, steps, alpha=o.final_fraction)
+        elif o.schedule == "exponential":
+            lr = optax.exponential_decay(o.learning_rate, steps, o.final_fraction)
+        else:
+            lr = o.learning_rate
+        opt = optax.adam(lr)
+    if o.clip_norm > 0:
+        opt = optax.chain(optax.clip_by_global_norm(o.clip_norm), opt)
+    return opt
+
+
+def _is_lbfgs(cfg):
+    return cfg.optimizer.name == "lbfgs"
+
+
+@eqx.filter_jit
+def _ude_step(params, opt_state, static: LossStatic, batch: Windows, weights, opt, lbfgs: bool):
+    def loss_aux(p):
+        terms, ok = trajectory_loss_terms(p, static, batch)
+        safe = jnp.where(weights > 0, terms, 0.0)
+        return jnp.sum(weights * safe) / jnp.sum(weights), (terms, ok)
+
+    (loss, (terms, ok)), grads = eqx.filter_value_and_grad(loss_aux, has_aux=True)(params)
+    if lbfgs:
+        updates, opt_state = opt.update(grads, opt_state, params, value=loss, grad=grads,
+                                        value_fn=lambda p: loss_aux(p)[0])
+    else:
+        updates, opt_state = opt.update(grads, opt_state, params)
+    return eqx.apply_updates(params, updates), opt_state, loss, terms, ok, optax.global_norm(grads)
+
+
+@eqx.filter_jit
+def _direct_step(params, opt_state, static, samples: Samples, opt, lbfgs: bool):
+    loss, grads = eqx.filter_value_and_grad(tension_loss)(params, static, samples)
+    if lbfgs:
+        updates, opt_state = opt.update(grads, opt_state, params, value=loss, grad=grads,
+                                        value_fn=lambda p: tension_loss(p, static, samples))
+    else:
+        updates, opt_state = opt.update(grads, opt_state, params)
+    return eqx.apply_updates(params, updates), opt_state, loss, optax.global_norm(grads)
+
+
+@dataclasses.dataclass
+class TrainResult:
+    model: TensionNetwork
+    history: list
+    iterations: int
+    wall_s: float
+    final_loss: float
+    interrupted: bool
+    n: int
+
+
+def _record_dt(datasets):
+    return float(np.median(np.diff(datasets[0].t)))
+
+
+def _stage_horizon(cfg, datasets, stage) -> tuple[int, float]:
+    """(samples, seconds) of curriculum stage `stage`."""
+    tmax = min(ds.t.shape[0] for ds in datasets) - 1
+    h = cfg.training.horizons[stage]
+    dt = _record_dt(datasets)
+    k = tmax if h == "full" else min(max(1, int(round(float(h) / dt))), tmax)
+    return k, k * dt
+
+
+def _plateau(history, stage, stage_start, it, tr) -> bool:
+    done = it - stage_start + 1
+    if tr.max_stage_iterations and done >= tr.max_stage_iterations:
+        return True
+    if done < max(tr.min_stage_iterations, tr.patience + 1):
+        return False
+    losses = [h["loss"] for h in history if h["phase"] == "ude" and h["stage"] == stage]
+    before, recent = losses[:-tr.patience], losses[-tr.patience:]
+    return bool(before) and min(recent) > 0.99 * min(before)
+
+
+class Trainer:
+    """Runs a `TrainConfig` on in-memory datasets; checkpoints to `run_dir` if given.
+
+    `progress(msg)` is called with a one-line status; `should_stop()` is polled after
+    every iteration (SIGINT): the run then saves a checkpoint and returns with
+    `interrupted=True`.
+    """
+
+    def __init__(self, cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None,
+                 progress: Callable[[str], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None, progress_every: int = 10):
+        self.cfg = cfg
+        self.datasets = list(datasets)
+        self.n = check_compatible(self.datasets)
+        self.run_dir = run_dir
+        self.progress = progress or (lambda msg: None)
+        self.should_stop = should_stop or (lambda: False)
+        self.progress_every = progress_every
+        tr = cfg.training
+        if tr.mode == "direct":
+            self.phases = [("direct", tr.iterations)]
+        elif tr.mode == "ude":
+            self.phases = [("ude", tr.iterations)]
+        else:
+            self.phases = [("direct", tr.direct_iterations), ("ude", tr.iterations)]
+        self.phases = [(p, k) for p, k in self.phases if k > 0]
+        self.total = sum(k for _, k in self.phases)
+        if any(p == "direct" for p, _ in self.phases):
+            self.samples = make_samples(self.datasets, require_labels=True)
+        else:
+            self.samples = make_samples(self.datasets)
+        self.scales = fit_channel_scales(self.samples.state, cfg.loss.channels)
+
+    @property
+    def checkpoint_path(self):
+        return None if self.run_dir is None else os.path.join(self.run_dir, CHECKPOINT)
+
+    def _phase_at(self, it):
+        start = 0
+        for name, k in self.phases:
+            if it < start + k:
+                return name, start, k
+            start += k
+        return self.phases[-1][0], start - self.phases[-1][1], self.phases[-1][1]
+
+    def _save(self, model, opt_state, key, counters, history, wall):
+        if self.checkpoint_path is None:
+            return
+        save_checkpoint(self.checkpoint_path, (model, opt_state, key),
+                        {**counters, "history": history, "wall_s": wall, "seed": self.cfg.seed})
+
+    def run(self, resume: bool = False) -> TrainResult:
+        cfg, tr = self.cfg, self.cfg.training
+        t_start = time.perf_counter()
+        key = jax.random.PRNGKey(cfg.seed)
+        init_key, batch_key = jax.random.split(key)
+        model = build_model(cfg, self.datasets, init_key)
+        history: list = []
+        counters = {"next_iteration": 0, "stage": 0, "stage_start": 0}
+        wall_before = 0.0
+        if resume:
+            header, _ = read_header(self.checkpoint_path)
+            k = dict(self.phases).get(header.get("opt_phase"), self.phases[0][1])
+            opt = make_optimizer(cfg, k)
+            like = (model, opt.init(split(model)[0]), key)
+            header, (model, opt_state, key) = load_checkpoint(self.checkpoint_path, like)
+            init_key, batch_key = jax.random.split(key)
+            history = header["history"]
+            counters = {k: header[k] for k in ("next_iteration", "stage", "stage_start", "opt_phase")}
+            wall_before = float(header.get("wall_s", 0.0))
+            self.progress(f"resumed from {self.checkpoint_path} at iteration {counters['next_iteration']}")
+        _check_finite_model(model)
+        params, static_model = split(model)
+        it = counters["next_iteration"]
+        interrupted = False
+        cur_phase = None
+        restored = (opt_state, header.get("opt_phase")) if resume else None
+        step_ctx = None
+        last_loss = history[-1]["loss"] if history else float("nan")
+        t_iter = time.perf_counter()
+        while it < self.total:
+            phase, pstart, pk = self._phase_at(it)
+            if phase != cur_phase:
+                opt = make_optimizer(cfg, pk)
+                if restored is not None and restored[1] == phase:
+                    opt_state = restored[0]
+                else:
+                    opt_state = opt.init(params)
+                    if phase == "ude":
+                        counters.update(stage=0, stage_start=it)
+                restored = None
+                cur_phase = phase
+                counters["opt_phase"] = phase
+                step_ctx = None
+            if step_ctx is None:
+                step_ctx = self._context(phase, counters["stage"], static_model)
+            good = (params, opt_state)
+            if phase == "direct":
+                params, opt_state, loss, gnorm = _direct_step(params, opt_state, step_ctx["static"],
+                                                              self.samples, opt, _is_lbfgs(cfg))
+                loss, gnorm = float(loss), float(gnorm)
+                if not (math.isfinite(loss) and math.isfinite(gnorm)):
+                    self._fail(it,
+                               f"non-finite {'loss' if not math.isfinite(loss) else 'gradient'} "
+                               f"({loss}) in direct training")
+                entry = {"iteration": it, "phase": "direct", "stage": -1, "horizon_s": 0.0, "loss": loss}
+            else:
+                batch, weights = self._batch(step_ctx, batch_key, it)
+                out = _ude_step(params, opt_state, step_ctx["static"], batch, weights, opt, _is_lbfgs(cfg))
+                terms, ok = np.asarray(out[3]), np.asarray(out[4])
+                bad = np.nonzero(~(ok & np.isfinite(terms)) & (np.asarray(weights) > 0))[0]
+                if bad.size:
+                    desc = ", ".join(self._describe(batch, b) for b in bad[:5])
+                    if tr.on_failure == "stop" or bad.size == int(np.sum(np.asarray(weights) > 0)):
+                        self._fail(it,
+                                   f"solve failed (non-finite state or solver error) in batch member(s) "
+                                   f"{desc}")
+                    self.progress(f"iteration {it}: skipping failed batch member(s) {desc}")
+                    keep = np.ones(batch.size, bool)
+                    keep[bad] = False
+                    first = int(np.nonzero(keep)[0][0])
+                    idx = np.where(keep, np.arange(batch.size), first)
+                    batch = batch.take(idx)
+                    weights = jnp.asarray(np.where(keep, np.asarray(weights), 0.0))
+                    out = _ude_step(good[0], good[1], step_ctx["static"], batch, weights, opt,
+                                    _is_lbfgs(cfg))
+                params, opt_state, loss, gnorm = out[0], out[1], float(out[2]), float(out[5])
+                if not (math.isfinite(loss) and math.isfinite(gnorm)):
+                    self._fail(it,
+                               f"non-finite {'loss' if not math.isfinite(loss) else 'gradient'} ({loss})")
+                entry = {"iteration": it, "phase": "ude", "stage": counters["stage"],
+                         "horizon_s": step_ctx["horizon_s"], "loss": loss}
+            history.append(entry)
+            last_loss = loss
+            counters["next_iteration"] = it + 1
+            if phase == "ude" and counters["stage"] < len(tr.horizons) - 1 and _plateau(
+                    history, counters["stage"], counters["stage_start"], it, tr):
+                counters.update(stage=counters["stage"] + 1, stage_start=it + 1)
+                step_ctx = None
+            it += 1
+            model = eqx.combine(params, static_model)
+            if it % self.progress_every == 0 or it == self.total:
+                now = time.perf_counter()
+                self.progress(f"iteration {it}/{self.total} [{phase}"
+                              + (f", horizon {entry['horizon_s']:.3g} s" if phase == "ude" else "")
+                              + f"] loss {loss:.4e}  ({(now - t_iter) / self.progress_every:.3f} s/it)")
+                t_iter = now
+            stop = self.should_stop()
+            if it % tr.checkpoint_every == 0 or it == self.total or stop:
+                self._save(model, opt_state, key, counters, history,
+                           wall_before + time.perf_counter() - t_start)
+            if stop and it < self.total:
+                interrupted = True
+                self.progress(f"interrupted: checkpoint saved at iteration {it}"
+                              + (f" ({self.checkpoint_path}); continue with --resume"
+                                 if self.checkpoint_path else ""))
+                break
+        model = eqx.combine(params, static_model)
+        return TrainResult(model=model, history=history, iterations=it,
+                           wall_s=wall_before + time.perf_counter() - t_start,
+                           final_loss=float(last_loss), interrupted=interrupted, n=self.n)
+
+    def _context(self, phase, stage, static_model):
+        if phase == "direct":
+            return {"static": tension_static(static_model, self.samples)}
+        k, hs = _stage_horizon(self.cfg, self.datasets, stage)
+        stride = max(1, int(round(self.cfg.training.stride * k)))
+        windows = make_windows(self.datasets, k, stride)
+        solver = self.cfg.solver_config()
+        static = LossStatic(model=static_model, solver=solver, scales=self.scales,
+                            substeps=substeps_for(solver, _record_dt(self.datasets)))
+        self.progress(f"UDE stage {stage}: horizon {hs:.3g} s ({k} samples), {windows.size} windows")
+        return {"static": static, "windows": windows, "horizon_s": hs}
+
+    def _batch(self, ctx, batch_key, it):
+        w: Windows = ctx["windows"]
+        bs = self.cfg.training.batch_size
+        if bs and bs < w.size:
+            idx = jax.random.choice(jax.random.fold_in(batch_key, it), w.size, (bs,), replace=False)
+            w = w.take(np.sort(np.asarray(idx)))
+        return w, jnp.ones(w.size)
+
+    def _describe(self, batch: Windows, b: int) -> str:
+        r, s = int(batch.record[b]), int(batch.start[b])
+        ds = self.datasets[r]
+        return f"{b} (record {r} '{ds.source}', window from t = {ds.t[s]:.4g} s)"
+
+    def _fail(self, it, why):
+        path = self.checkpoint_path
+        if path is not None:
+            if os.path.exists(path):
+                done = read_header(path)[0]["next_iteration"]
+                note = f"the last good checkpoint is {path} (iteration {done})"
+            else:
+                note = "no checkpoint had been written yet"
+        else:
+            note = "no run directory, nothing saved"
+        raise TrainingError(f"training stopped at iteration {it}: {why}; {note}")
+
+
+def _check_finite_model(model):
+    for leaf in jax.tree_util.tree_leaves(eqx.filter(model, eqx.is_array)):
+        if not np.all(np.isfinite(np.asarray(leaf))):
+            raise ValueError("model parameters: contain NaN or inf (a corrupted or diverged model); "
+                             "all parameters must be finite")
+
+
+def train(cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None, resume: bool = False,
+          **kw) -> TrainResult:
+    """Train per `cfg` (see `Trainer`)."""
+    return Trainer(cfg, datasets, run_dir=run_dir, **kw).run(resume=resume)
