@@ -163,3 +163,20 @@ def test_dataset_constructor_validates(generated):
         Dataset(**{**kw, "drone_omega": kw["drone_omega"][:, :2]}, meta=generated.meta)
     with pytest.raises(DatasetError, match="'params' JSON must be an object"):
         Dataset(**kw, meta={"format_version": 1})
+
+
+def test_cli_simulate_replays_a_generated_dataset(tmp_path):
+    """`udeslung simulate --data FILE --cable-model rigid` replays the dataset's inputs
+    (cubic interpolation of dt = 0.1 s samples) from its first state."""
+    from udeslung.cli import main
+
+    data, out = tmp_path / "circle.npz", tmp_path / "replay.npz"
+    assert main(["--quiet", "generate", "circle", "--duration", "0.5", "--out", str(data)]) == 0
+    argv = ["--quiet", "simulate", "--data", str(data), "--cable-model", "rigid", "--out", str(out)]
+    assert main(argv) == 0
+    ds, sim = load_dataset(data), load_dataset(out)
+    np.testing.assert_array_equal(sim.t, ds.t)
+    np.testing.assert_array_equal(sim.load_pos[0], ds.load_pos[0])
+    err = sim.meta["settings"]["load_position_error_m"]["max"]
+    assert err == pytest.approx(float(np.max(np.linalg.norm(sim.load_pos - ds.load_pos, axis=-1))))
+    assert err < 0.01  # interpolated inputs: the error is the interpolation's, not the model's
