@@ -133,12 +133,25 @@ class SampledReference(eqx.Module):
         if not t1 > t0:
             raise ValueError(f"SampledReference.t1: must be > t0 = {t0}, got {t1}")
         k = max(int(np.ceil((t1 - t0) / dt)), 3)
-        ts = jnp.linspace(t0, t1, k + 1)
-        ys = jax.vmap(reference.drone_reference)(ts)
+        ts = np.linspace(t0, t1, k + 1)
+        # fixed-size chunks: one compiled program serves every duration
+        pad = -ts.size % _CHUNK
+        grid = np.concatenate([ts, ts[-1] + (ts[1] - ts[0]) * np.arange(1, pad + 1)])
+        parts = [_sample_reference(reference, jnp.asarray(c)) for c in grid.reshape(-1, _CHUNK)]
+        ys = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[: ts.size], *parts)
+        ts = jnp.asarray(ts)
         return cls(interp=diffrax.CubicInterpolation(ts, diffrax.backward_hermite_coefficients(ts, ys)))
 
     def drone_reference(self, t):
         return self.interp.evaluate(jnp.clip(t, self.interp.t0, self.interp.t1))
+
+
+_CHUNK = 256
+
+
+@eqx.filter_jit
+def _sample_reference(reference, ts):
+    return jax.vmap(reference.drone_reference)(ts)
 
 
 def hover_reference(params: SystemParams, *, load_pos=(0.0, 0.0, 0.0)) -> ConstantReference:

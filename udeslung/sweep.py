@@ -27,9 +27,10 @@ from .dataset import Dataset, make_meta
 from .dynamics import SlungLoadSystem
 from .flatness import FlatnessMap, _settings_of
 from .params import SystemParams
+from .rotations import rot_to_quat, vee
 from .simulate import simulate
 from .solvers import SolverConfig
-from .state import SystemState
+from .state import BodyState, SystemState
 
 RK4_STABILITY = 2.5
 """|λ| dt allowed for RK4 (its stability region reaches 2.78 on the negative real
@@ -98,7 +99,8 @@ class SweepResult:
     - `thrust` (B, T, n) N, `moment` (B, T, n, 3) N m body: the controller's output.
     - `on_drone`, `on_load` (B, T, n, 3) N: cable forces at both ends.
     - `bead_pos`, `bead_vel` (B, T, n, N, 3).
-    - `ref_drone_pos` (T, n, 3), `ref_load_pos` (T, 3): the reference.
+    - `ref_drone_pos` (T, n, 3) (tabulated reference, interpolated), `ref_load_pos`
+      (T, 3) (exact): the reference.
     - `num_steps` (B,); `wall_s`: wall time of the solves, s; `settings`: dict.
     """
 
@@ -165,6 +167,15 @@ class SweepResult:
         )
 
 
+def load_state(trajectory, t) -> BodyState:
+    """The load's reference `BodyState` at time `t` (s): position and velocity (world),
+    attitude, body angular velocity `Ω = vee(Rᵀ Ṙ)` (exact, forward-mode autodiff)."""
+    t = jnp.asarray(t, dtype=float)
+    pos, vel = jax.jvp(trajectory.position, (t,), (jnp.ones_like(t),))
+    rs = trajectory.rot_series(t, 1)
+    return BodyState(pos=pos, vel=vel, quat=rot_to_quat(rs[0]), omega=vee(rs[0].T @ rs[1]))
+
+
 def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration: float,
                       min_bead_mass: float = 1e-3, reference_dt: float = 2e-3,
                       internal_force: str = "min-norm", pretension: float = 0.0):
@@ -178,9 +189,18 @@ def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration:
     fm = FlatnessMap(params, trajectory, internal_force, pretension=pretension)
     ref = SampledReference.tabulate(fm, 0.0, float(duration), reference_dt)
     cable = LumpedCable(beads=beads, min_bead_mass=min_bead_mass)
-    s0 = fm.state(0.0)
-    state0 = SystemState(drones=s0.drones, load=s0.load, cable=cable.init_state(params, s0.drones, s0.load))
+    d = ref.drone_reference(jnp.asarray(0.0))  # a grid node: exact
+    drones = BodyState(pos=d.pos, vel=d.vel, quat=rot_to_quat(d.rot), omega=d.omega)
+    load = load_state(trajectory, 0.0)
+    state0 = SystemState(drones=drones, load=load, cable=cable.init_state(params, drones, load))
     return fm, ref, cable, state0
+
+
+@eqx.filter_jit
+def run_members(masses, params, ref, cable, state0, ts, solver, gains=None):
+    """`vmap` of `_member` over `masses` (B,) kg, compiled once per shape and solver."""
+    return jax.vmap(_member, in_axes=(0, None, None, None, None, None, None, None))(
+        masses, params, ref, cable, state0, ts, solver, gains)
 
 
 def _member(mass, params, ref, cable, state0, ts, solver, gains):
@@ -232,16 +252,14 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     batch = int(min(batch, masses.size))
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
     fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
-                                               min_bead_mass=min_bead_mass)
-    one = lambda m, p, r, s0, t: _member(m, p, r, cable, s0, t, solver, gains)
-    run = eqx.filter_jit(jax.vmap(one, in_axes=(0, None, None, None, None)))
+                                               min_bead_mass=jnp.asarray(min_bead_mass, dtype=float))
     out = []
     t_wall = time.perf_counter()
     nchunks = -(-masses.size // batch)
     for c in range(nchunks):
         chunk = masses[c * batch:(c + 1) * batch]
         padded = np.concatenate([chunk, np.full(batch - chunk.size, chunk[-1])])
-        sol = run(jnp.asarray(padded), params, ref, state0, jnp.asarray(ts))
+        sol = run_members(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains)
         sol = jax.block_until_ready(sol)
         out.append(jax.tree_util.tree_map(lambda x, k=chunk.size: np.asarray(x)[:k], sol))
         if progress is not None:
@@ -261,7 +279,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     success = cat(lambda s: s.success)
     finite = np.all(np.stack([np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
                               for v in arrays.values()]), axis=0)
-    refs = jax.vmap(fm.drone_reference)(jnp.asarray(ts))
+    refs = jax.vmap(ref.drone_reference)(jnp.asarray(ts))  # on the grid every reference_dt
     settings = {
         "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
         "solver": solver.method, "step": solver.dt, "rtol": solver.rtol, "atol": solver.atol,

@@ -1,0 +1,107 @@
+"""`udeslung sweep --trajectory circle --cable-mass 0:0.3:64 --out DIR`: closed-loop
+truth simulations with lumped-mass cables over a grid of cable masses (docs/cables.md)."""
+
+import csv
+import os
+
+from ..presets import PRESETS, get_preset
+from ..solvers import SolverConfig
+from ..trajectories import TRAJECTORIES
+from . import UserError
+from ._common import positive_float, progress, write_json
+
+HELP = "sweep cable mass: closed-loop lumped-cable simulations as one jitted vmap, one dataset each"
+
+COLUMNS = ("cable_mass", "success", "num_steps", "drone_end_max", "drone_end_mean", "load_end_max",
+           "load_end_mean", "end_difference_mean", "end_difference_max", "drone_tracking_max",
+           "load_tracking_max")
+
+
+def _positive_int(name):
+    def parse(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise ValueError(f"--{name}: expected an integer, got {s!r}") from None
+        if v < 1:
+            raise ValueError(f"--{name}: must be >= 1, got {v}")
+        return v
+
+    return parse
+
+
+def add_arguments(p):
+    p.add_argument("--trajectory", choices=sorted(TRAJECTORIES), default="circle",
+                   help="load trajectory (default circle: the paper's, r = 2 m at 5 m/s)")
+    p.add_argument("--cable-mass", required=True,
+                   help="kg per cable: START:STOP:COUNT (inclusive) or a comma list, e.g. 0:0.3:64")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="seed")
+    p.add_argument("--radius", type=positive_float("radius"), help="circle radius, m")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--speed", type=positive_float("speed"), help="circle speed, m/s")
+    speed.add_argument("--period", type=positive_float("period"), help="circle or figure-8 period, s")
+    p.add_argument("--amplitude", type=positive_float("amplitude"), help="figure-8 amplitude, m")
+    p.add_argument("--duration", type=positive_float("duration"), default=2.5, help="s (default 2.5)")
+    p.add_argument("--dt", type=positive_float("dt"), default=0.01, help="save interval, s (default 0.01)")
+    p.add_argument("--beads", type=_positive_int("beads"), default=2, help="beads per cable (default 2)")
+    p.add_argument("--solver", choices=("rk4", "tsit5"), default="rk4",
+                   help="rk4: fixed step (default, fastest under vmap); tsit5: adaptive")
+    p.add_argument("--step", type=positive_float("step"), default=1e-3, help="rk4 step, s (default 1e-3)")
+    p.add_argument("--rtol", type=positive_float("rtol"), default=1e-6)
+    p.add_argument("--atol", type=positive_float("atol"), default=1e-8)
+    p.add_argument("--min-bead-mass", type=positive_float("min-bead-mass"),
+                   help="bead inertia floor, kg (default: the RK4 stability floor for --step, "
+                        "1e-3 for tsit5)")
+    p.add_argument("--batch", type=_positive_int("batch"), default=64,
+                   help="members per vmapped chunk (default 64)")
+    p.add_argument("--no-datasets", action="store_true", help="write only the summary")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def run(args) -> int:
+    from ..sweep import cable_mass_sweep, parse_grid
+    from .cmd_generate import trajectory_from_args
+
+    masses = parse_grid(args.cable_mass)
+    params = get_preset(args.preset)
+    for k in ("ramp", "height", "phase"):
+        setattr(args, k, None)
+    args.yaw_rate, args.tilt, args.tilt_freq = 0.0, 0.0, 1.0
+    traj = trajectory_from_args(args)
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise UserError(f"--out {args.out!r} exists and is not a folder")
+    os.makedirs(args.out, exist_ok=True)
+    solver = (SolverConfig(method="rk4", dt=args.step, max_steps=10**7) if args.solver == "rk4"
+              else SolverConfig(method="tsit5", rtol=args.rtol, atol=args.atol, max_steps=10**6))
+    progress(args, f"sweep: {masses.size} cable masses {masses.min():.4g}–{masses.max():.4g} kg, "
+                   f"{args.trajectory} on {args.preset}, {args.duration:g} s, {args.beads} beads, "
+                   f"{args.solver}, batches of {min(args.batch, masses.size)} (first chunk compiles) ...")
+    res = cable_mass_sweep(params, traj, masses, duration=args.duration, save_dt=args.dt, beads=args.beads,
+                           solver=solver, batch=args.batch, min_bead_mass=args.min_bead_mass,
+                           progress=lambda m: progress(args, m))
+    rows = res.summary()
+    width = len(str(masses.size - 1))
+    for b, row in enumerate(rows):
+        row["dataset"] = ""
+        if row["success"] and not args.no_datasets:
+            name = f"member_{b:0{width}d}.npz"
+            from ..dataset import save_dataset
+
+            save_dataset(os.path.join(args.out, name), res.dataset(b))
+            row["dataset"] = name
+    with open(os.path.join(args.out, "summary.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[*COLUMNS, "dataset"])
+        w.writeheader()
+        w.writerows(rows)
+    failed = [r for r in rows if not r["success"]]
+    sim_s = masses.size * args.duration
+    write_json(os.path.join(args.out, "summary.json"), {
+        "settings": res.settings, "preset": args.preset, "members": rows,
+        "failed": [r["cable_mass"] for r in failed], "wall_s": res.wall_s,
+        "throughput_sim_s_per_wall_s": sim_s / res.wall_s,
+    })
+    for r in failed:
+        progress(args, f"sweep: member with cable mass {r['cable_mass']:.6g} kg FAILED (not written)")
+    progress(args, f"sweep: {len(rows) - len(failed)}/{len(rows)} members ok, {res.wall_s:.1f} s wall "
+                   f"(incl. compile), {sim_s / res.wall_s:.1f} simulated s per wall s; wrote {args.out}")
+    return 1 if len(failed) == len(rows) else 0
