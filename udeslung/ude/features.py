@@ -75,7 +75,9 @@ class Normalisation(eqx.Module):
     force_scale: Float[Array, ""]
 
     def __call__(self, x):
-        return (x - self.mean) / self.scale
+        """`x` (..., k) → normalised (..., k)."""
+        shape = (1,) * (x.ndim - 1) + self.mean.shape
+        return (x - self.mean.reshape(shape)) / self.scale.reshape(shape)
 
     def to_dict(self) -> dict:
         return {k: np.asarray(getattr(self, k)).tolist() for k in ("mean", "scale", "force_scale")}

@@ -117,7 +117,7 @@ def window_errors(pred, target, scales: ChannelScales):
     """Mean squared scaled error per channel group (excluding t0): dict name → ()."""
     out = {}
     for name, sc in scales.scales.items():
-        e = (_channel(pred, name)[1:] - _channel(target, name)[1:]) / sc
+        e = (_channel(pred, name)[1:] - _channel(target, name)[1:]) / sc[None]
         out[name] = jnp.mean(e**2)
     return out
 
