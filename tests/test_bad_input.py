@@ -67,16 +67,17 @@ def write_csv(path, cols):
     return str(path)
 
 
-def dataset_arrays() -> dict:
+def dataset_arrays(params=SEED) -> dict:
     t = 0.1 * np.arange(T)
     q = np.zeros((T, 4))
     q[:, 0] = 1.0
+    n = params.n
     return {
-        "t": t, "drone_pos": np.zeros((T, N, 3)) + [0, 0, 1.0], "drone_vel": np.zeros((T, N, 3)),
-        "drone_quat": np.repeat(q[:, None], N, 1), "drone_omega": np.zeros((T, N, 3)),
+        "t": t, "drone_pos": np.zeros((T, n, 3)) + [0, 0, 1.0], "drone_vel": np.zeros((T, n, 3)),
+        "drone_quat": np.repeat(q[:, None], n, 1), "drone_omega": np.zeros((T, n, 3)),
         "load_pos": np.zeros((T, 3)), "load_vel": np.zeros((T, 3)), "load_quat": q,
-        "load_omega": np.zeros((T, 3)), "thrust": np.full((T, N), 5.9), "moment": np.zeros((T, N, 3)),
-        "params": np.array(json.dumps({"format_version": FORMAT_VERSION, "params": SEED.to_dict(),
+        "load_omega": np.zeros((T, 3)), "thrust": np.full((T, n), 5.9), "moment": np.zeros((T, n, 3)),
+        "params": np.array(json.dumps({"format_version": FORMAT_VERSION, "params": params.to_dict(),
                                        "generator": "test", "settings": {}})),
     }
 
@@ -498,16 +499,18 @@ def test_hdf5_without_h5py_says_how_to_install(files, monkeypatch, capsys):
         import_record("hdf5", files["csv"], SEED, mapping=mapping)
 
 
-def test_trajectory_needing_a_slack_cable():
-    """A load pulled down faster than g would need pushing cables: refused, naming the cable."""
+def test_trajectory_needing_a_slack_cable(files, capsys):
+    """A load decelerated downward faster than g would need pushing cables: refused,
+    naming the cable and the time (CLI `udeslung generate` and `generate_dataset`)."""
     from udeslung.flatness import generate_dataset
-    from udeslung.trajectories import Lissajous
+    from udeslung.trajectories import RestToRest
 
-    bouncing = Lissajous(amplitude=(0.0, 0.0, 0.2), omega=(1.0, 1.0, 10.0))  # 20 m/s² > g
-    with pytest.raises(ValueError) as e:
-        generate_dataset(SEED, bouncing, np.linspace(0.0, 1.0, 11))
-    msg = str(e.value)
-    assert "slack" in msg and "cable" in msg and "t = " in msg and "\n" not in msg
+    argv = ["generate", "rest-to-rest", "--duration", "0.3", "--dt", "0.05", "--quiet",
+            "--out", files["out"]]
+    move = RestToRest(start=(0.0, 0.0, 0.0), end=(2.0, 0.0, 1.0), duration=0.3)
+    check_both(capsys, argv, lambda: generate_dataset(SEED, move, np.linspace(0.0, 0.3, 7)),
+               ["would go slack", "cable", "t = "])
+    assert not os.path.exists(files["out"])
 
 
 def test_too_few_samples_for_cubic_or_the_differentiator(files, capsys):
@@ -567,3 +570,71 @@ def test_any_bad_params_field_gives_a_value_error_naming_it(tmp_path, field, val
         return
     for k, v in p.to_dict().items():  # accepted: then every field is finite
         assert np.all(np.isfinite(v)), k
+
+
+# --- trained models and training configs (udeslung.ude) ---------------------------------
+
+
+@pytest.fixture
+def model_file(tmp_path):
+    import jax
+
+    from udeslung.ude import ModelSpec, Normalisation, TensionNetwork, save_model
+
+    spec = ModelSpec()
+    net = TensionNetwork(spec, Normalisation.identity(spec.in_size), key=jax.random.PRNGKey(0))
+    return save_model(tmp_path / "model", net, n=N)
+
+
+def test_model_file_from_another_version_or_corrupted(files, capsys, model_file):
+    from udeslung.ude import load_model
+
+    data = write_npz(files["dir"] / "ds.npz", dataset_arrays())
+    argv = ["evaluate", model_file, "--data", data, "--out", str(files["dir"] / "eval.json")]
+    with open(model_file) as f:
+        header_text = f.read()
+    header = json.loads(header_text)
+    with open(model_file, "w") as f:
+        json.dump({**header, "version": 99}, f)
+    check_both(capsys, argv, lambda: load_model(model_file), ["format version 99", "reads version 1"])
+    with open(model_file, "w") as f:
+        f.write(header_text[: len(header_text) // 2])
+    check_both(capsys, argv, lambda: load_model(model_file), [model_file, "not valid JSON"])
+    with open(model_file, "w") as f:
+        f.write(header_text)
+    weights = model_file[: -len(".json")] + ".eqx"
+    with open(weights, "rb") as f:
+        blob = bytearray(f.read())
+    blob[len(blob) // 2] ^= 0xFF
+    with open(weights, "wb") as f:
+        f.write(bytes(blob))
+    check_both(capsys, argv, lambda: load_model(model_file), [weights, "checksum mismatch"])
+
+
+def test_dataset_whose_n_differs_from_the_model(files, capsys, model_file):
+    from udeslung.ude.data import check_compatible
+
+    data = write_npz(files["dir"] / "ring4.npz", dataset_arrays(u.presets.ring(4)))
+    check_both(capsys, ["evaluate", model_file, "--data", data, "--out", str(files["dir"] / "eval.json")],
+               lambda: check_compatible([load_dataset(data)], N), ["n=4", f"n={N}"])
+
+
+BAD_CONFIGS = [
+    ("seeds = 1\n", ["unknown key(s) ['seeds']", "allowed", "'seed'"]),
+    ("[training]\niteratons = 5\n", ["training", "unknown key(s) ['iteratons']", "'iterations'"]),
+    ("[training]\niterations = -5\n", ["training.iterations", ">= 1"]),
+    ("[model]\nwidht = 5\n", ["unknown key(s) ['widht']", "'width'"]),
+    ("[optimizer]\nlearning_rate = -1.0\n", ["optimizer.learning_rate", "> 0"]),
+    ("[data]\ntrain = 3\n", ["data.train", "list of dataset paths"]),
+]
+
+
+@pytest.mark.parametrize("text, words", BAD_CONFIGS, ids=[str(i) for i in range(len(BAD_CONFIGS))])
+def test_bad_training_config(files, capsys, text, words):
+    from udeslung.ude import load_config
+
+    path = files["dir"] / "train.toml"
+    data = '[data]\ntrain = ["ds.npz"]\n' if "[data]" not in text else ""
+    path.write_text(text + data if text.startswith("seeds") else data + text)
+    check_both(capsys, ["train", str(path), "--out", str(files["dir"] / "run")],
+               lambda: load_config(str(path)), words)
