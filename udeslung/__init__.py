@@ -21,13 +21,13 @@ from .cables import CableForces as CableForces  # noqa: E402
 from .cables import ElasticCable as ElasticCable  # noqa: E402
 from .cables import LumpedCable as LumpedCable  # noqa: E402
 from .cables import LumpedCableState as LumpedCableState  # noqa: E402
-from .cables import lumped_hover as lumped_hover  # noqa: E402
 from .cables import RigidCable as RigidCable  # noqa: E402
+from .cables import lumped_hover as lumped_hover  # noqa: E402
+from .cables import rigid_tension_formula as rigid_tension_formula  # noqa: E402
 from .catenary import solve_catenary as solve_catenary  # noqa: E402
 from .control import ControllerGains as ControllerGains  # noqa: E402
 from .control import GeometricController as GeometricController  # noqa: E402
 from .control import SampledReference as SampledReference  # noqa: E402
-from .cables import rigid_tension_formula as rigid_tension_formula  # noqa: E402
 from .dynamics import SlungLoadSystem as SlungLoadSystem  # noqa: E402
 from .dynamics import evaluate as evaluate  # noqa: E402
 from .dynamics import external_wrenches as external_wrenches  # noqa: E402
