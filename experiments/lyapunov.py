@@ -166,6 +166,11 @@ def main():
         "lambda_max_slope_last_period_per_s": slope,
         "amplification_end": float(growth[-1]),
         "powerlaw_exponent_last_period": float(np.polyfit(np.log(tt[last]), np.log(growth[last]), 1)[0]),
+        "slope_per_period_per_s": [
+            float(np.polyfit(tt[m], np.log(growth[m]), 1)[0])
+            for k in range(int(math.ceil(args.periods)))
+            if np.sum(m := (tt >= k * period - 1e-9) & (tt <= (k + 1) * period + 1e-9)) >= 3
+        ],
     }
     scalars = {k: v for k, v in result["linearised"].items() if not isinstance(v, list)}
     print("linearised:", scalars, flush=True)
