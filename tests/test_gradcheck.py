@@ -221,3 +221,15 @@ def test_cli_missing_config(tmp_path, capsys):
 
     assert main(["gradcheck", str(tmp_path / "none.toml")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_paper_ude_problem_and_direct_training():
+    prob = gc.paper_ude_problem(horizon=0.3, sample_dt=0.1)
+    assert prob.info["network"]["parameters"] == 263  # Dense 9→20 tanh → 3, as the paper
+    assert gc.FlatParams(prob.theta).size == 263
+    assert prob.ts.shape == (4,) and prob.target.load.pos.shape == (4, 3)
+    before = float(prob.direct_loss(prob.theta))
+    trained, after = gc.train_direct(prob, iterations=100)
+    assert after < before / 10
+    assert trained.theta is not prob.theta and trained.info == prob.info
