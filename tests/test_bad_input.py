@@ -638,3 +638,11 @@ def test_bad_training_config(files, capsys, text, words):
     path.write_text(text + data if text.startswith("seeds") else data + text)
     check_both(capsys, ["train", str(path), "--out", str(files["dir"] / "run")],
                lambda: load_config(str(path)), words)
+
+
+def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
+    (files["dir"] / "train.toml").write_text('[data]\ntrain = ["ds.npz"]\n')
+    blocker = files["dir"] / "taken"
+    blocker.write_text("")
+    line = cli_error(capsys, ["train", str(files["dir"] / "train.toml"), "--out", str(blocker)])
+    assert "File exists" in line and "taken" in line

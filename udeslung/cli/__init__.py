@@ -61,7 +61,9 @@ def main(argv=None) -> int:
 
         if args.debug:
             raise
-        if isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
+        # an OSError naming a file (exists, is a directory, permission) is about the user's paths
+        path_error = isinstance(e, OSError) and getattr(e, "filename", None) is not None
+        if path_error or isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
             one_line = " ".join(str(e).split())
             print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
             return 2
