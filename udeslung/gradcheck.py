@@ -21,7 +21,8 @@ Error measures of a gradient `g` against the reference `r` (flat vectors):
 `rel_l2 = ‖g − r‖₂/‖r‖₂`, `cosine = g·r/(‖g‖‖r‖)`, `worst = max_i |g_i − r_i| / ‖r‖_∞`
 (the worst component, relative to the largest reference component). Timings are
 wall seconds per gradient after compilation (`block_until_ready`, one warm-up,
-median of `repeats`), with the compile time (lower + compile) reported apart.
+median and minimum of `repeats`; on a shared machine the minimum is the better
+estimate of the intrinsic cost), with the compile time (lower + compile) apart.
 
 Finite-difference steps: `h` is absolute. The step actually taken in component i
 is `h_i = fl(x_i + h) − x_i` in the run's dtype (so `x_i + h_i` is representable

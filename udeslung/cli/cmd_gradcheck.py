@@ -218,6 +218,8 @@ def run(args) -> int:
             points[pname]["cases"][case.name] = rep
             if rep["fd_sweep"]:
                 panels.append((f"{pname} / {case.name}", rep["fd_sweep"], rep["methods"]))
+            write_json(out, {"config": cfg, "problem": base.info, "points": points, "partial": True,
+                             "summary": _summary(points), "wall_s": time.perf_counter() - t_start})
     report = {"config": cfg, "problem": base.info, "points": points, "summary": _summary(points),
               "wall_s": time.perf_counter() - t_start}
     write_json(out, report)
