@@ -1,0 +1,110 @@
+"""Cable-mass sweeps: stability floor, vmap equals a single run, CLI output."""
+
+import csv
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung.cables.lumped import LumpedCableState, chain_forces
+from udeslung.cli import main
+from udeslung.dataset import load_dataset
+from udeslung.sweep import (
+    _member,
+    cable_mass_sweep,
+    closed_loop_setup,
+    explicit_bead_mass_floor,
+    parse_grid,
+)
+from udeslung.trajectories import Circle
+
+
+def test_parse_grid():
+    np.testing.assert_allclose(parse_grid("0:0.3:4"), [0.0, 0.1, 0.2, 0.3])
+    np.testing.assert_allclose(parse_grid("0.05,0.1"), [0.05, 0.1])
+    for bad in ("0:1", "a,b", "-1:1:3", "0:1:0"):
+        with pytest.raises(ValueError, match="--cable-mass"):
+            parse_grid(bad)
+
+
+def test_bead_floor_puts_fastest_mode_on_the_stability_bound():
+    # Independent check: eigenvalues of the linearised bead dynamics (fixed ends, taut
+    # chain) at the floor mass, from the Jacobian of the actual force law.
+    p = u.presets.seed()
+    n_beads, dt = 3, 1e-3
+    m = explicit_bead_mass_floor(p, n_beads, dt)
+    cab = u.cables.LumpedCable(beads=n_beads, min_bead_mass=m)
+    p0 = u.presets.seed(cable_mass=0.0)  # inertia = the floor, no gravity sag
+    rest = cab.segment_rest(p0)
+    k, c = cab.segment_stiffness(p0)
+    a = jnp.zeros((3, 3))
+    b = jnp.broadcast_to(jnp.array([0.0, 0.0, -1.01]), (3, 3))  # 1 % stretch: taut
+    s = ((jnp.arange(n_beads) + 0.5) / n_beads)[None, :, None]
+    x0 = (a[:, None] + s * (b - a)[:, None])[0].reshape(-1)
+
+    def f(y):
+        pos, vel = y[: 3 * n_beads].reshape(1, n_beads, 3), y[3 * n_beads:].reshape(1, n_beads, 3)
+        bs = LumpedCableState(pos=jnp.broadcast_to(pos, (3, n_beads, 3)),
+                              vel=jnp.broadcast_to(vel, (3, n_beads, 3)))
+        fr = chain_forces(a, jnp.zeros((3, 3)), bs, b, jnp.zeros((3, 3)), rest, k, c)
+        acc = cab.bead_accelerations(p0, bs, fr.on_beads)
+        return jnp.concatenate([vel.reshape(-1), acc[0].reshape(-1)])
+
+    y0 = jnp.concatenate([x0, jnp.zeros(3 * n_beads)])
+    lam = np.linalg.eigvals(np.asarray(jax.jacfwd(f)(y0)))
+    np.testing.assert_allclose(np.max(np.abs(lam)) * dt, 2.5, rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def small_sweep():
+    p = u.presets.seed()
+    return p, cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), [0.0, 0.1, 0.3], duration=0.3,
+                               save_dt=0.05, beads=2, batch=2)
+
+
+def test_vmapped_chunks_equal_single_runs(small_sweep):
+    p, r = small_sweep
+    assert np.all(r.success)
+    fm, ref, cable, s0 = closed_loop_setup(p, Circle(radius=2.0, speed=5.0), beads=2, duration=0.3,
+                                           min_bead_mass=r.settings["min_bead_mass"])
+    solver = u.SolverConfig("rk4", dt=1e-3)
+    sol = _member(jnp.asarray(0.3), p, ref, cable, s0, jnp.asarray(r.ts), solver, None)
+    np.testing.assert_allclose(r.drone_pos[2], np.asarray(sol.states.drones.pos), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(r.on_drone[2], np.asarray(sol.cable.on_drone), rtol=1e-9, atol=1e-10)
+
+
+def test_end_forces_differ_by_cable_weight_and_momentum(small_sweep):
+    # Newton for each whole cable: F_drone_end + F_load_end (forces ON the cable, i.e. minus
+    # what it applies) + weight = d(momentum)/dt. Check the vertical balance on average:
+    # heavier cables load the drones more, by about their weight.
+    _, r = small_sweep
+    rows = r.summary()
+    d = [row["end_difference_mean"] for row in rows]
+    assert d[0] < d[1] < d[2]
+    np.testing.assert_allclose(d[2] - d[1], 0.2 * 9.81, rtol=0.25)
+
+
+def test_cli_writes_datasets_and_summary(tmp_path):
+    out = tmp_path / "sw"
+    rc = main(["--quiet", "sweep", "--trajectory", "circle", "--cable-mass", "0:0.3:3", "--duration", "0.3",
+               "--dt", "0.05", "--batch", "2", "--out", str(out)])
+    assert rc == 0
+    with open(out / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["cable_mass"]) for r in rows] == [0.0, 0.15, 0.3]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == [] and summary["settings"]["cable_model"] == "lumped"
+    ds = load_dataset(os.path.join(out, rows[2]["dataset"]))
+    assert ds.has_tensions and ds.extras["cable_bead_pos"].shape == (ds.t.size, 3, 2, 3)
+    np.testing.assert_allclose(ds.meta["params"]["cable_mass"], [0.3] * 3)
+    # the two ends differ: the drones carry the cable
+    assert np.mean(ds.extras["tension_drone_end"]) > np.mean(ds.extras["tension_load_end"]) + 2.0
+
+
+def test_cli_bad_grid(capsys):
+    assert main(["sweep", "--cable-mass", "1:0", "--out", "/tmp/never"]) == 2
+    assert "--cable-mass" in capsys.readouterr().err
