@@ -143,7 +143,7 @@ class SweepResult:
             })
         return rows
 
-    def dataset(self, b: int) -> Dataset:
+    def dataset(self, b: int, settings: dict | None = None) -> Dataset:
         """Member `b` in the dataset format, with the extras `cable_bead_pos`,
         `cable_bead_vel` (T, n, N, 3) world, `tension_drone_end`, `tension_load_end`
         (T, n) N and `ref_drone_pos` (T, n, 3). Raises `ValueError` for a failed member."""
@@ -152,7 +152,7 @@ class SweepResult:
         a = {k: v[b] for k, v in self.arrays.items()}
         p = eqx.tree_at(lambda q: q.cable_mass, self.params,
                         jnp.full((self.params.n,), float(self.masses[b])))
-        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b))
+        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b), **(settings or {}))
         return Dataset(
             t=self.ts,
             **{f"drone_{k}": a[f"drone_{k}"] for k in ("pos", "vel", "quat", "omega")},
@@ -290,3 +290,24 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                        ref_drone_pos=np.asarray(refs.pos),
                        ref_load_pos=np.asarray(jax.vmap(trajectory.position)(jnp.asarray(ts))),
                        num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings)
+
+
+def closed_loop_dataset(params: SystemParams, trajectory, ts, *, cable_mass: float, beads: int = 2,
+                        solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
+                        settings: dict | None = None) -> Dataset:
+    """One closed-loop lumped-cable dataset (a sweep of one member) sampled at `ts`
+    (T,) s, uniform from 0. `cable_mass` kg per cable (≥ 0). Both end forces are
+    recorded (`tension_drone`, `tension_load`). Raises `ValueError` if the simulation
+    fails."""
+    ts = np.asarray(ts, dtype=float)
+    dt = np.diff(ts)
+    if ts.ndim != 1 or ts.size < 2 or ts[0] != 0.0 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
+        raise ValueError("closed_loop_dataset.ts: expected uniform sample times starting at 0")
+    if not (np.isfinite(cable_mass) and cable_mass >= 0):
+        raise ValueError(f"--cable-mass: must be finite and >= 0 kg, got {cable_mass}")
+    res = cable_mass_sweep(params, trajectory, [float(cable_mass)], duration=float(ts[-1]),
+                           save_dt=float(dt[0]), beads=beads, solver=solver, batch=1)
+    if not res.success[0]:
+        raise ValueError(f"closed-loop simulation with {cable_mass} kg cables failed "
+                         "(solver failure or non-finite state)")
+    return res.dataset(0, settings)

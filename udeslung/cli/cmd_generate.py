@@ -50,6 +50,11 @@ def add_arguments(p):
     p.add_argument("--min-tension", type=positive_float("min-tension"), default=1e-3,
                    help="N: every cable must stay above it (default 1e-3); the target of min-tension")
     p.add_argument("--drone-yaw", type=float, default=0.0, help="drone heading, rad (all drones)")
+    p.add_argument("--cable-model", choices=("rigid", "lumped"), default="rigid",
+                   help="rigid: exact flatness data (default); lumped: closed-loop truth simulation "
+                        "with cables that have mass (docs/cables.md)")
+    p.add_argument("--cable-mass", type=float, help="kg per cable, --cable-model lumped (default: preset's)")
+    p.add_argument("--beads", type=int, default=2, help="beads per cable, --cable-model lumped (default 2)")
     p.add_argument("--out", required=True, help="output dataset (.npz)")
 
 
@@ -107,6 +112,16 @@ def run(args) -> int:
     progress(args, f"generating {args.trajectory} on preset {args.preset}: {ts.size} samples, "
                    f"t = 0 … {ts[-1]:.6g} s ...")
     settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
+    if getattr(args, "cable_model", "rigid") == "lumped":
+        from ..sweep import closed_loop_dataset
+
+        if args.beads < 1:
+            raise UserError(f"--beads: must be >= 1, got {args.beads}")
+        mass = float(params.cable_mass[0]) if args.cable_mass is None else args.cable_mass
+        ds = closed_loop_dataset(params, traj, ts, cable_mass=mass, beads=args.beads, settings=settings)
+        save_dataset(args.out, ds)
+        progress(args, f"wrote {args.out} ({ts.size} samples, closed loop, {mass:g} kg lumped cables)")
+        return 0
     ds = generate_dataset(params, traj, ts, internal_force=args.internal_force, pretension=args.pretension,
                           min_tension=args.min_tension, drone_yaw=args.drone_yaw, settings=settings)
     save_dataset(args.out, ds)
