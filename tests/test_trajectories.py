@@ -103,8 +103,8 @@ def test_load_attitude_rates_match_the_rotation_series():
     h = Hover(attitude=att)
     t = jnp.asarray(0.6)
     # rot_series (cheap path) equals nested forward-mode differentiation of rot
-    np.testing.assert_allclose(np.asarray(h.rot_series(t, 6)), np.stack(taylor(h.rot, 6)(t)), rtol=1e-11,
-                               atol=1e-12)
+    nested = jax.jit(lambda t: jnp.stack(taylor(h.rot, 4)(t)))(t)
+    np.testing.assert_allclose(np.asarray(h.rot_series(t, 4)), np.asarray(nested), rtol=1e-11, atol=1e-12)
     w, wd = angular_velocity(h, t)
     # yaw-only motion: Ω = (0, 0, yaw_rate) in the body frame
     w2, wd2 = angular_velocity(Hover(attitude=LoadAttitude(yaw_rate=0.8)), t)

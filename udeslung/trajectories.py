@@ -195,10 +195,18 @@ def taylor(fn, order: int):
     return f
 
 
+@eqx.filter_jit
 def derivatives(traj: AbstractTrajectory, t, order: int = 2) -> Float[Array, "k 3"]:
-    """(order+1, 3): position and its first `order` time derivatives, world frame."""
+    """(order+1, 3): position and its first `order` time derivatives, world frame
+    (Taylor-mode autodiff; jitted, `order` static)."""
+    from jax.experimental import jet
+
     t = jnp.asarray(t, dtype=float)
-    return jnp.stack(taylor(traj.position, order)(t))
+    if order == 0:
+        return traj.position(t)[None]
+    one, zero = jnp.ones_like(t), jnp.zeros_like(t)
+    p, s = jet.jet(traj.position, (t,), ((one,) + (zero,) * (order - 1),))
+    return jnp.stack([p, *s])
 
 
 def angular_velocity(traj: AbstractTrajectory, t):
