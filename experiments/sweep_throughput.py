@@ -7,7 +7,7 @@
    `--members` masses in chunks of each batch size; compile time reported separately.
 
     python experiments/sweep_throughput.py [--duration 2.5] [--members 64]
-        [--batches 1,4,16,64] [--skip-solvers] [--out results.json]
+        [--batches 1,4,16,64] [--solver-duration 1.0] [--skip-solvers] [--out results.json]
 
 Timings: `timeit`-style, `jax.block_until_ready`, best of `--repeat` after one warm-up
 (compile) call. The machine is shared: report the load average with the numbers.
@@ -105,6 +105,7 @@ def main():
     ap.add_argument("--members", type=int, default=64)
     ap.add_argument("--batches", default="1,4,16,64")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--solver-duration", type=float, default=1.0, help="s, for the solver comparison")
     ap.add_argument("--skip-solvers", action="store_true")
     ap.add_argument("--out", default=None, help="write the results as JSON")
     a = ap.parse_args()
@@ -113,7 +114,7 @@ def main():
     print(json.dumps(info), flush=True)
     res = {"info": info}
     if not a.skip_solvers:
-        res["solvers"] = solver_comparison(a.duration, a.repeat)
+        res["solvers"] = solver_comparison(a.solver_duration, a.repeat)
     res["sweep"], res["end_to_end"] = sweep_throughput(a.duration, a.members,
                                                        [int(x) for x in a.batches.split(",")], a.repeat)
     if a.out:
