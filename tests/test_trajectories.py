@@ -136,6 +136,15 @@ def test_validation(build, pattern):
         build()
 
 
+def test_factories_and_registry():
+    from udeslung import trajectories as tr
+
+    assert isinstance(tr.hover_then_circle(), HoverThenCircle) and float(tr.circle().omega) == 2.5
+    for name, cls in tr.TRAJECTORIES.items():
+        assert type(make_trajectory(name)) is cls
+        assert type(getattr(tr, name.replace("-", "_"))()) is cls
+
+
 def test_trajectories_are_vmappable_pytrees():
     radii = jnp.array([1.0, 2.0, 3.0])
     pos = jax.vmap(lambda r: Circle(radius=r, speed=1.0).position(0.0))(radii)
