@@ -55,7 +55,7 @@ def test_bead_floor_puts_fastest_mode_on_the_stability_bound():
         return jnp.concatenate([vel.reshape(-1), acc[0].reshape(-1)])
 
     y0 = jnp.concatenate([x0, jnp.zeros(3 * n_beads)])
-    lam = np.linalg.eigvals(np.asarray(jax.jacfwd(f)(y0)))
+    lam = np.linalg.eigvals(np.asarray(jax.jit(jax.jacfwd(f))(y0)))
     np.testing.assert_allclose(np.max(np.abs(lam)) * dt, 2.5, rtol=1e-6)
 
 
