@@ -37,7 +37,7 @@ from jaxtyping import Array, Float
 from ..equilibrium import hover_tensions
 from ..inputs import ConstantInputs
 from ..kinematics import attachment_points
-from ..params import SystemParams
+from ..params import SystemParams, _concrete
 from ..state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
 
@@ -128,13 +128,12 @@ class LumpedCable(AbstractCableModel):
     def __check_init__(self):
         if not isinstance(self.beads, int | np.integer) or self.beads < 1:
             raise ValueError(f"LumpedCable.beads: must be an integer >= 1, got {self.beads!r}")
-        for name in ("drag_linear", "drag_quadratic"):
-            v = getattr(self, name)
-            if isinstance(v, int | float) and not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"LumpedCable.{name}: must be finite and >= 0, got {v}")
-        v = self.min_bead_mass
-        if isinstance(v, int | float) and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"LumpedCable.min_bead_mass: must be finite and > 0 kg, got {v}")
+        for name, ok, allowed in (("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
+                                  ("drag_quadratic", lambda v: v >= 0, ">= 0 N s^2/m^2"),
+                                  ("min_bead_mass", lambda v: v > 0, "> 0 kg")):
+            v = _concrete(getattr(self, name))
+            if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
+                raise ValueError(f"LumpedCable.{name}: must be a finite scalar {allowed}, got {v}")
 
     # --- per-cable constants ------------------------------------------------------
     def segment_rest(self, params: SystemParams):
@@ -242,7 +241,7 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
     The same segment law as `LumpedCable` (N = `beads` beads of `mass / N` kg, N + 1
     segments with the rest lengths of `segment_rest` and stiffness `ea / rest`),
     solved for the bead positions by Newton's method on the force balance, from
-    `guess` (N, 3) (default: beads on the straight line a → b, sagged slightly). The
+    `guess` (N, 3) (default: the elastic catenary's points at the bead stations). The
     solve treats the segments as two-sided springs; a solution with every segment
     stretched is then also the tension-only chain's. Returns `(bead positions (N, 3),
     ChainForces)`: `on_a`, `on_b` (1, 3) are the forces the chain applies to the
@@ -255,9 +254,13 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
     k = ea / rest
     m_b = mass / beads
     if guess is None:
-        s = (jnp.arange(beads, dtype=float)[:, None] + 0.5) / beads
-        sag = jnp.array([[0.0, 0.0, 1e-3]]) * length * jnp.sin(np.pi * s)
-        guess = a[None, :] + s * (b - a)[None, :] - sag
+        s = (jnp.arange(beads, dtype=float) + 0.5) / beads
+        if float(jnp.linalg.norm((b - a)[:2])) > 1e-9:
+            from ..catenary import solve_catenary
+
+            guess = solve_catenary(a, b, length, mass, ea, g).points(s * length)
+        else:  # one vertical: the straight line (taut only if |b - a| > length)
+            guess = a[None, :] + s[:, None] * (b - a)[None, :]
     zero = jnp.zeros((1, 3))
 
     def forces(x):
