@@ -125,7 +125,7 @@ def _ude_step(params, opt_state, static: LossStatic, batch: Windows, weights, op
                                         value_fn=lambda p: loss_aux(p)[0])
     else:
         updates, opt_state = opt.update(grads, opt_state, params)
-    return eqx.apply_updates(params, updates), opt_state, loss, terms, ok, optax.global_norm(grads)
+    return eqx.apply_updates(params, updates), opt_state, loss, terms, ok, optax.tree.norm(grads)
 
 
 @eqx.filter_jit
@@ -136,7 +136,7 @@ def _direct_step(params, opt_state, static, samples: Samples, opt, lbfgs: bool):
                                         value_fn=lambda p: tension_loss(p, static, samples))
     else:
         updates, opt_state = opt.update(grads, opt_state, params)
-    return eqx.apply_updates(params, updates), opt_state, loss, optax.global_norm(grads)
+    return eqx.apply_updates(params, updates), opt_state, loss, optax.tree.norm(grads)
 
 
 @dataclasses.dataclass
@@ -189,6 +189,8 @@ class Trainer:
         self.datasets = list(datasets)
         self.n = check_compatible(self.datasets)
         self.run_dir = run_dir
+        if run_dir is not None:
+            os.makedirs(run_dir, exist_ok=True)
         self.progress = progress or (lambda msg: None)
         self.should_stop = should_stop or (lambda: False)
         self.progress_every = progress_every
