@@ -16,6 +16,7 @@ from . import importing as importing  # noqa: E402
 from . import presets as presets  # noqa: E402
 from . import rotations as rotations  # noqa: E402
 from . import trajectories as trajectories  # noqa: E402
+from . import ude as ude  # noqa: E402
 from .cables import AbstractCableModel as AbstractCableModel  # noqa: E402
 from .cables import CableForces as CableForces  # noqa: E402
 from .cables import ElasticCable as ElasticCable  # noqa: E402
