@@ -1,0 +1,107 @@
+"""The study runner on a tiny plan of its own (the real plan's smoke run is in
+test_reproduce.py)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung.cli import main
+from udeslung.dataset import Dataset, make_meta, save_dataset
+
+
+def _hover_dataset(path, samples=3):
+    """A constant hover record built directly from the equilibrium (no solver)."""
+    params = u.presets.seed()
+    state, inputs, tension = u.hover(params)
+    rep = lambda x: np.repeat(np.asarray(x, float)[None], samples, axis=0)
+    on_drone = -tension[:, None] * np.array([0.0, 0.0, 1.0])
+    save_dataset(path, Dataset(
+        t=np.linspace(0.0, 0.2, samples),
+        **{f"drone_{k}": rep(getattr(state.drones, k)) for k in ("pos", "vel", "quat", "omega")},
+        **{f"load_{k}": rep(getattr(state.load, k)) for k in ("pos", "vel", "quat", "omega")},
+        thrust=rep(inputs.thrust), moment=rep(inputs.moment),
+        tension_drone=rep(on_drone), tension_load=rep(-on_drone),
+        meta=make_meta(params, "test"),
+    ))
+
+PLAN = """
+[[step]]
+name = "sim"
+title = "a short hover"
+run = ["simulate", "--data", "{out}/hover.npz", "--out", "{out}/sim.npz"]
+smoke = ["--solver", "rk4", "--step", "0.05"]
+
+[[step.targets]]
+name = "something that is not there"
+file = "{out}/nothing.json"
+key = "x"
+max = 1.0
+
+[[step.targets]]
+name = "met"
+file = "{out}/m.json"
+key = "a.b.1"
+max = 1.0
+
+[[step.targets]]
+name = "missed"
+file = "{out}/m.json"
+key = "a.b.1"
+min = 0.9
+
+[[step]]
+name = "after"
+needs = ["sim"]
+run = ["simulate", "--help"]
+"""
+
+
+def test_runner_writes_summary_and_report(tmp_path):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "m.json").write_text(json.dumps({"a": {"b": [0.0, 0.5]}}))
+    _hover_dataset(out / "hover.npz")
+    assert main(["--quiet", "reproduce", "--smoke", "--plan", str(plan), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "smoke"
+    assert [s["status"] for s in summary["steps"]] == ["ok", "ok"]
+    assert summary["steps"][0]["command"].endswith("--solver rk4 --step 0.05")
+    missing, met, missed = summary["steps"][0]["targets"]
+    assert missing["pass"] is None and "FileNotFoundError" in missing["error"]
+    assert met["pass"] is True and met["value"] == 0.5
+    assert missed["pass"] is False
+    assert summary["targets_total"] == 3 and summary["targets_passed"] == 1
+    report = (out / "report.md").read_text()
+    assert "| sim | something that is not there | — | ≤ 1.0 | missing |" in report
+    assert "| sim | missed | 0.5 | ≥ 0.9 | **no** |" in report
+
+
+def test_runner_skips_dependents_of_a_failed_step(tmp_path):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(PLAN.replace('"--out", "{out}/sim.npz"', '"--out", "{out}/sim.npz", "--rtol", "-1"'))
+    out = tmp_path / "out"
+    assert main(["--quiet", "reproduce", "--plan", str(plan), "--out", str(out)]) == 1
+    steps = json.loads((out / "summary.json").read_text())["steps"]
+    assert steps[0]["status"].startswith("failed")
+    assert steps[1]["status"] == "skipped"
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[[step]]\nname='a'\nrun=[]\nbogus=1\n", "unknown key"),
+        ("[[step]]\nrun=['simulate']\n", "needs 'name' and 'run'"),
+        ("[[step]]\nname='a'\nrun=[]\nneeds=['b']\n", "not an earlier step"),
+        ("oops = [", "not valid TOML"),
+    ],
+)
+def test_bad_plans_exit_2_with_one_line(tmp_path, capsys, text, message):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(text)
+    assert main(["reproduce", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1

@@ -1,0 +1,28 @@
+"""The CLI reference (`docs/cli.md`), generated from the argument parsers so that it
+cannot drift: `python -m udeslung.cli._reference > docs/cli.md` rewrites it and a test
+checks it is current."""
+
+import argparse
+import io
+import os
+
+
+def reference_markdown() -> str:
+    from . import build_parser
+
+    os.environ.setdefault("COLUMNS", "100")
+    parser = build_parser()
+    out = io.StringIO()
+    out.write("# CLI reference\n\n")
+    out.write("Generated from the argument parsers by `python -m udeslung.cli._reference > docs/cli.md`.\n")
+    out.write("Every command exits with status 2 and a one-line message on bad input "
+              "(add `--debug` for the traceback).\n\n")
+    out.write("```text\n" + parser.format_help() + "```\n")
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, p in sub.choices.items():
+        out.write(f"\n## `udeslung {name}`\n\n```text\n{p.format_help()}```\n")
+    return out.getvalue()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(reference_markdown(), end="")
