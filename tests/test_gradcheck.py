@@ -78,7 +78,11 @@ def test_richardson_matches_exact():
 def test_analytic_report(analytic_report):
     r = analytic_report
     assert r["n_params"] == 12
-    assert r["reference"]["richardson"]["rel_l2"] < 1e-11
+    rich = r["reference"]["richardson"]
+    assert rich["rel_l2"] < 1e-11
+    # the starting step is chosen by the tableau's own error estimate, not by the reference
+    assert rich["error_estimate_rel"] == min(t["error_estimate_rel"] for t in rich["tried"])
+    assert [t["h0"] for t in rich["tried"]] == [1e-2, 1e-3, 1e-4]
     rows = {(m["name"], m["dtype"]): m for m in r["methods"]}
     assert rows[("rev", "float64")]["rel_l2"] == 0.0
     assert rows[("fwd", "float64")]["rel_l2"] < 1e-15
@@ -146,7 +150,7 @@ def elastic():
     report = gc.check_gradients(
         THETA_CABLE, methods=[gc.ADMethod("reverse", loss), gc.ADMethod("forward", fwd, "forward")],
         fd_loss=loss, reference_loss=loss, dtypes=["float64"], steps=[1e-2, 1e-4, 1e-5, 1e-6, 1e-8],
-        repeats=1, time_sequential_fd=False)
+        richardson_h0=1e-2, repeats=1, time_sequential_fd=False)
     return loss, truth, report
 
 

@@ -475,7 +475,7 @@ def check_gradients(
     reference_loss: Callable,
     steps: Sequence[float] = DEFAULT_STEPS,
     dtypes: Sequence[str] = ("float64", "float32"),
-    richardson_h0: float = 1e-2,
+    richardson_h0: float | Sequence[float] = (1e-2, 1e-3, 1e-4),
     richardson_levels: int = 4,
     repeats: int = 5,
     fd_repeats: int = 1,
@@ -496,7 +496,11 @@ def check_gradients(
       reference (same model at tight solver tolerance; may be one of the methods'
       losses, then it is compiled once).
     - `steps`: FD steps h (absolute). `dtypes`: subset of `"float64"`, `"float32"`.
-    - `richardson_h0`, `richardson_levels`: the Richardson cross-check.
+    - `richardson_h0`, `richardson_levels`: the Richardson cross-check; with several
+      starting steps h0 the one with the smallest own error estimate (the difference
+      of the tableau's last two diagonal entries, which does not use the reference)
+      is kept, since too large an h0 is outside the asymptotic range of a loss with
+      strong high-order curvature and too small an h0 is dominated by round-off.
     - `repeats`: timing repeats for AD gradients and the loss; `fd_repeats` for FD
       gradients. `batch`: vmap chunk for FD evaluations (rows per call).
     - `time_sequential_fd`: also time a float64 central-difference gradient as 2p
@@ -516,8 +520,9 @@ def check_gradients(
     steps = [float(h) for h in steps]
     if not steps or any(not h > 0 for h in steps):
         raise ValueError(f"steps: need at least one step, all > 0, got {steps}")
-    if not (richardson_h0 > 0 and richardson_levels >= 2):
-        raise ValueError(f"richardson_h0/levels: need h0 > 0 and levels >= 2, got {richardson_h0}, "
+    h0s = [float(h) for h in (richardson_h0 if isinstance(richardson_h0, Sequence) else [richardson_h0])]
+    if not h0s or any(not h > 0 for h in h0s) or richardson_levels < 2:
+        raise ValueError(f"richardson_h0/levels: need steps h0 > 0 and levels >= 2, got {richardson_h0}, "
                          f"{richardson_levels}")
     flat = FlatParams(theta)
     p = flat.size
@@ -556,9 +561,13 @@ def check_gradients(
     ref = ref.astype(np.float64)
     if not np.all(np.isfinite(ref)) or not np.any(ref != 0):
         raise ValueError("reference gradient is not finite or is zero: cannot measure relative errors")
-    say(f"reference: Richardson central differences (h0 = {richardson_h0:g}, {richardson_levels} levels)")
-    rich, rich_err = _richardson(evaluator(reference_loss, "float64"), xs["float64"], richardson_h0,
-                                 richardson_levels)
+    say(f"reference: Richardson central differences (h0 = {h0s}, {richardson_levels} levels)")
+    tried = []
+    for h0 in h0s:
+        g_r, e_r = _richardson(evaluator(reference_loss, "float64"), xs["float64"], h0, richardson_levels)
+        est = float(np.linalg.norm(e_r) / np.linalg.norm(g_r)) if np.all(np.isfinite(g_r)) else math.inf
+        tried.append((est, h0, g_r))
+    rich_est, rich_h0, rich = min(tried, key=lambda z: z[0])
     reference = {
         "method": "reverse mode, float64, reference loss",
         "loss": float(compiled("loss", reference_loss, "float64",
@@ -566,8 +575,8 @@ def check_gradients(
         "norm": float(np.linalg.norm(ref)),
         "gradient": ref.tolist(),
         "compile_s": ref_c, "time_s": ref_t[0], "time_min_s": ref_t[1],
-        "richardson": {"h0": richardson_h0, "levels": richardson_levels,
-                       "error_estimate_rel": float(np.linalg.norm(rich_err) / np.linalg.norm(ref)),
+        "richardson": {"h0": rich_h0, "levels": richardson_levels, "error_estimate_rel": rich_est,
+                       "tried": [{"h0": h, "error_estimate_rel": e, **compare(g, ref)} for e, h, g in tried],
                        **compare(rich, ref)},
     }
 

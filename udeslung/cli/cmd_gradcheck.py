@@ -90,7 +90,8 @@ class Case:
 PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "sample_dt": 0.1,
                 "width": 20, "depth": 1, "seed": 0, "train_iterations": 500, "learning_rate": 1e-2,
                 "points": ["random", "trained"]}
-CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": 1e-2, "richardson_levels": 4,
+CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": [1e-2, 1e-3, 1e-4],
+              "richardson_levels": 4,
               "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True}
 
 
@@ -122,7 +123,8 @@ def load_config(path: str | None) -> dict:
     if not isinstance(chk["steps"], list) or not chk["steps"]:
         raise UserError(f"check.steps: expected a non-empty list of steps > 0, got {chk['steps']!r}")
     chk["steps"] = [_pos("check.steps[]", h) for h in chk["steps"]]
-    chk["richardson_h0"] = _pos("check.richardson_h0", chk["richardson_h0"])
+    h0 = chk["richardson_h0"]
+    chk["richardson_h0"] = [_pos("check.richardson_h0[]", h) for h in (h0 if isinstance(h0, list) else [h0])]
     for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1)):
         if not isinstance(chk[k], int) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
