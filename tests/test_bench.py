@@ -1,0 +1,132 @@
+"""Smoke tests of the benchmark suite at tiny sizes (no timing is asserted), and the
+independent checks its comparisons rest on: the NumPy baseline computes the same
+right-hand side as the JAX model, the hand-written scan RK4 the same trajectory as
+diffrax's RK4."""
+
+import dataclasses
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung import benchmarks as b
+from udeslung.cli import main
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return b.paper_problem(horizon=0.3, direct_iterations=5)
+
+
+def test_numpy_rhs_matches_vector_field(paper):
+    model = b.NumpyPaperModel(paper.system)
+    states = paper.problem.target
+    for k, t in enumerate(np.asarray(paper.ts)):
+        s = u.SystemState(
+            drones=u.BodyState(*(getattr(states.drones, f)[k] for f in ("pos", "vel", "quat", "omega"))),
+            load=u.BodyState(*(getattr(states.load, f)[k] for f in ("pos", "vel", "quat", "omega"))),
+        )
+        ref = model.flatten_state(u.vector_field(t, s, paper.system))
+        got = model(float(t), model.flatten_state(s))
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
+
+
+def test_scan_rk4_matches_diffrax_rk4(paper):
+    ts = paper.ts
+    sol = u.simulate(paper.system, paper.state0, ts, u.SolverConfig(method="rk4", dt=0.01))
+    ys = b.scan_rk4(paper.system, paper.state0, ts[0], 0.01, int(ts.shape[0]) - 1, 10)
+    np.testing.assert_allclose(np.asarray(ys.drones.pos), np.asarray(sol.states.drones.pos[1:]), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ys.load.quat), np.asarray(sol.states.load.quat[1:]), atol=1e-12)
+
+
+def test_fit_exponent_recovers_power_law():
+    n = np.array([2.0, 4.0, 8.0, 16.0])
+    assert b.fit_exponent(n, 3.0 * n**1.5) == pytest.approx(1.5, abs=1e-12)
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="BenchConfig.repeats"):
+        b.BenchConfig(repeats=0)
+    with pytest.raises(ValueError, match="BenchConfig.drones"):
+        b.BenchConfig(drones=(1, 4))
+    with pytest.raises(ValueError, match="sections"):
+        b.run_benchmarks(b.TINY, sections=("nope",))
+
+
+def test_compile_counter_counts_only_new_shapes():
+    f = u.simulate
+    params = u.presets.seed()
+    s0, inputs, _ = u.hover(params, elastic=True)
+    system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
+    solver = u.SolverConfig(method="rk4", dt=0.01)
+    f(system, s0, jnp.linspace(0.0, 0.05, 3), solver)
+    with b.CompileCounter() as c:
+        f(system, s0, jnp.linspace(0.0, 0.04, 3), solver)
+    assert c.count == 0
+    with b.CompileCounter() as c:
+        f(system, s0, jnp.linspace(0.0, 0.04, 4), solver)
+    assert c.count >= 1
+
+
+def test_forward_and_scaling_sections_tiny(paper):
+    cfg = b.TINY  # the CLI test below then hits the compile cache
+    fw = b.bench_forward(cfg, paper, progress=lambda m: None)
+    assert [c["solver"] for c in fw["cases"]] == ["tsit5 rtol=1e-6", "rk4 dt=1e-3", "rk4 dt=0.1"]
+    assert all(c["median_ms"] > 0 and c["steps"] > 0 for c in fw["cases"])
+    sp = fw["scipy"]
+    assert sp["success"] and sp["rhs_rel_error_vs_jax"] < 1e-12
+    assert sp["load_pos_diff_vs_jax_tsit5_m"] < 1e-4  # both at rtol 1e-6 over 0.3 s
+    assert fw["per_step"]["scan_vs_diffrax_load_pos_diff_m"] < 1e-12
+    sc = b.bench_scaling(cfg, progress=lambda m: None)
+    assert [r["n"] for r in sc["drones"]] == [2, 3]
+    assert all(r[k]["success"] for r in sc["drones"] for k in ("elastic", "rigid", "ude"))
+    assert [r["beads"] for r in sc["beads"]] == [0, 1] and all(r["success"] for r in sc["beads"])
+    md = b.markdown(b._jsonable({"machine": b.machine_info(), "forward": fw, "scaling": sc}))
+    assert "## 1. Forward solve" in md and "## 5. Scaling" in md and "SciPy / JAX Tsit5" in md
+
+
+def test_cli_bench_tiny_writes_json_and_markdown(tmp_path):
+    out, doc = tmp_path / "bench.json", tmp_path / "bench.md"
+    assert (
+        main(["--quiet", "bench", "--tiny", "--sections", "scaling", "--out", str(out), "--doc", str(doc)])
+        == 0
+    )
+    res = json.loads(out.read_text())
+    assert res["machine"]["cores"] >= 1 and "load_average" in res["machine"]
+    assert res["command"].startswith("udeslung bench --tiny --sections scaling")
+    assert set(res["scaling"]["drone_exponents"]) == {"elastic", "rigid", "ude"}
+    assert "## 5. Scaling" in doc.read_text()
+
+
+def test_cli_bench_bad_sections_one_line(capsys):
+    assert main(["bench", "--sections", "forward,warp", "--out", "x.json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--sections" in err[0]
+
+
+@pytest.mark.slow
+def test_gradient_training_sweep_compile_sections_tiny(paper):
+    cfg = b.TINY
+    quiet = lambda m: None
+    gr = b.bench_gradient(cfg, paper, quiet)
+    assert gr["parameters"] == 263
+    for c in gr["cases"]:
+        assert c["fd_vs_reverse"]["rel_l2"] < 1e-3  # central differences agree with reverse mode
+    tr = b.bench_training(cfg, quiet)
+    assert [r["name"] for r in tr["runs"]] == ["paper_direct", "paper_ude"]
+    assert all(
+        r["iterations"] == 3 and r["wall_excl_compile_s"] <= r["wall_incl_compile_s"] for r in tr["runs"]
+    )
+    sw = b.bench_sweep(dataclasses.replace(cfg, sweep_members=0, shard_devices=2), paper, quiet)
+    assert [r["batch"] for r in sw["lumped"]["rows"]] == [1, 2] and sw["lumped"]["rows"][0]["all_succeeded"]
+    st = sw["stragglers"]
+    assert st["adaptive_all_succeeded"] and st["steps_max"] > st["steps_min"]
+    assert 0 < st["useful_fraction_one_batch"] <= st["useful_fraction_sorted_chunks"] <= 1
+    assert sw["sharding"]["devices"] == 2, sw["sharding"]
+    cp = b.bench_compile(cfg, paper, quiet)
+    calls = {r["call"]: r["backend_compiles"] for r in cp["recompilation"]}
+    assert calls["new network parameters"] == 0 and calls["new initial state"] == 0
+    assert calls["10 calls in a Python loop, new parameters each"] == 0
+    assert calls["new number of saved times (new shape)"] >= 1

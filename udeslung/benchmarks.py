@@ -1,0 +1,1449 @@
+"""Performance benchmarks (issue 8): every figure measured side by side in one process.
+
+Sections (each a function returning a JSON-ready dict; `run_benchmarks` runs them):
+
+- `forward`: the paper's 2.5 s circle (seed preset, load circle of radius 2 m at
+  5 m/s, records every 0.1 s) with the paper's tension network (9 → 20 tanh → 3,
+  263 parameters, trained directly on the exact tensions so that the trajectory is
+  physical) embedded as the cable model. `simulate` with Tsit5 (rtol 1e-6) and RK4
+  (dt 1e-3 and the paper's 0.1 s) against the same model written in NumPy and
+  integrated by `scipy.integrate.solve_ivp` (RK45, same tolerances), checked to give
+  the same trajectory; per-step cost of diffrax's RK4 against a hand-written
+  `jax.lax.scan` RK4 of the same vector field; the cost of one vector-field
+  evaluation inside a compiled loop (the floor).
+- `gradient`: reverse-mode gradient of the trajectory loss against one forward
+  evaluation and against central finite differences (2p evaluations, vmapped and
+  sequential).
+- `training`: `paper_direct` and `paper_ude` through `udeslung.ude.Trainer`, wall
+  time with compile included and excluded, and the figures judged against the targets.
+- `sweep`: throughput of the closed-loop lumped-cable truth simulator and of the UDE
+  against the batch size under `vmap`; the 1024-member cable-mass sweep; sharding
+  across devices (a subprocess with `XLA_FLAGS=--xla_force_host_platform_device_count`);
+  the wait-for-the-slowest cost of vmapped adaptive solves and its mitigations.
+- `scaling`: cost per simulated second against the number of drones and the beads
+  per cable, with the fitted exponent.
+- `compile`: compile times and recompilation counts (backend compiles counted through
+  `jax.monitoring`) for calls that must not recompile.
+
+Timing rule everywhere: one warm-up call (its time minus the median is the compile
+time), then the median (and the minimum) of `repeats` calls, each ended by
+`jax.block_until_ready`. SciPy is imported lazily: without it the baseline is reported
+as missing and the rest runs.
+"""
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.tree_util as jtu
+import numpy as np
+
+from .dynamics import SlungLoadSystem, vector_field
+from .simulate import simulate
+from .solvers import SolverConfig
+from .state import SystemState
+
+SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    """Sizes and repeat counts of a benchmark run (validated on construction).
+
+    - `repeats`: timed calls per figure (median reported), ≥ 1.
+    - `direct_iterations`: direct-training iterations of the forward problem's network.
+    - `scipy_repeats`: timed `solve_ivp` runs (each is slow).
+    - `fd_sequential`: also time central differences as 2p separate compiled calls.
+    - `train_direct_iterations`, `train_ude_iterations`: training runs (0: skip).
+    - `sweep_batches`: batch sizes of the throughput tables; `sweep_members`: size of
+      the cable-mass sweep (0: skip); `sweep_chunk`: its vmap chunk.
+    - `sweep_duration`: s simulated per member in the throughput tables.
+    - `shard_devices`: CPU devices of the sharding subprocess (0: skip); `shard_batch`.
+    - `straggler_members`, `straggler_duration`: the adaptive wait-for-the-slowest test.
+    - `drones`, `beads`: scaling grids; `scaling_duration`: s simulated per point.
+    """
+
+    repeats: int = 7
+    direct_iterations: int = 300
+    scipy_repeats: int = 3
+    fd_sequential: bool = True
+    train_direct_iterations: int = 200
+    train_ude_iterations: int = 300
+    sweep_batches: tuple = (1, 4, 16, 64, 256, 1024, 4096)
+    sweep_members: int = 1024
+    sweep_chunk: int = 256
+    sweep_duration: float = 2.5
+    shard_devices: int = 2
+    shard_batch: int = 256
+    straggler_members: int = 64
+    straggler_duration: float = 0.5
+    drones: tuple = (2, 4, 8, 16, 32)
+    beads: tuple = (0, 1, 2, 4, 8, 16, 32, 64)
+    scaling_duration: float = 0.25
+
+    def __post_init__(self):
+        for name in ("repeats", "scipy_repeats", "direct_iterations"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"BenchConfig.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
+        for name in (
+            "train_direct_iterations",
+            "train_ude_iterations",
+            "sweep_members",
+            "shard_devices",
+            "straggler_members",
+        ):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
+                raise ValueError(f"BenchConfig.{name}: must be an integer >= 0, got {getattr(self, name)!r}")
+        for name in ("sweep_chunk", "shard_batch"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ValueError(f"BenchConfig.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
+        for name in ("sweep_duration", "straggler_duration", "scaling_duration"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"BenchConfig.{name}: must be > 0 s, got {getattr(self, name)!r}")
+        if not self.sweep_batches or any(int(b) < 1 for b in self.sweep_batches):
+            raise ValueError(f"BenchConfig.sweep_batches: batch sizes >= 1, got {self.sweep_batches!r}")
+        if not self.drones or any(int(n) < 2 for n in self.drones):
+            raise ValueError(f"BenchConfig.drones: drone counts >= 2, got {self.drones!r}")
+        if not self.beads or any(int(b) < 0 for b in self.beads):
+            raise ValueError(f"BenchConfig.beads: bead counts >= 0, got {self.beads!r}")
+
+
+FULL = BenchConfig()
+QUICK = BenchConfig(
+    repeats=3,
+    scipy_repeats=1,
+    fd_sequential=False,
+    train_direct_iterations=100,
+    train_ude_iterations=60,
+    sweep_batches=(1, 8, 64),
+    sweep_members=128,
+    sweep_chunk=64,
+    sweep_duration=1.0,
+    shard_batch=64,
+    straggler_members=16,
+    straggler_duration=0.25,
+    drones=(2, 4, 8, 16),
+    beads=(0, 1, 4, 16),
+    scaling_duration=0.1,
+)
+TINY = BenchConfig(
+    repeats=1,
+    direct_iterations=20,
+    scipy_repeats=1,
+    fd_sequential=False,
+    train_direct_iterations=3,
+    train_ude_iterations=3,
+    sweep_batches=(1, 2),
+    sweep_members=4,
+    sweep_chunk=2,
+    sweep_duration=0.05,
+    shard_batch=4,
+    straggler_members=4,
+    straggler_duration=0.05,
+    drones=(2, 3),
+    beads=(0, 1),
+    scaling_duration=0.02,
+)
+"""Smoke-test sizes (seconds of compute, figures meaningless)."""
+
+
+# ------------------------------------------------------------------ timing helpers
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """Wall seconds: `first` (the warm-up call, compile included), `median`, `min` of
+    the repeats; `compile = first − median`."""
+
+    first: float
+    median: float
+    min: float
+
+    @property
+    def compile(self) -> float:
+        return max(self.first - self.median, 0.0)
+
+    def as_dict(self, unit: str = "s") -> dict:
+        k = {"s": 1.0, "ms": 1e3, "us": 1e6}[unit]
+        return {f"median_{unit}": self.median * k, f"min_{unit}": self.min * k, "compile_s": self.compile}
+
+
+def time_call(fn: Callable[[], object], repeats: int) -> tuple[Timing, object]:
+    """Time `fn()` (which returns JAX arrays): warm-up call, then `repeats` calls."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return Timing(first, statistics.median(times), min(times)), out
+
+
+class CompileCounter:
+    """Counts XLA backend compiles (via `jax.monitoring`) while active:
+    `with CompileCounter() as c: ...; c.count`."""
+
+    _EVENT = "backend_compile"
+
+    def __init__(self):
+        self.count = 0
+        self._on = False
+
+    def _listener(self, event, duration, **kw):
+        if self._on and self._EVENT in event:
+            self.count += 1
+
+    def __enter__(self):
+        jax.monitoring.register_event_duration_secs_listener(self._listener)
+        self._on = True
+        return self
+
+    def __exit__(self, *exc):
+        self._on = False
+        jax.monitoring.unregister_event_duration_listener(self._listener)
+
+
+def machine_info() -> dict:
+    """Processor, cores, load average, Python/JAX/diffrax/equinox/NumPy/SciPy versions, devices."""
+    import diffrax
+
+    try:
+        import scipy
+
+        scipy_v = scipy.__version__
+    except ImportError:
+        scipy_v = None
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average": list(os.getloadavg()),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": getattr(jax.lib, "__version__", None) or _jaxlib_version(),
+        "diffrax": diffrax.__version__,
+        "equinox": eqx.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy_v,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "x64": bool(jax.config.jax_enable_x64),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+
+
+def _jaxlib_version():
+    try:
+        import jaxlib
+
+        return jaxlib.__version__
+    except ImportError:
+        return None
+
+
+def _tree_add(y, k, h):
+    return jtu.tree_map(lambda a, b: a + h * b, y, k)
+
+
+def fit_exponent(xs, ys) -> float:
+    """Least-squares slope of log y against log x (the scaling exponent)."""
+    lx, ly = np.log(np.asarray(xs, float)), np.log(np.asarray(ys, float))
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+# ------------------------------------------------------------------ the forward problem
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperProblem:
+    """The paper's circle with its tension network, trained directly (`gradcheck`'s
+    `paper_ude_problem` + `train_direct`). `problem` is the `gradcheck.UDEProblem`;
+    `system` the `SlungLoadSystem` at the trained parameters."""
+
+    problem: object
+    system: SlungLoadSystem
+    direct_loss: float
+
+    @property
+    def ts(self):
+        return jnp.asarray(self.problem.ts)
+
+    @property
+    def state0(self):
+        return self.problem.state0
+
+
+def paper_problem(horizon: float = 2.5, direct_iterations: int = 300) -> PaperProblem:
+    from . import gradcheck as gc
+
+    prob = gc.paper_ude_problem(horizon=horizon)
+    prob, dl = gc.train_direct(prob, direct_iterations)
+    return PaperProblem(problem=prob, system=prob.make_system(prob.theta), direct_loss=dl)
+
+
+def scan_rk4(system: SlungLoadSystem, state0: SystemState, t0, dt: float, intervals: int, per: int):
+    """Classical RK4 by two nested `jax.lax.scan`s: `intervals` saves of `per` steps of
+    `dt` s each. Returns the states at `t0 + k·per·dt`, k = 1 … intervals."""
+
+    def step(carry, _):
+        t, y = carry
+        k1 = vector_field(t, y, system)
+        k2 = vector_field(t + dt / 2, _tree_add(y, k1, dt / 2), system)
+        k3 = vector_field(t + dt / 2, _tree_add(y, k2, dt / 2), system)
+        k4 = vector_field(t + dt, _tree_add(y, k3, dt), system)
+        y = jtu.tree_map(lambda a, b, c, d, e: a + (dt / 6) * (b + 2 * c + 2 * d + e), y, k1, k2, k3, k4)
+        return (t + dt, y), None
+
+    def outer(carry, _):
+        carry, _ = jax.lax.scan(step, carry, None, length=per)
+        return carry, carry[1]
+
+    _, ys = jax.lax.scan(outer, (jnp.asarray(t0, float), state0), None, length=intervals)
+    return ys
+
+
+_scan_rk4 = eqx.filter_jit(scan_rk4)
+
+
+@eqx.filter_jit
+def _vf_loop(system, y, k: int):
+    """`k` vector-field evaluations in a compiled loop (each feeding the next)."""
+
+    def body(i, y):
+        return _tree_add(y, vector_field(0.0, y, system), 1e-12)
+
+    return jax.lax.fori_loop(0, k, body, y)
+
+
+class NumpyPaperModel:
+    """The forward problem's right-hand side in plain NumPy (vectorised over the n
+    drones), as a Python user would write it for `scipy.integrate.solve_ivp`.
+
+    State vector (13 (n + 1),): drones' pos, vel, quat, omega (each (n, k) row-major),
+    then the load's pos, vel, quat, omega. Frames as in `udeslung.state`.
+    """
+
+    def __init__(self, system: SlungLoadSystem):
+        p = system.params
+        self.n = p.n
+        g = lambda x: np.asarray(x, dtype=np.float64)
+        self.m, self.J, self.mL, self.JL = (
+            g(p.drone_mass),
+            g(p.drone_inertia),
+            float(p.load_mass),
+            g(p.load_inertia),
+        )
+        self.Jinv, self.JLinv = np.linalg.inv(self.J), np.linalg.inv(self.JL)
+        self.rho, self.grav = g(p.attach), float(p.g)
+        self.cd, self.cL = g(p.drone_drag), float(p.load_drag)
+        self.quat_gain = float(system.quat_gain)
+        net = system.cable
+        if net.spec.output != "vector" or net.spec.massive or not net.spec.use_accel:
+            raise ValueError("NumpyPaperModel: only the paper's network (massless, vector output, 9 inputs)")
+        self.layers = [(g(lay.weight), g(lay.bias)) for lay in net.mlp.layers]
+        self.mean, self.scale, self.fs = g(net.norm.mean), g(net.norm.scale), float(net.norm.force_scale)
+        interp = system.inputs.interp
+        self.ts = g(interp.ts)
+        self.coeffs = [g(c) for c in interp.coeffs]  # d, c, b, a as diffrax stores them
+
+    def unflatten(self, y):
+        n = self.n
+        i = 0
+
+        def take(*shape):
+            nonlocal i
+            k = int(np.prod(shape))
+            out = y[i : i + k].reshape(shape)
+            i += k
+            return out
+
+        d = [take(n, 3), take(n, 3), take(n, 4), take(n, 3)]
+        ld = [take(3), take(3), take(4), take(3)]
+        return d, ld
+
+    @staticmethod
+    def flatten_state(state: SystemState) -> np.ndarray:
+        parts = [
+            state.drones.pos,
+            state.drones.vel,
+            state.drones.quat,
+            state.drones.omega,
+            state.load.pos,
+            state.load.vel,
+            state.load.quat,
+            state.load.omega,
+        ]
+        return np.concatenate([np.asarray(x, dtype=np.float64).ravel() for x in parts])
+
+    @staticmethod
+    def rot(q):
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        return np.stack(
+            [
+                np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+            ],
+            -2,
+        )
+
+    def qdot(self, q, w):
+        qw, qv = q[..., :1], q[..., 1:]
+        dw = -np.sum(qv * w, axis=-1, keepdims=True)
+        dv = qw * w + np.cross(qv, w)
+        return (
+            0.5 * np.concatenate([dw, dv], -1) + self.quat_gain * (1 - np.sum(q * q, -1, keepdims=True)) * q
+        )
+
+    def inputs(self, t):
+        t = min(max(t, self.ts[0]), self.ts[-1])
+        idx = min(max(int(np.searchsorted(self.ts, t, side="left")) - 1, 0), self.ts.size - 2)
+        fr = t - self.ts[idx]
+        d, c, b, a = (x[idx] for x in self.coeffs)
+        v = a + fr * (b + fr * (c + fr * d))
+        return v[:, 0], v[:, 1:]
+
+    def __call__(self, t, y):
+        (x, v, q, w), (xl, vl, ql, wl) = self.unflatten(y)
+        e3 = np.array([0.0, 0.0, 1.0])
+        thrust, moment = self.inputs(t)
+        R, RL = self.rot(q), self.rot(ql)
+        f_ext = thrust[:, None] * R[:, :, 2] - self.m[:, None] * self.grav * e3 - self.cd[:, None] * v
+        fL_ext = -self.mL * self.grav * e3 - self.cL * vl
+        # features: relative position, velocity, cable-free relative acceleration (load frame)
+        rho_w = self.rho @ RL.T
+        wl_w = RL @ wl
+        p, pdot = xl + rho_w, vl + np.cross(wl_w, rho_w)
+        aL0 = fL_ext / self.mL
+        alL0 = self.JLinv @ (-np.cross(wl, self.JL @ wl))
+        pdd0 = aL0 + (np.cross(alL0, self.rho) + np.cross(wl, np.cross(wl, self.rho))) @ RL.T
+        feats = np.concatenate(
+            [(x - p) @ RL, (v - pdot) @ RL, (f_ext / self.m[:, None] - pdd0) @ RL], axis=-1
+        )
+        h = (feats - self.mean) / self.scale
+        for k, (W, b) in enumerate(self.layers):
+            h = h @ W.T + b
+            if k < len(self.layers) - 1:
+                h = np.tanh(h)
+        on_drone = (self.fs * h) @ RL.T
+        on_load = -on_drone
+        fL = fL_ext + on_load.sum(0)
+        mL = np.cross(self.rho, on_load @ RL).sum(0)
+        acc = (f_ext + on_drone) / self.m[:, None]
+        alpha = np.einsum("nij,nj->ni", self.Jinv, moment - np.cross(w, np.einsum("nij,nj->ni", self.J, w)))
+        accL = fL / self.mL
+        alphaL = self.JLinv @ (mL - np.cross(wl, self.JL @ wl))
+        return np.concatenate(
+            [
+                v.ravel(),
+                acc.ravel(),
+                self.qdot(q, w).ravel(),
+                alpha.ravel(),
+                vl,
+                accL,
+                self.qdot(ql, wl),
+                alphaL,
+            ]
+        )
+
+
+def _scipy():
+    try:
+        from scipy.integrate import solve_ivp
+
+        return solve_ivp
+    except ImportError:
+        return None
+
+
+def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
+    """Section 1 (see the module docstring)."""
+    system, s0, ts = pp.system, pp.state0, pp.ts
+    out: dict = {
+        "problem": dict(pp.problem.info, direct_loss=pp.direct_loss, saved_times=int(ts.shape[0])),
+        "cases": [],
+    }
+    rtol, atol = 1e-6, 1e-8
+    solvers = [
+        ("tsit5 rtol=1e-6", SolverConfig(rtol=rtol, atol=atol)),
+        ("rk4 dt=1e-3", SolverConfig(method="rk4", dt=1e-3)),
+        ("rk4 dt=0.1", SolverConfig(method="rk4", dt=0.1)),
+    ]
+    ref = simulate(system, s0, ts, SolverConfig(rtol=1e-11, atol=1e-13))
+    ref.raise_if_failed()
+    sols = {}
+    for name, solver in solvers:
+        tm, sol = time_call(lambda solver=solver: simulate(system, s0, ts, solver), cfg.repeats)
+        sol.raise_if_failed()
+        steps = int(sol.num_steps)
+        sols[name] = sol
+        dev = float(jnp.max(jnp.abs(sol.states.load.pos - ref.states.load.pos)))
+        out["cases"].append(
+            {
+                "solver": name,
+                **tm.as_dict("ms"),
+                "steps": steps,
+                "us_per_step": 1e6 * tm.median / steps,
+                "load_pos_error_vs_tight_m": dev,
+            }
+        )
+        progress(f"forward: {name}: {1e3 * tm.median:.3f} ms, {steps} steps, compile {tm.compile:.1f} s")
+    jax_tsit5 = out["cases"][0]["median_ms"] / 1e3
+
+    # SciPy baseline
+    solve_ivp = _scipy()
+    if solve_ivp is None:
+        out["scipy"] = {"missing": "scipy is not installed (pip install 'udeslung[test]'): no baseline"}
+    else:
+        model = NumpyPaperModel(system)
+        y0 = model.flatten_state(s0)
+        rhs_np = model(0.37, y0)
+        dj = model.flatten_state(vector_field(0.37, s0, system))
+        rhs_err = float(np.max(np.abs(rhs_np - dj)) / np.max(np.abs(dj)))
+        tts = np.asarray(ts)
+        times, res = [], None
+        for _ in range(cfg.scipy_repeats):
+            t0 = time.perf_counter()
+            res = solve_ivp(model, (tts[0], tts[-1]), y0, method="RK45", rtol=rtol, atol=atol, t_eval=tts)
+            times.append(time.perf_counter() - t0)
+        sp = statistics.median(times)
+        load_sp = np.stack([model.unflatten(res.y[:, k])[1][0] for k in range(res.y.shape[1])])
+        dev_ref = float(np.max(np.abs(load_sp - np.asarray(ref.states.load.pos))))
+        dev_jax = float(np.max(np.abs(load_sp - np.asarray(sols["tsit5 rtol=1e-6"].states.load.pos))))
+        t_rhs = [time.perf_counter(), None]
+        for _ in range(200):
+            model(0.37, y0)
+        t_rhs[1] = time.perf_counter()
+        out["scipy"] = {
+            "method": "RK45",
+            "rtol": rtol,
+            "atol": atol,
+            "success": bool(res.success),
+            "median_s": sp,
+            "min_s": min(times),
+            "nfev": int(res.nfev),
+            "rhs_us": 1e6 * (t_rhs[1] - t_rhs[0]) / 200,
+            "rhs_rel_error_vs_jax": rhs_err,
+            "load_pos_diff_vs_tight_m": dev_ref,
+            "load_pos_diff_vs_jax_tsit5_m": dev_jax,
+            "ratio_scipy_over_jax_tsit5": sp / jax_tsit5,
+        }
+        progress(
+            f"forward: scipy RK45 {sp:.3f} s ({sp / jax_tsit5:.0f}x the JAX Tsit5 solve), "
+            f"trajectories differ by {dev_jax:.2e} m"
+        )
+
+    # per-step overhead: diffrax RK4 against a lax.scan RK4 of the same vector field
+    dt, intervals = 1e-3, int(ts.shape[0]) - 1
+    per = int(round(float(ts[1] - ts[0]) / dt))
+    tm_scan, ys = time_call(lambda: _scan_rk4(system, s0, ts[0], dt, intervals, per), cfg.repeats)
+    d_rk4 = sols["rk4 dt=1e-3"]
+    scan_dev = float(jnp.max(jnp.abs(ys.load.pos - d_rk4.states.load.pos[1:])))
+    n_steps = intervals * per
+    tm_vf, _ = time_call(lambda: _vf_loop(system, s0, 1000), cfg.repeats)
+    diffrax_step = out["cases"][1]["median_ms"] / 1e3 / n_steps
+    out["per_step"] = {
+        "dt": dt,
+        "steps": n_steps,
+        "scan_rk4_ms": 1e3 * tm_scan.median,
+        "scan_rk4_compile_s": tm_scan.compile,
+        "scan_us_per_step": 1e6 * tm_scan.median / n_steps,
+        "diffrax_rk4_us_per_step": 1e6 * diffrax_step,
+        "ratio_diffrax_over_scan": diffrax_step * n_steps / tm_scan.median,
+        "scan_vs_diffrax_load_pos_diff_m": scan_dev,
+        "vector_field_us": 1e6 * tm_vf.median / 1000,
+        "rk4_floor_us_per_step": 4e6 * tm_vf.median / 1000,
+    }
+    progress(
+        f"forward: per RK4 step diffrax {1e6 * diffrax_step:.1f} us, scan "
+        f"{1e6 * tm_scan.median / n_steps:.1f} us, vector field {1e6 * tm_vf.median / 1000:.2f} us"
+    )
+    return out
+
+
+# ------------------------------------------------------------------ gradient
+
+
+def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
+    """Section 2: reverse mode against one forward evaluation and central differences,
+    for the trajectory loss (MSE over every state entry at the saved times) of the
+    forward problem's network, with Tsit5 (rtol 1e-6) and RK4 (dt 0.01, the training
+    solver)."""
+    from . import gradcheck as gc
+
+    prob = pp.problem
+    flat = gc.FlatParams(prob.theta)
+    x = flat.x0
+    p = flat.size
+    out: dict = {"parameters": p, "cases": []}
+    for name, solver in (
+        ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8)),
+        ("rk4 dt=0.01", SolverConfig(method="rk4", dt=0.01)),
+    ):
+        floss = gc.flat_loss(prob.loss(solver), flat)
+        f = jax.jit(floss)
+        g = jax.jit(jax.grad(floss))
+        tf, val = time_call(lambda f=f: f(x), cfg.repeats)
+        tg, grad = time_call(lambda g=g: g(x), cfg.repeats)
+        chunk = min(64, 2 * p)
+        ev = gc._batched_eval(floss, chunk)
+        pts, hv = gc.fd_points(x, 1e-6, "central")
+        tfd, fvals = time_call(lambda ev=ev, pts=pts: ev(pts), max(1, cfg.repeats // 2))
+        g_fd = np.asarray(gc.fd_combine(fvals, hv, "central"))
+        row = {
+            "solver": name,
+            "loss": float(val),
+            "forward": tf.as_dict("ms"),
+            "reverse": tg.as_dict("ms"),
+            "fd_central_vmapped": {**tfd.as_dict("ms"), "evaluations": 2 * p, "chunk": chunk},
+            "ratio_reverse_over_forward": tg.median / tf.median,
+            "ratio_fd_vmapped_over_reverse": tfd.median / tg.median,
+            "ratio_fd_sequential_estimate_over_reverse": 2 * p * tf.median / tg.median,
+            "fd_vs_reverse": gc.compare(g_fd, np.asarray(grad)),
+        }
+        if cfg.fd_sequential:
+            t0 = time.perf_counter()
+            for i in range(2 * p):
+                jax.block_until_ready(f(pts[i]))
+            row["fd_central_sequential_ms"] = 1e3 * (time.perf_counter() - t0)
+            row["ratio_fd_sequential_over_reverse"] = row["fd_central_sequential_ms"] / 1e3 / tg.median
+        out["cases"].append(row)
+        progress(
+            f"gradient: {name}: forward {1e3 * tf.median:.2f} ms, reverse {1e3 * tg.median:.2f} ms "
+            f"({tg.median / tf.median:.1f}x), central FD (vmapped) {1e3 * tfd.median:.0f} ms"
+        )
+    return out
+
+
+# ------------------------------------------------------------------ training
+
+
+def paper_training_data(sample_dt: float = 0.01, duration: float = 2.5):
+    """The paper's circle as an exact flatness `Dataset` (seed preset), sampled every
+    `sample_dt` s."""
+    from .flatness import generate_dataset
+    from .presets import seed
+    from .trajectories import Circle
+
+    ts = np.arange(0.0, duration + 0.5 * sample_dt, sample_dt)
+    return generate_dataset(seed(), Circle(radius=2.0, speed=5.0), ts)
+
+
+def _iteration_times(stamps: list[tuple[float, str]], t_start: float):
+    """Per-iteration wall times from progress timestamps (`progress_every=1`) and the
+    indices of iterations that began a newly compiled step (first of a stage)."""
+    durs, firsts, prev, new_stage = [], [], t_start, True
+    for t, msg in stamps:
+        if msg.startswith("UDE stage"):
+            new_stage = True
+            continue
+        if msg.startswith("iteration "):
+            if new_stage:
+                firsts.append(len(durs))
+                new_stage = False
+            durs.append(t - prev)
+            prev = t
+    return np.asarray(durs), firsts
+
+
+def bench_training(cfg: BenchConfig, progress=print) -> dict:
+    """Section 3: `paper_direct` (direct training, tension labels) and `paper_ude`
+    (trajectories only, horizon curriculum, RK4 at 10 ms) on the paper's circle
+    through `udeslung.ude.Trainer`, then judged by `evaluate_model` over the whole
+    2.5 s record. Compile excluded: the first iteration of each newly compiled step is
+    replaced by the median iteration of its stage."""
+    from .ude import Trainer, config_from_dict, evaluate_model
+
+    ds = paper_training_data()
+    out: dict = {"data": {"samples": int(ds.t.shape[0]), "sample_dt_s": 0.01, "duration_s": 2.5}, "runs": []}
+    runs = []
+    if cfg.train_direct_iterations:
+        runs.append(
+            (
+                "paper_direct",
+                {"training": {"mode": "direct", "iterations": cfg.train_direct_iterations}},
+                {"tension_drone_rel_rmse": 0.01},
+            )
+        )
+    if cfg.train_ude_iterations:
+        runs.append(
+            (
+                "paper_ude",
+                {"training": {"mode": "ude", "iterations": cfg.train_ude_iterations}},
+                {"load_position_rmse_m": 0.01, "drone_position_rmse_m": 0.01, "tension_drone_rel_rmse": 0.03},
+            )
+        )
+    for name, d, targets in runs:
+        tc = config_from_dict({"data": {"train": ["paper_circle"]}, **d})
+        stamps: list = []
+        t_start = time.perf_counter()
+        tr = Trainer(tc, [ds], progress=lambda m, st=stamps: st.append((time.perf_counter(), m)),
+                     progress_every=1)
+        res = tr.run()
+        wall = time.perf_counter() - t_start
+        durs, firsts = _iteration_times(stamps, t_start)
+        excl = float(np.sum(durs))
+        stage_bounds = firsts + [len(durs)]
+        for a, b in zip(stage_bounds[:-1], stage_bounds[1:], strict=True):
+            rest = durs[a + 1 : b]
+            if rest.size:
+                excl += float(np.median(rest)) - float(durs[a])
+        metrics = evaluate_model(res.model, [ds], tc.solver_config())
+        got = {k: metrics.get(k) for k in targets}
+        met = all(v is not None and v < targets[k] for k, v in got.items())
+        out["runs"].append(
+            {
+                "name": name,
+                "mode": tc.training.mode,
+                "iterations": res.iterations,
+                "wall_incl_compile_s": wall,
+                "wall_excl_compile_s": excl,
+                "compile_and_setup_s": wall - excl,
+                "median_iteration_ms": 1e3 * float(np.median(durs)) if durs.size else None,
+                "final_loss": res.final_loss,
+                "metrics": got,
+                "targets": targets,
+                "targets_met": met,
+            }
+        )
+        progress(
+            f"training: {name}: {res.iterations} iterations, {wall:.1f} s with compile, "
+            f"{excl:.1f} s without; {got}; targets {'met' if met else 'NOT met'}"
+        )
+    return out
+
+
+# ------------------------------------------------------------------ batch sweeps
+
+
+def _lumped_setup(duration: float, beads: int = 2, dt: float = 1e-3):
+    """The sweep's closed-loop pieces for the paper circle: `(params, ref, cable,
+    state0, solver)` with RK4 at `dt` and the explicit-stability bead floor."""
+    from .presets import seed
+    from .sweep import closed_loop_setup, explicit_bead_mass_floor
+    from .trajectories import Circle
+
+    params = seed()
+    solver = SolverConfig(method="rk4", dt=dt)
+    floor = explicit_bead_mass_floor(params, beads, dt)
+    _, ref, cable, state0 = closed_loop_setup(
+        params, Circle(radius=2.0, speed=5.0), beads=beads, duration=duration, min_bead_mass=floor
+    )
+    return params, ref, cable, state0, solver
+
+
+def _saved(duration: float, save_dt: float = 0.01):
+    return jnp.asarray(np.arange(0.0, duration + 0.5 * save_dt, save_dt))
+
+
+def _throughput_row(batch: int, tm: Timing, duration: float) -> dict:
+    return {
+        "batch": batch,
+        **tm.as_dict("s"),
+        "trajectories_per_s": batch / tm.median,
+        "simulated_s_per_wall_s": batch * duration / tm.median,
+    }
+
+
+def _perturbed_states(state0: SystemState, batch: int, scale: float = 0.02, seed: int = 0) -> SystemState:
+    """`batch` copies of `state0` with the load displaced by up to `scale` m (the same
+    displacement applied to the drones, so cables keep their length)."""
+    d = jnp.asarray(np.random.default_rng(seed).uniform(-scale, scale, (batch, 3)))
+    drones = eqx.tree_at(
+        lambda b: b.pos,
+        jtu.tree_map(lambda x: jnp.broadcast_to(x, (batch, *x.shape)), state0.drones),
+        state0.drones.pos[None] + d[:, None, :],
+    )
+    load = eqx.tree_at(
+        lambda b: b.pos,
+        jtu.tree_map(lambda x: jnp.broadcast_to(x, (batch, *x.shape)), state0.load),
+        state0.load.pos[None] + d,
+    )
+    return SystemState(drones=drones, load=load, cable=None)
+
+
+@eqx.filter_jit
+def _ude_batch(system, states, ts, solver):
+    return jax.vmap(simulate, in_axes=(None, 0, None, None))(system, states, ts, solver)
+
+
+def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
+    """Section 4 (see the module docstring)."""
+    from .sweep import cable_mass_sweep, run_members
+
+    out: dict = {}
+    dur = cfg.sweep_duration
+    params, ref, cable, state0, solver = _lumped_setup(dur)
+    ts = _saved(dur)
+    rows = []
+    for b in cfg.sweep_batches:
+        masses = jnp.linspace(0.0, 0.2, int(b))
+        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3)
+        tm, sol = time_call(
+            lambda masses=masses: run_members(masses, params, ref, cable, state0, ts, solver), reps
+        )
+        rows.append(
+            {**_throughput_row(int(b), tm, dur), "all_succeeded": bool(np.all(np.asarray(sol.success)))}
+        )
+        progress(f"sweep: lumped batch {b}: {tm.median:.3f} s, {b / tm.median:.1f} trajectories/s")
+    out["lumped"] = {
+        "model": "LumpedCable(beads=2) + geometric controller, paper circle, RK4 dt=1 ms",
+        "duration_s": dur,
+        "rows": rows,
+    }
+
+    if cfg.sweep_members:
+        from .trajectories import Circle
+
+        masses = np.linspace(0.0, 0.2, cfg.sweep_members)
+        t0 = time.perf_counter()
+        res = cable_mass_sweep(
+            params, Circle(radius=2.0, speed=5.0), masses, duration=2.5, batch=cfg.sweep_chunk
+        )
+        wall = time.perf_counter() - t0
+        out["cable_mass_sweep"] = {
+            "members": cfg.sweep_members,
+            "chunk": cfg.sweep_chunk,
+            "duration_s": 2.5,
+            "wall_s": wall,
+            "solve_wall_s": res.wall_s,
+            "succeeded": int(np.sum(res.success)),
+        }
+        progress(
+            f"sweep: cable_mass_sweep of {cfg.sweep_members} members: {wall:.1f} s "
+            f"({int(np.sum(res.success))} succeeded)"
+        )
+
+    # the UDE under vmap: perturbed initial states of the forward problem
+    ude_rows = []
+    usolver = SolverConfig(rtol=1e-6, atol=1e-8)
+    for b in cfg.sweep_batches:
+        states = _perturbed_states(pp.state0, int(b))
+        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3)
+        tm, sol = time_call(lambda states=states: _ude_batch(pp.system, states, pp.ts, usolver), reps)
+        steps = np.asarray(sol.num_steps)
+        ude_rows.append(
+            {
+                **_throughput_row(int(b), tm, float(pp.ts[-1])),
+                "steps_mean": float(steps.mean()),
+                "steps_max": int(steps.max()),
+            }
+        )
+        progress(f"sweep: UDE batch {b}: {tm.median:.4f} s, {b / tm.median:.1f} trajectories/s")
+    out["ude"] = {
+        "model": "paper network, Tsit5 rtol 1e-6, 2.5 s, initial load offsets up to 2 cm",
+        "rows": ude_rows,
+    }
+    out["stragglers"] = bench_stragglers(cfg, progress)
+    if cfg.shard_devices >= 2:
+        out["sharding"] = bench_sharding(cfg, progress)
+    return out
+
+
+def bench_stragglers(cfg: BenchConfig, progress=print) -> dict:
+    """The wait-for-the-slowest cost of vmapped adaptive solves: lumped cables of mass
+    0.002 … 0.2 kg (lighter = stiffer = more steps) with Tsit5, a batch of
+    `straggler_members` members in random order and in 4 chunks, shuffled against
+    sorted by mass (grouping similar members); against fixed-step RK4."""
+    from .sweep import run_members
+
+    dur = cfg.straggler_duration
+    params, ref, cable, state0, _ = _lumped_setup(dur, dt=1e-3)
+    cable = eqx.tree_at(lambda c: c.min_bead_mass, cable, jnp.asarray(1e-4))
+    ts = _saved(dur)
+    adaptive = SolverConfig(rtol=1e-6, atol=1e-8, max_steps=200_000)
+    b = cfg.straggler_members
+    masses = np.geomspace(0.002, 0.2, b)
+    shuffled = np.random.default_rng(0).permutation(masses)
+    run = lambda m, s=adaptive: run_members(jnp.asarray(m), params, ref, cable, state0, ts, s)
+    reps = max(1, cfg.repeats // 2)
+    tm_all, sol = time_call(lambda: run(shuffled), reps)
+    steps = np.asarray(sol.num_steps)
+    chunks = 4 if b % 4 == 0 and b >= 4 else 1
+    c = b // chunks
+    tm_shuf, _ = time_call(lambda: [run(shuffled[i * c : (i + 1) * c]) for i in range(chunks)], reps)
+    tm_sort, _ = time_call(lambda: [run(masses[i * c : (i + 1) * c]) for i in range(chunks)], reps)
+    useful = lambda st: float(np.sum(st) / (st.size * np.max(st)))
+    sorted_steps = np.asarray([steps[np.argsort(shuffled)][i * c : (i + 1) * c] for i in range(chunks)])
+    shuf_steps = np.asarray([steps[i * c : (i + 1) * c] for i in range(chunks)])
+    fixed = SolverConfig(method="rk4", dt=2e-4)
+    tm_fixed, fsol = time_call(lambda: run(shuffled, fixed), reps)
+    out = {
+        "members": b,
+        "chunks": chunks,
+        "duration_s": dur,
+        "masses_kg": [0.002, 0.2],
+        "steps_min": int(steps.min()),
+        "steps_max": int(steps.max()),
+        "steps_mean": float(steps.mean()),
+        "useful_fraction_one_batch": useful(steps),
+        "useful_fraction_shuffled_chunks": float(np.mean([useful(s) for s in shuf_steps])),
+        "useful_fraction_sorted_chunks": float(np.mean([useful(s) for s in sorted_steps])),
+        "one_batch_s": tm_all.median,
+        "shuffled_chunks_s": tm_shuf.median,
+        "sorted_chunks_s": tm_sort.median,
+        "speedup_sorted_over_shuffled": tm_shuf.median / tm_sort.median,
+        "fixed_rk4_dt": 2e-4,
+        "fixed_rk4_s": tm_fixed.median,
+        "fixed_rk4_all_succeeded": bool(np.all(np.asarray(fsol.success))),
+        "adaptive_all_succeeded": bool(np.all(np.asarray(sol.success))),
+    }
+    progress(
+        f"sweep: stragglers: steps {out['steps_min']}..{out['steps_max']}, useful fraction "
+        f"{out['useful_fraction_one_batch']:.2f}; shuffled chunks {tm_shuf.median:.2f} s, "
+        f"sorted {tm_sort.median:.2f} s, fixed RK4 {tm_fixed.median:.2f} s"
+    )
+    return out
+
+
+def sharding_child(devices: int, batch: int, duration: float, repeats: int) -> dict:
+    """Run in a process started with `XLA_FLAGS=--xla_force_host_platform_device_count=
+    devices`: the lumped sweep's `run_members` on one device, then with the batch axis
+    sharded over all devices (`jax.sharding.NamedSharding`); the same code runs on
+    GPUs and multi-host meshes."""
+    from jax.sharding import NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    from .sweep import run_members
+
+    devs = jax.devices()
+    params, ref, cable, state0, solver = _lumped_setup(duration)
+    ts = _saved(duration)
+    masses = np.linspace(0.0, 0.2, batch)
+    one = jax.device_put(jnp.asarray(masses), devs[0])
+    tm1, _ = time_call(lambda: run_members(one, params, ref, cable, state0, ts, solver), repeats)
+    mesh = jax.sharding.Mesh(np.asarray(devs), ("batch",))
+    sharded = jax.device_put(jnp.asarray(masses), NamedSharding(mesh, P("batch")))
+    tmn, sol = time_call(lambda: run_members(sharded, params, ref, cable, state0, ts, solver), repeats)
+    return {
+        "devices": len(devs),
+        "batch": batch,
+        "duration_s": duration,
+        "one_device_s": tm1.median,
+        "sharded_s": tmn.median,
+        "speedup": tm1.median / tmn.median,
+        "output_sharding": str(sol.success.sharding),
+        "trajectories_per_s_sharded": batch / tmn.median,
+    }
+
+
+def bench_sharding(cfg: BenchConfig, progress=print) -> dict:
+    env = dict(os.environ)
+    env["XLA_FLAGS"] = (
+        env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={cfg.shard_devices}"
+    )
+    env["JAX_PLATFORMS"] = env.get("JAX_PLATFORMS", "cpu")
+    code = (
+        "import json, udeslung.benchmarks as b; "
+        f"print('RESULT' + json.dumps(b.sharding_child({cfg.shard_devices}, {cfg.shard_batch}, "
+        f"{cfg.sweep_duration}, {max(1, cfg.repeats // 2)})))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=3600)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT")]
+    if p.returncode != 0 or not lines:
+        return {"error": (p.stderr.strip().splitlines() or ["no output"])[-1]}
+    out = json.loads(lines[-1][len("RESULT") :])
+    progress(f"sweep: sharded over {out['devices']} CPU devices: {out['speedup']:.2f}x one device")
+    return out
+
+
+# ------------------------------------------------------------------ scaling
+
+
+def _scaling_point(system, state0, duration, repeats):
+    ts = jnp.asarray([0.0, duration])
+    solver = SolverConfig(method="rk4", dt=1e-3)
+    tm, sol = time_call(lambda: simulate(system, state0, ts, solver), repeats)
+    return {
+        **tm.as_dict("ms"),
+        "cost_per_simulated_s": tm.median / duration,
+        "us_per_step": 1e6 * tm.median / int(sol.num_steps),
+        "success": bool(sol.success),
+    }
+
+
+def _ude_scaling_model(n_features: int = 9, seed: int = 0):
+    """The paper-sized network (20 tanh) with the structured elastic head, near-zero
+    last layer: costs what a UDE costs and stays at hover."""
+    from .ude import ModelSpec, Normalisation, TensionNetwork
+
+    spec = ModelSpec(output="structured", physics="elastic", final_init=0.01)
+    return TensionNetwork(spec, Normalisation.identity(n_features, 1.0), key=jax.random.PRNGKey(seed))
+
+
+def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
+    """Section 5: RK4 (dt 1 ms) cost per simulated second at hover against the number
+    of drones (`ring(n)` with elastic, rigid and UDE cables) and the beads per cable
+    (seed preset, `LumpedCable`; 0 beads = `ElasticCable`). Exponents are the
+    log-log least-squares slopes over the points with n ≥ 4 (or N ≥ 4 beads), where
+    per-call overheads no longer dominate."""
+    from .cables import ElasticCable, RigidCable
+    from .cables.lumped import LumpedCable, lumped_hover
+    from .equilibrium import hover
+    from .presets import ring, seed
+    from .sweep import explicit_bead_mass_floor
+
+    dur = cfg.scaling_duration
+    out: dict = {"duration_s": dur, "drones": [], "beads": []}
+    ude = _ude_scaling_model()
+    for n in cfg.drones:
+        params = ring(int(n))
+        row = {"n": int(n)}
+        for name, cable, elastic in (
+            ("elastic", ElasticCable(), True),
+            ("rigid", RigidCable(), False),
+            ("ude", ude, True),
+        ):
+            s0, inputs, _ = hover(params, elastic=elastic)
+            system = SlungLoadSystem(params=params, cable=cable, inputs=inputs)
+            row[name] = _scaling_point(system, s0, dur, cfg.repeats)
+        out["drones"].append(row)
+        progress(
+            f"scaling: n = {n}: "
+            + ", ".join(f"{k} {row[k]['us_per_step']:.1f} us/step" for k in ("elastic", "rigid", "ude"))
+        )
+    fits = {}
+    for name in ("elastic", "rigid", "ude"):
+        pts = [(r["n"], r[name]["cost_per_simulated_s"]) for r in out["drones"]]
+        big = [p for p in pts if p[0] >= 4]
+        use = big if len(big) >= 2 else pts
+        if len(use) >= 2:
+            fits[name] = fit_exponent(*zip(*use, strict=True))
+    out["drone_exponents"] = fits
+    params = seed()
+    for nb in cfg.beads:
+        nb = int(nb)
+        if nb == 0:
+            s0, inputs, _ = hover(params, elastic=True)
+            cable = ElasticCable()
+        else:
+            cable = LumpedCable(beads=nb, min_bead_mass=explicit_bead_mass_floor(params, nb, 1e-3))
+            s0, inputs, _, _ = lumped_hover(params, cable)
+        system = SlungLoadSystem(params=params, cable=cable, inputs=inputs)
+        row = {"beads": nb, **_scaling_point(system, s0, dur, cfg.repeats)}
+        out["beads"].append(row)
+        progress(f"scaling: {nb} beads: {row['us_per_step']:.1f} us/step")
+    pts = [(r["beads"], r["cost_per_simulated_s"]) for r in out["beads"] if r["beads"] >= 4]
+    if len(pts) < 2:
+        pts = [(r["beads"], r["cost_per_simulated_s"]) for r in out["beads"] if r["beads"] >= 1]
+    out["bead_exponent"] = fit_exponent(*zip(*pts, strict=True)) if len(pts) >= 2 else None
+    return out
+
+
+# ------------------------------------------------------------------ compile times
+
+
+def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
+    """Section 6: compile times (fresh functions, lower + compile) of `simulate`, the
+    UDE train step and a gradient check; and backend-compile counts for repeated calls
+    that must not recompile (new parameter values, new initial state, new saved-time
+    values) against those that must (new shapes, a new static solver setting)."""
+    from . import gradcheck as gc
+
+    out: dict = {}
+    system, s0, ts = pp.system, pp.state0, pp.ts
+    solver = SolverConfig(rtol=1e-6, atol=1e-8)
+    from .simulate import _simulate
+
+    for name, sv in (("simulate tsit5", solver), ("simulate rk4", SolverConfig(method="rk4", dt=1e-3))):
+        f = eqx.filter_jit(lambda s, y, t, sv=sv: _simulate(s, y, t, sv))
+        t0 = time.perf_counter()
+        f.lower(system, s0, ts).compile()
+        out[name + " compile_s"] = time.perf_counter() - t0
+    flat = gc.FlatParams(pp.problem.theta)
+    floss = gc.flat_loss(pp.problem.loss(SolverConfig(method="rk4", dt=0.01)), flat)
+    t0 = time.perf_counter()
+    jax.jit(jax.grad(floss)).lower(flat.x0).compile()
+    out["reverse gradient (rk4 dt=0.01, 2.5 s) compile_s"] = time.perf_counter() - t0
+
+    # a UDE train step, as Trainer compiles it
+    import optax
+
+    from .ude.training import _ude_step
+
+    out.update(_train_step_compile(optax, _ude_step))
+
+    small = gc.paper_ude_problem(horizon=0.3)
+    loss = small.loss(SolverConfig(method="rk4", dt=0.01))
+    t0 = time.perf_counter()
+    res = gc.check_gradients(
+        small.theta,
+        methods=[gc.ADMethod("reverse", loss)],
+        fd_loss=loss,
+        reference_loss=loss,
+        steps=(1e-5,),
+        dtypes=("float64",),
+        richardson_levels=3,
+        repeats=1,
+    )
+    out["gradcheck (0.3 s problem, 1 method, 1 FD step) wall_s"] = time.perf_counter() - t0
+    out["gradcheck reference gradient compile_s"] = res["reference"].get("compile_s")
+
+    # recompilation
+    theta2 = jtu.tree_map(lambda x: x * 1.01, pp.problem.theta)
+    sys2 = pp.problem.make_system(theta2)
+    s0b = eqx.tree_at(lambda s: s.load.pos, s0, s0.load.pos + 0.01)
+    jax.block_until_ready(simulate(system, s0, ts, solver))
+    checks = []
+    for what, fn in (
+        ("new network parameters", lambda: simulate(sys2, s0, ts, solver)),
+        ("new initial state", lambda: simulate(system, s0b, ts, solver)),
+        ("new saved-time values (same count)", lambda: simulate(system, s0, ts * 0.9, solver)),
+        (
+            "10 calls in a Python loop, new parameters each",
+            lambda: [
+                simulate(
+                    pp.problem.make_system(jtu.tree_map(lambda x, k=k: x * (1 + 1e-3 * k), pp.problem.theta)),
+                    s0,
+                    ts,
+                    solver,
+                )
+                for k in range(10)
+            ],
+        ),
+        ("new number of saved times (new shape)", lambda: simulate(system, s0, ts[:-1], solver)),
+        (
+            "new rtol (static solver setting)",
+            lambda: simulate(system, s0, ts, SolverConfig(rtol=2e-6, atol=1e-8)),
+        ),
+    ):
+        with CompileCounter() as c:
+            jax.block_until_ready(fn())
+        checks.append({"call": what, "backend_compiles": c.count})
+    out["recompilation"] = checks
+    progress("compile: " + ", ".join(f"{k} {v:.1f}" for k, v in out.items() if isinstance(v, float)))
+    return out
+
+
+def _train_step_compile(optax, step) -> dict:
+    from .ude import LossStatic, fit_channel_scales, make_samples, make_windows
+    from .ude.losses import substeps_for
+    from .ude.models import ModelSpec, TensionNetwork, split
+    from .ude.training import force_scale
+
+    ds = paper_training_data(duration=0.5)
+    samples = make_samples([ds])
+    from .ude.features import Normalisation
+
+    model = TensionNetwork(
+        ModelSpec(), Normalisation.identity(9, force_scale([ds])), key=jax.random.PRNGKey(0)
+    )
+    params, static_model = split(model)
+    solver = SolverConfig(method="rk4", dt=0.01)
+    static = LossStatic(
+        model=static_model,
+        solver=solver,
+        scales=fit_channel_scales(samples.state),
+        substeps=substeps_for(solver, 0.01),
+    )
+    w = make_windows([ds], 20, 10)
+    opt = optax.adam(1e-2)
+    st = opt.init(params)
+    args = (params, st, static, w, jnp.ones(w.size), opt, False)
+    t0 = time.perf_counter()
+    jax.block_until_ready(step(*args))
+    first = time.perf_counter() - t0
+    tm, _ = time_call(lambda: step(*args), 3)
+    return {
+        "train step (UDE, 0.2 s windows) compile_s": first - tm.median,
+        "train step (UDE, 0.2 s windows) ms": 1e3 * tm.median,
+    }
+
+
+# ------------------------------------------------------------------ the whole run
+
+
+def run_benchmarks(
+    cfg: BenchConfig = FULL, sections=SECTIONS, progress: Callable[[str], None] = print
+) -> dict:
+    """Run `sections` (subset of `SECTIONS`) with sizes `cfg`; a JSON-ready dict with
+    `machine` (recorded before and after: the load average matters on a shared
+    machine), `config` and one entry per section (its wall time in `section_wall_s`)."""
+    bad = [s for s in sections if s not in SECTIONS]
+    if bad:
+        raise ValueError(f"sections: expected a subset of {SECTIONS}, got {bad}")
+    out: dict = {"machine": machine_info(), "config": dataclasses.asdict(cfg), "section_wall_s": {}}
+    pp = None
+    if any(s in sections for s in ("forward", "gradient", "sweep", "compile")):
+        t0 = time.perf_counter()
+        progress(f"setup: the paper's tension network, {cfg.direct_iterations} direct-training iterations")
+        pp = paper_problem(direct_iterations=cfg.direct_iterations)
+        out["section_wall_s"]["setup"] = time.perf_counter() - t0
+    fns = {
+        "forward": lambda: bench_forward(cfg, pp, progress),
+        "gradient": lambda: bench_gradient(cfg, pp, progress),
+        "training": lambda: bench_training(cfg, progress),
+        "sweep": lambda: bench_sweep(cfg, pp, progress),
+        "scaling": lambda: bench_scaling(cfg, progress),
+        "compile": lambda: bench_compile(cfg, pp, progress),
+    }
+    for s in SECTIONS:
+        if s in sections:
+            t0 = time.perf_counter()
+            out[s] = fns[s]()
+            out["section_wall_s"][s] = time.perf_counter() - t0
+    out["machine_after"] = {
+        "load_average": list(os.getloadavg()),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+    return _jsonable(out)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+# ------------------------------------------------------------------ markdown
+
+
+def _f(v, spec=".3g"):
+    return "—" if v is None else format(v, spec)
+
+
+def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str:
+    """The results as the markdown of `docs/benchmarks.md`."""
+    m = res["machine"]
+    la = m["load_average"]
+    L = [
+        "# Benchmarks",
+        "",
+        f"Produced by `{command}` on {m['date']}. Every figure is the median of repeated calls after a "
+        "warm-up call, each ended by `jax.block_until_ready`; compile time (warm-up minus median) is "
+        "reported apart. Comparisons ran in the same process.",
+        "",
+        f"- Machine: {m['cpu']}, {m['cores']} cores, backend `{m['backend']}` ({', '.join(m['devices'])}), "
+        f"{m['platform']}",
+        f"- Versions: Python {m['python']}, JAX {m['jax']}, jaxlib {m['jaxlib']}, diffrax {m['diffrax']}, "
+        f"equinox {m['equinox']}, NumPy {m['numpy']}, SciPy {m['scipy']}; float64",
+        f"- Load average at the start: {la[0]:.2f} / {la[1]:.2f} / {la[2]:.2f} (1/5/15 min); at the end: "
+        + " / ".join(f"{x:.2f}" for x in res.get("machine_after", {}).get("load_average", [])),
+        "",
+    ]
+    if "forward" in res:
+        fw = res["forward"]
+        pr = fw["problem"]
+        L += [
+            "## 1. Forward solve: the paper's 2.5 s circle with its tension network",
+            "",
+            f"Seed preset, circle radius {pr['trajectory']['radius']} m at {pr['trajectory']['speed']} m/s, "
+            f"{pr['network']['parameters']}-parameter network ({pr['network']['inputs']} → "
+            f"{pr['network']['width']} tanh → {pr['network']['outputs']}) trained directly (loss "
+            f"{pr['direct_loss']:.2e}), recorded inputs replayed (cubic), {pr['saved_times']} saved times.",
+            "",
+            "| solver | median (ms) | min (ms) | compile (s) | steps | µs/step | max load-position "
+            "error vs rtol 1e-11 (m) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for c in fw["cases"]:
+            L.append(
+                f"| {c['solver']} | {_f(c['median_ms'])} | {_f(c['min_ms'])} | {_f(c['compile_s'])} | "
+                f"{c['steps']} | {_f(c['us_per_step'])} | {_f(c['load_pos_error_vs_tight_m'], '.2e')} |"
+            )
+        sp = fw.get("scipy", {})
+        L.append("")
+        if "missing" in sp:
+            L.append(f"SciPy baseline: {sp['missing']}.")
+        elif sp:
+            L += [
+                f"**SciPy baseline** (the same model in NumPy, `solve_ivp` RK45, rtol {sp['rtol']:g}, atol "
+                f"{sp['atol']:g}): {_f(sp['median_s'])} s, {sp['nfev']} right-hand-side calls of "
+                f"{_f(sp['rhs_us'])} µs each. **Ratio SciPy / JAX Tsit5: "
+                f"{sp['ratio_scipy_over_jax_tsit5']:.0f}×.** "
+                f"Same model: right-hand sides agree to {sp['rhs_rel_error_vs_jax']:.1e} (relative), "
+                f"trajectories to {sp['load_pos_diff_vs_jax_tsit5_m']:.1e} m (load position, both "
+                "at rtol 1e-6; "
+                f"SciPy vs rtol 1e-11: {sp['load_pos_diff_vs_tight_m']:.1e} m)."
+            ]
+        ps = fw["per_step"]
+        L += [
+            "",
+            f"**Per-step cost** (RK4, dt = {ps['dt']:g} s, {ps['steps']} steps): diffrax "
+            f"{_f(ps['diffrax_rk4_us_per_step'])} µs/step, hand-written `lax.scan` RK4 of the same vector "
+            f"field {_f(ps['scan_us_per_step'])} µs/step (ratio {ps['ratio_diffrax_over_scan']:.2f}×; "
+            f"trajectories agree to {ps['scan_vs_diffrax_load_pos_diff_m']:.1e} m). One vector-field "
+            f"evaluation inside a compiled loop: {_f(ps['vector_field_us'])} µs "
+            f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs).",
+            "",
+        ]
+    if "gradient" in res:
+        gr = res["gradient"]
+        L += [
+            "## 2. Gradient of the trajectory loss",
+            "",
+            f"{gr['parameters']} parameters; loss = MSE of every state entry at the 26 saved times "
+            "over 2.5 s. "
+            "Central differences at h = 1e-6 (2p evaluations), vmapped in chunks; sequential = 2p calls of "
+            "the compiled loss.",
+            "",
+            "| solver | forward (ms) | reverse (ms) | reverse / forward | FD vmapped (ms) | FD "
+            "sequential (ms) "
+            "| FD / reverse | FD vs reverse (rel. L2) | compile reverse (s) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for c in gr["cases"]:
+            seq = c.get("fd_central_sequential_ms")
+            L.append(
+                f"| {c['solver']} | {_f(c['forward']['median_ms'])} | {_f(c['reverse']['median_ms'])} | "
+                f"{c['ratio_reverse_over_forward']:.2f} | {_f(c['fd_central_vmapped']['median_ms'])} | "
+                f"{_f(seq)} | "
+                f"{_f(c.get('ratio_fd_sequential_over_reverse', c['ratio_fd_vmapped_over_reverse']))}"
+                f" | {_f(c['fd_vs_reverse']['rel_l2'], '.1e')} | {_f(c['reverse']['compile_s'])} |"
+            )
+        L.append("")
+    if "training" in res:
+        tr = res["training"]
+        L += [
+            "## 3. Training",
+            "",
+            f"The paper's circle, exact flatness data every {tr['data']['sample_dt_s']} s over "
+            f"{tr['data']['duration_s']} s, `udeslung.ude.Trainer` with default settings (Adam 1e-2, cosine; "
+            "UDE: RK4 at 10 ms, horizon curriculum 0.2/0.5/1/2.5 s). Compile excluded: the first "
+            "iteration of each newly compiled step replaced by its stage's median iteration.",
+            "",
+            "| run | iterations | wall incl. compile (s) | excl. compile (s) | compile + setup (s) | "
+            "median iteration (ms) | figures | targets met |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in tr["runs"]:
+            figs = ", ".join(f"{k} {_f(v)} (target < {r['targets'][k]:g})" for k, v in r["metrics"].items())
+            L.append(
+                f"| {r['name']} | {r['iterations']} | {_f(r['wall_incl_compile_s'])} | "
+                f"{_f(r['wall_excl_compile_s'])} | {_f(r['compile_and_setup_s'])} | "
+                f"{_f(r['median_iteration_ms'])} | {figs} | {'yes' if r['targets_met'] else 'no'} |"
+            )
+        L.append("")
+    if "sweep" in res:
+        sw = res["sweep"]
+        L += ["## 4. Batch sweeps under `vmap`", ""]
+        for key, title in (("lumped", "Lumped-cable truth simulator"), ("ude", "UDE")):
+            if key not in sw:
+                continue
+            L += [
+                f"**{title}** ({sw[key]['model']}):",
+                "",
+                "| batch | wall (s) | compile (s) | trajectories/s | simulated s / wall s |",
+                "|---|---|---|---|---|",
+            ]
+            for r in sw[key]["rows"]:
+                L.append(
+                    f"| {r['batch']} | {_f(r['median_s'])} | {_f(r['compile_s'])} | "
+                    f"{_f(r['trajectories_per_s'])} | {_f(r['simulated_s_per_wall_s'])} |"
+                )
+            L.append("")
+        if "cable_mass_sweep" in sw:
+            c = sw["cable_mass_sweep"]
+            L += [
+                f"**Cable-mass sweep** (`cable_mass_sweep`, {c['members']} masses 0–0.2 kg, "
+                f"{c['duration_s']} s "
+                f"each, chunks of {c['chunk']}): {_f(c['wall_s'])} s wall including compile "
+                f"({_f(c['solve_wall_s'])} s in the solves), {c['succeeded']}/{c['members']} succeeded.",
+                "",
+            ]
+        if "stragglers" in sw:
+            s = sw["stragglers"]
+            L += [
+                f"**Wait for the slowest** (Tsit5, {s['members']} lumped-cable members, cable mass "
+                f"{s['masses_kg'][0]}–{s['masses_kg'][1]} kg, {s['duration_s']} s): steps per member "
+                f"{s['steps_min']}–{s['steps_max']} (mean {s['steps_mean']:.0f}). A vmapped adaptive solve "
+                "steps every member until the slowest is done, so only "
+                f"{s['useful_fraction_one_batch']:.0%} of "
+                f"the batch's steps are useful in one batch ({s['useful_fraction_shuffled_chunks']:.0%} in "
+                f"{s['chunks']} shuffled chunks, {s['useful_fraction_sorted_chunks']:.0%} in "
+                "chunks grouped by "
+                f"mass). Wall: one batch {_f(s['one_batch_s'])} s, shuffled chunks "
+                f"{_f(s['shuffled_chunks_s'])} s, "
+                f"grouped chunks {_f(s['sorted_chunks_s'])} s ({s['speedup_sorted_over_shuffled']:.2f}×); "
+                f"fixed-step RK4 at {s['fixed_rk4_dt']:g} s (no stragglers by construction): "
+                f"{_f(s['fixed_rk4_s'])} s.",
+                "",
+            ]
+        if "sharding" in sw:
+            s = sw["sharding"]
+            if "error" in s:
+                L += [f"Sharding: failed ({s['error']}).", ""]
+            else:
+                L += [
+                    "**Sharding** (`jax.sharding.NamedSharding` over the batch axis, "
+                    f"{s['devices']} CPU devices "
+                    f"via `XLA_FLAGS=--xla_force_host_platform_device_count`, batch {s['batch']}, "
+                    f"{s['duration_s']} s): one device {_f(s['one_device_s'])} s, sharded "
+                    f"{_f(s['sharded_s'])} s, "
+                    f"speed-up {s['speedup']:.2f}×.",
+                    "",
+                ]
+    if "scaling" in res:
+        sc = res["scaling"]
+        L += [
+            "## 5. Scaling",
+            "",
+            f"Hover, RK4 dt = 1 ms over {sc['duration_s']} s; cost = wall s per simulated s.",
+            "",
+            "| drones n | elastic | rigid | UDE |",
+            "|---|---|---|---|",
+        ]
+        for r in sc["drones"]:
+            L.append(
+                f"| {r['n']} | "
+                + " | ".join(f"{_f(r[k]['cost_per_simulated_s'])}" for k in ("elastic", "rigid", "ude"))
+                + " |"
+            )
+        ex = sc.get("drone_exponents", {})
+        L += [
+            "",
+            "Fitted exponent (cost ∝ n^k, n ≥ 4): " + ", ".join(f"{k} {v:.2f}" for k, v in ex.items()),
+            "",
+            "| beads per cable | cost (s per simulated s) | µs/step |",
+            "|---|---|---|",
+        ]
+        for r in sc["beads"]:
+            L.append(f"| {r['beads']} | {_f(r['cost_per_simulated_s'])} | {_f(r['us_per_step'])} |")
+        L += ["", f"Fitted exponent in the beads (N ≥ 4): {_f(sc.get('bead_exponent'), '.2f')}", ""]
+    if "compile" in res:
+        cp = res["compile"]
+        L += ["## 6. Compile times and recompilation", "", "| what | seconds |", "|---|---|"]
+        for k, v in cp.items():
+            if k != "recompilation" and v is not None:
+                L.append(f"| {k} | {_f(v)} |")
+        L += [
+            "",
+            "Backend compiles during repeated `simulate` calls (counted with `jax.monitoring`):",
+            "",
+            "| call | compiles |",
+            "|---|---|",
+        ]
+        for r in cp["recompilation"]:
+            L.append(f"| {r['call']} | {r['backend_compiles']} |")
+        L.append("")
+    return "\n".join(L) + "\n"
