@@ -108,3 +108,12 @@ def test_cli_writes_datasets_and_summary(tmp_path):
 def test_cli_bad_grid(capsys):
     assert main(["sweep", "--cable-mass", "1:0", "--out", "/tmp/never"]) == 2
     assert "--cable-mass" in capsys.readouterr().err
+
+
+def test_generate_lumped_bad_input(capsys, tmp_path):
+    out = str(tmp_path / "g.npz")
+    assert main(["generate", "circle", "--cable-model", "lumped", "--cable-mass", "-0.1", "--out", out]) == 2
+    assert "--cable-mass" in capsys.readouterr().err
+    assert main(["generate", "circle", "--cable-model", "lumped", "--beads", "0", "--out", out]) == 2
+    assert "--beads" in capsys.readouterr().err
+    assert not os.path.exists(out)
