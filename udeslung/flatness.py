@@ -195,9 +195,10 @@ class FlatnessMap(eqx.Module):
                        self.drone_yaw)
 
     def sample(self, t) -> FlatSample:
-        """Every flat quantity at time `t` (s); see `FlatSample`."""
-        xs, rs = self.load_series(t)
-        return _flat_from_series(self._static(), xs, rs)
+        """Every flat quantity at time `t` (s); see `FlatSample`. Jitted (eagerly,
+        Taylor mode op by op would take tens of seconds); `t` is traced, so new times
+        do not recompile."""
+        return _sample_jit(self, jnp.asarray(t, dtype=float))
 
     def drone_reference(self, t) -> DroneReference:
         """The exact `DroneReference` of every drone at time `t` (s)."""
@@ -205,10 +206,7 @@ class FlatnessMap(eqx.Module):
 
     def state(self, t) -> SystemState:
         """The exact `SystemState` at time `t` (s) (no cable state: massless cables)."""
-        s = self.sample(t)
-        d = s.drones
-        drones = BodyState(pos=d.pos, vel=d.vel, quat=rot_to_quat(d.rot), omega=d.omega)
-        return SystemState(drones=drones, load=s.load)
+        return _state_jit(self, jnp.asarray(t, dtype=float))
 
     def thrust_moment(self, t):
         """Exact inputs at time `t`: thrust (n,) N and moment (n, 3) N m, drone body frames."""
@@ -247,6 +245,20 @@ class FlatnessMap(eqx.Module):
                 f"flatness: cable {i} would go slack between t = {ts[k]:.6g} s and {ts[k + 1]:.6g} s: "
                 f"its force reverses direction, so its tension passes through zero {where}; {hint}"
             )
+
+
+@eqx.filter_jit
+def _sample_jit(fm: FlatnessMap, t) -> FlatSample:
+    xs, rs = fm.load_series(t)
+    return _flat_from_series(fm._static(), xs, rs)
+
+
+@eqx.filter_jit
+def _state_jit(fm: FlatnessMap, t) -> SystemState:
+    d = _sample_jit(fm, t)
+    drones = BodyState(pos=d.drones.pos, vel=d.drones.vel, quat=rot_to_quat(d.drones.rot),
+                       omega=d.drones.omega)
+    return SystemState(drones=drones, load=d.load)
 
 
 @eqx.filter_jit
