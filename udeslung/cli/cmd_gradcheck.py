@@ -35,7 +35,10 @@ class Case:
     `dt` (fixed step, s); the reference at `reference_rtol`/`reference_atol`
     (adaptive methods; a fixed-step method's reference is the same discrete loss).
     `max_steps`: the solver's step budget, which also sizes diffrax's checkpoint
-    buffers (None: the exact step count for rk4, 4096 for adaptive methods)."""
+    buffers (None: the exact step count for rk4, 4096 for adaptive methods).
+    `checkpoint_every_step` (rk4): recursive checkpointing stores every step, so the
+    backward pass recomputes nothing (float32 reverse mode with recomputation was
+    measured wrong by up to 30 %; see docs/gradcheck.md)."""
 
     name: str
     method: str
@@ -49,6 +52,7 @@ class Case:
     float32_adjoints: tuple = ("recursive",)
     fd: bool = True
     max_steps: int | None = None
+    checkpoint_every_step: bool = True
 
     @classmethod
     def from_dict(cls, d: dict, i: int) -> "Case":
@@ -62,6 +66,9 @@ class Case:
         for k in ("dt", "rtol", "atol", "reference_rtol", "reference_atol"):
             if k in kw:
                 kw[k] = _pos(f"{where}.{k}", kw[k])
+        for k in ("fd", "checkpoint_every_step"):
+            if k in kw and not isinstance(kw[k], bool):
+                raise UserError(f"{where}.{k}: must be true or false, got {kw[k]!r}")
         if "max_steps" in kw and (not isinstance(kw["max_steps"], int) or kw["max_steps"] < 1):
             raise UserError(f"{where}.max_steps: must be an integer >= 1, got {kw['max_steps']!r}")
         if d["method"] == "rk4" and "dt" not in kw:
@@ -190,10 +197,13 @@ def run(args) -> int:
                                          "direct_loss": dl})
     losses = {}  # one loss object per solver configuration: compiled once for every point
 
-    def loss(solver: SolverConfig):
-        key = (solver.method, solver.rtol, solver.atol, solver.dt, solver.max_steps, solver.adjoint)
+    def loss(solver: SolverConfig, case: Case):
+        every = case.method == "rk4" and case.checkpoint_every_step and solver.adjoint == "recursive"
+        checkpoints = solver.max_steps if every else None
+        key = (solver.method, solver.rtol, solver.atol, solver.dt, solver.max_steps, solver.adjoint,
+               checkpoints)
         if key not in losses:
-            losses[key] = base.loss(solver)
+            losses[key] = base.loss(solver, checkpoints)
         return losses[key]
 
     cache = {}  # compiled functions, shared by every point and case (keyed by loss object and dtype)
@@ -205,13 +215,14 @@ def run(args) -> int:
             progress(args, f"[{pname} / {case.name}]")
             hz = prob_cfg["horizon"]
             both = ("float64", "float32")
-            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(hz, a)),
+            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(hz, a), case),
                                    "forward" if a == "forward" else "reverse",
                                    dtypes=both if a in case.float32_adjoints else ("float64",))
                        for a in case.adjoints]
             rep = gc.check_gradients(
-                prob.theta, methods=methods, fd_loss=loss(case.solver(hz)) if case.fd else None,
-                reference_loss=loss(case.solver(hz, reference=True)), steps=chk["steps"], dtypes=case.dtypes,
+                prob.theta, methods=methods, fd_loss=loss(case.solver(hz), case) if case.fd else None,
+                reference_loss=loss(case.solver(hz, reference=True), case), steps=chk["steps"],
+                dtypes=case.dtypes,
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
                 time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
