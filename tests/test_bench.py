@@ -6,6 +6,8 @@ diffrax's RK4."""
 import dataclasses
 import json
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -73,7 +75,11 @@ def test_compile_counter_counts_only_new_shapes():
 def test_forward_and_scaling_sections_tiny(paper):
     cfg = b.TINY  # the CLI test below then hits the compile cache
     fw = b.bench_forward(cfg, paper, progress=lambda m: None)
-    assert [c["solver"] for c in fw["cases"]] == ["tsit5 rtol=1e-6", "rk4 dt=1e-3", "rk4 dt=0.1"]
+    assert [c["solver"] for c in fw["cases"]][:3] == ["tsit5 rtol=1e-6", "rk4 dt=1e-3", "rk4 dt=0.1"]
+    assert fw["cases"][1]["steps"] == fw["cases"][3]["steps"]  # simulate_fixed takes the same steps
+    assert (
+        abs(fw["cases"][1]["load_pos_error_vs_tight_m"] - fw["cases"][3]["load_pos_error_vs_tight_m"]) < 1e-12
+    )
     assert all(c["median_ms"] > 0 and c["steps"] > 0 for c in fw["cases"])
     sp = fw["scipy"]
     assert sp["success"] and sp["rhs_rel_error_vs_jax"] < 1e-12
@@ -130,3 +136,30 @@ def test_gradient_training_sweep_compile_sections_tiny(paper):
     assert calls["new network parameters"] == 0 and calls["new initial state"] == 0
     assert calls["10 calls in a Python loop, new parameters each"] == 0
     assert calls["new number of saved times (new shape)"] >= 1
+
+
+def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
+    params = u.presets.seed()
+    s0, inputs, _ = u.hover(params, elastic=True)
+    kick = u.BodyState(
+        pos=s0.load.pos, vel=jnp.array([0.1, 0.0, 0.05]), quat=s0.load.quat, omega=jnp.array([0.0, 0.1, 0.0])
+    )
+    s0 = u.SystemState(drones=s0.drones, load=kick)
+    system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
+    ts = jnp.linspace(0.0, 0.2, 5)
+    ref = u.simulate(system, s0, ts, u.SolverConfig(method="rk4", dt=0.005))
+    got = u.simulate_fixed(system, s0, ts, 10)
+    assert bool(got.success) and int(got.num_steps) == int(ref.num_steps) == 40
+    for a, c in zip(
+        jax.tree_util.tree_leaves(got.states), jax.tree_util.tree_leaves(ref.states), strict=True
+    ):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(got.cable.tension), np.asarray(ref.cable.tension), rtol=1e-11)
+    batch = jax.vmap(
+        lambda dz: u.simulate_fixed(system, eqx.tree_at(lambda s: s.load.pos, s0, s0.load.pos + dz), ts, 10)
+    )(jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]]))
+    np.testing.assert_allclose(
+        np.asarray(batch.states.load.pos[0]), np.asarray(got.states.load.pos), atol=1e-13
+    )
+    with pytest.raises(ValueError, match="substeps"):
+        u.simulate_fixed(system, s0, ts, 0)

@@ -57,6 +57,7 @@ from .params import wrench_map as wrench_map  # noqa: E402
 from .presets import get_preset as get_preset  # noqa: E402
 from .simulate import Solution as Solution  # noqa: E402
 from .simulate import simulate as simulate  # noqa: E402
+from .simulate import simulate_fixed as simulate_fixed  # noqa: E402
 from .solvers import RK4 as RK4  # noqa: E402
 from .solvers import SolverConfig as SolverConfig  # noqa: E402
 from .state import BodyState as BodyState  # noqa: E402

@@ -49,7 +49,7 @@ import jax.tree_util as jtu
 import numpy as np
 
 from .dynamics import SlungLoadSystem, vector_field
-from .simulate import simulate
+from .simulate import simulate, simulate_fixed
 from .solvers import SolverConfig
 from .state import SystemState
 
@@ -328,10 +328,11 @@ _scan_rk4 = eqx.filter_jit(scan_rk4)
 
 @eqx.filter_jit
 def _vf_loop(system, y, k: int):
-    """`k` vector-field evaluations in a compiled loop (each feeding the next)."""
+    """`k` vector-field evaluations in a compiled loop (each feeding the next, at a new
+    time so that the input interpolation is not constant-folded)."""
 
     def body(i, y):
-        return _tree_add(y, vector_field(0.0, y, system), 1e-12)
+        return _tree_add(y, vector_field(1e-3 * i, y, system), 1e-12)
 
     return jax.lax.fori_loop(0, k, body, y)
 
@@ -511,6 +512,19 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         )
         progress(f"forward: {name}: {1e3 * tm.median:.3f} ms, {steps} steps, compile {tm.compile:.1f} s")
     jax_tsit5 = out["cases"][0]["median_ms"] / 1e3
+    per = int(round(float(ts[1] - ts[0]) / 1e-3))
+    tm, sol = time_call(lambda: simulate_fixed(system, s0, ts, per), cfg.repeats)
+    dev = float(jnp.max(jnp.abs(sol.states.load.pos - ref.states.load.pos)))
+    out["cases"].append(
+        {
+            "solver": "rk4 dt=1e-3, simulate_fixed (lax.scan)",
+            **tm.as_dict("ms"),
+            "steps": int(sol.num_steps),
+            "us_per_step": 1e6 * tm.median / int(sol.num_steps),
+            "load_pos_error_vs_tight_m": dev,
+        }
+    )
+    progress(f"forward: simulate_fixed rk4 dt=1e-3: {1e3 * tm.median:.3f} ms")
 
     # SciPy baseline
     solve_ivp = _scipy()
@@ -565,6 +579,7 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     tm_vf, _ = time_call(lambda: _vf_loop(system, s0, 1000), cfg.repeats)
     diffrax_step = out["cases"][1]["median_ms"] / 1e3 / n_steps
     out["per_step"] = {
+        "simulate_fixed_us_per_step": out["cases"][-1]["us_per_step"],
         "dt": dt,
         "steps": n_steps,
         "scan_rk4_ms": 1e3 * tm_scan.median,
@@ -699,8 +714,9 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
         tc = config_from_dict({"data": {"train": ["paper_circle"]}, **d})
         stamps: list = []
         t_start = time.perf_counter()
-        tr = Trainer(tc, [ds], progress=lambda m, st=stamps: st.append((time.perf_counter(), m)),
-                     progress_every=1)
+        tr = Trainer(
+            tc, [ds], progress=lambda m, st=stamps: st.append((time.perf_counter(), m)), progress_every=1
+        )
         res = tr.run()
         wall = time.perf_counter() - t_start
         durs, firsts = _iteration_times(stamps, t_start)
@@ -1294,7 +1310,9 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str
             f"field {_f(ps['scan_us_per_step'])} µs/step (ratio {ps['ratio_diffrax_over_scan']:.2f}×; "
             f"trajectories agree to {ps['scan_vs_diffrax_load_pos_diff_m']:.1e} m). One vector-field "
             f"evaluation inside a compiled loop: {_f(ps['vector_field_us'])} µs "
-            f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs).",
+            f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs). Acting on it: "
+            f"`udeslung.simulate_fixed(system, state0, ts, substeps)` is that scan as a toolkit path "
+            f"(same `Solution`, same trajectory): {_f(ps['simulate_fixed_us_per_step'])} µs/step.",
             "",
         ]
     if "gradient" in res:

@@ -109,3 +109,58 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
 
 
 simulate = eqx.filter_jit(_simulate)
+
+
+def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
+                    substeps: int = 1) -> Solution:
+    """Classical RK4 with `substeps` equal steps per interval between saved times `ts`
+    (s, increasing), as two nested `jax.lax.scan`s without diffrax.
+
+    The same trajectory as `simulate` with `SolverConfig(method="rk4", dt=Δt/substeps)`
+    on a uniform grid `ts` (spacing Δt), at a lower cost per step on CPU (no per-step
+    controller, interpolation or stage-loop machinery; see `docs/benchmarks.md`).
+    Jittable, vmappable and reverse-differentiable (scan stores every step). `result`
+    is always `successful`; `success` flags non-finite states.
+    """
+    ts = jnp.asarray(ts, dtype=float)
+    m = int(substeps)
+    if m < 1:
+        raise ValueError(f"simulate_fixed.substeps: must be an integer >= 1, got {substeps}")
+
+    def add(y, k, h):
+        return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
+
+    def interval(y, t_pair):
+        t0, t1 = t_pair[0], t_pair[1]
+        h = (t1 - t0) / m
+
+        def step(carry, i):
+            y = carry
+            t = t0 + i * h
+            k1 = vector_field(t, y, system)
+            k2 = vector_field(t + h / 2, add(y, k1, h / 2), system)
+            k3 = vector_field(t + h / 2, add(y, k2, h / 2), system)
+            k4 = vector_field(t + h, add(y, k3, h), system)
+            y = jax.tree_util.tree_map(lambda a, b, c, d, e: a + (h / 6) * (b + 2 * c + 2 * d + e),
+                                       y, k1, k2, k3, k4)
+            return y, None
+
+        y, _ = jax.lax.scan(step, y, jnp.arange(m, dtype=ts.dtype))
+        return y, y
+
+    pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
+    _, ys = jax.lax.scan(interval, state0, pairs)
+    states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state0, ys)
+    thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
+    scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
+    slack = jnp.any(cf.tension < -1e-9 * scale)
+    steps = jnp.asarray(m * (ts.shape[0] - 1))
+    return Solution(
+        ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
+        success=finite, slack=slack, result=diffrax.RESULTS.successful,
+        num_steps=steps, num_accepted_steps=steps, num_rejected_steps=jnp.asarray(0),
+    )
+
+
+simulate_fixed = eqx.filter_jit(_simulate_fixed)
