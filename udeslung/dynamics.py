@@ -35,10 +35,11 @@ class SlungLoadSystem(eqx.Module):
 def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) -> Wrenches:
     """Every non-cable force: thrust along body z, gravity, linear drag."""
     rot = state.drones.rot
+    e3 = E3.astype(state.load.pos.dtype)  # keep float32 states float32
     f_thrust = thrust[:, None] * rot[..., :, 2]
-    f_drone = (f_thrust - params.drone_mass[:, None] * params.g * E3[None, :]
+    f_drone = (f_thrust - params.drone_mass[:, None] * params.g * e3[None, :]
                - params.drone_drag[:, None] * state.drones.vel)
-    f_load = -params.load_mass * params.g * E3 - params.load_drag * state.load.vel
+    f_load = -params.load_mass * params.g * e3 - params.load_drag * state.load.vel
     return Wrenches(drone_force=f_drone, drone_moment=moment, load_force=f_load,
                     load_moment=jnp.zeros(3, dtype=f_load.dtype))
 

@@ -72,7 +72,7 @@ def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):
     d, ddot, length, q = _cable_geometry(params, state)
     omega_sq = jnp.sum(ddot**2, axis=-1) / length**2  # |q̇|² = |ω_i|²
     pdd = attachment_acceleration(params, state.load, load_acc, load_alpha)
-    e3 = jnp.array([0.0, 0.0, 1.0])
+    e3 = jnp.array([0.0, 0.0, 1.0], dtype=d.dtype)
     a = pdd + params.g * e3[None, :]
     m = params.drone_mass
     return m * params.cable_length * omega_sq - jnp.sum(q * (thrust_force - m[:, None] * a), axis=-1)
