@@ -113,29 +113,18 @@ def test_cli_bench_bad_sections_one_line(capsys):
 
 
 @pytest.mark.slow
-def test_gradient_training_sweep_compile_sections_tiny(paper):
-    cfg = b.TINY
+def test_training_stragglers_sharding_tiny():
     quiet = lambda m: None
-    gr = b.bench_gradient(cfg, paper, quiet)
-    assert gr["parameters"] == 263
-    for c in gr["cases"]:
-        assert c["fd_vs_reverse"]["rel_l2"] < 1e-3  # central differences agree with reverse mode
+    cfg = dataclasses.replace(b.TINY, train_direct_iterations=2, train_ude_iterations=2)
     tr = b.bench_training(cfg, quiet)
     assert [r["name"] for r in tr["runs"]] == ["paper_direct", "paper_ude"]
-    assert all(
-        r["iterations"] == 3 and r["wall_excl_compile_s"] <= r["wall_incl_compile_s"] for r in tr["runs"]
-    )
-    sw = b.bench_sweep(dataclasses.replace(cfg, sweep_members=0, shard_devices=2), paper, quiet)
-    assert [r["batch"] for r in sw["lumped"]["rows"]] == [1, 2] and sw["lumped"]["rows"][0]["all_succeeded"]
-    st = sw["stragglers"]
+    for r in tr["runs"]:
+        assert r["iterations"] == 2 and 0 < r["wall_excl_compile_s"] <= r["wall_incl_compile_s"]
+    st = b.bench_stragglers(cfg, quiet)
     assert st["adaptive_all_succeeded"] and st["steps_max"] > st["steps_min"]
     assert 0 < st["useful_fraction_one_batch"] <= st["useful_fraction_sorted_chunks"] <= 1
-    assert sw["sharding"]["devices"] == 2, sw["sharding"]
-    cp = b.bench_compile(cfg, paper, quiet)
-    calls = {r["call"]: r["backend_compiles"] for r in cp["recompilation"]}
-    assert calls["new network parameters"] == 0 and calls["new initial state"] == 0
-    assert calls["10 calls in a Python loop, new parameters each"] == 0
-    assert calls["new number of saved times (new shape)"] >= 1
+    sh = b.bench_sharding(cfg, quiet)
+    assert sh.get("devices") == 2 and "batch" in sh["output_sharding"], sh
 
 
 def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():

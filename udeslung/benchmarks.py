@@ -64,7 +64,8 @@ class BenchConfig:
     - `direct_iterations`: direct-training iterations of the forward problem's network.
     - `scipy_repeats`: timed `solve_ivp` runs (each is slow).
     - `fd_sequential`: also time central differences as 2p separate compiled calls.
-    - `train_direct_iterations`, `train_ude_iterations`: training runs (0: skip).
+    - `train_direct_iterations`, `train_ude_iterations`: training runs (0: skip, −1:
+      the experiment config's own count).
     - `sweep_batches`: batch sizes of the throughput tables; `sweep_members`: size of
       the cable-mass sweep (0: skip); `sweep_chunk`: its vmap chunk.
     - `sweep_duration`: s simulated per member in the throughput tables.
@@ -77,12 +78,12 @@ class BenchConfig:
     direct_iterations: int = 300
     scipy_repeats: int = 3
     fd_sequential: bool = True
-    train_direct_iterations: int = 200
-    train_ude_iterations: int = 300
+    train_direct_iterations: int = -1
+    train_ude_iterations: int = -1
     sweep_batches: tuple = (1, 4, 16, 64, 256, 1024, 4096)
     sweep_members: int = 1024
     sweep_chunk: int = 256
-    sweep_duration: float = 2.5
+    sweep_duration: float = 0.5
     shard_devices: int = 2
     shard_batch: int = 256
     straggler_members: int = 64
@@ -95,13 +96,10 @@ class BenchConfig:
         for name in ("repeats", "scipy_repeats", "direct_iterations"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"BenchConfig.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
-        for name in (
-            "train_direct_iterations",
-            "train_ude_iterations",
-            "sweep_members",
-            "shard_devices",
-            "straggler_members",
-        ):
+        for name in ("train_direct_iterations", "train_ude_iterations"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= -1):
+                raise ValueError(f"BenchConfig.{name}: must be an integer >= -1, got {getattr(self, name)!r}")
+        for name in ("sweep_members", "shard_devices", "straggler_members"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 0):
                 raise ValueError(f"BenchConfig.{name}: must be an integer >= 0, got {getattr(self, name)!r}")
         for name in ("sweep_chunk", "shard_batch"):
@@ -683,35 +681,78 @@ def _iteration_times(stamps: list[tuple[float, str]], t_start: float):
     return np.asarray(durs), firsts
 
 
+_EXPERIMENTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments")
+_FALLBACK = {
+    "paper_direct": {
+        "seed": 0,
+        "model": {"width": 20, "depth": 1},
+        "training": {"mode": "direct", "iterations": 200},
+        "optimizer": {"name": "lbfgs"},
+        "solver": {"method": "rk4", "dt": 0.01},
+    },
+    "paper_ude": {
+        "seed": 0,
+        "model": {"width": 20, "depth": 1},
+        "training": {
+            "mode": "ude",
+            "iterations": 400,
+            "horizons": [0.1, 0.5, "full"],
+            "stride": 0.5,
+            "patience": 15,
+            "min_stage_iterations": 30,
+            "max_stage_iterations": 120,
+        },
+        "optimizer": {"name": "adam", "learning_rate": 0.01, "schedule": "cosine", "final_fraction": 0.05},
+        "solver": {"method": "rk4", "dt": 0.01, "adjoint": "recursive"},
+    },
+}
+
+
+def experiment_config(name: str, iterations: int | None = None) -> tuple[dict, str]:
+    """The training config of experiment `name` as a dict: `experiments/<name>.toml`
+    of the source tree when present (its `data` replaced by the in-memory record),
+    else the built-in copy; `iterations` overrides `training.iterations`."""
+    import tomllib
+
+    path = os.path.join(_EXPERIMENTS, f"{name}.toml")
+    if os.path.exists(path):
+        with open(path, "rb") as f:
+            d, where = tomllib.load(f), os.path.relpath(path)
+    else:
+        d, where = json.loads(json.dumps(_FALLBACK[name])), "built-in copy"
+    d["data"] = {"train": ["paper_circle (in memory)"]}
+    d.setdefault("training", {})
+    d["training"] = dict(d["training"], checkpoint_every=10**6)
+    if iterations is not None:
+        d["training"]["iterations"] = int(iterations)
+    return d, where
+
+
 def bench_training(cfg: BenchConfig, progress=print) -> dict:
     """Section 3: `paper_direct` (direct training, tension labels) and `paper_ude`
-    (trajectories only, horizon curriculum, RK4 at 10 ms) on the paper's circle
-    through `udeslung.ude.Trainer`, then judged by `evaluate_model` over the whole
-    2.5 s record. Compile excluded: the first iteration of each newly compiled step is
-    replaced by the median iteration of its stage."""
+    (trajectories only) on the paper's circle (exact flatness data every 0.02 s, as
+    `experiments/ude_data.py` writes it) through `udeslung.ude.Trainer`, then judged by
+    `evaluate_model` over the whole 2.5 s record. Compile excluded: the first
+    iteration of each newly compiled step is replaced by the median iteration of its
+    stage. Iterations: the experiment's own count unless `cfg` sets one."""
     from .ude import Trainer, config_from_dict, evaluate_model
 
-    ds = paper_training_data()
-    out: dict = {"data": {"samples": int(ds.t.shape[0]), "sample_dt_s": 0.01, "duration_s": 2.5}, "runs": []}
+    ds = paper_training_data(sample_dt=0.02)
+    out: dict = {"data": {"samples": int(ds.t.shape[0]), "sample_dt_s": 0.02, "duration_s": 2.5}, "runs": []}
     runs = []
     if cfg.train_direct_iterations:
-        runs.append(
-            (
-                "paper_direct",
-                {"training": {"mode": "direct", "iterations": cfg.train_direct_iterations}},
-                {"tension_drone_rel_rmse": 0.01},
-            )
-        )
+        runs.append(("paper_direct", cfg.train_direct_iterations, {"tension_drone_rel_rmse": 0.01}))
     if cfg.train_ude_iterations:
         runs.append(
             (
                 "paper_ude",
-                {"training": {"mode": "ude", "iterations": cfg.train_ude_iterations}},
+                cfg.train_ude_iterations,
                 {"load_position_rmse_m": 0.01, "drone_position_rmse_m": 0.01, "tension_drone_rel_rmse": 0.03},
             )
         )
-    for name, d, targets in runs:
-        tc = config_from_dict({"data": {"train": ["paper_circle"]}, **d})
+    for name, iters, targets in runs:
+        d, where = experiment_config(name, None if iters < 0 else iters)
+        tc = config_from_dict(d)
         stamps: list = []
         t_start = time.perf_counter()
         tr = Trainer(
@@ -732,7 +773,9 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
         out["runs"].append(
             {
                 "name": name,
+                "config": where,
                 "mode": tc.training.mode,
+                "optimizer": tc.optimizer.name,
                 "iterations": res.iterations,
                 "wall_incl_compile_s": wall,
                 "wall_excl_compile_s": excl,
@@ -816,7 +859,7 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     rows = []
     for b in cfg.sweep_batches:
         masses = jnp.linspace(0.0, 0.2, int(b))
-        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3)
+        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3 if b < 1024 else 1)
         tm, sol = time_call(
             lambda masses=masses: run_members(masses, params, ref, cable, state0, ts, solver), reps
         )
@@ -857,7 +900,7 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     usolver = SolverConfig(rtol=1e-6, atol=1e-8)
     for b in cfg.sweep_batches:
         states = _perturbed_states(pp.state0, int(b))
-        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3)
+        reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3 if b < 1024 else 1)
         tm, sol = time_call(lambda states=states: _ude_batch(pp.system, states, pp.ts, usolver), reps)
         steps = np.asarray(sol.num_steps)
         ude_rows.append(
@@ -1346,15 +1389,17 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str
             "## 3. Training",
             "",
             f"The paper's circle, exact flatness data every {tr['data']['sample_dt_s']} s over "
-            f"{tr['data']['duration_s']} s, `udeslung.ude.Trainer` with default settings (Adam 1e-2, cosine; "
-            "UDE: RK4 at 10 ms, horizon curriculum 0.2/0.5/1/2.5 s). Compile excluded: the first "
-            "iteration of each newly compiled step replaced by its stage's median iteration.",
+            f"{tr['data']['duration_s']} s, `udeslung.ude.Trainer` with the experiment configs "
+            f"({', '.join(sorted({r['config'] for r in tr['runs']}))}), judged over the whole record by "
+            "`evaluate_model`. Compile excluded: the first iteration of each newly compiled step replaced "
+            "by its stage's median iteration.",
             "",
             "| run | iterations | wall incl. compile (s) | excl. compile (s) | compile + setup (s) | "
             "median iteration (ms) | figures | targets met |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in tr["runs"]:
+            r = dict(r, name=f"{r['name']} ({r['optimizer']})")
             figs = ", ".join(f"{k} {_f(v)} (target < {r['targets'][k]:g})" for k, v in r["metrics"].items())
             L.append(
                 f"| {r['name']} | {r['iterations']} | {_f(r['wall_incl_compile_s'])} | "
