@@ -44,7 +44,9 @@ class _RK4Interpolation(AbstractLocalInterpolation):
         del left
         if t1 is not None:
             return jtu.tree_map(lambda a, b: b - a, self.evaluate(t0), self.evaluate(t1))
-        th = (t0 - self.t0) / (self.t1 - self.t0)
+        span = self.t1 - self.t0
+        # vmapped solves take masked zero-length steps once a member has finished
+        th = (t0 - self.t0) / jnp.where(span == 0, 1.0, span)
         th2, th3 = th * th, th * th * th
         b = jnp.stack([th - 1.5 * th2 + 2 * th3 / 3, th2 - 2 * th3 / 3, th2 - 2 * th3 / 3,
                        -0.5 * th2 + 2 * th3 / 3])

@@ -1,10 +1,12 @@
 """`udeslung reproduce`: run the paper's study end to end from a study plan.
 
 The plan (`experiments/reproduce.toml` by default) lists steps, each a `udeslung`
-command line, with extra arguments for `--quick` and `--smoke`, and the targets its
-output must meet. Every step writes its own run folder under `--out`; the runner then
-writes `summary.json` (each headline figure, its target and pass/fail) and
-`report.md` (the table and every PNG the steps wrote).
+command line (or `python SCRIPT ...` for an experiment script, run with this
+interpreter), with extra arguments for `--quick` and `--smoke`, and the targets its
+output must meet (a JSON value, or the ratio `key / over` of two). Every step writes
+its own run folder under `--out`; the runner then writes `summary.json` (each
+headline figure, its target and pass/fail) and `report.md` (the table and every PNG
+the steps wrote).
 """
 
 import json
@@ -12,6 +14,7 @@ import os
 import platform
 import shlex
 import subprocess
+import sys
 import time
 import tomllib
 
@@ -22,8 +25,9 @@ HELP = ("reproduce the paper's study end to end (data, direct and UDE training, 
         "cable mass, gradcheck)")
 
 MODES = ("full", "quick", "smoke")
-_STEP_KEYS = {"name", "title", "run", "quick", "smoke", "targets", "figures", "needs"}
-_TARGET_KEYS = {"name", "file", "key", "max", "min", "note"}
+_STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
+              "needs"}
+_TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
 
 
 def default_plan() -> str:
@@ -120,10 +124,15 @@ def run(args) -> int:
     t_all = time.perf_counter()
     for k, step in enumerate(steps, 1):
         name = step["name"]
-        argv = _fmt(step["run"], subs) + _fmt(step.get(mode, []) if mode != "full" else [], subs)
-        if getattr(args, "quiet", False):
+        base = step.get(f"{mode}_run", step["run"])
+        argv = _fmt(base, subs) + _fmt(step.get(mode, []) if mode != "full" else [], subs)
+        if getattr(args, "quiet", False) and argv and argv[0] != "python":
             argv = ["--quiet", *argv]
-        rec = {"name": name, "title": step.get("title", name), "command": "udeslung " + shlex.join(argv)}
+        if argv and argv[0] == "python":
+            command = shlex.join(argv)
+        else:
+            command = "udeslung " + shlex.join(argv)
+        rec = {"name": name, "title": step.get("title", name), "command": command}
         missing = [n for n in step.get("needs", []) if n in failed]
         if missing:
             rec.update(status="skipped", reason=f"needs failed step(s) {missing}")
@@ -134,7 +143,10 @@ def run(args) -> int:
         progress(args, f"[{k}/{len(steps)}] {name}: {rec['command']}")
         t0 = time.perf_counter()
         try:
-            code = cli_main(argv)
+            if argv and argv[0] == "python":
+                code = subprocess.run([sys.executable, *argv[1:]]).returncode
+            else:
+                code = cli_main(argv)
         except SystemExit as e:  # argparse errors inside a step
             code = int(e.code or 0)
         rec["wall_s"] = round(time.perf_counter() - t0, 2)
@@ -170,15 +182,20 @@ def run(args) -> int:
 def _check_target(t, subs):
     path = _fmt(t["file"], subs)
     rec = {"name": t["name"], "file": path, "key": t["key"], "note": t.get("note", "")}
+    if "over" in t:
+        rec["over"] = t["over"]
     if "max" in t:
         rec["max"] = t["max"]
     if "min" in t:
         rec["min"] = t["min"]
     try:
         with open(path) as f:
-            value = _lookup(json.load(f), t["key"])
-        value = float(value)
-    except (OSError, KeyError, IndexError, ValueError, TypeError, json.JSONDecodeError) as e:
+            data = json.load(f)
+        value = float(_lookup(data, t["key"]))
+        if "over" in t:
+            value = value / float(_lookup(data, t["over"]))
+    except (OSError, KeyError, IndexError, ValueError, TypeError, ZeroDivisionError,
+            json.JSONDecodeError) as e:
         rec.update(value=None, **{"pass": None}, error=f"{type(e).__name__}: {e}")
         return rec
     ok = (value <= t["max"] if "max" in t else True) and (value >= t["min"] if "min" in t else True)
@@ -199,7 +216,8 @@ def report_markdown(summary: dict, out: str) -> str:
             target = " and ".join(bounds)
             value = "—" if t["value"] is None else f"{t['value']:.4g}"
             mark = {True: "yes", False: "**no**", None: "missing"}[t["pass"]]
-            lines.append(f"| {r['name']} | {t['name']} | {value} | {target} | {mark} |")
+            what = t["name"] + (f" ({t['key']} / {t['over']})" if "over" in t else "")
+            lines.append(f"| {r['name']} | {what} | {value} | {target} | {mark} |")
     lines += ["", "## Steps", ""]
     for r in summary["steps"]:
         lines += [f"### {r['title']}", "", f"`{r['command']}` — {r['status']}"
