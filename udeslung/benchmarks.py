@@ -1166,23 +1166,22 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     s0b = eqx.tree_at(lambda s: s.load.pos, s0, s0.load.pos + 0.01)
     jax.block_until_ready(simulate(system, s0, ts, solver))
     checks = []
+    # every argument is built before counting: eager array arithmetic compiles too
+    ts_scaled, ts_short = jax.block_until_ready((ts * 0.9, ts[:-1]))
+    systems = [
+        pp.problem.make_system(jtu.tree_map(lambda x, k=k: x * (1 + 1e-3 * k), pp.problem.theta))
+        for k in range(10)
+    ]
+    jax.block_until_ready(systems)
     for what, fn in (
         ("new network parameters", lambda: simulate(sys2, s0, ts, solver)),
         ("new initial state", lambda: simulate(system, s0b, ts, solver)),
-        ("new saved-time values (same count)", lambda: simulate(system, s0, ts * 0.9, solver)),
+        ("new saved-time values (same count)", lambda: simulate(system, s0, ts_scaled, solver)),
         (
             "10 calls in a Python loop, new parameters each",
-            lambda: [
-                simulate(
-                    pp.problem.make_system(jtu.tree_map(lambda x, k=k: x * (1 + 1e-3 * k), pp.problem.theta)),
-                    s0,
-                    ts,
-                    solver,
-                )
-                for k in range(10)
-            ],
+            lambda: [simulate(sy, s0, ts, solver) for sy in systems],
         ),
-        ("new number of saved times (new shape)", lambda: simulate(system, s0, ts[:-1], solver)),
+        ("new number of saved times (new shape)", lambda: simulate(system, s0, ts_short, solver)),
         (
             "new rtol (static solver setting)",
             lambda: simulate(system, s0, ts, SolverConfig(rtol=2e-6, atol=1e-8)),
@@ -1284,6 +1283,49 @@ def _jsonable(obj):
     return obj
 
 
+NOTES = """
+- **Shared machine.** The figures above were taken on a 2-core machine shared with other jobs (see the
+  load average at the top); absolute times are inflated and noisy, ratios measured in the same
+  process are the reliable part. Rerun `udeslung bench` on an idle machine for absolute figures.
+- **Forward solve, what bounds it.** The 2.5 s Tsit5 solve takes about 90 steps (6 stages each), so
+  about 550 vector-field evaluations; one evaluation costs a few µs inside a compiled loop (the
+  *Per-step cost* line). The rest of each step is diffrax's per-step machinery on CPU: the stage
+  loop is an `eqxi.while_loop` (no fusion across stages), the PID controller, the dense output for
+  `SaveAt(ts)`. `simulate`'s own post-processing is not the cost (a bare `diffeqsolve` of the same
+  problem takes the same time). The 1 ms target therefore needs either a cheaper step loop or fewer
+  steps; for fixed steps the toolkit now has `simulate_fixed` (nested `lax.scan`, the same
+  trajectory), which removes most of the per-step overhead shown in the table.
+- **SciPy ratio.** The NumPy right-hand side costs a few hundred µs per call (Python and NumPy
+  dispatch on 3 × 3 arrays), so the ratio is roughly (SciPy calls × NumPy call cost) / (JAX steps ×
+  JAX step cost); with diffrax's per-step overhead it stays below 50× for this small system.
+- **Gradients.** Reverse mode through the adaptive Tsit5 solve costs more than 5 forward solves
+  (recursive checkpointing recomputes the forward pass and the backward stage loop is itself a
+  loop); with the fixed-step RK4 used for training it is under 4×. Central finite differences
+  through the *adaptive* solver at rtol 1e-6 are useless (the step-size controller makes the loss
+  non-smooth at that level: relative error ≫ 1), through fixed-step RK4 they agree with reverse mode
+  to 1e-8 but cost 2p = 526 solves.
+- **Training.** `paper_ude` is dominated by compilation: every curriculum stage has a new window
+  length, hence a new shape and a new compile of the reverse-mode step (tens of seconds each on
+  this CPU); the iterations themselves take a small fraction. `udeslung train` enables JAX's
+  persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips it.
+- **Sweeps.** Throughput under `vmap` rises with the batch up to a few hundred members and then
+  falls (working set out of cache); chunks of 64–256 are the sweet spot, which is how
+  `cable_mass_sweep` runs. A vmapped adaptive solve steps every member until the slowest is done:
+  with cable masses over two decades only about a fifth of the steps are useful in one batch;
+  grouping members of similar stiffness into chunks recovers most of it, a fixed-step solver avoids
+  it by construction (and with the explicit-stability bead floor it is the sweep's default).
+- **Sharding.** With 2 forced host devices on 2 cores the gain is bounded by the cores (and a
+  single XLA CPU device already uses some intra-op threads); the same code shards over GPUs.
+- **Scaling.** Costs per simulated second at these sizes include the per-call and per-step solver
+  overheads, which do not grow with n, so the fitted exponents are lower bounds of the asymptotic
+  ones (the rigid model solves an n × n constraint system per evaluation).
+- **Recompilation.** `simulate` is compiled once per shape and per static solver setting; new
+  parameter values, initial states and saved-time values reuse it (the table counts backend
+  compiles with `jax.monitoring`). Sweeps pad their last chunk and training compiles one step per
+  curriculum stage for the same reason.
+"""
+
+
 # ------------------------------------------------------------------ markdown
 
 
@@ -1291,7 +1333,63 @@ def _f(v, spec=".3g"):
     return "—" if v is None else format(v, spec)
 
 
-def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str:
+def _targets(res: dict) -> list[str]:
+    """Issue 8's targets against the measured values."""
+    rows = []
+    yes = lambda ok: "met" if ok else "**missed**"
+    fw = res.get("forward")
+    if fw:
+        t = fw["cases"][0]["median_ms"]
+        rows.append(("Forward 2.5 s UDE solve (Tsit5) after compile", "≤ 1 ms", f"{t:.2f} ms", yes(t <= 1)))
+        sp = fw.get("scipy", {})
+        if "ratio_scipy_over_jax_tsit5" in sp:
+            r = sp["ratio_scipy_over_jax_tsit5"]
+            rows.append(("… faster than SciPy RK45 in the same run", "≥ 50×", f"{r:.0f}×", yes(r >= 50)))
+    for c in res.get("gradient", {}).get("cases", []):
+        r = c["ratio_reverse_over_forward"]
+        rows.append(
+            (f"Reverse-mode gradient / forward solve ({c['solver']})", "≤ 5×", f"{r:.2f}×", yes(r <= 5))
+        )
+    for r in res.get("training", {}).get("runs", []):
+        if r["name"] == "paper_ude":
+            w = r["wall_incl_compile_s"]
+            rows.append(
+                (
+                    "`paper_ude` to target, wall incl. compile",
+                    "≤ 60 s",
+                    f"{w:.0f} s ({r['wall_excl_compile_s']:.0f} s excl.; figures "
+                    f"{'met' if r['targets_met'] else 'not all met'})",
+                    yes(w <= 60 and r["targets_met"]),
+                )
+            )
+    c = res.get("sweep", {}).get("cable_mass_sweep")
+    if c and c["members"] >= 1024:
+        rows.append(
+            (
+                f"Sweep of {c['members']} cable masses, 2.5 s each",
+                "≤ 60 s",
+                f"{c['wall_s']:.1f} s",
+                yes(c["wall_s"] <= 60),
+            )
+        )
+    ex = res.get("scaling", {}).get("drone_exponents")
+    if ex:
+        rows.append(
+            (
+                "Scaling in the number of drones",
+                "near-linear",
+                ", ".join(f"{k} n^{v:.2f}" for k, v in ex.items()),
+                yes(all(v <= 1.3 for v in ex.values())),
+            )
+        )
+    if not rows:
+        return []
+    out = ["## Targets (issue 8)", "", "| target | wanted | measured | |", "|---|---|---|---|"]
+    out += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    return out + ["", "What bounds the misses is discussed under each section and in *Notes* at the end.", ""]
+
+
+def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes: str = NOTES) -> str:
     """The results as the markdown of `docs/benchmarks.md`."""
     m = res["machine"]
     la = m["load_average"]
@@ -1310,6 +1408,7 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str
         + " / ".join(f"{x:.2f}" for x in res.get("machine_after", {}).get("load_average", [])),
         "",
     ]
+    L += _targets(res)
     if "forward" in res:
         fw = res["forward"]
         pr = fw["problem"]
@@ -1509,4 +1608,6 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json") -> str
         for r in cp["recompilation"]:
             L.append(f"| {r['call']} | {r['backend_compiles']} |")
         L.append("")
+    if notes:
+        L += ["## Notes", "", notes.strip(), ""]
     return "\n".join(L) + "\n"
