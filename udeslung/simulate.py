@@ -93,18 +93,21 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
         adjoint=solver.adjoint_obj(),
         throw=False,
     )
-    states = sol.ys
+    return _solution(system, ts, sol.ys, sol.result, sol.stats["num_steps"],
+                     sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
+
+
+def _solution(system, ts, states, result, steps, accepted, rejected) -> Solution:
+    """Forces and flags at the saved states (shared by both integrators)."""
     thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
-    success = (sol.result == diffrax.RESULTS.successful) & finite
     # Round-off tolerance: 1e-9 of the system's weight (or of its mass, with g = 0).
     scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
-    slack = jnp.any(cf.tension < -1e-9 * scale)
     return Solution(
         ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
-        success=success, slack=slack, result=sol.result,
-        num_steps=sol.stats["num_steps"], num_accepted_steps=sol.stats["num_accepted_steps"],
-        num_rejected_steps=sol.stats["num_rejected_steps"],
+        success=(result == diffrax.RESULTS.successful) & finite,
+        slack=jnp.any(cf.tension < -1e-9 * scale), result=result,
+        num_steps=steps, num_accepted_steps=accepted, num_rejected_steps=rejected,
     )
 
 
@@ -151,16 +154,8 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
     _, ys = jax.lax.scan(interval, state0, pairs)
     states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state0, ys)
-    thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
-    scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
-    slack = jnp.any(cf.tension < -1e-9 * scale)
     steps = jnp.asarray(m * (ts.shape[0] - 1))
-    return Solution(
-        ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
-        success=finite, slack=slack, result=diffrax.RESULTS.successful,
-        num_steps=steps, num_accepted_steps=steps, num_rejected_steps=jnp.asarray(0),
-    )
+    return _solution(system, ts, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
 
 
 simulate_fixed = eqx.filter_jit(_simulate_fixed)
