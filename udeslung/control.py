@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .flatness import DroneReference
 from .inputs import AbstractInputs
 from .params import SystemParams, _concrete
 from .rotations import hat, vee
@@ -90,25 +91,9 @@ class ControllerGains(eqx.Module):
         return cls(kx=m * wp**2, kv=2 * damping * m * wp, kr=j * wa**2, komega=2 * damping * j * wa)
 
 
-class ConstantReference(eqx.Module):
-    """A reference that does not change in time (hover), with the fields of
-    `udeslung.flatness.DroneReference` (world frame unless stated):
-    `pos`, `vel`, `acc`, `jerk` (n, 3); `rot` (n, 3, 3) body→world; `omega`, `alpha`
-    (n, 3) body; `thrust` (n,) N; `moment` (n, 3) N m body."""
-
-    pos: Float[Array, "n 3"]
-    vel: Float[Array, "n 3"]
-    acc: Float[Array, "n 3"]
-    jerk: Float[Array, "n 3"]
-    rot: Float[Array, "n 3 3"]
-    omega: Float[Array, "n 3"]
-    alpha: Float[Array, "n 3"]
-    thrust: Float[Array, " n"]
-    moment: Float[Array, "n 3"]
-
-    def drone_reference(self, t):
-        del t
-        return self
+# A reference that does not change in time (hover): a `DroneReference` whose
+# `drone_reference(t)` returns itself.
+ConstantReference = DroneReference
 
 
 class SampledReference(eqx.Module):

@@ -61,6 +61,11 @@ class DroneReference(eqx.Module):
     thrust: Float[Array, " n"]
     moment: Float[Array, "n 3"]
 
+    def drone_reference(self, t) -> "DroneReference":
+        """Used as a constant (hover) reference: itself at every time `t`."""
+        del t
+        return self
+
 
 class FlatSample(eqx.Module):
     """Everything the flatness map gives at one time.
