@@ -1,0 +1,25 @@
+"""Figures (matplotlib; PNG and PDF): the presentation layer used by the CLI.
+
+The library core never imports this package. Every function takes arrays or plain
+data (shapes and units in its docstring) and a path stem, and writes
+`stem.png` / `stem.pdf` through `_style.save`; `run.plot_folder` regenerates every
+figure of a run folder (`udeslung plot RUN_DIR`).
+"""
+
+from ._style import FORMATS as FORMATS
+from ._style import save as save
+from .gradcheck import gradcheck_panels as gradcheck_panels
+from .gradcheck import plot_fd_sweeps as plot_fd_sweeps
+from .run import RunFolderError as RunFolderError
+from .run import folder_kind as folder_kind
+from .run import plot_folder as plot_folder
+from .run import record_figure_data as record_figure_data
+from .run import record_figures as record_figures
+from .run import train_figures as train_figures
+from .scene import plot_scene as plot_scene
+from .tensions import plot_end_tensions as plot_end_tensions
+from .tensions import plot_relative_motion as plot_relative_motion
+from .tensions import plot_tension_vs_mass as plot_tension_vs_mass
+from .training import plot_loss as plot_loss
+from .trajectories import plot_position_error as plot_position_error
+from .trajectories import plot_trajectories as plot_trajectories

@@ -1,0 +1,84 @@
+"""Figure creation and saving shared by every plot module.
+
+Figures are `matplotlib.figure.Figure` objects drawn with constrained layout and
+rendered by the Agg (PNG) and PDF canvases; `matplotlib.pyplot` is never imported,
+so there is no global figure state, no display and no interactive backend.
+"""
+
+import os
+
+import numpy as np
+from matplotlib.figure import Figure
+
+FORMATS = ("png", "pdf")
+"""Formats `save` writes by default."""
+
+DPI = 150
+DATA = {"ls": "none", "marker": ".", "ms": 3.5}
+"""Recorded data: points."""
+MODEL = {"ls": "-", "lw": 1.1}
+"""Model prediction: lines."""
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure of `width` × `height` inches with constrained layout (labels, titles
+    and legends are never clipped)."""
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def colour(i: int) -> str:
+    """Colour of drone / cable `i` (the same in every figure)."""
+    return f"C{i % 10}"
+
+
+def check_formats(formats) -> tuple[str, ...]:
+    """Normalised tuple of formats; `ValueError` for anything but png and pdf."""
+    out = tuple(dict.fromkeys(f.strip().lower().lstrip(".") for f in formats if f.strip()))
+    bad = [f for f in out if f not in FORMATS]
+    if not out or bad:
+        raise ValueError(f"--format: expected a comma list of {list(FORMATS)}, got {','.join(formats)!r}")
+    return out
+
+
+def stem_of(path: str) -> str:
+    """`path` without a `.png` / `.pdf` suffix."""
+    root, ext = os.path.splitext(os.fspath(path))
+    return root if ext.lower() in (".png", ".pdf") else os.fspath(path)
+
+
+def save(fig: Figure, path_stem: str, formats=FORMATS) -> list[str]:
+    """Write `fig` as `path_stem.png` and/or `path_stem.pdf` (a `.png`/`.pdf` suffix on
+    `path_stem` is dropped); creates the folder. Returns the paths written."""
+    stem = stem_of(path_stem)
+    folder = os.path.dirname(os.path.abspath(stem))
+    os.makedirs(folder, exist_ok=True)
+    written = []
+    for fmt in check_formats(formats):
+        path = f"{stem}.{fmt}"
+        fig.savefig(path, format=fmt, dpi=DPI)
+        written.append(path)
+    return written
+
+
+def finite_or_nan(x) -> np.ndarray:
+    """`x` as a float array with every non-finite value replaced by NaN (a gap)."""
+    x = np.array(x, dtype=float)
+    x[~np.isfinite(x)] = np.nan
+    return x
+
+
+def positive_or_nan(x) -> np.ndarray:
+    """`x` with non-positive and non-finite values replaced by NaN (for log axes)."""
+    x = finite_or_nan(x)
+    x[~(x > 0)] = np.nan
+    return x
+
+
+def windows(t, y):
+    """`t` (T,) or (W, H) and `y` (T, …) or (W, H, …) as lists of per-window arrays, so
+    that windowed predictions are drawn as separate line pieces."""
+    t = np.asarray(t, dtype=float)
+    y = finite_or_nan(y)
+    if t.ndim == 1:
+        return [t], [y]
+    return list(t), list(y)

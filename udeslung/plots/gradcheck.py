@@ -1,0 +1,65 @@
+"""The gradient-check figure: finite-difference error versus step.
+
+Takes the JSON-ready dicts of `udeslung.gradcheck.check_gradients` (the report
+`udeslung gradcheck` writes); no computation here.
+"""
+
+import math
+
+from ._style import FORMATS, new_figure, save
+
+_STYLE = {"forward": ("o", "tab:blue"), "central": ("s", "tab:orange"), "five_point": ("^", "tab:green")}
+_DTYPE_LINE = {"float64": "-", "float32": "--"}
+
+
+def gradcheck_panels(report: dict) -> list[tuple[str, dict, list[dict]]]:
+    """The `(title, fd_sweep, ad_rows)` panels of a gradcheck report (`report.json`):
+    one per point and solver case that has a finite-difference sweep."""
+    panels = []
+    for pname, pt in report.get("points", {}).items():
+        for cname, rep in pt.get("cases", {}).items():
+            if rep.get("fd_sweep"):
+                panels.append((f"{pname} / {cname}", rep["fd_sweep"], rep.get("methods", [])))
+    return panels
+
+
+def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str, formats=FORMATS) -> list[str]:
+    """One panel per `(title, fd_sweep, ad_rows)`: relative L2 error of each FD
+    scheme against the reference versus the step h (log–log, dimensionless h in the
+    flattened parameter space), float64 solid and float32 dashed, the best step of
+    each curve circled; AD methods as horizontal lines (float64). `fd_sweep` is
+    `report["fd_sweep"]`, `ad_rows` the report's method rows. Writes `path` as PNG
+    and PDF (a `.png` suffix on `path` is kept for the PNG); returns the paths."""
+    n = max(1, len(panels))
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig = new_figure(5.2 * cols, 4.0 * rows + 0.6)
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax, (title, sweep, ad_rows) in zip(axes.flat, panels, strict=False):
+        for dname, by in sweep.items():
+            for scheme, s in by.items():
+                pts = [(h, e) for h, e in zip(s["steps"], s["rel_l2"], strict=True)
+                       if e is not None and e > 0]
+                if not pts:
+                    continue
+                marker, color = _STYLE.get(scheme, ("x", "k"))
+                ax.loglog(*zip(*pts, strict=True), _DTYPE_LINE.get(dname, ":"), marker=marker, ms=3,
+                          color=color, label=f"{scheme} {dname}")
+                if s.get("best_step") is not None:
+                    ax.loglog([s["best_step"]], [s["best_rel_l2"]], "o", ms=11, mfc="none", color=color)
+        for r in ad_rows:
+            if r["kind"] in ("reverse", "forward") and r["dtype"] == "float64" and r["rel_l2"]:
+                ax.axhline(max(r["rel_l2"], 1e-17), lw=0.8, ls=":", color="gray")
+                ax.annotate(f"{r['name']} {r['rel_l2']:.1e}", (1e-12, max(r["rel_l2"], 1e-17)), fontsize=6,
+                            color="gray", va="bottom")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("finite-difference step h (absolute, per network parameter)")
+        ax.set_ylabel("relative L2 error vs reference")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.invert_xaxis()
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=6, fontsize=8)
+    return save(fig, path, formats)

@@ -1,0 +1,139 @@
+"""Cable figures: relative attachment-point motion and tensions (paper Fig. 5, 8),
+drone-end versus load-end tension for cables with mass, and tension against cable
+mass from a sweep.
+
+Arrays in, files out. Forces in newtons, lengths in metres, times in seconds. The
+relative motion is the drone's centre of mass minus its attachment point on the
+load, in the **load body frame** (`r_i = R_Lᵀ (x_i − p_i)`, the network's input).
+"""
+
+import numpy as np
+
+from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, new_figure, save, windows
+
+
+def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=None,
+                         model_tension=None, title: str = "", formats=FORMATS) -> list[str]:
+    """Relative position x/y/z (three rows) and cable tension (bottom row), data as
+    points and model as lines, one colour per cable.
+
+    - `t` (T,) s; `rel` (T, n, 3) m, load frame (recorded states).
+    - `tension` (T, n) N: recorded |force of cable i on drone i| (or None).
+    - `pred_t` (T',) or (W, H+1) s, `pred_rel` (…, n, 3) m: the model rollout.
+    - `model_tension` (T, n) N: the model's |force on drone i| at the recorded states.
+    """
+    t = np.asarray(t, dtype=float)
+    rel = np.asarray(rel)
+    n = rel.shape[1]
+    fig = new_figure(7.5, 7.5)
+    axes = fig.subplots(4, 1, sharex=True)
+    if pred_t is not None:
+        pt, pr = windows(pred_t, pred_rel)
+    for c in range(3):
+        ax = axes[c]
+        for i in range(n):
+            ax.plot(t, rel[:, i, c], color=colour(i), label=f"cable {i}, data", **DATA)
+            if pred_t is not None:
+                for k, (tw, rw) in enumerate(zip(pt, pr, strict=True)):
+                    ax.plot(tw, rw[:, i, c], color=colour(i),
+                            label=f"cable {i}, model rollout" if k == 0 else None, **MODEL)
+        ax.set_ylabel(f"r {'xyz'[c]} (m)")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2, loc="best")
+    ax = axes[3]
+    for i in range(n):
+        if tension is not None:
+            ax.plot(t, finite_or_nan(tension)[:, i], color=colour(i), label=f"cable {i}, data", **DATA)
+        if model_tension is not None:
+            ax.plot(t, finite_or_nan(model_tension)[:, i], color=colour(i),
+                    label=f"cable {i}, model at recorded states", **MODEL)
+    ax.set_ylabel("tension at drone (N)")
+    ax.set_xlabel("t (s)")
+    ax.grid(True, alpha=0.3)
+    if tension is not None or model_tension is not None:
+        ax.legend(fontsize=7, ncol=2, loc="best")
+    fig.suptitle((title + "\n" if title else "")
+                 + "drone minus attachment point (load frame) and cable tension", fontsize=10)
+    return save(fig, path, formats)
+
+
+def plot_end_tensions(t, drone_end, load_end, path, *, model_t=None, model_drone_end=None,
+                      model_load_end=None, title: str = "", formats=FORMATS) -> list[str]:
+    """Drone-end and load-end force magnitudes of every cable and their difference
+    (which is zero for a massless cable): data as points, model as lines.
+
+    - `t` (T,) s; `drone_end`, `load_end` (T, n) N: |force of cable i on drone i|,
+      |force of cable i on the load|.
+    - `model_t` (T',) s with `model_drone_end`, `model_load_end` (T', n) N (optional).
+    """
+    t = np.asarray(t, dtype=float)
+    fd, fl = finite_or_nan(drone_end), finite_or_nan(load_end)
+    n = fd.shape[1]
+    has_model = model_t is not None and model_drone_end is not None
+    if has_model:
+        mt = np.asarray(model_t, dtype=float)
+        md, ml = finite_or_nan(model_drone_end), finite_or_nan(model_load_end)
+    fig = new_figure(7.5, 7.0)
+    axes = fig.subplots(3, 1, sharex=True)
+    rows = [("drone-end tension (N)", fd, md if has_model else None),
+            ("load-end tension (N)", fl, ml if has_model else None),
+            ("drone end − load end (N)", fd - fl, (md - ml) if has_model else None)]
+    for ax, (label, data, model) in zip(axes, rows, strict=True):
+        for i in range(n):
+            ax.plot(t, data[:, i], color=colour(i), label=f"cable {i}, data", **DATA)
+            if model is not None:
+                ax.plot(mt, model[:, i], color=colour(i), label=f"cable {i}, model", **MODEL)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2, loc="best")
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle((title + "\n" if title else "") + "cable force at both ends (cables with mass)",
+                 fontsize=10)
+    return save(fig, path, formats)
+
+
+def plot_tension_vs_mass(members: list[dict], path, *, title: str = "", formats=FORMATS) -> list[str]:
+    """Tension against cable mass from a sweep (`udeslung sweep`'s `summary.json`
+    `members` rows: `cable_mass` kg, `success`, `drone_end_mean`/`_max`,
+    `load_end_mean`/`_max` N over time and cables, `end_difference_mean` N,
+    `drone_tracking_max`, `load_tracking_max` m). Failed members are marked on the
+    mass axis and left out of the curves."""
+    if not members:
+        raise ValueError("sweep summary: no members to plot")
+    m = np.array([float(r["cable_mass"]) for r in members])
+    ok = np.array([bool(r.get("success", True)) for r in members])
+    order = np.argsort(m)
+    m, ok = m[order], ok[order]
+    col = lambda k: finite_or_nan([float(members[j].get(k, np.nan)) for j in order])
+    fig = new_figure(7.0, 6.5)
+    axes = fig.subplots(3, 1, sharex=True)
+    ax = axes[0]
+    for key, lab, c in (("drone_end", "drone end", "C0"), ("load_end", "load end", "C1")):
+        ax.plot(m[ok], col(f"{key}_max")[ok], "-", marker="^", ms=3, color=c, label=f"{lab}, max")
+        ax.plot(m[ok], col(f"{key}_mean")[ok], "--", marker="o", ms=3, color=c, label=f"{lab}, mean")
+    ax.set_ylabel("tension (N)")
+    ax.legend(fontsize=7, ncol=2, loc="best")
+    axes[1].plot(m[ok], col("end_difference_mean")[ok], "-", marker="o", ms=3, color="C2",
+                 label="mean (drone end − load end)")
+    if any("end_difference_max" in r for r in members):
+        axes[1].plot(m[ok], col("end_difference_max")[ok], "--", marker="^", ms=3, color="C2",
+                     label="max |drone end − load end|")
+    axes[1].set_ylabel("end difference (N)")
+    axes[1].legend(fontsize=7, loc="best")
+    for key, lab, c in (("load_tracking_max", "load", "k"), ("drone_tracking_max", "drones", "C3")):
+        if any(key in r for r in members):
+            axes[2].plot(m[ok], col(key)[ok], "-", marker="o", ms=3, color=c, label=f"{lab}, max")
+    axes[2].set_ylabel("tracking error (m)")
+    axes[2].set_xlabel("cable mass per cable (kg)")
+    if axes[2].get_legend_handles_labels()[0]:
+        axes[2].legend(fontsize=7, loc="best")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if not ok.all():
+            ax.plot(m[~ok], np.zeros((~ok).sum()), "rx", ms=6,
+                    label="failed" if ax is axes[0] else None)
+    if not ok.all():
+        axes[0].legend(fontsize=7, ncol=2, loc="best")
+    fig.suptitle((title + "\n" if title else "") + "closed-loop lumped-cable sweep over cable mass",
+                 fontsize=10)
+    return save(fig, path, formats)

@@ -1,0 +1,83 @@
+"""Trajectory figures: positions of load and drones (paper Fig. 4) and the
+prediction error over time.
+
+Arrays in (NumPy or JAX), files out. Positions are world-frame metres, times
+seconds. Predictions may be one rollout (`(T, …)` with times `(T,)`) or back-to-back
+windows (`(W, H+1, …)` with times `(W, H+1)`), drawn as separate line pieces.
+"""
+
+import numpy as np
+
+from ._style import DATA, FORMATS, MODEL, colour, new_figure, positive_or_nan, save, windows
+
+
+def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_pos=None,
+                      pred_drone_pos=None, title: str = "", formats=FORMATS) -> list[str]:
+    """Load (left) and drone (right) positions per component x/y/z (rows): data as
+    points, prediction as lines.
+
+    - `t` (T,) s; `load_pos` (T, 3) m; `drone_pos` (T, n, 3) m (world frame).
+    - `pred_t` (T',) or (W, H+1) s; `pred_load_pos` (…, 3) m; `pred_drone_pos` (…, n, 3) m.
+
+    Writes `path.png` / `path.pdf`; returns the paths written.
+    """
+    t = np.asarray(t, dtype=float)
+    load_pos, drone_pos = np.asarray(load_pos), np.asarray(drone_pos)
+    n = drone_pos.shape[1]
+    fig = new_figure(9.0, 6.5)
+    axes = fig.subplots(3, 2, sharex=True, squeeze=False)
+    has_pred = pred_t is not None
+    if has_pred:
+        pt, pl = windows(pred_t, pred_load_pos)
+        _, pd = windows(pred_t, pred_drone_pos)
+    for c in range(3):
+        ax_l, ax_d = axes[c]
+        ax_l.plot(t, load_pos[:, c], color="k", label="load, data", **DATA)
+        for i in range(n):
+            ax_d.plot(t, drone_pos[:, i, c], color=colour(i), label=f"drone {i}, data", **DATA)
+        if has_pred:
+            for k, (tw, lw, dw) in enumerate(zip(pt, pl, pd, strict=True)):
+                ax_l.plot(tw, lw[:, c], color="k", label="load, model" if k == 0 else None, **MODEL)
+                for i in range(n):
+                    ax_d.plot(tw, dw[:, i, c], color=colour(i),
+                              label=f"drone {i}, model" if k == 0 else None, **MODEL)
+        ax_l.set_ylabel(f"load {'xyz'[c]} (m)")
+        ax_d.set_ylabel(f"drone {'xyz'[c]} (m)")
+        for ax in (ax_l, ax_d):
+            ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    axes[0, 0].set_title("load centre of mass (world frame)", fontsize=9)
+    axes[0, 1].set_title("drone centres of mass (world frame)", fontsize=9)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    axes[0, 1].legend(fontsize=7, ncol=2, loc="best")
+    fig.suptitle(title + ("" if not title else "\n") + "points: data; lines: model rollout", fontsize=10)
+    return save(fig, path, formats)
+
+
+def plot_position_error(t, load_err, drone_err, path, *, title: str = "",
+                        formats=FORMATS) -> list[str]:
+    """Euclidean position error of the prediction over time, log scale.
+
+    - `t` (T,) or (W, H) s; `load_err` (T,) or (W, H) m (|x̂_L − x_L|);
+      `drone_err` (T, n) or (W, H, n) m (|x̂_i − x_i|). Zero or non-finite errors
+      (a failed window) leave gaps.
+    """
+    pt, pl = windows(t, load_err)
+    _, pd = windows(t, drone_err)
+    n = pd[0].shape[-1]
+    fig = new_figure(7.5, 4.0)
+    ax = fig.subplots()
+    for k, (tw, lw, dw) in enumerate(zip(pt, pl, pd, strict=True)):
+        ax.plot(tw, positive_or_nan(lw), color="k", lw=1.4, label="load" if k == 0 else None)
+        for i in range(n):
+            ax.plot(tw, positive_or_nan(dw[:, i]), color=colour(i), lw=1.0,
+                    label=f"drone {i}" if k == 0 else None)
+    if any(np.any(positive_or_nan(e) > 0) for e in (*pl, *pd)):
+        ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("position error (m)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=n + 1, loc="best")
+    ax.set_title(title or "prediction error (world frame, Euclidean)", fontsize=9)
+    return save(fig, path, formats)
