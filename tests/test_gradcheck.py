@@ -184,7 +184,7 @@ def test_trajectory_loss_float32(elastic):
 
 
 def test_fd_sweep_figure(analytic_report, tmp_path):
-    from udeslung.plotting_gradcheck import plot_fd_sweeps
+    from udeslung.plots.gradcheck import plot_fd_sweeps
 
     path = tmp_path / "sweep.png"
     plot_fd_sweeps([("analytic", analytic_report["fd_sweep"], analytic_report["methods"])], str(path))

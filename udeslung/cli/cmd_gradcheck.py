@@ -177,7 +177,7 @@ def run(args) -> int:
     if not out.endswith(".json"):
         raise UserError(f"--out: expected a .json path, got {out!r}")
     from .. import gradcheck as gc
-    from ..plotting_gradcheck import plot_fd_sweeps
+    from ..plots.gradcheck import plot_fd_sweeps
 
     prob_cfg, chk = cfg["problem"], cfg["check"]
     cases = [Case(**{**c, **{k: tuple(c[k]) for k in ("dtypes", "adjoints", "float32_adjoints")}})

@@ -100,6 +100,12 @@ def run(args) -> int:
         "failed": [r["cable_mass"] for r in failed], "wall_s": res.wall_s,
         "throughput_sim_s_per_wall_s": sim_s / res.wall_s,
     })
+    try:  # tension_vs_mass.png / .pdf (`udeslung plot DIR` redraws it)
+        from ..plots.run import plot_sweep
+
+        plot_sweep(args.out)
+    except Exception as e:  # noqa: BLE001 - a figure must never lose a finished sweep
+        progress(args, f"warning: sweep figures not written ({type(e).__name__}: {e})")
     for r in failed:
         progress(args, f"sweep: member with cable mass {r['cable_mass']:.6g} kg FAILED (not written)")
     progress(args, f"sweep: {len(rows) - len(failed)}/{len(rows)} members ok, {res.wall_s:.1f} s wall "

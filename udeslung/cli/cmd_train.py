@@ -112,11 +112,8 @@ def run(args) -> int:
 
 def finish(cfg, result, datasets, run_dir, args) -> dict:
     """Save the model, evaluate it on the training records, write metrics and plots."""
-    import numpy as np
-
-    from ..ude.evaluation import evaluate_model, trajectory_errors
+    from ..ude.evaluation import evaluate_model
     from ..ude.models import num_parameters
-    from ..ude.plotting import plot_loss, plot_rollout
     from ..ude.serialization import save_model
 
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
@@ -135,12 +132,10 @@ def finish(cfg, result, datasets, run_dir, args) -> dict:
         "records": ev["records"], "failed_windows": ev["failed_windows"],
     }
     write_json(os.path.join(run_dir, "metrics.json"), metrics)
-    try:
-        plot_loss(result.history, os.path.join(run_dir, "loss.png"))
-        el, ed, ok, pred, w = trajectory_errors(result.model, datasets[0], solver)
-        plot_rollout(np.asarray(w.ts[0]), np.asarray(w.target.load.pos[0]), np.asarray(pred.load.pos[0]),
-                     np.asarray(w.target.drones.pos[0]), np.asarray(pred.drones.pos[0]),
-                     os.path.join(run_dir, "rollout.png"), title=f"{datasets[0].source}: open-loop rollout")
+    try:  # loss, and the first training record's figures (`udeslung plot RUN_DIR` draws them all)
+        from ..plots import train_figures
+
+        train_figures(run_dir, result.history, result.model, datasets[:1], solver)
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
         progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
