@@ -23,7 +23,7 @@ import numpy as np
 
 from .cables.lumped import LumpedCable, segment_rest
 from .control import ControllerGains, GeometricController, SampledReference
-from .dataset import Dataset, make_meta
+from .dataset import Dataset, dataset_from_solution, make_meta
 from .dynamics import SlungLoadSystem
 from .flatness import FlatnessMap, _settings_of
 from .params import SystemParams
@@ -101,6 +101,11 @@ class SweepResult:
     - `bead_pos`, `bead_vel` (B, T, n, N, 3).
     - `ref_drone_pos` (T, n, 3) (tabulated reference, interpolated), `ref_load_pos`
       (T, 3) (exact): the reference.
+    - `reference`: dict field → (T, …) of the controller's drone reference at `ts`
+      (the `DroneReference` fields: pos, vel, acc, jerk world; rot; omega, alpha
+      body; thrust N; moment N m body).
+    - `gains`: `ControllerGains` given to the sweep, or None (the default gains of
+      each member's parameters).
     - `num_steps` (B,); `wall_s`: wall time of the solves, s; `settings`: dict.
     """
 
@@ -114,6 +119,8 @@ class SweepResult:
     wall_s: float
     params: SystemParams
     settings: dict
+    reference: dict = dataclasses.field(default_factory=dict)
+    gains: ControllerGains | None = None
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -146,13 +153,20 @@ class SweepResult:
     def dataset(self, b: int, settings: dict | None = None) -> Dataset:
         """Member `b` in the dataset format, with the extras `cable_bead_pos`,
         `cable_bead_vel` (T, n, N, 3) world, `tension_drone_end`, `tension_load_end`
-        (T, n) N and `ref_drone_pos` (T, n, 3). Raises `ValueError` for a failed member."""
+        (T, n) N, `ref_drone_pos` (T, n, 3) and the controller's reference
+        `reference_<field>` (see `SweepResult.reference`); the controller gains used
+        are in `meta["settings"]["controller_gains"]`, so the closed loop can be
+        rebuilt from the record (`udeslung.ude.data.make_windows(inputs="controller")`).
+        Raises `ValueError` for a failed member."""
         if not self.success[b]:
             raise ValueError(f"sweep member {b} (cable mass {self.masses[b]:.6g} kg) failed: no dataset")
         a = {k: v[b] for k, v in self.arrays.items()}
         p = eqx.tree_at(lambda q: q.cable_mass, self.params,
                         jnp.full((self.params.n,), float(self.masses[b])))
-        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b), **(settings or {}))
+        k = ControllerGains.default(p) if self.gains is None else self.gains
+        gains = {f: np.asarray(getattr(k, f)).tolist() for f in ("kx", "kv", "kr", "komega")}
+        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b),
+                        controller_gains=gains, **(settings or {}))
         return Dataset(
             t=self.ts,
             **{f"drone_{k}": a[f"drone_{k}"] for k in ("pos", "vel", "quat", "omega")},
@@ -163,7 +177,8 @@ class SweepResult:
             extras={"cable_bead_pos": a["bead_pos"], "cable_bead_vel": a["bead_vel"],
                     "tension_drone_end": np.linalg.norm(a["on_drone"], axis=-1),
                     "tension_load_end": np.linalg.norm(a["on_load"], axis=-1),
-                    "ref_drone_pos": self.ref_drone_pos},
+                    "ref_drone_pos": self.ref_drone_pos,
+                    **{f"reference_{f}": v for f, v in self.reference.items()}},
         )
 
 
@@ -289,7 +304,50 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     return SweepResult(masses=masses, ts=ts, success=success & finite, arrays=arrays,
                        ref_drone_pos=np.asarray(refs.pos),
                        ref_load_pos=np.asarray(jax.vmap(trajectory.position)(jnp.asarray(ts))),
-                       num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings)
+                       num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings,
+                       reference={f.name: np.asarray(getattr(refs, f.name))
+                                  for f in dataclasses.fields(refs)},
+                       gains=gains)
+
+
+def controller_record(ts, reference, gains: ControllerGains) -> tuple[dict, dict]:
+    """What a record needs to rebuild its closed loop: `(extras, settings)` with the
+    extras `reference_<field>` (T, …) (the `DroneReference` fields of `reference` at
+    `ts` (T,) s) and the settings entry `controller_gains` (lists)."""
+    refs = jax.vmap(reference.drone_reference)(jnp.asarray(ts))
+    extras = {f"reference_{f.name}": np.asarray(getattr(refs, f.name)) for f in dataclasses.fields(refs)}
+    settings = {"controller_gains": {f: np.asarray(getattr(gains, f)).tolist()
+                                     for f in ("kx", "kv", "kr", "komega")}}
+    return extras, settings
+
+
+def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
+                       gains: ControllerGains | None = None,
+                       solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
+                       generator: str = "udeslung closed loop") -> Dataset:
+    """One closed-loop record with any **stateless** cable model (`RigidCable`,
+    `ElasticCable`, a trained `TensionNetwork`): the geometric controller tracks the
+    massless flatness reference of `trajectory`; saved at `ts` (T,) s from 0. The
+    record carries its controller (`controller_record`). Raises `ValueError` if the
+    simulation fails."""
+    ts = np.asarray(ts, dtype=float)
+    if ts.ndim != 1 or ts.size < 2 or ts[0] != 0.0:
+        raise ValueError("closed_loop_record.ts: expected increasing sample times starting at 0")
+    fm = FlatnessMap(params, trajectory, "min-norm")
+    ref = SampledReference.tabulate(fm, 0.0, float(ts[-1]), 2e-3)
+    d = ref.drone_reference(jnp.asarray(0.0))
+    state0 = SystemState(drones=BodyState(pos=d.pos, vel=d.vel, quat=rot_to_quat(d.rot), omega=d.omega),
+                         load=load_state(trajectory, 0.0))
+    k = ControllerGains.default(params) if gains is None else gains
+    system = SlungLoadSystem(params=params, cable=cable, inputs=GeometricController(ref, k))
+    sol = simulate(system, state0, jnp.asarray(ts), solver)
+    if not bool(sol.success):
+        raise ValueError(f"closed_loop_record: the simulation failed ({sol.result})")
+    extras, settings = controller_record(ts, ref, k)
+    settings.update(cable_model=type(cable).__name__, controller="geometric SE(3) (Lee 2010)",
+                    trajectory=_settings_of(trajectory), solver=solver.method, step=solver.dt)
+    ds = dataset_from_solution(sol, params, generator, settings)
+    return dataclasses.replace(ds, extras=extras)
 
 
 def closed_loop_dataset(params: SystemParams, trajectory, ts, *, cable_mass: float, beads: int = 2,

@@ -21,6 +21,10 @@ def add_arguments(p):
                    help="roll out over every back-to-back window of S seconds (default: whole record)")
     p.add_argument("--solver", choices=METHODS, help="integrator (default: the run's [solver])")
     p.add_argument("--dt", type=positive_float("dt"), help="RK4 step (s) (default: the run's)")
+    p.add_argument("--inputs", choices=("recorded", "controller"),
+                   help="drone inputs of the rollouts: the recorded thrust and moment (open loop) or the "
+                        "record's controller on the predicted state (closed loop) (default: the run's "
+                        "data.inputs)")
     p.add_argument("--baseline", choices=BASELINES, default="none",
                    help="also evaluate a physics cable model (massless elastic or rigid) for comparison")
     p.add_argument("--out", required=True, help="output JSON")
@@ -36,10 +40,14 @@ def run(args) -> int:
 
     model, header = load_model(args.run_dir)
     solver_kw = {"method": "rk4", "dt": 0.01}
+    inputs = "recorded"
     cfg_path = os.path.join(args.run_dir, "config.json")
     if os.path.isdir(args.run_dir) and os.path.exists(cfg_path):
         with open(cfg_path) as f:
-            solver_kw.update(json.load(f).get("solver", {}))
+            cfg = json.load(f)
+        solver_kw.update(cfg.get("solver", {}))
+        inputs = cfg.get("data", {}).get("inputs", inputs)
+    inputs = args.inputs or inputs
     if args.solver:
         solver_kw["method"] = args.solver
         if args.solver != "rk4" and not args.dt:
@@ -54,14 +62,18 @@ def run(args) -> int:
         raise UserError(str(e)) from None
     enable_compile_cache()
     what = "whole records" if args.horizon is None else f"every {args.horizon:g} s window"
-    progress(args, f"evaluating {args.run_dir} on {len(datasets)} record(s), {what}, {solver.method} ...")
-    out = evaluate_model(model, datasets, solver, args.horizon)
+    progress(args, f"evaluating {args.run_dir} on {len(datasets)} record(s), {what}, {solver.method}, "
+                   f"{inputs} inputs ...")
+    try:
+        out = evaluate_model(model, datasets, solver, args.horizon, inputs)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     out["model"] = os.path.abspath(args.run_dir)
     out["solver"] = solver_kw
     if args.baseline != "none":
         cable = ElasticCable() if args.baseline == "elastic" else RigidCable()
         progress(args, f"evaluating the physics baseline ({args.baseline} massless cables) ...")
-        base = evaluate_model(cable, datasets, solver, args.horizon)
+        base = evaluate_model(cable, datasets, solver, args.horizon, inputs)
         out["baseline"] = {"model": args.baseline, **{k: base[k] for k in (
             "load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
             "tension_load_rel_rmse", "failed_windows")}}

@@ -6,6 +6,8 @@ Sections and keys (every key optional except `data.train`; unknown keys are erro
 seed = 0                         # PRNG seed (network init, mini-batches)
 [data]
 train = ["circle.npz"]           # datasets (relative to the config file)
+inputs = "recorded"              # drone inputs of rollouts: "recorded" (open loop) or
+                                 #   "controller" (the record's own controller, closed loop)
 [model]                          # ModelSpec: kind, output, physics, width, depth,
 kind = "massless"                #   activation, use_accel, final_init, rigid_alpha
 [training]
@@ -41,7 +43,7 @@ import tomllib
 from typing import Any
 
 from ..solvers import ADJOINTS, METHODS, SolverConfig
-from .data import CHANNELS
+from .data import CHANNELS, INPUTS
 from .models import ModelSpec
 
 MODES = ("direct", "ude", "direct+ude")
@@ -127,6 +129,7 @@ class TrainConfig:
 
     train: tuple
     seed: int = 0
+    inputs: str = "recorded"
     model: ModelSpec = ModelSpec()
     training: TrainingSection = TrainingSection()
     optimizer: OptimizerSection = OptimizerSection()
@@ -138,6 +141,8 @@ class TrainConfig:
             _bad("seed", f"must be an integer >= 0, got {self.seed!r}")
         if not self.train:
             _bad("data.train", "must list at least one dataset file")
+        if self.inputs not in INPUTS:
+            _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
         self.solver_config()
 
     def solver_config(self) -> SolverConfig:
@@ -154,7 +159,7 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return {
-            "seed": self.seed, "data": {"train": list(self.train)},
+            "seed": self.seed, "data": {"train": list(self.train), "inputs": self.inputs},
             "model": self.model.to_dict(),
             "training": {**dataclasses.asdict(self.training), "horizons": list(self.training.horizons)},
             "optimizer": dataclasses.asdict(self.optimizer),
@@ -180,10 +185,12 @@ def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
     allowed = {"seed", "data", "model", "training", "optimizer", "loss", "solver"}
     unknown = set(d) - allowed
     if unknown:
-        _bad("", f"unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
+        _bad("top level", f"unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
     data = d.get("data", {})
-    if not isinstance(data, dict) or set(data) - {"train"}:
-        _bad("data", f"unknown key(s) {sorted(set(data) - {'train'})}; allowed ['train']")
+    if not isinstance(data, dict):
+        _bad("data", "must be a table")
+    if set(data) - {"train", "inputs"}:
+        _bad("data", f"unknown key(s) {sorted(set(data) - {'train', 'inputs'})}; allowed ['inputs', 'train']")
     train = data.get("train")
     if isinstance(train, str):
         train = [train]
@@ -199,7 +206,7 @@ def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
     if not isinstance(solver, dict):
         _bad("solver", "must be a table")
     return TrainConfig(
-        train=tuple(train), seed=d.get("seed", 0), model=model,
+        train=tuple(train), seed=d.get("seed", 0), inputs=data.get("inputs", "recorded"), model=model,
         training=_section(TrainingSection, d.get("training", {}), "training"),
         optimizer=_section(OptimizerSection, d.get("optimizer", {}), "optimizer"),
         loss=_section(LossSection, d.get("loss", {}), "loss"),

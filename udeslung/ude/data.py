@@ -1,7 +1,16 @@
 """Training batches from datasets: trajectory windows (for the UDE loss) and tension
 samples (for direct training). Everything here is host-side NumPy → JAX arrays with
 a leading batch axis, ready for `vmap`.
+
+A window's drone inputs are either the **recorded** thrust and moment (open loop,
+`WindowInputs`) or the record's **controller** (`WindowController`: the geometric
+controller of the truth simulator, fed back on the *predicted* state, with the
+reference and gains stored in the record). Closed-loop records cannot be replayed
+open loop over seconds (the replay error grows like the open-loop system, see
+`docs/ude.md`); with the controller in the rollout they can.
 """
+
+import dataclasses
 
 import diffrax
 import equinox as eqx
@@ -10,7 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..control import ControllerGains, GeometricController
 from ..dataset import Dataset
+from ..flatness import DroneReference
 from ..inputs import AbstractInputs
 from ..params import SystemParams
 from ..state import BodyState, SystemState
@@ -34,6 +45,53 @@ class WindowInputs(AbstractInputs):
         return v[..., 0], v[..., 1:]
 
 
+INPUTS = ("recorded", "controller")
+_REF_FIELDS = tuple(f.name for f in dataclasses.fields(DroneReference))
+
+
+class _InterpolatedReference(eqx.Module):
+    ts: Float[Array, " H1"]
+    coeffs: tuple
+
+    def drone_reference(self, t) -> DroneReference:
+        interp = diffrax.CubicInterpolation(self.ts, self.coeffs)
+        return interp.evaluate(jnp.clip(t, self.ts[0], self.ts[-1]))
+
+
+class WindowController(AbstractInputs):
+    """Closed-loop inputs on one window: `GeometricController` (with cable-weight
+    feed-forward) of the state it is given, tracking the record's drone reference
+    (C¹ cubic Hermite interpolant of the recorded `reference_*` samples, whole record,
+    sliced like `WindowInputs`) with the record's gains."""
+
+    ts: Float[Array, " H1"]
+    coeffs: tuple
+    gains: ControllerGains
+
+    def __call__(self, t, state, params):
+        ref = _InterpolatedReference(self.ts, self.coeffs)
+        return GeometricController(ref, self.gains)(t, state, params)
+
+
+def has_controller(ds: Dataset) -> bool:
+    """True if the record carries its controller (reference samples and gains)."""
+    return (all(f"reference_{f}" in ds.extras for f in _REF_FIELDS)
+            and "controller_gains" in ds.meta.get("settings", {}))
+
+
+def _controller_parts(ds: Dataset, ri: int):
+    if not has_controller(ds):
+        raise ValueError(f"data.inputs 'controller': record {ri} ({ds.source}) does not carry its "
+                         "controller (extras reference_* and meta settings.controller_gains, written "
+                         "by `udeslung sweep` / closed-loop generators); use inputs 'recorded'")
+    ref = DroneReference(**{f: jnp.asarray(ds.extras[f"reference_{f}"]) for f in _REF_FIELDS})
+    coeffs = jax.tree_util.tree_map(np.asarray,
+                                    diffrax.backward_hermite_coefficients(jnp.asarray(ds.t), ref))
+    g = ds.meta["settings"]["controller_gains"]
+    gains = ControllerGains(g["kx"], g["kv"], g["kr"], g["komega"], n=ds.n)
+    return coeffs, gains
+
+
 def record_states(ds: Dataset) -> SystemState:
     """All samples of a record as a `SystemState` with a leading T axis."""
     body = lambda pre: BodyState(**{k: jnp.asarray(getattr(ds, f"{pre}_{k}")) for k in _BODY})
@@ -55,13 +113,13 @@ class Windows(eqx.Module):
 
     - `ts`: (B, H+1) s. `target`: `SystemState` (B, H+1, …), recorded states; the
       rollout of window b starts from `target[b, 0]`.
-    - `inputs`: `WindowInputs` (B, …). `params`: `SystemParams` (B, …).
+    - `inputs`: `WindowInputs` or `WindowController` (B, …). `params`: `SystemParams` (B, …).
     - `record`, `start`: (B,) int: which record and sample index the window starts at.
     """
 
     ts: Float[Array, "B H1"]
     target: SystemState
-    inputs: WindowInputs
+    inputs: WindowInputs | WindowController
     params: SystemParams
     record: Array
     start: Array
@@ -75,11 +133,15 @@ class Windows(eqx.Module):
         return jax.tree_util.tree_map(lambda x: x[idx], self)
 
 
-def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: int | None = None
-                 ) -> Windows:
+def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: int | None = None,
+                 inputs: str = "recorded") -> Windows:
     """Windows of `horizon_samples` intervals starting every `stride` samples
     (default: `horizon_samples`, i.e. back to back) in every record; `None` means the
-    whole record (all records must then have the same length)."""
+    whole record (all records must then have the same length). `inputs`:
+    `"recorded"` (open loop) or `"controller"` (closed loop; every record must carry
+    its controller, see `has_controller`)."""
+    if inputs not in INPUTS:
+        raise ValueError(f"data.inputs: expected one of {INPUTS}, got {inputs!r}")
     parts = []
     for ri, ds in enumerate(datasets):
         T = ds.t.shape[0]
@@ -93,13 +155,21 @@ def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: i
         starts = np.arange(0, T - h, st)
         idx = starts[:, None] + np.arange(h + 1)[None, :]  # (W, h+1)
         states = jax.tree_util.tree_map(np.asarray, record_states(ds))
-        coeffs = _input_coeffs(ds)
         params = ds.system_params()
         w = len(starts)
+        sl = lambda c, idx=idx: c[idx[:, :-1]]
+        if inputs == "recorded":
+            win_inputs = WindowInputs(ts=ds.t[idx], coeffs=tuple(sl(c) for c in _input_coeffs(ds)))
+        else:
+            coeffs, gains = _controller_parts(ds, ri)
+            win_inputs = WindowController(
+                ts=ds.t[idx], coeffs=jax.tree_util.tree_map(sl, coeffs),
+                gains=jax.tree_util.tree_map(lambda x, w=w: np.broadcast_to(np.asarray(x), (w, *x.shape)),
+                                             gains))
         parts.append(dict(
             ts=ds.t[idx],
             target=jax.tree_util.tree_map(lambda x, idx=idx: x[idx], states),
-            inputs=WindowInputs(ts=ds.t[idx], coeffs=tuple(c[idx[:, :-1]] for c in coeffs)),
+            inputs=win_inputs,
             params=jax.tree_util.tree_map(lambda x, w=w: np.broadcast_to(np.asarray(x), (w, *x.shape)),
                                           params),
             record=np.full(w, ri), start=starts))

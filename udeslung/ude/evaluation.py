@@ -2,7 +2,9 @@
 
 - Trajectories: from the recorded state at the start of the record (or of every
   back-to-back window of `horizon` seconds) the UDE is integrated with the
-  record's inputs (C¹ cubic interpolation of the recorded thrust and moment).
+  record's inputs: `inputs="recorded"` (C¹ cubic interpolation of the recorded
+  thrust and moment, open loop) or `inputs="controller"` (the record's controller
+  acting on the predicted state, closed loop; see `data.make_windows`).
   `load_position_rmse_m = sqrt(mean_t |x̂_L − x_L|²)` and
   `drone_position_rmse_m = sqrt(mean_{t,i} |x̂_i − x_i|²)` (3-D Euclidean errors,
   metres, world frame) over all saved samples after each window's first.
@@ -33,7 +35,8 @@ def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfi
     return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params)
 
 
-def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None):
+def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
+                      inputs: str = "recorded"):
     """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
     T = ds.t.shape[0]
     if horizon_s is None:
@@ -44,7 +47,7 @@ def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float
         if k < 1:
             raise ValueError(f"--horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)")
         k = min(k, T - 1)
-    w = make_windows([ds], k, k)
+    w = make_windows([ds], k, k, inputs=inputs)
     sub = substeps_for(solver, float(np.median(np.diff(ds.t))))
     pred, ok = rollout_windows(model, w, solver, sub)
     el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
@@ -65,11 +68,11 @@ def tension_errors(model, datasets: list[Dataset]):
 
 
 def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: SolverConfig,
-                   horizon_s: float | None = None) -> dict:
+                   horizon_s: float | None = None, inputs: str = "recorded") -> dict:
     """Figures over all `datasets` (see the module docstring), plus per record."""
     el_all, ed_all, per, failed = [], [], [], []
     for i, ds in enumerate(datasets):
-        el, ed, ok, _, w = trajectory_errors(model, ds, solver, horizon_s)
+        el, ed, ok, _, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
         for b in np.nonzero(~ok)[0]:
             failed.append(f"record {i} ('{ds.source}') window from t = {ds.t[int(w.start[b])]:.4g} s")
         el_all.append(el.ravel())
@@ -83,7 +86,7 @@ def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: Solve
         per.append(rec)
     out = {"load_position_rmse_m": _rmse(np.concatenate(el_all)),
            "drone_position_rmse_m": _rmse(np.concatenate(ed_all)),
-           "horizon_s": horizon_s, "records": per, "failed_windows": failed}
+           "horizon_s": horizon_s, "inputs": inputs, "records": per, "failed_windows": failed}
     te = tension_errors(model, datasets)
     out.update(te or {"tension_drone_rel_rmse": None, "tension_load_rel_rmse": None})
     return out
@@ -96,6 +99,6 @@ def _rmse(sq):
     return float(np.sqrt(np.mean(sq)))
 
 
-def physics_baseline(datasets, cable, solver, horizon_s=None) -> dict:
+def physics_baseline(datasets, cable, solver, horizon_s=None, inputs: str = "recorded") -> dict:
     """The same figures for a physics cable model (e.g. massless `ElasticCable`)."""
-    return evaluate_model(cable, datasets, solver, horizon_s)
+    return evaluate_model(cable, datasets, solver, horizon_s, inputs)

@@ -343,7 +343,7 @@ class Trainer:
             return {"static": tension_static(static_model, self.samples)}
         k, hs = _stage_horizon(self.cfg, self.datasets, stage)
         stride = max(1, int(round(self.cfg.training.stride * k)))
-        windows = make_windows(self.datasets, k, stride)
+        windows = make_windows(self.datasets, k, stride, inputs=self.cfg.inputs)
         solver = self.cfg.solver_config()
         static = LossStatic(model=static_model, solver=solver, scales=self.scales,
                             substeps=substeps_for(solver, _record_dt(self.datasets)))
