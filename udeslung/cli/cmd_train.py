@@ -118,9 +118,9 @@ def finish(cfg, result, datasets, run_dir, args) -> dict:
 
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
                extra={"trained_on": list(cfg.train), "seed": cfg.seed})
-    progress(args, "evaluating on the training records (whole-record open-loop rollouts) ...")
+    progress(args, f"evaluating on the training records (whole-record rollouts, {cfg.inputs} inputs) ...")
     solver = cfg.solver_config()
-    ev = evaluate_model(result.model, datasets, solver)
+    ev = evaluate_model(result.model, datasets, solver, inputs=cfg.inputs)
     metrics = {
         "load_position_rmse_m": ev["load_position_rmse_m"],
         "drone_position_rmse_m": ev["drone_position_rmse_m"],
@@ -135,7 +135,8 @@ def finish(cfg, result, datasets, run_dir, args) -> dict:
     try:  # loss, and the first training record's figures (`udeslung plot RUN_DIR` draws them all)
         from ..plots import train_figures
 
-        train_figures(run_dir, result.history, result.model, datasets[:1], solver)
+        train_figures(run_dir, result.history, result.model, datasets[:1], solver,
+                      inputs=getattr(cfg, "inputs", "recorded"))
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
         progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
