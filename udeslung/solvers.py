@@ -80,6 +80,13 @@ class SolverConfig(eqx.Module):
     - `adjoint`: gradient method through the solver: `"recursive"` (discretise-then-
       optimise with recursive checkpointing, default), `"backsolve"` (continuous
       adjoint, optimise-then-discretise), `"forward"` (forward-mode autodiff).
+    - `adjoint_checkpoints` (`"recursive"` only): how many steps the backward pass
+      stores. None: diffrax's default, about √(2·max_steps), the other steps are
+      recomputed (binomial checkpointing); an integer ≥ the number of steps taken
+      stores every step and recomputes nothing (memory linear in the steps; diffrax
+      clips it to the step budget of the solve). A fixed-step solve knows its step
+      count, so there `adjoint_checkpoints=max_steps` is the cheaper reverse pass
+      (`docs/gradcheck.md`).
     """
 
     method: str = eqx.field(static=True, default="tsit5")
@@ -88,6 +95,7 @@ class SolverConfig(eqx.Module):
     dt: float | None = eqx.field(static=True, default=None)
     max_steps: int = eqx.field(static=True, default=100_000)
     adjoint: str = eqx.field(static=True, default="recursive")
+    adjoint_checkpoints: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.method not in METHODS:
@@ -102,6 +110,9 @@ class SolverConfig(eqx.Module):
             raise ValueError(f"SolverConfig.dt: must be > 0 s, got {self.dt}")
         if int(self.max_steps) < 1:
             raise ValueError(f"SolverConfig.max_steps: must be >= 1, got {self.max_steps}")
+        c = self.adjoint_checkpoints
+        if c is not None and (isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 1):
+            raise ValueError(f"SolverConfig.adjoint_checkpoints: must be None or an integer >= 1, got {c!r}")
 
     def solver(self) -> diffrax.AbstractSolver:
         return {
@@ -118,7 +129,10 @@ class SolverConfig(eqx.Module):
 
     def adjoint_obj(self) -> diffrax.AbstractAdjoint:
         if self.adjoint == "backsolve":
-            return diffrax.BacksolveAdjoint(solver=self.solver(), stepsize_controller=self.controller())
+            # fixed step: the backward solve steps by -dt (also when the forward pass used StepTo)
+            extra = {"dt0": -self.dt} if self.method == "rk4" else {}
+            return diffrax.BacksolveAdjoint(solver=self.solver(), stepsize_controller=self.controller(),
+                                            **extra)
         if self.adjoint == "forward":
             return diffrax.ForwardMode()
-        return diffrax.RecursiveCheckpointAdjoint()
+        return diffrax.RecursiveCheckpointAdjoint(checkpoints=self.adjoint_checkpoints)
