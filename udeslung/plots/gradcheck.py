@@ -50,8 +50,9 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str, format
         for r in ad_rows:
             if r["kind"] in ("reverse", "forward") and r["dtype"] == "float64" and r["rel_l2"]:
                 ax.axhline(max(r["rel_l2"], 1e-17), lw=0.8, ls=":", color="gray")
-                ax.annotate(f"{r['name']} {r['rel_l2']:.1e}", (1e-12, max(r["rel_l2"], 1e-17)), fontsize=6,
-                            color="gray", va="bottom")
+                ax.annotate(f"{r['name']} {r['rel_l2']:.1e}", (0.98, max(r["rel_l2"], 1e-17)),
+                            xycoords=("axes fraction", "data"), fontsize=6, color="gray", va="bottom",
+                            ha="right")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("finite-difference step h (absolute, per network parameter)")
         ax.set_ylabel("relative L2 error vs reference")
@@ -61,5 +62,5 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str, format
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncol=6, fontsize=8)
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), 2 * cols), fontsize=8)
     return save(fig, path, formats)

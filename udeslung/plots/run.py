@@ -61,7 +61,8 @@ class RecordFigureData:
       position errors after each window's first sample.
     - `model_drone`, `model_load` (T, n, 3) N: the model's cable forces at the
       recorded states and inputs. `massive`: the model has distinct cable ends.
-    - `horizon_s`: window length, s (None: the whole record).
+    - `horizon_s`: window length, s (None: the whole record). `inputs`: drone inputs
+      of the rollouts ("recorded": open loop).
     """
 
     source: str
@@ -85,6 +86,7 @@ class RecordFigureData:
     model_load: np.ndarray
     massive: bool
     horizon_s: float | None
+    inputs: str = "recorded"
 
     @property
     def ends_differ(self) -> bool:
@@ -111,15 +113,18 @@ def _attach_and_rel(attach_body, load_pos, load_quat, drone_pos):
     return attach, rel
 
 
-def record_figure_data(model, ds, solver, horizon_s: float | None = None) -> RecordFigureData:
+def record_figure_data(model, ds, solver, horizon_s: float | None = None,
+                       inputs: str = "recorded") -> RecordFigureData:
     """Roll `model` (a `TensionNetwork` or any cable model) out on dataset `ds` (whole
-    record, or back-to-back windows of `horizon_s` s) with `solver`, and evaluate its
-    forces at the recorded states (`udeslung.ude.evaluation` definitions)."""
+    record, or back-to-back windows of `horizon_s` s) with `solver` and drone
+    `inputs` ("recorded": open loop; "controller": the record's controller, closed
+    loop), and evaluate its forces at the recorded states (the definitions of
+    `udeslung.ude.evaluation`)."""
     from ..ude.data import make_samples
     from ..ude.evaluation import trajectory_errors
     from ..ude.losses import predict_forces
 
-    el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s)
+    el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
     rho = np.asarray(ds.system_params().attach)
     attach, rel = _attach_and_rel(rho, ds.load_pos, ds.load_quat, ds.drone_pos)
     p_load, p_quat = np.asarray(pred.load.pos), np.asarray(pred.load.quat)
@@ -136,7 +141,7 @@ def record_figure_data(model, ds, solver, horizon_s: float | None = None) -> Rec
         pred_t=np.asarray(w.ts), pred_load_pos=p_load, pred_drone_pos=p_drone, pred_attach=p_attach,
         pred_rel=p_rel, ok=np.asarray(ok), load_err=np.sqrt(el), drone_err=np.sqrt(ed),
         model_drone=np.asarray(md), model_load=np.asarray(ml),
-        massive=bool(spec is not None and spec.massive), horizon_s=horizon_s)
+        massive=bool(spec is not None and spec.massive), horizon_s=horizon_s, inputs=inputs)
 
 
 def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: str = "",
@@ -146,7 +151,8 @@ def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: s
     stem = lambda name: os.path.join(out_dir, f"{tag}{name}")
     how = "whole-record rollout" if d.horizon_s is None else f"rollouts over {d.horizon_s:g} s windows"
     failed = int(np.sum(~d.ok))
-    head = (title or os.path.basename(d.source)) + f": open-loop {how}" + (
+    loop = "open-loop" if d.inputs == "recorded" else f"closed-loop ({d.inputs} inputs)"
+    head = (title or os.path.basename(d.source)) + f": {loop} {how}" + (
         f" ({failed} window(s) failed)" if failed else "")
     out = plot_trajectories(d.t, d.load_pos, d.drone_pos, stem("rollout"), pred_t=d.pred_t,
                             pred_load_pos=d.pred_load_pos, pred_drone_pos=d.pred_drone_pos,
@@ -190,26 +196,26 @@ def _safe_name(path: str) -> str:
 
 
 def train_figures(out_dir: str, history: list[dict] | None, model, datasets, solver, *,
-                  evaluations=(), formats=FORMATS, progress: Callable[[str], None] | None = None
-                  ) -> list[str]:
+                  inputs: str = "recorded", evaluations=(), formats=FORMATS,
+                  progress: Callable[[str], None] | None = None) -> list[str]:
     """Figures of a training run: `loss` from `history` (skipped if None or empty),
-    the per-record figures of every record in `datasets` (whole-record rollouts;
-    the first without a prefix, the others `train_<record>_`), and of every
-    evaluation in `evaluations`: `(name, datasets, horizon_s, solver)` tuples
-    (`<name>_<record>_`)."""
+    the per-record figures of every record in `datasets` (whole-record rollouts with
+    `inputs`; the first record without a prefix, the others `train_<record>_`), and
+    of every evaluation in `evaluations`: `(name, datasets, horizon_s, solver,
+    inputs)` tuples (`<name>_<record>_`)."""
     say = progress or (lambda m: None)
     formats = check_formats(formats)
     out = []
     if history:
         out += plot_loss(history, os.path.join(out_dir, "loss"), formats=formats)
-    jobs = [("" if k == 0 else f"train_{_safe_name(ds.source)}_", ds, None, solver)
+    jobs = [("" if k == 0 else f"train_{_safe_name(ds.source)}_", ds, None, solver, inputs)
             for k, ds in enumerate(datasets)]
-    for name, eds, horizon, esolver in evaluations:
-        jobs += [(f"{name}_{_safe_name(ds.source)}_", ds, horizon, esolver) for ds in eds]
-    for k, (tag, ds, horizon, sv) in enumerate(jobs, 1):
+    for name, eds, horizon, esolver, einputs in evaluations:
+        jobs += [(f"{name}_{_safe_name(ds.source)}_", ds, horizon, esolver, einputs) for ds in eds]
+    for k, (tag, ds, horizon, sv, inp) in enumerate(jobs, 1):
         say(f"plot: [{k}/{len(jobs)}] rolling out on {os.path.basename(ds.source)} "
             + ("(whole record)" if horizon is None else f"({horizon:g} s windows)") + " ...")
-        d = record_figure_data(model, ds, sv, horizon)
+        d = record_figure_data(model, ds, sv, horizon, inp)
         out += record_figures(d, out_dir, tag, title=os.path.basename(ds.source), formats=formats)
     return out
 
@@ -287,9 +293,10 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
         if _is_evaluation(ev):
             kw = {"method": "rk4", "dt": 0.01, **ev["solver"]}
             eds = records([r["source"] for r in ev["records"]], f"evaluation ({f})")
-            evaluations.append((_safe_name(f), eds, ev.get("horizon_s"), SolverConfig(**kw)))
-    return train_figures(out_dir, history, model, datasets, solver, evaluations=evaluations,
-                         formats=formats, progress=say)
+            evaluations.append((_safe_name(f), eds, ev.get("horizon_s"), SolverConfig(**kw),
+                                ev.get("inputs", "recorded")))
+    return train_figures(out_dir, history, model, datasets, solver, inputs=cfg.inputs,
+                         evaluations=evaluations, formats=formats, progress=say)
 
 
 def plot_sweep(run_dir: str, out_dir: str | None = None, formats=FORMATS,
