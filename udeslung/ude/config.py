@@ -146,7 +146,7 @@ class TrainConfig:
         self.solver_config()
 
     def solver_config(self) -> SolverConfig:
-        allowed = {"method", "rtol", "atol", "dt", "max_steps", "adjoint"}
+        allowed = {"method", "rtol", "atol", "dt", "max_steps", "adjoint", "adjoint_checkpoints"}
         unknown = set(self.solver) - allowed
         if unknown:
             _bad("solver", f"unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")

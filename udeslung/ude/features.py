@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..kinematics import Wrenches, attachment_acceleration, attachment_points
+from ..kinematics import Wrenches, attachment_acceleration, attachment_points, solve_spd3
 from ..params import SystemParams
 from ..state import SystemState
 
@@ -32,7 +32,7 @@ def free_load_accelerations(params: SystemParams, state: SystemState, ext: Wrenc
     load = state.load
     acc = ext.load_force / params.load_mass
     jw = params.load_inertia @ load.omega
-    alpha = jnp.linalg.solve(params.load_inertia, ext.load_moment - jnp.cross(load.omega, jw))
+    alpha = solve_spd3(params.load_inertia, ext.load_moment - jnp.cross(load.omega, jw))
     return acc, alpha
 
 

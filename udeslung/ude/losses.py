@@ -89,7 +89,9 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
     sample interval (`diffrax.StepTo`), so every window of a batch takes the same
     steps and the saved times are step ends (no interpolation, no zero-length steps
-    under `vmap`). Other methods use their adaptive controller.
+    under `vmap`); the recursive-checkpoint adjoint then stores every step (unless
+    `solver.adjoint_checkpoints` says otherwise). Other methods use their adaptive
+    controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
     if solver.method == "rk4":
@@ -97,13 +99,18 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
         grid = (ts[:-1, None] + (ts[1:] - ts[:-1])[:, None] * frac[None, :]).reshape(-1)
         grid = jnp.concatenate([grid, ts[-1:]])
         controller, dt0, max_steps = diffrax.StepTo(grid), None, grid.shape[0] - 1
+        adjoint = solver.adjoint_obj()
+        if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
+            # the step count is known: store every step, recompute nothing (≈ 1.5× cheaper reverse pass)
+            adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=max_steps)
     else:
         controller, dt0, max_steps = solver.controller(), solver.dt, solver.max_steps
+        adjoint = solver.adjoint_obj()
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field), solver.solver(), t0=ts[0], t1=ts[-1], dt0=dt0,
         y0=state0, args=system, saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=max_steps,
-        adjoint=solver.adjoint_obj(), throw=False)
+        adjoint=adjoint, throw=False)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(sol.ys)]))
     return sol.ys, (sol.result == diffrax.RESULTS.successful) & finite
 
