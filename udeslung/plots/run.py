@@ -8,7 +8,7 @@ Folder kinds (`folder_kind`):
   `relative` = relative motion and tensions, `ends` for cables with mass, `scene`),
   named without a prefix for the first record and `train_<record>_…` for the others;
   and for every `udeslung evaluate` JSON in the folder the same figures for its
-  records at its horizon, `<json>_<record>_…`.
+  records at its horizon, `<json>_<record>_…` (`<json>_…` for a single record).
 - **sweep**: written by `udeslung sweep` (`summary.json` with `members`):
   `tension_vs_mass`, and for the heaviest member with a dataset, `member_<k>_ends`
   and `member_<k>_scene`.
@@ -202,7 +202,7 @@ def train_figures(out_dir: str, history: list[dict] | None, model, datasets, sol
     the per-record figures of every record in `datasets` (whole-record rollouts with
     `inputs`; the first record without a prefix, the others `train_<record>_`), and
     of every evaluation in `evaluations`: `(name, datasets, horizon_s, solver,
-    inputs)` tuples (`<name>_<record>_`)."""
+    inputs)` tuples (`<name>_<record>_`, or `<name>_` for a single record)."""
     say = progress or (lambda m: None)
     formats = check_formats(formats)
     out = []
@@ -211,7 +211,8 @@ def train_figures(out_dir: str, history: list[dict] | None, model, datasets, sol
     jobs = [("" if k == 0 else f"train_{_safe_name(ds.source)}_", ds, None, solver, inputs)
             for k, ds in enumerate(datasets)]
     for name, eds, horizon, esolver, einputs in evaluations:
-        jobs += [(f"{name}_{_safe_name(ds.source)}_", ds, horizon, esolver, einputs) for ds in eds]
+        jobs += [(f"{name}_" if len(eds) == 1 else f"{name}_{_safe_name(ds.source)}_", ds, horizon, esolver,
+                  einputs) for ds in eds]
     for k, (tag, ds, horizon, sv, inp) in enumerate(jobs, 1):
         say(f"plot: [{k}/{len(jobs)}] rolling out on {os.path.basename(ds.source)} "
             + ("(whole record)" if horizon is None else f"({horizon:g} s windows)") + " ...")

@@ -1,0 +1,207 @@
+"""Figures: `udeslung sweep` and `udeslung train` write theirs; `udeslung plot`
+regenerates every figure of a folder holding a training run (with an evaluation), a
+sweep and a gradcheck report; bad input exits 2 with one line; the plotted rollout
+is the evaluated one and the plotted relative motion the network's own input."""
+
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung.cli import main
+from udeslung.dataset import load_dataset
+
+RECORD_FIGURES = ("rollout", "error", "relative", "scene")
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _assert_figures(folder, stems, formats=("png", "pdf")):
+    for stem in stems:
+        for fmt in formats:
+            path = os.path.join(folder, f"{stem}.{fmt}")
+            assert os.path.isfile(path), path
+            with open(path, "rb") as f:
+                head = f.read(8)
+            assert head.startswith(PNG if fmt == "png" else b"%PDF-"), path
+            assert os.path.getsize(path) > 1000, path
+
+
+def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver, batch, min_bead_mass,
+                 progress):
+    """Stands in for `udeslung.sweep.cable_mass_sweep` (whose closed-loop flatness
+    reference and controller take most of a minute to compile): every member hovers
+    at the massless hover thrust with lumped cables of its mass, RK4 at 1 ms, for
+    `duration` s. Returns a real `SweepResult`; `udeslung sweep` does the rest."""
+    import equinox as eqx
+
+    from udeslung.cables.lumped import LumpedCable
+    from udeslung.sweep import SweepResult, explicit_bead_mass_floor
+
+    ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
+    cable = LumpedCable(beads=beads, min_bead_mass=explicit_bead_mass_floor(params, beads, 1e-3))
+    s0, inputs, _ = u.hover(params, elastic=True)
+    sols = []
+    for m in masses:
+        p = eqx.tree_at(lambda q: q.cable_mass, params, jnp.full((params.n,), float(m)))
+        state0 = u.SystemState(drones=s0.drones, load=s0.load, cable=cable.init_state(p, s0.drones, s0.load))
+        system = u.SlungLoadSystem(params=p, cable=cable, inputs=inputs)
+        sols.append(u.simulate(system, state0, jnp.asarray(ts), u.SolverConfig(method="rk4", dt=1e-3)))
+    cat = lambda f: np.stack([np.asarray(f(s)) for s in sols])
+    body = ("pos", "vel", "quat", "omega")
+    arrays = {**{f"drone_{k}": cat(lambda s, k=k: getattr(s.states.drones, k)) for k in body},
+              **{f"load_{k}": cat(lambda s, k=k: getattr(s.states.load, k)) for k in body},
+              "thrust": cat(lambda s: s.thrust), "moment": cat(lambda s: s.moment),
+              "on_drone": cat(lambda s: s.cable.on_drone), "on_load": cat(lambda s: s.cable.on_load),
+              "bead_pos": cat(lambda s: s.states.cable.pos), "bead_vel": cat(lambda s: s.states.cable.vel)}
+    T = ts.shape[0]
+    return SweepResult(
+        masses=np.asarray(masses, float), ts=ts, success=cat(lambda s: s.success), arrays=arrays,
+        ref_drone_pos=np.broadcast_to(np.asarray(s0.drones.pos), (T, params.n, 3)),
+        ref_load_pos=np.broadcast_to(np.asarray(s0.load.pos), (T, 3)), num_steps=cat(lambda s: s.num_steps),
+        wall_s=1.0, params=params, settings={"cable_model": "lumped", "beads": beads, "test": "hover"})
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """One folder `study/` holding a 2-member 0.2 s cable-mass sweep (0 and 0.1 kg
+    cables, datasets written; hover instead of the closed-loop circle, see
+    `_hover_sweep`), a tiny training run on the heavy member's record (direct, 2
+    iterations) with an evaluation JSON, and a gradcheck report."""
+    root = tmp_path_factory.mktemp("runs")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("UDESLUNG_CACHE", "off")  # no persistent compilation cache outside tmp
+        mp.setattr("udeslung.sweep.cable_mass_sweep", _hover_sweep)
+        return _make_runs(root)
+
+
+def _make_runs(root):
+    study = root / "study"
+    sweep = study / "sweep"
+    assert main(["--quiet", "sweep", "--cable-mass", "0,0.1", "--duration", "0.2", "--dt", "0.02",
+                 "--beads", "1", "--out", str(sweep)]) == 0
+    data = sweep / "member_1.npz"
+    cfg = root / "tiny.toml"
+    cfg.write_text(f'seed = 0\n[data]\ntrain = ["{data}"]\n[model]\nwidth = 4\n'
+                   '[training]\nmode = "direct"\niterations = 2\n[solver]\nmethod = "rk4"\ndt = 0.025\n')
+    run = study / "train"
+    assert main(["--quiet", "train", str(cfg), "--out", str(run)]) == 0
+    # what `udeslung evaluate RUN --data member_1.npz --out RUN/check.json` writes, less the figures
+    check = {"model": str(run), "solver": {"method": "rk4", "dt": 0.025}, "horizon_s": None,
+             "inputs": "recorded", "records": [{"source": str(data)}], "load_position_rmse_m": 0.0}
+    (run / "check.json").write_text(json.dumps(check))
+    gc = study / "gradcheck"
+    gc.mkdir()
+    fd = {"steps": [1e-2, 1e-4, 1e-6], "rel_l2": [1e-2, 1e-6, 1e-4], "best_step": 1e-4,
+          "best_rel_l2": 1e-6}
+    report = {"problem": {}, "points": {"random": {"cases": {"rk4": {
+        "fd_sweep": {"float64": {"central": fd}},
+        "methods": [{"name": "reverse", "kind": "reverse", "dtype": "float64", "rel_l2": 1e-12}]}}}}}
+    (gc / "report.json").write_text(json.dumps(report))
+    return {"root": root, "study": study, "data": data, "run": run, "sweep": sweep, "gradcheck": gc}
+
+
+def test_sweep_and_train_write_their_figures(runs):
+    _assert_figures(runs["sweep"], ("tension_vs_mass",))
+    # cables with mass: the drone-end versus load-end figure too
+    _assert_figures(runs["run"], ("loss", *RECORD_FIGURES, "ends"))
+
+
+def test_plot_regenerates_every_figure_of_a_study(runs, tmp_path):
+    out = tmp_path / "figs"
+    assert main(["--quiet", "plot", str(runs["study"]), "--out", str(out), "--format", "png"]) == 0
+    png = ("png",)
+    _assert_figures(out / "train", ("loss", *RECORD_FIGURES, "ends",
+                                    *(f"check_{f}" for f in (*RECORD_FIGURES, "ends"))), png)
+    _assert_figures(out / "sweep", ("tension_vs_mass", "member_1_ends", "member_1_scene"), png)
+    _assert_figures(out / "gradcheck", ("report",), png)
+    assert not any(f.endswith(".pdf") for _, _, files in os.walk(out) for f in files)
+
+
+def test_plot_formats(runs, tmp_path):
+    assert main(["--quiet", "plot", str(runs["gradcheck"]), "--out", str(tmp_path / "a")]) == 0
+    assert sorted(os.listdir(tmp_path / "a")) == ["report.pdf", "report.png"]
+    assert main(["--quiet", "plot", str(runs["gradcheck"]), "--out", str(tmp_path / "b"),
+                 "--format", "PDF"]) == 0
+    assert sorted(os.listdir(tmp_path / "b")) == ["report.pdf"]
+
+
+def test_plotted_rollout_is_the_evaluated_one(runs):
+    """The figure data reproduce the run's metrics (`udeslung.ude.evaluation`, the same
+    rollout), start from the recorded state, and the plotted relative motion is the
+    network's own input `features.relative_motion` (an independent implementation)."""
+    from udeslung.plots.run import record_figure_data
+    from udeslung.ude.features import relative_motion
+    from udeslung.ude.serialization import load_model
+
+    model, _ = load_model(runs["run"])
+    ds = load_dataset(runs["data"])
+    d = record_figure_data(model, ds, u.SolverConfig(method="rk4", dt=0.025))
+    ev = json.loads((runs["run"] / "metrics.json").read_text())
+    np.testing.assert_allclose(np.sqrt(np.mean(d.load_err**2)), ev["load_position_rmse_m"], rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.mean(d.drone_err**2)), ev["drone_position_rmse_m"], rtol=1e-9)
+    assert d.pred_t.shape == (1, 11) and d.ok.all() and d.ends_differ
+    np.testing.assert_array_equal(d.pred_drone_pos[0, 0], ds.drone_pos[0])
+    p = ds.system_params()
+    for k in (0, 5, 10):
+        state = u.dataset.initial_state(ds, k)
+        ext = u.external_wrenches(p, state, jnp.asarray(ds.thrust[k]), jnp.asarray(ds.moment[k]))
+        r, _, _ = relative_motion(p, state, ext)
+        np.testing.assert_allclose(d.rel[k], np.asarray(r), rtol=0, atol=1e-12)
+
+
+def test_windowed_predictions(tmp_path):
+    """Back-to-back windows (one failed: NaN) are drawn as pieces; the scene takes a
+    window boundary's prediction from the window that ends there."""
+    from udeslung.plots import plot_position_error, plot_trajectories
+    from udeslung.plots.run import _pred_at
+
+    t = np.linspace(0.0, 1.0, 11)
+    load = np.stack([np.cos(t), np.sin(t), 0 * t], -1)
+    drones = load[:, None, :] + np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 1.0]])[None]
+    wt = np.stack([t[0:6], t[5:11]])  # (2, 6)
+    pl = np.stack([load[0:6], load[5:11]]) + 1e-3
+    pl[1, 3:] = np.nan
+    pd = np.stack([drones[0:6], drones[5:11]]) + 1e-3
+    plot_trajectories(t, load, drones, tmp_path / "traj", pred_t=wt, pred_load_pos=pl, pred_drone_pos=pd,
+                      formats=("png",))
+    err = np.full((2, 5), 1e-3)
+    err[1, 2:] = np.nan
+    plot_position_error(wt[:, 1:], err, np.full((2, 5, 2), 2e-3), tmp_path / "err", formats=("png",))
+    plot_position_error(wt[:, 1:], np.zeros((2, 5)), np.zeros((2, 5, 2)), tmp_path / "zero", formats=("png",))
+    _assert_figures(tmp_path, ("traj", "err", "zero"), formats=("png",))
+
+    class D:
+        pred_t = wt
+
+    D.t = t
+    w, k = _pred_at(D, np.array([0, 3, 5, 8, 10]))
+    np.testing.assert_array_equal(w, [0, 0, 0, 1, 1])
+    np.testing.assert_array_equal(k, [0, 3, 5, 3, 5])
+
+
+def test_loss_figure_with_stages_and_a_skipped_batch(tmp_path):
+    from udeslung.plots import plot_loss
+
+    hist = ([{"iteration": i, "loss": 1.0 / (i + 1), "phase": "direct", "stage": -1, "horizon_s": 0.0}
+             for i in range(3)]
+            + [{"iteration": 3 + i, "loss": float("nan") if i == 1 else 0.1 / (i + 1), "phase": "ude",
+                "stage": s, "horizon_s": h} for i, (s, h) in enumerate([(0, 0.1), (0, 0.1), (1, 0.5)])])
+    written = plot_loss(hist, tmp_path / "loss")
+    assert sorted(os.path.basename(w) for w in written) == ["loss.pdf", "loss.png"]
+    with pytest.raises(ValueError, match="history"):
+        plot_loss([], tmp_path / "empty")
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "file", "format"])
+def test_bad_run_dir_exits_2_with_one_line(case, runs, tmp_path, capsys):
+    args = {"missing": [str(tmp_path / "nope")], "empty": [str(tmp_path)],
+            "file": [str(runs["data"])], "format": [str(runs["gradcheck"]), "--format", "svg"]}[case]
+    assert main(["plot", *args]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("udeslung plot: error: ")
+    assert {"missing": "not found", "empty": "not a run folder", "file": "not a folder",
+            "format": "--format"}[case] in err
