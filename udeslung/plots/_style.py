@@ -82,3 +82,17 @@ def windows(t, y):
     if t.ndim == 1:
         return [t], [y]
     return list(t), list(y)
+
+
+def legend(fig: Figure, n: int, what: str = "cable", *, data: str | None = "data",
+           model: str | None = "model") -> None:
+    """A compact figure legend below the axes (never over the data): one colour per
+    drone / cable (`what i`), then the styles of data (points) and model (lines)."""
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=colour(i), lw=2.5, label=f"{what} {i}") for i in range(n)]
+    if data:
+        handles.append(Line2D([], [], color="k", label=data, **DATA))
+    if model:
+        handles.append(Line2D([], [], color="k", label=model, **MODEL))
+    fig.legend(handles=handles, fontsize=7, ncol=min(len(handles), 6), loc="outside lower center")

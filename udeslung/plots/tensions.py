@@ -9,7 +9,7 @@ load, in the **load body frame** (`r_i = R_Lᵀ (x_i − p_i)`, the network's in
 
 import numpy as np
 
-from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, new_figure, save, windows
+from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_figure, save, windows
 
 
 def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=None,
@@ -32,26 +32,24 @@ def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=No
     for c in range(3):
         ax = axes[c]
         for i in range(n):
-            ax.plot(t, rel[:, i, c], color=colour(i), label=f"cable {i}, data", **DATA)
+            ax.plot(t, rel[:, i, c], color=colour(i), **DATA)
             if pred_t is not None:
-                for k, (tw, rw) in enumerate(zip(pt, pr, strict=True)):
-                    ax.plot(tw, rw[:, i, c], color=colour(i),
-                            label=f"cable {i}, model rollout" if k == 0 else None, **MODEL)
+                for tw, rw in zip(pt, pr, strict=True):
+                    ax.plot(tw, rw[:, i, c], color=colour(i), **MODEL)
         ax.set_ylabel(f"r {'xyz'[c]} (m)")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=2, loc="best")
     ax = axes[3]
     for i in range(n):
         if tension is not None:
-            ax.plot(t, finite_or_nan(tension)[:, i], color=colour(i), label=f"cable {i}, data", **DATA)
+            ax.plot(t, finite_or_nan(tension)[:, i], color=colour(i), **DATA)
         if model_tension is not None:
-            ax.plot(t, finite_or_nan(model_tension)[:, i], color=colour(i),
-                    label=f"cable {i}, model at recorded states", **MODEL)
+            ax.plot(t, finite_or_nan(model_tension)[:, i], color=colour(i), **MODEL)
     ax.set_ylabel("tension at drone (N)")
     ax.set_xlabel("t (s)")
     ax.grid(True, alpha=0.3)
-    if tension is not None or model_tension is not None:
-        ax.legend(fontsize=7, ncol=2, loc="best")
+    models = [m for m, on in (("model rollout (r)", pred_t is not None),
+                              ("model at recorded states (tension)", model_tension is not None)) if on]
+    legend(fig, n, model=", ".join(models) or None)
     fig.suptitle((title + "\n" if title else "")
                  + "drone minus attachment point (load frame) and cable tension", fontsize=10)
     return save(fig, path, formats)
@@ -80,12 +78,12 @@ def plot_end_tensions(t, drone_end, load_end, path, *, model_t=None, model_drone
             ("drone end − load end (N)", fd - fl, (md - ml) if has_model else None)]
     for ax, (label, data, model) in zip(axes, rows, strict=True):
         for i in range(n):
-            ax.plot(t, data[:, i], color=colour(i), label=f"cable {i}, data", **DATA)
+            ax.plot(t, data[:, i], color=colour(i), **DATA)
             if model is not None:
-                ax.plot(mt, model[:, i], color=colour(i), label=f"cable {i}, model", **MODEL)
+                ax.plot(mt, model[:, i], color=colour(i), **MODEL)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=2, loc="best")
+    legend(fig, n, model="model" if has_model else None)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle((title + "\n" if title else "") + "cable force at both ends (cables with mass)",
                  fontsize=10)

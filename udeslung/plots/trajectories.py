@@ -8,7 +8,7 @@ windows (`(W, H+1, …)` with times `(W, H+1)`), drawn as separate line pieces.
 
 import numpy as np
 
-from ._style import DATA, FORMATS, MODEL, colour, new_figure, positive_or_nan, save, windows
+from ._style import DATA, FORMATS, MODEL, colour, legend, new_figure, positive_or_nan, save, windows
 
 
 def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_pos=None,
@@ -32,15 +32,14 @@ def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_po
         _, pd = windows(pred_t, pred_drone_pos)
     for c in range(3):
         ax_l, ax_d = axes[c]
-        ax_l.plot(t, load_pos[:, c], color="k", label="load, data", **DATA)
+        ax_l.plot(t, load_pos[:, c], color="k", **DATA)
         for i in range(n):
-            ax_d.plot(t, drone_pos[:, i, c], color=colour(i), label=f"drone {i}, data", **DATA)
+            ax_d.plot(t, drone_pos[:, i, c], color=colour(i), **DATA)
         if has_pred:
-            for k, (tw, lw, dw) in enumerate(zip(pt, pl, pd, strict=True)):
-                ax_l.plot(tw, lw[:, c], color="k", label="load, model" if k == 0 else None, **MODEL)
+            for tw, lw, dw in zip(pt, pl, pd, strict=True):
+                ax_l.plot(tw, lw[:, c], color="k", **MODEL)
                 for i in range(n):
-                    ax_d.plot(tw, dw[:, i, c], color=colour(i),
-                              label=f"drone {i}, model" if k == 0 else None, **MODEL)
+                    ax_d.plot(tw, dw[:, i, c], color=colour(i), **MODEL)
         ax_l.set_ylabel(f"load {'xyz'[c]} (m)")
         ax_d.set_ylabel(f"drone {'xyz'[c]} (m)")
         for ax in (ax_l, ax_d):
@@ -49,9 +48,9 @@ def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_po
         ax.set_xlabel("t (s)")
     axes[0, 0].set_title("load centre of mass (world frame)", fontsize=9)
     axes[0, 1].set_title("drone centres of mass (world frame)", fontsize=9)
-    axes[0, 0].legend(fontsize=7, loc="best")
-    axes[0, 1].legend(fontsize=7, ncol=2, loc="best")
-    fig.suptitle(title + ("" if not title else "\n") + "points: data; lines: model rollout", fontsize=10)
+    legend(fig, n, "drone", model="model rollout" if has_pred else None)
+    if title:
+        fig.suptitle(title, fontsize=10)
     return save(fig, path, formats)
 
 
@@ -78,6 +77,6 @@ def plot_position_error(t, load_err, drone_err, path, *, title: str = "",
     ax.set_xlabel("t (s)")
     ax.set_ylabel("position error (m)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=n + 1, loc="best")
+    fig.legend(fontsize=7, ncol=n + 1, loc="outside lower center")
     ax.set_title(title or "prediction error (world frame, Euclidean)", fontsize=9)
     return save(fig, path, formats)
