@@ -238,9 +238,21 @@ def _is_evaluation(obj) -> bool:
             and isinstance(obj.get("model"), str) and isinstance(obj.get("solver"), dict))
 
 
-def folder_kind(path: str) -> str | None:
+MAX_DEPTH = 3
+"""How deep `folder_kind` looks for run folders below a collection."""
+
+
+def _listdir(path: str) -> list[str]:
+    """Sorted entries of `path`; none for a folder that cannot be read."""
+    try:
+        return sorted(os.listdir(path))
+    except OSError:
+        return []
+
+
+def folder_kind(path: str, _depth: int = 0) -> str | None:
     """`"train"`, `"sweep"`, `"gradcheck"`, `"collection"` or None (see the module
-    docstring)."""
+    docstring). A collection has a run folder at most `MAX_DEPTH` levels down."""
     if not os.path.isdir(path):
         return None
     has = lambda f: os.path.isfile(os.path.join(path, f))
@@ -249,11 +261,10 @@ def folder_kind(path: str) -> str | None:
     summary = _read_json(os.path.join(path, "summary.json")) if has("summary.json") else None
     if isinstance(summary, dict) and isinstance(summary.get("members"), list):
         return "sweep"
-    if any(_is_gradcheck(_read_json(os.path.join(path, f))) for f in sorted(os.listdir(path))
-           if f.endswith(".json")):
+    if any(_is_gradcheck(_read_json(os.path.join(path, f))) for f in _listdir(path) if f.endswith(".json")):
         return "gradcheck"
-    if any(folder_kind(os.path.join(path, s)) for s in sorted(os.listdir(path))
-           if os.path.isdir(os.path.join(path, s))):
+    if _depth < MAX_DEPTH and any(folder_kind(os.path.join(path, s), _depth + 1)
+                                  for s in _listdir(path) if os.path.isdir(os.path.join(path, s))):
         return "collection"
     return None
 
@@ -373,7 +384,7 @@ def plot_folder(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     say = progress or (lambda m: None)
     if kind == "collection":
         out = []
-        for s in sorted(os.listdir(run_dir)):
+        for s in _listdir(run_dir):
             sub = os.path.join(run_dir, s)
             if os.path.isdir(sub) and folder_kind(sub):
                 out += plot_folder(sub, os.path.join(out_dir, s), formats, progress)
