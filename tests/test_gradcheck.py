@@ -75,6 +75,21 @@ def test_richardson_matches_exact():
     assert np.all(err < 1e-8)
 
 
+@pytest.mark.parametrize("levels", [2, 3])
+def test_richardson_order_on_sin(levels):
+    """Extrapolating central differences of Σ sin x over `levels` halvings removes
+    h², …, h^(2(levels-1)): the error falls as h0^(2·levels)."""
+    x = jnp.array([0.3, 1.1, 2.0])
+    f = lambda v: jnp.sum(jnp.sin(v))
+    errs = []
+    for h0 in (0.4, 0.2):
+        g, est = gc.richardson_gradient(f, x, h0, levels)
+        err = np.abs(g - np.cos(np.asarray(x)))
+        assert np.all(est >= err)  # the estimate (last two diagonal entries) bounds the error
+        errs.append(np.linalg.norm(err))
+    assert np.log2(errs[0] / errs[1]) == pytest.approx(2 * levels, abs=0.2)
+
+
 def test_analytic_report(analytic_report):
     r = analytic_report
     assert r["n_params"] == 12
@@ -98,6 +113,9 @@ def test_analytic_report(analytic_report):
     rel = sw["float64"]["central"]["rel_l2"]
     i = rel.index(sw["float64"]["central"]["best_rel_l2"])
     assert rel[0] > 100 * rel[i] and rel[-1] > 100 * rel[i]
+    rr = r["timing"]["round_robin"]["functions"]
+    assert set(rr) == {"loss", "rev", "fwd"}
+    assert r["timing"]["ratios"]["rev_over_loss"] == rr["rev"]["ratio"] > 0
     json.dumps(r, allow_nan=False)
     md = gc.markdown_table(r, "analytic")
     assert "| fd-central | float64 |" in md and "| rev | float32 |" in md
@@ -115,6 +133,81 @@ def test_validation():
         gc.flat_loss(leaky, gc.FlatParams(THETA))(gc.FlatParams(THETA).x0.astype(jnp.float32))
     with pytest.raises(ValueError, match="reference gradient"):
         gc.check_gradients(THETA, methods=[], fd_loss=None, reference_loss=lambda th: 0.0 * _loss(th))
+
+
+def test_float64_ops_finds_a_float64_leak():
+    x = jnp.ones(3, dtype=jnp.float32)
+    assert gc.float64_ops(lambda v: jnp.sum(jnp.sin(v) * 2.0), x) == []
+    leak = gc.float64_ops(lambda v: jnp.sum(v.astype(jnp.float64) * jnp.arange(3.0)), x)
+    assert "convert_element_type" in leak and "mul" in leak
+
+
+def test_time_gradients_round_robin():
+    r = gc.time_gradients(THETA, {"loss": (_loss, "value"), "rev": (_loss, "reverse"),
+                                  "fwd": (_loss, "forward")}, repeats=3)
+    f = r["functions"]
+    assert set(f) == {"loss", "rev", "fwd"} and r["n_params"] == 12
+    assert f["loss"]["ratio"] == 1.0 and f["loss"]["ratio_min"] == 1.0
+    assert all(0 < v["min_s"] <= v["median_s"] and v["compile_s"] > 0 for v in f.values())
+    assert "| rev |" in gc.adjoint_timing_table(r)
+    with pytest.raises(ValueError, match="baseline"):
+        gc.time_gradients(THETA, {"rev": (_loss, "reverse")})
+
+
+def test_solver_config_adjoint_checkpoints():
+    import diffrax
+
+    adj = u.SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=30).adjoint_obj()
+    assert isinstance(adj, diffrax.RecursiveCheckpointAdjoint) and adj.checkpoints == 30
+    assert u.SolverConfig().adjoint_obj().checkpoints is None
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="adjoint_checkpoints"):
+            u.SolverConfig(adjoint_checkpoints=bad)
+    assert u.SolverConfig(method="rk4", dt=0.01, adjoint="backsolve").adjoint_obj().kwargs["dt0"] == -0.01
+
+
+# ---------------------------------------------------------------- the UDE training loss
+
+
+@pytest.fixture(scope="module")
+def small_ude():
+    return gc.paper_ude_problem(horizon=0.2, sample_dt=0.1)
+
+
+@pytest.mark.slow
+def test_ude_problem_differentiates_the_training_loss(small_ude):
+    """The checked loss is `ude.losses.trajectory_loss` itself; the scan rollout, the
+    adjoints and float32 agree with it to their stated tolerances."""
+    import jax
+
+    from udeslung.ude.losses import trajectory_loss as training_loss
+
+    prob = small_ude
+    rk4 = u.SolverConfig(method="rk4", dt=0.01)
+    n = prob.num_steps(rk4)
+    assert n == 20
+    direct = float(training_loss(prob.theta, prob.loss_static(rk4), prob.windows))
+    assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(direct, rel=1e-14)
+    assert float(prob.loss(rk4, "scan")(prob.theta)) == pytest.approx(direct, rel=1e-12)
+
+    flat = gc.FlatParams(prob.theta)
+    grad = lambda sv, rollout="diffrax": np.asarray(jax.jit(jax.grad(gc.flat_loss(prob.loss(sv, rollout),
+                                                                                  flat)))(flat.x0))
+    opts = gc.adjoint_options(rk4, n)
+    assert opts["checkpoint-every-step"][0].adjoint_checkpoints == n
+    g = grad(opts["checkpoint-default"][0])
+    assert gc.compare(grad(opts["checkpoint-every-step"][0]), g)["rel_l2"] < 1e-14
+    assert gc.compare(grad(rk4, "scan"), g)["rel_l2"] < 1e-12
+    # backsolve: the continuous adjoint, discretised by RK4 backwards (dt = 0.01 s)
+    assert 1e-12 < gc.compare(grad(opts["backsolve"][0]), g)["rel_l2"] < 1e-3
+
+    # float32: cast θ, and the loss computes in float32 end to end
+    audit = gc.float32_audit(prob.theta, prob.loss(rk4))
+    assert audit == {"loss": {}, "reverse": {}}
+    x32 = flat.x0.astype(jnp.float32)
+    g32 = jax.jit(jax.grad(gc.flat_loss(prob.loss(rk4), flat)))(x32)
+    assert g32.dtype == jnp.float32
+    assert 1e-9 < gc.compare(g32, g)["rel_l2"] < 1e-4
 
 
 # ---------------------------------------------------------------- trajectory loss through diffrax
@@ -228,11 +321,12 @@ def test_cli_missing_config(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_paper_ude_problem_and_direct_training():
-    prob = gc.paper_ude_problem(horizon=0.3, sample_dt=0.1)
+def test_paper_ude_problem_and_direct_training(small_ude):
+    prob = small_ude
     assert prob.info["network"]["parameters"] == 263  # Dense 9→20 tanh → 3, as the paper
     assert gc.FlatParams(prob.theta).size == 263
-    assert prob.ts.shape == (4,) and prob.target.load.pos.shape == (4, 3)
+    assert prob.ts.shape == (3,) and prob.target.load.pos.shape == (3, 3)
+    assert prob.windows.ts.shape == (1, 3) and prob.info["loss"]["windows"] == 1
     before = float(prob.direct_loss(prob.theta))
     trained, after = gc.train_direct(prob, iterations=100)
     assert after < before / 10

@@ -31,6 +31,7 @@ resolution of x_i, e.g. h = 1e-10 in float32) the estimate is NaN and reported a
 unresolved.
 """
 
+import collections
 import dataclasses
 import math
 import statistics
@@ -44,7 +45,7 @@ import numpy as np
 
 from .dynamics import vector_field
 from .solvers import SolverConfig
-from .state import BodyState, SystemState
+from .state import SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
 AD_MODES = ("reverse", "forward")
@@ -225,7 +226,7 @@ def _richardson(ev, x, h0, levels):
         for j in range(1, k + 1):
             d.append(d[j - 1] + (d[j - 1] - rows[k - 1][j - 1]) / (4**j - 1))
         rows.append(d)
-    return rows[-1][-1], np.abs(rows[-1][-1] - rows[-2][-2])
+    return rows[-1][-1], np.abs(rows[-1][-1] - rows[-2][-1])
 
 
 # ---------------------------------------------------------------- timing
@@ -260,14 +261,53 @@ def time_python(fn: Callable, repeats: int = 3) -> tuple[float, float]:
     return statistics.median(times), min(times)
 
 
+# ---------------------------------------------------------------- float32 audit
+
+
+def _sub_jaxprs(eqn):
+    from jax.extend.core import ClosedJaxpr, Jaxpr
+
+    for v in eqn.params.values():
+        for q in (v if isinstance(v, tuple | list) else (v,)):
+            if isinstance(q, ClosedJaxpr):
+                yield q.jaxpr
+            elif isinstance(q, Jaxpr):
+                yield q
+
+
+def float64_ops(fn: Callable, *args) -> list[str]:
+    """Primitives in the jaxpr of `fn(*args)` (sub-jaxprs of loops, conditionals and
+    custom derivatives included) whose output is a float64 array that is not weakly
+    typed, i.e. real float64 arithmetic. Empty for a computation that is float32 end
+    to end. Conversions of float64 constants (e.g. a module-level `jnp.array`) to
+    float32 appear as `convert_element_type` only if their output is float64."""
+    out = []
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            for v in eqn.outvars:
+                aval = getattr(v, "aval", None)
+                if getattr(aval, "dtype", None) == jnp.float64 and not getattr(aval, "weak_type", False):
+                    out.append(eqn.primitive.name)
+            for sub in _sub_jaxprs(eqn):
+                walk(sub)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return out
+
+
+def float32_audit(theta, loss: Callable) -> dict:
+    """Float64 operations left in the float32 loss and its reverse-mode gradient at
+    `θ` cast to float32 (`float64_ops`): `{"loss": {primitive: count}, "reverse": …}`;
+    both empty when the float32 path computes in float32 end to end."""
+    flat = FlatParams(theta)
+    f = flat_loss(loss, flat)
+    x = flat.x0.astype(jnp.float32)
+    count = lambda ops: dict(sorted(collections.Counter(ops).items()))
+    return {"loss": count(float64_ops(f, x)), "reverse": count(float64_ops(jax.grad(f), x))}
+
+
 # ---------------------------------------------------------------- trajectory losses
-
-
-def _vector_field_in_dtype(t, y, system):
-    # Rounds the right-hand side to the state's dtype, so a float32 run stays float32
-    # even if a library constant is float64 (x64 is on globally).
-    out = vector_field(t, y, system)
-    return jax.tree_util.tree_map(lambda d, v: d.astype(v.dtype), out, y)
 
 
 def state_error(pred: SystemState, target: SystemState):
@@ -281,16 +321,15 @@ def state_error(pred: SystemState, target: SystemState):
 
 
 def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: SystemState,
-                    solver: SolverConfig = SolverConfig(), checkpoints: int | None = None) -> Callable:
-    """A trajectory loss `θ -> state_error(solve(make_system(θ)), target)`.
+                    solver: SolverConfig = SolverConfig()) -> Callable:
+    """A trajectory loss `θ -> state_error(solve(make_system(θ)), target)` for any
+    model (the paper network's UDE loss is `UDEProblem.loss`, the training loss).
 
     - `make_system(θ) -> SlungLoadSystem`: the model as a function of the parameters.
     - `state0`: initial `SystemState` at `ts[0]`; `ts` (T,) s; `target`: `SystemState`
       with a leading T axis (the data).
-    - `solver`: method, tolerances and adjoint (`"forward"` for forward mode).
-    - `checkpoints`: for `adjoint="recursive"`, the number of steps diffrax stores
-      for the backward pass (None: its default, O(√max_steps); `solver.max_steps`
-      stores every step, so nothing is recomputed).
+    - `solver`: method, tolerances and adjoint (`"forward"` for forward mode; for
+      `"recursive"`, `solver.adjoint_checkpoints` steps are stored).
 
     The loss computes in the dtype of θ's leaves: system, initial state, times and
     target are cast to it. A failed solve (step budget exhausted) gives NaN.
@@ -299,23 +338,93 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
     if ts.ndim != 1 or ts.shape[0] < 2 or not np.all(np.diff(ts) > 0):
         raise ValueError(f"ts: expected increasing times (T,), T >= 2, got shape {ts.shape}")
 
-    if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
-        raise ValueError(f"checkpoints: must be None or an integer >= 1, got {checkpoints!r}")
-    adjoint = (diffrax.RecursiveCheckpointAdjoint(checkpoints=checkpoints)
-               if solver.adjoint == "recursive" else solver.adjoint_obj())
-
     def loss(theta):
         dtype = jax.tree_util.tree_leaves(theta)[0].dtype
         system = cast_floating(make_system(theta), dtype)
         y0 = cast_floating(state0, dtype)
         tsd = jnp.asarray(ts, dtype=dtype)
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_vector_field_in_dtype), solver.solver(), t0=tsd[0], t1=tsd[-1],
+            diffrax.ODETerm(vector_field), solver.solver(), t0=tsd[0], t1=tsd[-1],
             dt0=None if solver.dt is None else jnp.asarray(solver.dt, dtype), y0=y0, args=system,
             saveat=diffrax.SaveAt(ts=tsd), stepsize_controller=solver.controller(),
-            max_steps=solver.max_steps, adjoint=adjoint, throw=False)
+            max_steps=solver.max_steps, adjoint=solver.adjoint_obj(), throw=False)
         err = state_error(sol.ys, cast_floating(target, dtype))
         return jnp.where(sol.result == diffrax.RESULTS.successful, err, jnp.nan)
+
+    return loss
+
+
+def scan_trajectory_loss(params, static, batch):
+    """`udeslung.ude.losses.trajectory_loss(params, static, batch)` for
+    `static.solver.method == "rk4"`, with the rollout written as two nested
+    `jax.lax.scan`s instead of `diffrax.diffeqsolve`: the same steps (the StepTo grid
+    of `ude.losses.rollout`, `static.substeps` per sample interval), the same vector
+    field and error terms, no solver machinery (reverse mode stores every step).
+    Equal to the training loss to round-off; used to measure what diffrax's loop
+    costs in the reverse pass. No failure flag (a diverging rollout gives NaN/inf)."""
+    import equinox as eqx
+
+    from .dynamics import SlungLoadSystem
+    from .ude.losses import window_errors
+
+    if static.solver.method != "rk4":
+        raise ValueError(f"solver.method: the scan rollout is fixed-step RK4 only, got "
+                         f"{static.solver.method!r}")
+    model = eqx.combine(params, static.model)
+    m = static.substeps
+    add = lambda y, k, h: jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
+
+    def one(ts, target, inputs, p):
+        system = SlungLoadSystem(params=p, cable=model, inputs=inputs)
+        frac = jnp.arange(m, dtype=ts.dtype) / m
+
+        def interval(y, pair):
+            t0, t1 = pair
+            grid = t0 + (t1 - t0) * frac
+            ends = jnp.concatenate([grid[1:], t1[None]])
+
+            def step(y, tt):
+                t, tn = tt
+                h = tn - t
+                k1 = vector_field(t, y, system)
+                k2 = vector_field(t + h / 2, add(y, k1, h / 2), system)
+                k3 = vector_field(t + h / 2, add(y, k2, h / 2), system)
+                k4 = vector_field(tn, add(y, k3, h), system)
+                y = jax.tree_util.tree_map(lambda a, b, c, d, e: a + (h / 6) * (b + 2 * c + 2 * d + e),
+                                           y, k1, k2, k3, k4)
+                return y, None
+
+            y, _ = jax.lax.scan(step, y, (grid, ends))
+            return y, y
+
+        y0 = jax.tree_util.tree_map(lambda x: x[0], target)
+        _, ys = jax.lax.scan(interval, y0, (ts[:-1], ts[1:]))
+        pred = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+        errs = window_errors(pred, target, static.scales)
+        return jnp.mean(jnp.stack(list(errs.values())))
+
+    return jnp.mean(jax.vmap(one)(batch.ts, batch.target, batch.inputs, batch.params))
+
+
+ROLLOUTS = ("diffrax", "scan")
+
+
+def ude_loss(static, batch, rollout: str = "diffrax") -> Callable:
+    """`θ -> udeslung.ude.losses.trajectory_loss(θ, static, batch)`, the UDE training
+    loss itself (`rollout="diffrax"`), or `scan_trajectory_loss` (`"scan"`),
+    computing in the dtype of θ: `static` (`LossStatic`: network skeleton and input
+    normalisation, channel scales) and `batch` (`Windows`: times, recorded states,
+    inputs, system parameters) are cast to it with `cast_floating`."""
+    from .ude.losses import trajectory_loss as training_loss
+
+    if rollout not in ROLLOUTS:
+        raise ValueError(f"rollout: expected one of {ROLLOUTS}, got {rollout!r}")
+    fn = training_loss if rollout == "diffrax" else scan_trajectory_loss
+
+    def loss(theta):
+        dtype = jax.tree_util.tree_leaves(theta)[0].dtype
+        st, b = cast_floating((static, batch), dtype)
+        return fn(theta, st, b)
 
     return loss
 
@@ -325,17 +434,25 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
 
 @dataclasses.dataclass(frozen=True)
 class UDEProblem:
-    """A UDE trajectory-loss problem for the gradient check.
+    """The UDE training loss of one record, for the gradient check.
 
-    - `theta`: trainable arrays of the tension network (`udeslung.ude.split`).
-    - `make_system(θ) -> SlungLoadSystem` with the network as cable model.
-    - `state0`, `ts`, `target`: start state, sample times (s) and recorded states.
+    - `theta`: trainable arrays of the tension network (`udeslung.ude.split`);
+      `model`: the rest of the network (skeleton, input normalisation).
+    - `windows`: the record as one `udeslung.ude.Windows` window (every sample);
+      `scales`: the loss's `ChannelScales`; `sample_dt`: s between samples.
+    - `make_system(θ) -> SlungLoadSystem` with the network as cable model and the
+      window's inputs; `state0`, `ts` (T,) s, `target` (T, …): start state, sample
+      times and recorded states (for users that integrate the model themselves).
     - `direct_loss(θ)`: the direct tension loss on the record's labels (for
       `train_direct`).
-    - `info`: JSON-ready description (preset, trajectory, parameters, training).
+    - `info`: JSON-ready description (preset, trajectory, parameters, loss).
     """
 
     theta: object
+    model: object
+    windows: object
+    scales: object
+    sample_dt: float
     make_system: Callable
     state0: SystemState
     ts: np.ndarray
@@ -343,8 +460,22 @@ class UDEProblem:
     direct_loss: Callable
     info: dict
 
-    def loss(self, solver: SolverConfig, checkpoints: int | None = None) -> Callable:
-        return trajectory_loss(self.make_system, self.state0, self.ts, self.target, solver, checkpoints)
+    def loss_static(self, solver: SolverConfig):
+        """The `udeslung.ude.LossStatic` of the training loss with `solver`."""
+        from .ude.losses import LossStatic, substeps_for
+
+        return LossStatic(model=self.model, solver=solver, scales=self.scales,
+                          substeps=substeps_for(solver, self.sample_dt))
+
+    def loss(self, solver: SolverConfig, rollout: str = "diffrax") -> Callable:
+        """`θ -> udeslung.ude.losses.trajectory_loss(θ, static, windows)` (see `ude_loss`)."""
+        return ude_loss(self.loss_static(solver), self.windows, rollout)
+
+    def num_steps(self, solver: SolverConfig) -> int | None:
+        """Steps of one rollout for a fixed-step solver (None for adaptive ones)."""
+        if solver.method != "rk4":
+            return None
+        return self.loss_static(solver).substeps * (int(np.shape(self.ts)[0]) - 1)
 
     def at(self, theta) -> "UDEProblem":
         return dataclasses.replace(self, theta=theta)
@@ -356,19 +487,20 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     """The paper's UDE: its tension network (massless, free 3-vector output, 9 inputs
     → `depth` × `width` tanh → 3; 263 parameters by default) as the cable model of
     the `preset` system, and its load circle (`radius` m, `speed` m/s, exact
-    flatness data) sampled every `sample_dt` s over `horizon` s, the recorded thrusts
-    and moments replayed (cubic interpolation). The network is at random
-    initialisation (PRNG `seed`), inputs normalised on the record, force unit the
-    record's RMS tension. The loss is `state_error` (MSE over all state entries)."""
+    flatness data) sampled every `sample_dt` s over `horizon` s as one training
+    window (recorded thrusts and moments replayed as the training loss does). The
+    network is at random initialisation (PRNG `seed`), inputs normalised on the
+    record, force unit the record's RMS tension. The loss is the UDE training loss
+    (`udeslung.ude.losses.trajectory_loss`, channel scales fitted on the record)."""
     import equinox as eqx
 
     from .dataset import initial_state
     from .dynamics import SlungLoadSystem, external_wrenches
     from .flatness import generate_dataset
-    from .inputs import SampledInputs
     from .presets import get_preset
     from .trajectories import Circle
-    from .ude import ModelSpec, TensionNetwork, cable_features, split
+    from .ude import ModelSpec, TensionNetwork, cable_features, fit_channel_scales, make_windows, split
+    from .ude.data import record_states
     from .ude.features import fit_normalisation
 
     if not (horizon > 0 and sample_dt > 0 and horizon >= sample_dt):
@@ -376,10 +508,9 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     params = get_preset(preset)
     ts = np.arange(0.0, horizon + 0.5 * sample_dt, sample_dt)
     ds = generate_dataset(params, Circle(radius=radius, speed=speed), ts)
-    body = lambda pre: BodyState(**{k: jnp.asarray(getattr(ds, f"{pre}_{k}"))
-                                    for k in ("pos", "vel", "quat", "omega")})
-    target = SystemState(drones=body("drone"), load=body("load"))
-    inputs = SampledInputs(ds.t, ds.thrust, ds.moment)
+    target = record_states(ds)
+    windows = make_windows([ds], None)
+    scales = fit_channel_scales(target)
     spec = ModelSpec(width=width, depth=depth)
 
     def feats(state, thrust, moment):
@@ -389,22 +520,25 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     x = jax.vmap(feats)(target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment)).reshape(-1, spec.in_size)
     rms_t = float(np.sqrt(np.mean(np.sum(ds.tension_drone**2, axis=-1))))
     norm = fit_normalisation(np.asarray(x), rms_t, use_accel=True, cable_inputs=False)
-    model = TensionNetwork(spec, norm, key=jax.random.PRNGKey(seed))
-    theta, static = split(model)
+    network = TensionNetwork(spec, norm, key=jax.random.PRNGKey(seed))
+    theta, model = split(network)
+    inputs0 = jax.tree_util.tree_map(lambda a: a[0], windows.inputs)
 
     def make_system(th):
-        return SlungLoadSystem(params=params, cable=eqx.combine(th, static), inputs=inputs)
+        return SlungLoadSystem(params=params, cable=eqx.combine(th, model), inputs=inputs0)
 
     n_params = int(sum(a.size for a in jax.tree_util.tree_leaves(theta)))
     info = {"preset": preset, "trajectory": {"type": "Circle", "radius": radius, "speed": speed},
             "horizon_s": horizon, "sample_dt_s": sample_dt, "samples": int(ts.shape[0]),
             "network": {"inputs": spec.in_size, "width": width, "depth": depth, "outputs": spec.out_size,
                         "activation": spec.activation, "parameters": n_params},
+            "loss": {"function": "udeslung.ude.losses.trajectory_loss", "windows": 1,
+                     "channels": scales.names()},
             "init_seed": seed, "force_scale_N": rms_t}
     tension = jnp.asarray(ds.tension_drone)
 
     def direct_loss(th):
-        cable = eqx.combine(th, static)
+        cable = eqx.combine(th, model)
 
         def one(t, state, thrust, moment):
             return cable(t, state, params, external_wrenches(params, state, thrust, moment)).on_drone
@@ -412,8 +546,9 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
         pred = jax.vmap(one)(jnp.asarray(ds.t), target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment))
         return jnp.mean(jnp.sum((pred - tension) ** 2, -1)) / rms_t**2
 
-    return UDEProblem(theta=theta, make_system=make_system, state0=initial_state(ds), ts=ts,
-                      target=target, direct_loss=direct_loss, info=info)
+    return UDEProblem(theta=theta, model=model, windows=windows, scales=scales, sample_dt=float(sample_dt),
+                      make_system=make_system, state0=initial_state(ds), ts=ts, target=target,
+                      direct_loss=direct_loss, info=info)
 
 
 def train_direct(problem: UDEProblem, iterations: int = 500, learning_rate: float = 1e-2) -> tuple:
@@ -435,6 +570,100 @@ def train_direct(problem: UDEProblem, iterations: int = 500, learning_rate: floa
     for _ in range(int(iterations)):
         th, st, _ = step(th, st)
     return problem.at(th), float(jax.jit(loss)(th))
+
+
+# ---------------------------------------------------------------- reverse-pass cost of each adjoint
+
+
+def adjoint_options(solver: SolverConfig, num_steps: int | None) -> dict:
+    """The ways of obtaining the reverse-mode gradient of a loss solved with `solver`,
+    as `{name: (SolverConfig, rollout, mode)}` (mode `"value"` for the loss itself):
+
+    - `loss`: one forward evaluation (the baseline);
+    - `checkpoint-default`: recursive checkpointing with diffrax's default number of
+      checkpoints (≈ √(2·max_steps); the other steps are recomputed backwards);
+    - `checkpoint-every-step`: every step stored (`adjoint_checkpoints`: the
+      solver's own if set, else `num_steps` for a fixed-step solver, else the step
+      budget `max_steps`);
+    - `backsolve`: the continuous adjoint (optimise-then-discretise);
+    - fixed step only: `scan` (the same RK4 steps as nested `lax.scan`s, plain
+      `jax.grad`) and `loss-scan` (its forward evaluation).
+    """
+    base = {f.name: getattr(solver, f.name) for f in dataclasses.fields(solver)}
+    sv = lambda **k: SolverConfig(**{**base, **k})
+    every = solver.adjoint_checkpoints or (num_steps if num_steps is not None else solver.max_steps)
+    out = {
+        "loss": (solver, "diffrax", "value"),
+        "checkpoint-default": (sv(adjoint="recursive", adjoint_checkpoints=None), "diffrax", "reverse"),
+        "checkpoint-every-step": (sv(adjoint="recursive", adjoint_checkpoints=int(every)), "diffrax",
+                                  "reverse"),
+        "backsolve": (sv(adjoint="backsolve", adjoint_checkpoints=None), "diffrax", "reverse"),
+    }
+    if solver.method == "rk4":
+        out["loss-scan"] = (solver, "scan", "value")
+        out["scan"] = (solver, "scan", "reverse")
+    return out
+
+
+def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int = 9,
+                   dtype: str = "float64", cache: dict | None = None,
+                   progress: Callable[[str], None] | None = None) -> dict:
+    """Wall time of several loss evaluations and gradients at `θ`, in one process.
+
+    `losses`: `{name: (loss, mode)}` with mode `"value"` (the loss), `"reverse"`
+    (`jax.grad`) or `"forward"` (`jax.jacfwd`). Everything is compiled first (compile
+    time reported apart, `cache` as in `check_gradients`), warmed up once, then timed
+    **round-robin**: each of `repeats` rounds calls every function once
+    (`block_until_ready`), so a load change on a shared machine hits all of them
+    alike. Per name: `median_s`, `min_s`, `compile_s`, and against `baseline`:
+    `ratio` (median over rounds of the same-round ratio), `ratio_min` (ratio of the
+    minima) and `ratio_median` (ratio of the medians).
+    """
+    say = progress or (lambda msg: None)
+    if baseline not in losses:
+        raise ValueError(f"baseline: {baseline!r} is not one of the losses {sorted(losses)}")
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype: expected one of {tuple(DTYPES)}, got {dtype!r}")
+    flat = FlatParams(theta)
+    x = flat.x0.astype(DTYPES[dtype])
+    cache = {} if cache is None else cache
+    fns, rows = {}, {}
+    for name, (loss, mode) in losses.items():
+        if mode not in ("value", *AD_MODES):
+            raise ValueError(f"losses[{name!r}]: mode must be 'value', 'reverse' or 'forward', got {mode!r}")
+        say(f"compiling {name} ({mode}, {dtype})")
+        kind = "loss" if mode == "value" else mode
+        build = (lambda loss=loss: flat_loss(loss, flat)) if mode == "value" else \
+            (lambda loss=loss, mode=mode: _ad_grad(flat_loss(loss, flat), mode))
+        fns[name], c = _compile_cached(cache, kind, loss, flat, dtype, x, build)
+        jax.block_until_ready(fns[name](x))
+        rows[name] = {"mode": mode, "compile_s": c}
+    times = {name: [] for name in fns}
+    say(f"timing {len(fns)} functions round-robin, {repeats} rounds")
+    for _ in range(max(1, int(repeats))):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(x))
+            times[name].append(time.perf_counter() - t0)
+    base = times[baseline]
+    for name, ts in times.items():
+        rows[name].update(median_s=statistics.median(ts), min_s=min(ts),
+                          ratio=statistics.median([a / b for a, b in zip(ts, base, strict=True)]),
+                          ratio_min=min(ts) / min(base),
+                          ratio_median=statistics.median(ts) / statistics.median(base))
+    return _jsonable({"dtype": dtype, "repeats": int(repeats), "baseline": baseline, "n_params": flat.size,
+                      "functions": rows})
+
+
+def _compile_cached(cache, kind, loss, flat, dname, x, build):
+    """`(compiled, compile_s)` of `build()` at `x`, compiled once per (function, dtype)
+    across calls sharing `cache`; the compile time reported is the first one."""
+    key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+    if key not in cache:
+        t0 = time.perf_counter()
+        fn = jax.jit(build()).lower(x).compile()
+        cache[key] = (fn, time.perf_counter() - t0, loss)  # the loss is kept alive: its id stays unique
+    return cache[key][0], cache[key][1]
 
 
 # ---------------------------------------------------------------- the check
@@ -511,7 +740,10 @@ def check_gradients(
 
     Returns a JSON-ready dict (NaN as None): `n_params`, `reference`, `methods` (one
     row per method and dtype; FD rows at their best step), `fd_sweep` (every step),
-    `timing` (loss evaluation, sequential FD, `ratios`).
+    `timing` (loss evaluation, sequential FD, `round_robin`: the float64 loss and AD
+    gradients timed by `time_gradients`, and `ratios` / `ratios_min`: AD gradient
+    over one loss evaluation from that round-robin timing (median of same-round
+    ratios / ratio of minima), FD over the fastest reverse-mode gradient).
     """
     say = progress or (lambda msg: None)
     for d in dtypes:
@@ -533,15 +765,8 @@ def check_gradients(
 
     def compiled(kind, loss, dname, build):
         """Compile once per (function, dtype) across calls sharing `cache`; time here."""
-        key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
-        x = xs[dname]
-        if key not in cache:
-            fn, c, t = time_compiled(build(), x, repeats=repeats)
-            cache[key] = (fn, c)
-        else:
-            fn, c = cache[key]
-            t = time_python(lambda: fn(x), repeats=repeats)
-        return fn, c, t
+        fn, c = _compile_cached(cache, kind, loss, flat, dname, xs[dname], build)
+        return fn, c, time_python(lambda: fn(xs[dname]), repeats=repeats)
 
     def ad(loss, mode, dname):
         key = (id(loss), mode, dname)
@@ -637,13 +862,21 @@ def check_gradients(
             timing["fd_central_sequential_float64_s"], timing["fd_central_sequential_float64_min_s"] = seq
 
     f64 = [r for r in rows if r["dtype"] == "float64"]
+    rr = None
+    if fd_loss is not None and "float64" in dtypes and any(r["kind"] in AD_MODES for r in f64):
+        say(f"timing the loss and the float64 AD gradients round-robin ({repeats} rounds)")
+        rr = time_gradients(theta, {"loss": (fd_loss, "value"),
+                                    **{m.name: (m.loss, m.mode) for m in methods
+                                       if m.dtypes is None or "float64" in m.dtypes}},
+                            repeats=repeats, cache=cache)
+        timing["round_robin"] = rr
     for stat, suffix in (("ratios", "s"), ("ratios_min", "min_s")):
         ratios = {}
-        loss_t = timing.get(f"loss_float64_{suffix}")
         key = f"time_{suffix}"
         for r in f64:
-            if r["kind"] in AD_MODES and loss_t:
-                ratios[f"{r['name']}_over_loss"] = r[key] / loss_t
+            if r["kind"] in AD_MODES and rr is not None:
+                ratios[f"{r['name']}_over_loss"] = rr["functions"][r["name"]]["ratio" if suffix == "s"
+                                                                             else "ratio_min"]
         rev = [r[key] for r in f64 if r["kind"] == "reverse"]
         if rev:
             cen = [r[key] for r in f64 if r["name"] == "fd-central"]
@@ -707,7 +940,8 @@ def markdown_table(report: dict, title: str | None = None) -> str:
                      f"{t['fd_central_sequential_float64_s']:.3e} s median, "
                      f"{t['fd_central_sequential_float64_min_s']:.3e} s min.")
     if t.get("ratios"):
-        lines += ["", "| time ratio | from medians | from minima |", "|---|---|---|"]
+        lines += ["", "| time ratio | median of same-round ratios (AD) / of medians (FD) | from minima |",
+                  "|---|---|---|"]
         lines += [f"| {k} | {v:.3g} | {_fmt(t.get('ratios_min', {}).get(k), '.3g')} |"
                   for k, v in t["ratios"].items()]
     if report["fd_sweep"]:
@@ -720,4 +954,16 @@ def markdown_table(report: dict, title: str | None = None) -> str:
                 cells = [("**" + _fmt(v, ".1e") + "**") if (v is not None and v == s["best_rel_l2"])
                          else _fmt(v, ".1e") for v in s["rel_l2"]]
                 lines.append(f"| {dname} | {scheme} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def adjoint_timing_table(timing: dict) -> str:
+    """A `time_gradients` result as Markdown."""
+    lines = [f"Reverse-pass cost of each way through the solver ({timing['dtype']}, {timing['repeats']} "
+             f"round-robin rounds; ratios against `{timing['baseline']}`):", "",
+             "| function | median (ms) | min (ms) | / loss, same-round median | / loss, minima | "
+             "compile (s) |", "|---|---|---|---|---|---|"]
+    for name, r in timing["functions"].items():
+        lines.append(f"| {name} | {1e3 * r['median_s']:.2f} | {1e3 * r['min_s']:.2f} | {r['ratio']:.2f} "
+                     f"| {r['ratio_min']:.2f} | {_fmt(r['compile_s'], '.1f')} |")
     return "\n".join(lines) + "\n"

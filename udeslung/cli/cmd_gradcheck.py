@@ -36,9 +36,9 @@ class Case:
     (adaptive methods; a fixed-step method's reference is the same discrete loss).
     `max_steps`: the solver's step budget, which also sizes diffrax's checkpoint
     buffers (None: the exact step count for rk4, 4096 for adaptive methods).
-    `checkpoint_every_step` (rk4): recursive checkpointing stores every step, so the
-    backward pass recomputes nothing (float32 reverse mode with recomputation was
-    measured wrong by up to 30 %; see docs/gradcheck.md)."""
+    `checkpoint_every_step` (rk4): recursive checkpointing stores every step
+    (`SolverConfig.adjoint_checkpoints`), so the backward pass recomputes nothing
+    (see docs/gradcheck.md for what each adjoint costs)."""
 
     name: str
     method: str
@@ -88,7 +88,9 @@ class Case:
     def solver(self, horizon: float, adjoint="recursive", reference=False) -> SolverConfig:
         if self.method == "rk4":
             steps = self.max_steps or int(np.ceil(horizon / self.dt - 1e-9)) + 1
-            return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=steps)
+            every = self.checkpoint_every_step and adjoint == "recursive"
+            return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=steps,
+                                adjoint_checkpoints=steps if every else None)
         rtol, atol = (self.reference_rtol, self.reference_atol) if reference else (self.rtol, self.atol)
         return SolverConfig(method=self.method, rtol=rtol, atol=atol, dt=self.dt, adjoint=adjoint,
                             max_steps=self.max_steps or 4096)
@@ -99,7 +101,8 @@ PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "
                 "points": ["random", "trained"]}
 CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": [1e-2, 1e-3, 1e-4],
               "richardson_levels": 4,
-              "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True}
+              "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True,
+              "adjoint_timing": True, "timing_repeats": 9}
 
 
 def load_config(path: str | None) -> dict:
@@ -132,9 +135,13 @@ def load_config(path: str | None) -> dict:
     chk["steps"] = [_pos("check.steps[]", h) for h in chk["steps"]]
     h0 = chk["richardson_h0"]
     chk["richardson_h0"] = [_pos("check.richardson_h0[]", h) for h in (h0 if isinstance(h0, list) else [h0])]
-    for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1)):
+    for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1),
+                  ("timing_repeats", 1)):
         if not isinstance(chk[k], int) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
+    for k in ("sequential_fd", "adjoint_timing"):
+        if not isinstance(chk[k], bool):
+            raise UserError(f"check.{k}: must be true or false, got {chk[k]!r}")
     cases_raw = raw.get("case", [{"name": "rk4", "method": "rk4", "dt": 0.01}])
     if not isinstance(cases_raw, list) or not cases_raw:
         raise UserError("case: expected one or more [[case]] tables")
@@ -167,6 +174,10 @@ def _summary(points: dict) -> dict:
                     s[f"central_best_{dname}"] = {"step": c["best_step"], "rel_l2": c["best_rel_l2"]}
             s.update(rep["timing"].get("ratios", {}))
             s.update({f"{k}_min": v for k, v in rep["timing"].get("ratios_min", {}).items()})
+            for k, r in rep.get("adjoint_timing", {}).get("functions", {}).items():
+                if r["mode"] != "value":
+                    s[f"adjoint_timing/{k}_over_loss"] = r["ratio"]
+                    s[f"adjoint_timing/{k}_over_loss_min"] = r["ratio_min"]
             out[f"{pname}/{cname}"] = s
     return out
 
@@ -197,13 +208,10 @@ def run(args) -> int:
                                          "direct_loss": dl})
     losses = {}  # one loss object per solver configuration: compiled once for every point
 
-    def loss(solver: SolverConfig, case: Case):
-        every = case.method == "rk4" and case.checkpoint_every_step and solver.adjoint == "recursive"
-        checkpoints = solver.max_steps if every else None
-        key = (solver.method, solver.rtol, solver.atol, solver.dt, solver.max_steps, solver.adjoint,
-               checkpoints)
+    def loss(solver: SolverConfig, rollout: str = "diffrax"):
+        key = (tuple(getattr(solver, f.name) for f in dataclasses.fields(solver)), rollout)
         if key not in losses:
-            losses[key] = base.loss(solver, checkpoints)
+            losses[key] = base.loss(solver, rollout)
         return losses[key]
 
     cache = {}  # compiled functions, shared by every point and case (keyed by loss object and dtype)
@@ -215,19 +223,28 @@ def run(args) -> int:
             progress(args, f"[{pname} / {case.name}]")
             hz = prob_cfg["horizon"]
             both = ("float64", "float32")
-            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(hz, a), case),
+            methods = [gc.ADMethod(ADJOINT_NAMES[a], loss(case.solver(hz, a)),
                                    "forward" if a == "forward" else "reverse",
                                    dtypes=both if a in case.float32_adjoints else ("float64",))
                        for a in case.adjoints]
             rep = gc.check_gradients(
-                prob.theta, methods=methods, fd_loss=loss(case.solver(hz), case) if case.fd else None,
-                reference_loss=loss(case.solver(hz, reference=True), case), steps=chk["steps"],
+                prob.theta, methods=methods, fd_loss=loss(case.solver(hz)) if case.fd else None,
+                reference_loss=loss(case.solver(hz, reference=True)), steps=chk["steps"],
                 dtypes=case.dtypes,
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
                 time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
                 progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
+            if "float32" in case.dtypes and pname == next(iter(problems)):
+                rep["float32_audit"] = gc.float32_audit(prob.theta, loss(case.solver(hz)))
+            if chk["adjoint_timing"] and pname == next(iter(problems)):
+                sv = case.solver(hz)
+                opts = gc.adjoint_options(sv, base.num_steps(sv))
+                rep["adjoint_timing"] = gc.time_gradients(
+                    prob.theta, {k: (loss(s, r), mode) for k, (s, r, mode) in opts.items()},
+                    repeats=chk["timing_repeats"], cache=cache,
+                    progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] adjoints: {m}"))
             points[pname]["cases"][case.name] = rep
             if rep["fd_sweep"]:
                 panels.append((f"{pname} / {case.name}", rep["fd_sweep"], rep["methods"]))
@@ -247,7 +264,7 @@ def run(args) -> int:
 
 
 def markdown_report(report: dict) -> str:
-    from ..gradcheck import markdown_table
+    from ..gradcheck import adjoint_timing_table, markdown_table
 
     info = report["problem"]
     net = info["network"]
@@ -265,5 +282,7 @@ def markdown_report(report: dict) -> str:
                       f"{c['method']}, rtol = {c['rtol']:g}, atol = {c['atol']:g} (reference "
                       f"rtol = {c['reference_rtol']:g}, atol = {c['reference_atol']:g})")
             lines.append(markdown_table(rep, f"{cname}: {solver}"))
+            if "adjoint_timing" in rep:
+                lines += [adjoint_timing_table(rep["adjoint_timing"]), ""]
     lines.append(f"Wall time of the whole check: {report['wall_s']:.0f} s.")
     return "\n".join(lines) + "\n"
