@@ -149,6 +149,7 @@ def test_time_gradients_round_robin():
     assert set(f) == {"loss", "rev", "fwd"} and r["n_params"] == 12
     assert f["loss"]["ratio"] == 1.0 and f["loss"]["ratio_min"] == 1.0
     assert all(0 < v["min_s"] <= v["median_s"] and v["compile_s"] > 0 for v in f.values())
+    assert all(0 <= v["cpu_min_s"] <= v["cpu_median_s"] for v in f.values())
     assert "| rev |" in gc.adjoint_timing_table(r)
     with pytest.raises(ValueError, match="baseline"):
         gc.time_gradients(THETA, {"rev": (_loss, "reverse")})

@@ -617,7 +617,10 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
     (`block_until_ready`), so a load change on a shared machine hits all of them
     alike. Per name: `median_s`, `min_s`, `compile_s`, and against `baseline`:
     `ratio` (median over rounds of the same-round ratio), `ratio_min` (ratio of the
-    minima) and `ratio_median` (ratio of the medians).
+    minima) and `ratio_median` (ratio of the medians); and the process CPU time
+    (`time.process_time`, all threads of this process: on a machine shared with other
+    jobs it counts only this process's work, so it is the load-insensitive cost)
+    `cpu_median_s`, `cpu_min_s` and `ratio_cpu` (median of same-round CPU ratios).
     """
     say = progress or (lambda msg: None)
     if baseline not in losses:
@@ -639,18 +642,22 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
         jax.block_until_ready(fns[name](x))
         rows[name] = {"mode": mode, "compile_s": c}
     times = {name: [] for name in fns}
+    cpu = {name: [] for name in fns}
     say(f"timing {len(fns)} functions round-robin, {repeats} rounds")
     for _ in range(max(1, int(repeats))):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             jax.block_until_ready(fn(x))
             times[name].append(time.perf_counter() - t0)
-    base = times[baseline]
+            cpu[name].append(time.process_time() - c0)
+    base, cbase = times[baseline], cpu[baseline]
+    paired = lambda a, b: statistics.median([u / v for u, v in zip(a, b, strict=True)])
     for name, ts in times.items():
         rows[name].update(median_s=statistics.median(ts), min_s=min(ts),
-                          ratio=statistics.median([a / b for a, b in zip(ts, base, strict=True)]),
-                          ratio_min=min(ts) / min(base),
-                          ratio_median=statistics.median(ts) / statistics.median(base))
+                          ratio=paired(ts, base), ratio_min=min(ts) / min(base),
+                          ratio_median=statistics.median(ts) / statistics.median(base),
+                          cpu_median_s=statistics.median(cpu[name]), cpu_min_s=min(cpu[name]),
+                          ratio_cpu=paired(cpu[name], cbase) if min(cbase) > 0 else None)
     return _jsonable({"dtype": dtype, "repeats": int(repeats), "baseline": baseline, "n_params": flat.size,
                       "functions": rows})
 
@@ -961,9 +968,10 @@ def adjoint_timing_table(timing: dict) -> str:
     """A `time_gradients` result as Markdown."""
     lines = [f"Reverse-pass cost of each way through the solver ({timing['dtype']}, {timing['repeats']} "
              f"round-robin rounds; ratios against `{timing['baseline']}`):", "",
-             "| function | median (ms) | min (ms) | / loss, same-round median | / loss, minima | "
-             "compile (s) |", "|---|---|---|---|---|---|"]
+             "| function | wall median (ms) | wall min (ms) | / loss, same-round median | / loss, minima | "
+             "CPU median (ms) | / loss, CPU time | compile (s) |", "|---|---|---|---|---|---|---|---|"]
     for name, r in timing["functions"].items():
         lines.append(f"| {name} | {1e3 * r['median_s']:.2f} | {1e3 * r['min_s']:.2f} | {r['ratio']:.2f} "
-                     f"| {r['ratio_min']:.2f} | {_fmt(r['compile_s'], '.1f')} |")
+                     f"| {r['ratio_min']:.2f} | {1e3 * r['cpu_median_s']:.2f} "
+                     f"| {_fmt(r.get('ratio_cpu'), '.2f')} | {_fmt(r['compile_s'], '.1f')} |")
     return "\n".join(lines) + "\n"
