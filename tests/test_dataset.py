@@ -25,7 +25,7 @@ def _arrays(ds: Dataset) -> dict:
 
 
 def test_round_trip_is_exact(generated, tmp_path):
-    path = tmp_path / "d.npz"
+    path = tmp_path / "new" / "folder" / "d.npz"  # missing folders are created
     save_dataset(path, generated)
     back = load_dataset(path)
     for k in REQUIRED + ("tension_drone", "tension_load"):

@@ -151,11 +151,13 @@ def _validate(ds: Dataset) -> None:
 
 
 def save_dataset(path: str | os.PathLike, ds: Dataset) -> None:
-    """Write `ds` to `path` (.npz, uncompressed, atomically: write then rename)."""
+    """Write `ds` to `path` (.npz, uncompressed, atomically: write then rename); the
+    parent folder is created if missing."""
     arrays = {k: getattr(ds, k) for k in REQUIRED + OPTIONAL if getattr(ds, k) is not None}
     arrays.update(ds.extras)
     arrays["params"] = np.array(json.dumps(ds.meta))
     path = os.fspath(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = path + ".tmp.npz"
     np.savez(tmp, **arrays)
     os.replace(tmp, path)

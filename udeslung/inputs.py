@@ -8,6 +8,7 @@ from collections.abc import Callable
 import diffrax
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 
@@ -34,6 +35,35 @@ class FunctionInputs(AbstractInputs):
 
     def __call__(self, t, state, params):
         return self.fn(t)
+
+
+def spline_coefficients(ts, ys):
+    """Not-a-knot cubic-spline coefficients of samples `ys` (T, …) at times `ts` (T,)
+    (T ≥ 4), in diffrax's `CubicInterpolation` convention `(d, c, b, a)`, each
+    (T − 1, …): on [t_k, t_k+1], `y(t) = a + b τ + c τ² + d τ³` with τ = t − t_k.
+
+    C², interpolation error O(h⁴) for smooth signals (the C¹ backward Hermite
+    interpolant of `diffrax.backward_hermite_coefficients` takes its slopes from
+    backward differences, O(h²) — which, replayed open loop through an unstable
+    system, is what limits how long a sampled record can be reproduced). Host-side
+    NumPy (slopes by the tridiagonal solve of `scipy.interpolate.CubicSpline`).
+    """
+    from .importing._signal import _not_a_knot_slopes
+
+    t = np.asarray(ts, dtype=float)
+    y = np.asarray(ys, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 4 or y.shape[0] != t.shape[0]:
+        raise ValueError(f"spline_coefficients: need T >= 4 times and samples with a leading T axis, "
+                         f"got ts {t.shape}, ys {y.shape}")
+    flat = y.reshape(t.shape[0], -1)
+    slopes = _not_a_knot_slopes(t, flat)
+    h = np.diff(t)[:, None]
+    y0, y1, s0, s1 = flat[:-1], flat[1:], slopes[:-1], slopes[1:]
+    secant = (y1 - y0) / h
+    c = (3.0 * secant - 2.0 * s0 - s1) / h
+    d = (s0 + s1 - 2.0 * secant) / h**2
+    shape = (t.shape[0] - 1,) + y.shape[1:]
+    return tuple(x.reshape(shape) for x in (d, c, s0, y0))
 
 
 class SampledInputs(AbstractInputs):

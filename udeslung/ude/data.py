@@ -22,7 +22,7 @@ from jaxtyping import Array, Float
 from ..control import ControllerGains, GeometricController
 from ..dataset import Dataset
 from ..flatness import DroneReference
-from ..inputs import AbstractInputs
+from ..inputs import AbstractInputs, spline_coefficients
 from ..params import SystemParams
 from ..state import BodyState, SystemState
 
@@ -32,8 +32,8 @@ CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
 
 
 class WindowInputs(AbstractInputs):
-    """Thrust and moment on one window: the record's C¹ cubic Hermite interpolant
-    (diffrax `backward_hermite_coefficients` of the **whole** record, sliced), so a
+    """Thrust and moment on one window: the record's not-a-knot cubic spline
+    (`udeslung.inputs.spline_coefficients` of the **whole** record, sliced), so a
     window sees exactly the inputs a whole-record rollout sees."""
 
     ts: Float[Array, " H1"]
@@ -61,7 +61,7 @@ class _InterpolatedReference(eqx.Module):
 class WindowController(AbstractInputs):
     """Closed-loop inputs on one window: `GeometricController` (with cable-weight
     feed-forward) of the state it is given, tracking the record's drone reference
-    (C¹ cubic Hermite interpolant of the recorded `reference_*` samples, whole record,
+    (not-a-knot cubic spline of the recorded `reference_*` samples, whole record,
     sliced like `WindowInputs`) with the record's gains."""
 
     ts: Float[Array, " H1"]
@@ -85,8 +85,9 @@ def _controller_parts(ds: Dataset, ri: int):
                          "controller (extras reference_* and meta settings.controller_gains, written "
                          "by `udeslung sweep` / closed-loop generators); use inputs 'recorded'")
     ref = DroneReference(**{f: jnp.asarray(ds.extras[f"reference_{f}"]) for f in _REF_FIELDS})
-    coeffs = jax.tree_util.tree_map(np.asarray,
-                                    diffrax.backward_hermite_coefficients(jnp.asarray(ds.t), ref))
+    leaves, treedef = jax.tree_util.tree_flatten(ref)
+    per_leaf = [spline_coefficients(ds.t, x) for x in leaves]
+    coeffs = tuple(jax.tree_util.tree_unflatten(treedef, [c[j] for c in per_leaf]) for j in range(4))
     g = ds.meta["settings"]["controller_gains"]
     gains = ControllerGains(g["kx"], g["kv"], g["kr"], g["komega"], n=ds.n)
     return coeffs, gains
@@ -100,8 +101,7 @@ def record_states(ds: Dataset) -> SystemState:
 
 def _input_coeffs(ds: Dataset):
     values = np.concatenate([ds.thrust[..., None], ds.moment], axis=-1)  # (T, n, 4)
-    return tuple(np.asarray(c) for c in
-                 diffrax.backward_hermite_coefficients(jnp.asarray(ds.t), jnp.asarray(values)))
+    return spline_coefficients(ds.t, values)
 
 
 def stack(trees):

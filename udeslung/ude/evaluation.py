@@ -2,7 +2,7 @@
 
 - Trajectories: from the recorded state at the start of the record (or of every
   back-to-back window of `horizon` seconds) the UDE is integrated with the
-  record's inputs: `inputs="recorded"` (C¹ cubic interpolation of the recorded
+  record's inputs: `inputs="recorded"` (not-a-knot cubic spline of the recorded
   thrust and moment, open loop) or `inputs="controller"` (the record's controller
   acting on the predicted state, closed loop; see `data.make_windows`).
   `load_position_rmse_m = sqrt(mean_t |x̂_L − x_L|²)` and

@@ -1,0 +1,56 @@
+"""Input interpolation: the not-a-knot spline used for recorded thrusts, moments and
+controller references (`udeslung.inputs.spline_coefficients`), checked against exact
+polynomials, its convergence order, and scipy's CubicSpline."""
+
+import diffrax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from udeslung.inputs import spline_coefficients
+
+
+def _interp(t, coeffs, tq):
+    path = diffrax.CubicInterpolation(jnp.asarray(t), tuple(jnp.asarray(c) for c in coeffs))
+    return np.stack([np.asarray(path.evaluate(x)) for x in tq])
+
+
+def test_spline_reproduces_cubics_exactly_on_a_nonuniform_grid():
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0.0, 2.0, 9))
+    poly = lambda x: np.stack([1.0 - 2.0 * x + 0.5 * x**2 + 0.3 * x**3, 4.0 * x**3], axis=-1)
+    tq = np.linspace(t[0], t[-1], 101)
+    assert np.allclose(_interp(t, spline_coefficients(t, poly(t)), tq), poly(tq), rtol=0, atol=1e-11)
+
+
+def test_spline_matches_scipy_not_a_knot_and_keeps_trailing_shape():
+    t = np.linspace(0.0, 1.0, 12)
+    y = np.stack([np.sin(5 * t), np.exp(t)], axis=-1).reshape(12, 1, 2) * np.ones((1, 3, 1))
+    tq = np.linspace(0.0, 1.0, 57)
+    ours = _interp(t, spline_coefficients(t, y), tq)
+    ref = CubicSpline(t, y, bc_type="not-a-knot")(tq)
+    assert ours.shape == (57, 3, 2)
+    assert np.allclose(ours, ref, rtol=0, atol=1e-12)
+
+
+def test_spline_error_falls_as_h_to_the_fourth_and_beats_backward_hermite():
+    f = lambda x: np.sin(3.0 * x)
+    tq = np.linspace(0.0, 2.0, 801)
+    errs, herm = [], []
+    for k in (21, 41, 81):
+        t = np.linspace(0.0, 2.0, k)
+        errs.append(np.abs(_interp(t, spline_coefficients(t, f(t)), tq) - f(tq)).max())
+        hc = diffrax.backward_hermite_coefficients(jnp.asarray(t), jnp.asarray(f(t)))
+        herm.append(np.abs(_interp(t, hc, tq) - f(tq)).max())
+    slopes = np.diff(np.log(errs)) / np.log(0.5)
+    assert np.all(slopes > 3.7), slopes  # measured 4.4, 4.3 (h = 0.1, 0.05, 0.025 s)
+    herm_slopes = np.diff(np.log(herm)) / np.log(0.5)
+    assert np.all(herm_slopes < 2.2), herm_slopes  # measured 2.0: O(h²)
+    ratios = np.array(errs) / np.array(herm)  # measured 0.029, 0.0056, 0.0012
+    assert ratios[0] < 0.05 and np.all(np.diff(ratios) < 0)
+
+
+def test_spline_rejects_too_few_samples_by_name():
+    with pytest.raises(ValueError, match="spline_coefficients: need T >= 4"):
+        spline_coefficients(np.arange(3.0), np.zeros((3, 2)))
