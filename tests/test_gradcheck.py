@@ -172,7 +172,7 @@ def test_solver_config_adjoint_checkpoints():
 
 @pytest.fixture(scope="module")
 def small_ude():
-    return gc.paper_ude_problem(horizon=0.2, sample_dt=0.1)
+    return gc.paper_ude_problem(horizon=0.3, sample_dt=0.1)  # 4 samples: the input spline's minimum
 
 
 @pytest.mark.slow
@@ -186,7 +186,7 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     prob = small_ude
     rk4 = u.SolverConfig(method="rk4", dt=0.01)
     n = prob.num_steps(rk4)
-    assert n == 20
+    assert n == 30
     direct = float(training_loss(prob.theta, prob.loss_static(rk4), prob.windows))
     assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(direct, rel=1e-14)
     assert float(prob.loss(rk4, "scan")(prob.theta)) == pytest.approx(direct, rel=1e-12)
@@ -326,8 +326,8 @@ def test_paper_ude_problem_and_direct_training(small_ude):
     prob = small_ude
     assert prob.info["network"]["parameters"] == 263  # Dense 9→20 tanh → 3, as the paper
     assert gc.FlatParams(prob.theta).size == 263
-    assert prob.ts.shape == (3,) and prob.target.load.pos.shape == (3, 3)
-    assert prob.windows.ts.shape == (1, 3) and prob.info["loss"]["windows"] == 1
+    assert prob.ts.shape == (4,) and prob.target.load.pos.shape == (4, 3)
+    assert prob.windows.ts.shape == (1, 4) and prob.info["loss"]["windows"] == 1
     before = float(prob.direct_loss(prob.theta))
     trained, after = gc.train_direct(prob, iterations=100)
     assert after < before / 10
