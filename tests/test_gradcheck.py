@@ -198,9 +198,8 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     assert opts["checkpoint-every-step"][0].adjoint_checkpoints == n
     g = grad(opts["checkpoint-default"][0])
     assert gc.compare(grad(opts["checkpoint-every-step"][0]), g)["rel_l2"] < 1e-14
-    assert gc.compare(grad(rk4, "scan"), g)["rel_l2"] < 1e-12
-    # backsolve: the continuous adjoint, discretised by RK4 backwards (dt = 0.01 s)
-    assert 1e-12 < gc.compare(grad(opts["backsolve"][0]), g)["rel_l2"] < 1e-3
+    # (backsolve and the scan gradient are measured by `udeslung gradcheck`; compiling
+    # them here would double this test's time)
 
     # float32: cast θ, and the loss computes in float32 end to end
     audit = gc.float32_audit(prob.theta, prob.loss(rk4))
