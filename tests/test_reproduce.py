@@ -14,7 +14,8 @@ def test_reproduce_smoke_runs_every_step(tmp_path):
     assert main(["--quiet", "reproduce", "--smoke", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     names = [s["name"] for s in summary["steps"]]
-    assert names == ["data", "paper_direct", "paper_ude", "generalise_train", "generalise_eval",
+    assert names == ["data", "paper_direct", "paper_ude", "paper_ude_closed_loop", "generalise_train",
+                     "generalise_eval",
                      "cable_mass_train", "cable_mass_eval", "sweep", "gradcheck"]
     assert all(s["status"] == "ok" for s in summary["steps"]), summary["steps"]
     targets = [t for s in summary["steps"] for t in s.get("targets", [])]
