@@ -7,7 +7,11 @@ Writes, in the dataset format (see `docs/ude.md` for what each is for):
 - `paper_circle.npz`: the paper's circle (seed preset, r = 2 m at 5 m/s), exact
   flatness data, 0–2.5 s every 0.02 s (rigid massless cables, min-norm tensions).
 - `paper_circle_closed_loop.npz`: the same circle flown by the geometric controller
-  with the lumped-mass truth simulator (cable mass 0 → light beads, elastic cables).
+  with massless elastic cables (`ElasticCable`: the preset's EA and damping, so the
+  cables stretch), recorded with the controller's reference and gains. Not the
+  lumped simulator at zero mass: with explicit RK4 its beads need an inertia floor
+  (2 × 0.013 kg per cable here), which makes the two end forces differ by 9 %, and a
+  massless model cannot fit that.
 - `family_*.npz` (training family) and `test_*.npz` (never seen in training):
   circles of several radii and speeds and hover with perturbations (small
   Lissajous excursions) vs figure-8, Lissajous and a circle at another speed.
@@ -81,7 +85,10 @@ def main(argv=None) -> int:
             save_dataset(os.path.join(a.out, name + ".npz"), make())
             print("wrote", name, file=sys.stderr)
     if want("paper_circle_closed_loop"):
-        (ds,) = closed_loop(Circle(radius=2.0, speed=5.0), [0.0])
+        from udeslung.cables import ElasticCable
+        from udeslung.sweep import closed_loop_record
+
+        ds = closed_loop_record(u.presets.seed(), Circle(radius=2.0, speed=5.0), ts(), ElasticCable())
         save_dataset(os.path.join(a.out, "paper_circle_closed_loop.npz"), ds)
         print("wrote paper_circle_closed_loop", file=sys.stderr)
     masses = MASS_TRAIN + MASS_TEST
