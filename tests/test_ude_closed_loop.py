@@ -42,7 +42,7 @@ def test_controller_rollout_reproduces_a_closed_loop_record(record):
     assert has_controller(record)
     closed = _errors(record, "controller")
     opened = _errors(record, "recorded")
-    # measured: 2.5e-5 m closed loop vs 0.1 m open loop over 2 s (seed preset, 50 Hz record)
+    # measured: 3.4e-5 m closed loop vs 0.13 m open loop over 2 s (seed preset, 50 Hz record)
     assert closed.max() < 2e-4
     assert opened.max() > 100 * closed.max()
     m = evaluate_model(ElasticCable(), [record], SolverConfig(method="rk4", dt=0.01), inputs="controller")
