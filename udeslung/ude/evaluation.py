@@ -35,6 +35,9 @@ def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfi
     return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params)
 
 
+_predict_forces = eqx.filter_jit(predict_forces)
+
+
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
                       inputs: str = "recorded"):
     """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
@@ -60,7 +63,7 @@ def tension_errors(model, datasets: list[Dataset]):
     if not lab:
         return None
     s = make_samples(lab)
-    d, lo = predict_forces(model, s)
+    d, lo = _predict_forces(model, s)
     rel = lambda p, t: float(np.sqrt(np.mean(np.sum((np.asarray(p) - np.asarray(t)) ** 2, -1))
                                      / np.mean(np.sum(np.asarray(t) ** 2, -1))))
     return {"tension_drone_rel_rmse": rel(d, s.tension_drone),
