@@ -113,8 +113,15 @@ def test_cli_bench_bad_sections_one_line(capsys):
 
 
 @pytest.mark.slow
-def test_training_stragglers_sharding_tiny():
+def test_training_stragglers_sharding_tiny(monkeypatch):
     quiet = lambda m: None
+    own = b.experiment_config
+
+    def with_adam(name, iterations=None):  # plumbing only: Adam compiles one program, L-BFGS two
+        d, where = own(name, iterations)
+        return dict(d, optimizer={"name": "adam"}), where
+
+    monkeypatch.setattr(b, "experiment_config", with_adam)
     cfg = dataclasses.replace(b.TINY, train_direct_iterations=2, train_ude_iterations=2)
     tr = b.bench_training(cfg, quiet)
     assert [r["name"] for r in tr["runs"]] == ["paper_direct", "paper_ude"]

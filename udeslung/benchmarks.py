@@ -362,7 +362,7 @@ class NumpyPaperModel:
             raise ValueError("NumpyPaperModel: only the paper's network (massless, vector output, 9 inputs)")
         self.layers = [(g(lay.weight), g(lay.bias)) for lay in net.mlp.layers]
         self.mean, self.scale, self.fs = g(net.norm.mean), g(net.norm.scale), float(net.norm.force_scale)
-        interp = system.inputs.interp
+        interp = getattr(system.inputs, "interp", system.inputs)  # SampledInputs or ude WindowInputs
         self.ts = g(interp.ts)
         self.coeffs = [g(c) for c in interp.coeffs]  # d, c, b, a as diffrax stores them
 
@@ -695,14 +695,14 @@ _FALLBACK = {
         "model": {"width": 20, "depth": 1},
         "training": {
             "mode": "ude",
-            "iterations": 400,
+            "iterations": 200,
             "horizons": [0.1, 0.5, "full"],
             "stride": 0.5,
             "patience": 15,
             "min_stage_iterations": 30,
-            "max_stage_iterations": 120,
+            "max_stage_iterations": 60,
         },
-        "optimizer": {"name": "adam", "learning_rate": 0.01, "schedule": "cosine", "final_fraction": 0.05},
+        "optimizer": {"name": "lbfgs"},
         "solver": {"method": "rk4", "dt": 0.01, "adjoint": "recursive"},
     },
 }
