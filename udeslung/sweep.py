@@ -164,9 +164,8 @@ class SweepResult:
         p = eqx.tree_at(lambda q: q.cable_mass, self.params,
                         jnp.full((self.params.n,), float(self.masses[b])))
         k = ControllerGains.default(p) if self.gains is None else self.gains
-        gains = {f: np.asarray(getattr(k, f)).tolist() for f in ("kx", "kv", "kr", "komega")}
         settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b),
-                        controller_gains=gains, **(settings or {}))
+                        controller_gains=_gains_settings(k), **(settings or {}))
         return Dataset(
             t=self.ts,
             **{f"drone_{k}": a[f"drone_{k}"] for k in ("pos", "vel", "quat", "omega")},
@@ -316,9 +315,12 @@ def controller_record(ts, reference, gains: ControllerGains) -> tuple[dict, dict
     `ts` (T,) s) and the settings entry `controller_gains` (lists)."""
     refs = jax.vmap(reference.drone_reference)(jnp.asarray(ts))
     extras = {f"reference_{f.name}": np.asarray(getattr(refs, f.name)) for f in dataclasses.fields(refs)}
-    settings = {"controller_gains": {f: np.asarray(getattr(gains, f)).tolist()
-                                     for f in ("kx", "kv", "kr", "komega")}}
-    return extras, settings
+    return extras, {"controller_gains": _gains_settings(gains)}
+
+
+def _gains_settings(gains: ControllerGains) -> dict:
+    """The gains as the lists a record's `meta.settings.controller_gains` holds."""
+    return {f: np.asarray(getattr(gains, f)).tolist() for f in ("kx", "kv", "kr", "komega")}
 
 
 def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,

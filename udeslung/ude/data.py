@@ -84,10 +84,8 @@ def _controller_parts(ds: Dataset, ri: int):
         raise ValueError(f"data.inputs 'controller': record {ri} ({ds.source}) does not carry its "
                          "controller (extras reference_* and meta settings.controller_gains, written "
                          "by `udeslung sweep` / closed-loop generators); use inputs 'recorded'")
-    ref = DroneReference(**{f: jnp.asarray(ds.extras[f"reference_{f}"]) for f in _REF_FIELDS})
-    leaves, treedef = jax.tree_util.tree_flatten(ref)
-    per_leaf = [spline_coefficients(ds.t, x) for x in leaves]
-    coeffs = tuple(jax.tree_util.tree_unflatten(treedef, [c[j] for c in per_leaf]) for j in range(4))
+    per_field = {f: spline_coefficients(ds.t, ds.extras[f"reference_{f}"]) for f in _REF_FIELDS}
+    coeffs = tuple(DroneReference(**{f: c[j] for f, c in per_field.items()}) for j in range(4))
     g = ds.meta["settings"]["controller_gains"]
     gains = ControllerGains(g["kx"], g["kv"], g["kr"], g["komega"], n=ds.n)
     return coeffs, gains
