@@ -117,7 +117,7 @@ def test_training_stragglers_sharding_tiny(monkeypatch):
     quiet = lambda m: None
     own = b.experiment_config
 
-    def with_adam(name, iterations=None):  # plumbing only: Adam compiles one program, L-BFGS two
+    def with_adam(name, iterations=None):  # plumbing only: Adam compiles a smaller program (no line search)
         d, where = own(name, iterations)
         return dict(d, optimizer={"name": "adam"}), where
 

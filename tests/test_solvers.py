@@ -82,3 +82,28 @@ def test_kvaerno5_agrees_on_stiff_elastic_hover():
     imp.raise_if_failed()
     exp.raise_if_failed()
     np.testing.assert_allclose(imp.states.load.pos, exp.states.load.pos, atol=1e-6)
+
+
+def test_flat_term_solve_is_the_pytree_solve():
+    """`flat_term` (what `simulate` and the UDE rollout integrate) takes the same
+    adaptive steps as diffrax on the PyTree state (RMS norm over all entries) and
+    gives the same trajectory to round-off (1e-12 m)."""
+    system, state = _swinging_seed()
+    ts = jnp.linspace(0.0, 1.0, 6)
+    kw = dict(t0=0.0, t1=1.0, dt0=None, args=system, saveat=diffrax.SaveAt(ts=ts),
+              stepsize_controller=diffrax.PIDController(rtol=1e-7, atol=1e-9))
+    tree = diffrax.diffeqsolve(diffrax.ODETerm(u.vector_field), diffrax.Tsit5(), y0=state, **kw)
+    term, y0, unravel = u.flat_term(u.vector_field, state)
+    assert y0.shape == (sum(x.size for x in jax.tree_util.tree_leaves(state)),)
+    flat = diffrax.diffeqsolve(term, diffrax.Tsit5(), y0=y0, **kw)
+    assert int(flat.stats["num_steps"]) == int(tree.stats["num_steps"]) > 5
+    assert eqx.tree_equal(jax.tree_util.tree_structure(jax.vmap(unravel)(flat.ys)),
+                          jax.tree_util.tree_structure(tree.ys))
+    np.testing.assert_allclose(_flat_rows(jax.vmap(unravel)(flat.ys)), _flat_rows(tree.ys),
+                               rtol=0, atol=1e-12)
+    sim = u.simulate(system, state, ts, u.SolverConfig(rtol=1e-7, atol=1e-9))
+    np.testing.assert_allclose(_flat_rows(sim.states), _flat_rows(tree.ys), rtol=0, atol=1e-12)
+
+
+def _flat_rows(states):
+    return jnp.concatenate([x.reshape(x.shape[0], -1) for x in jax.tree_util.tree_leaves(states)], -1)

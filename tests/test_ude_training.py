@@ -121,6 +121,25 @@ def test_training_lowers_the_loss_and_resume_is_bit_identical(records, tmp_path)
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+def test_lbfgs_stage_compiles_one_step(records):
+    """optax initialises L-BFGS's counters weak-typed and its first update returns them
+    strongly typed; `init_opt_state` casts them once, so a curriculum stage compiles the
+    jitted UDE step exactly once (not twice), and L-BFGS lowers the loss."""
+    from udeslung.ude import training as tr
+
+    cfg = config_from_dict({
+        "seed": 3, "data": {"train": ["x.npz"]}, "model": {"width": 6, "final_init": 0.1},
+        "training": {"mode": "ude", "iterations": 4, "horizons": [0.1], "stride": 0.5,
+                     "checkpoint_every": 4},
+        "optimizer": {"name": "lbfgs"}, "solver": {"method": "rk4", "dt": 0.025},
+    })
+    before = tr._ude_step._cached._cache_size()
+    res = train(cfg, records)
+    assert tr._ude_step._cached._cache_size() - before == 1
+    losses = [h["loss"] for h in res.history]
+    assert len(losses) == 4 and losses[-1] < losses[0], losses
+
+
 def test_failed_solve_names_the_batch_member_and_skip_policy(records, tmp_path):
     """A record whose drone body rates are absurd (1e100 rad/s) overflows in the solve
     (the attitude blows up within one step): the run stops

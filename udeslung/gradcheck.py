@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .dynamics import vector_field
-from .solvers import SolverConfig
+from .solvers import SolverConfig, flat_term
 from .state import SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
@@ -343,12 +343,13 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
         system = cast_floating(make_system(theta), dtype)
         y0 = cast_floating(state0, dtype)
         tsd = jnp.asarray(ts, dtype=dtype)
+        term, flat0, unravel = flat_term(vector_field, y0)
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(vector_field), solver.solver(), t0=tsd[0], t1=tsd[-1],
-            dt0=None if solver.dt is None else jnp.asarray(solver.dt, dtype), y0=y0, args=system,
+            term, solver.solver(), t0=tsd[0], t1=tsd[-1],
+            dt0=None if solver.dt is None else jnp.asarray(solver.dt, dtype), y0=flat0, args=system,
             saveat=diffrax.SaveAt(ts=tsd), stepsize_controller=solver.controller(),
             max_steps=solver.max_steps, adjoint=solver.adjoint_obj(), throw=False)
-        err = state_error(sol.ys, cast_floating(target, dtype))
+        err = state_error(jax.vmap(unravel)(sol.ys), cast_floating(target, dtype))
         return jnp.where(sol.result == diffrax.RESULTS.successful, err, jnp.nan)
 
     return loss

@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
-from .solvers import SolverConfig
+from .solvers import SolverConfig, flat_term
 from .state import SystemState
 
 
@@ -79,13 +79,14 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
     `Solution.raise_if_failed()` outside `jit`/`vmap` to raise.
     """
     ts = jnp.asarray(ts, dtype=float)
+    term, y0, unravel = flat_term(vector_field, state0)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(vector_field),
+        term,
         solver.solver(),
         t0=ts[0],
         t1=ts[-1],
         dt0=solver.dt,
-        y0=state0,
+        y0=y0,
         args=system,
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=solver.controller(),
@@ -93,7 +94,7 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
         adjoint=solver.adjoint_obj(),
         throw=False,
     )
-    return _solution(system, ts, sol.ys, sol.result, sol.stats["num_steps"],
+    return _solution(system, ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
                      sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
 
 

@@ -10,11 +10,13 @@ from typing import ClassVar
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 from diffrax._local_interpolation import AbstractLocalInterpolation
 from diffrax._solver.runge_kutta import AbstractERK, ButcherTableau
+from jax.flatten_util import ravel_pytree
 
 _RK4_TABLEAU = ButcherTableau(
     a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
@@ -136,3 +138,21 @@ class SolverConfig(eqx.Module):
         if self.adjoint == "forward":
             return diffrax.ForwardMode()
         return diffrax.RecursiveCheckpointAdjoint(checkpoints=self.adjoint_checkpoints)
+
+
+def flat_term(vector_field: Callable, y0) -> tuple[diffrax.ODETerm, jax.Array, Callable]:
+    """The ODE `ẏ = vector_field(t, y, args)` on PyTree states `y` shaped like `y0`,
+    as a term on one flat vector: returns `(term, flat y0 (N,), unravel)`, where
+    `unravel(flat) -> PyTree` (use `jax.vmap(unravel)` on saved states `(T, N)`).
+
+    The same ODE and, with diffrax's RMS error norm over all entries, the same
+    adaptive steps; but every per-step operation of the solver (stage sums, error
+    norm, step-size control, dense output) is one array operation instead of one
+    per leaf, which on CPU makes a small system's solve about 3× faster
+    (`docs/benchmarks.md`). The dynamics stay written on the PyTree."""
+    flat0, unravel = ravel_pytree(y0)
+
+    def f(t, y, args):
+        return ravel_pytree(vector_field(t, unravel(y), args))[0]
+
+    return diffrax.ODETerm(f), flat0, unravel

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solvers import SolverConfig
+from ..solvers import SolverConfig, flat_term
 from .data import CHANNELS, Samples, Windows
 from .models import TensionNetwork
 
@@ -106,13 +106,14 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     else:
         controller, dt0, max_steps = solver.controller(), solver.dt, solver.max_steps
         adjoint = solver.adjoint_obj()
+    term, y0, unravel = flat_term(vector_field, state0)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(vector_field), solver.solver(), t0=ts[0], t1=ts[-1], dt0=dt0,
-        y0=state0, args=system, saveat=diffrax.SaveAt(ts=ts),
+        term, solver.solver(), t0=ts[0], t1=ts[-1], dt0=dt0,
+        y0=y0, args=system, saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller, max_steps=max_steps,
         adjoint=adjoint, throw=False)
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(sol.ys)]))
-    return sol.ys, (sol.result == diffrax.RESULTS.successful) & finite
+    finite = jnp.all(jnp.isfinite(sol.ys))
+    return jax.vmap(unravel)(sol.ys), (sol.result == diffrax.RESULTS.successful) & finite
 
 
 def _channel(state, name):

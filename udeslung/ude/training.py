@@ -112,6 +112,16 @@ def _is_lbfgs(cfg):
     return cfg.optimizer.name == "lbfgs"
 
 
+def init_opt_state(opt: optax.GradientTransformation, params):
+    """`opt.init(params)` with every leaf strongly typed.
+
+    optax initialises some scalars (L-BFGS's counters and line-search values) as
+    weak-typed; the state a step returns is not, so the second step would compile the
+    whole UDE loss again. Casting once here keeps one compile per stage."""
+    return jax.tree.map(lambda x: jax.lax.convert_element_type(x, jnp.result_type(x))
+                        if eqx.is_array(x) else x, opt.init(params))
+
+
 @eqx.filter_jit
 def _ude_step(params, opt_state, static: LossStatic, batch: Windows, weights, opt, lbfgs: bool):
     def loss_aux(p):
@@ -240,7 +250,7 @@ class Trainer:
             header, _ = read_header(self.checkpoint_path)
             k = dict(self.phases).get(header.get("opt_phase"), self.phases[0][1])
             opt = make_optimizer(cfg, k)
-            like = (model, opt.init(split(model)[0]), key)
+            like = (model, init_opt_state(opt, split(model)[0]), key)
             header, (model, opt_state, key) = load_checkpoint(self.checkpoint_path, like)
             init_key, batch_key = jax.random.split(key)
             history = header["history"]
@@ -263,7 +273,7 @@ class Trainer:
                 if restored is not None and restored[1] == phase:
                     opt_state = restored[0]
                 else:
-                    opt_state = opt.init(params)
+                    opt_state = init_opt_state(opt, params)
                     if phase == "ude":
                         counters.update(stage=0, stage_start=it)
                 restored = None
