@@ -3,6 +3,7 @@
 
 import dataclasses
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -121,21 +122,27 @@ def test_training_lowers_the_loss_and_resume_is_bit_identical(records, tmp_path)
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_lbfgs_stage_compiles_one_step(records):
-    """optax initialises L-BFGS's counters weak-typed and its first update returns them
-    strongly typed; `init_opt_state` casts them once, so a curriculum stage compiles the
-    jitted UDE step exactly once (not twice), and L-BFGS lowers the loss."""
-    from udeslung.ude import training as tr
-
+def test_lbfgs_stage_compiles_one_step(records, caplog):
+    """L-BFGS compiles one program per curriculum stage, the loss and its gradient
+    (its line search runs on the host and calls it; optax's zoom search would trace
+    more copies). optax initialises L-BFGS's counters weak-typed and its first update
+    returns them strongly typed; `init_opt_state` casts them once, so there is no
+    second compile either. L-BFGS lowers the loss."""
     cfg = config_from_dict({
         "seed": 3, "data": {"train": ["x.npz"]}, "model": {"width": 6, "final_init": 0.1},
         "training": {"mode": "ude", "iterations": 4, "horizons": [0.1], "stride": 0.5,
                      "checkpoint_every": 4},
         "optimizer": {"name": "lbfgs"}, "solver": {"method": "rk4", "dt": 0.025},
     })
-    before = tr._ude_step._cached._cache_size()
-    res = train(cfg, records)
-    assert tr._ude_step._cached._cache_size() - before == 1
+    caplog.set_level(logging.WARNING, logger="jax")
+    jax.config.update("jax_log_compiles", True)  # global: the stages compile on worker threads
+    try:
+        res = train(cfg, records)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    compiled = [r.getMessage().split(" with ")[0] for r in caplog.records
+                if r.getMessage().startswith("Compiling jit(_ude")]
+    assert compiled == ["Compiling jit(_ude_value_grad)"], compiled
     losses = [h["loss"] for h in res.history]
     assert len(losses) == 4 and losses[-1] < losses[0], losses
 

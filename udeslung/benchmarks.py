@@ -1219,7 +1219,7 @@ def _train_step_compile(optax, step) -> dict:
     w = make_windows([ds], 20, 10)
     opt = optax.adam(1e-2)
     st = opt.init(params)
-    args = (params, st, static, w, jnp.ones(w.size), opt, False)
+    args = (params, st, static, w, jnp.ones(w.size), opt)
     t0 = time.perf_counter()
     jax.block_until_ready(step(*args))
     first = time.perf_counter() - t0

@@ -143,6 +143,13 @@ class TrainConfig:
             _bad("data.train", "must list at least one dataset file")
         if self.inputs not in INPUTS:
             _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
+        if self.optimizer.name == "lbfgs":
+            if self.training.batch_size:
+                _bad("training.batch_size", "must be 0 (all windows) with optimizer.name = 'lbfgs': "
+                     f"its line search needs the same loss every iteration, got {self.training.batch_size}")
+            if self.optimizer.clip_norm:
+                _bad("optimizer.clip_norm", "applies to Adam only; must be 0 with optimizer.name = "
+                     f"'lbfgs', got {self.optimizer.clip_norm}")
         self.solver_config()
 
     def solver_config(self) -> SolverConfig:

@@ -21,6 +21,7 @@ key, counters and loss history; resuming from any checkpoint reproduces the
 uninterrupted run bit for bit on the same machine.
 """
 
+import concurrent.futures
 import dataclasses
 import functools
 import math
@@ -48,6 +49,7 @@ from .losses import (
     tension_static,
     trajectory_loss_terms,
 )
+from .lbfgs import Evaluation, lbfgs_optimizer, lbfgs_step, strong_state
 from .models import TensionNetwork, split
 
 CHECKPOINT = "checkpoint.ckpt"
@@ -93,7 +95,7 @@ def make_optimizer(cfg: TrainConfig, steps: int) -> optax.GradientTransformation
 @functools.lru_cache(maxsize=64)
 def _optimizer(o, steps: int) -> optax.GradientTransformation:
     if o.name == "lbfgs":
-        opt = optax.lbfgs()  # step length from its zoom line search
+        return lbfgs_optimizer()  # the direction; the step length from `lbfgs_step`'s line search
     else:
         steps = max(int(steps), 1)
         if o.schedule == "cosine":
@@ -115,38 +117,47 @@ def _is_lbfgs(cfg):
 def init_opt_state(opt: optax.GradientTransformation, params):
     """`opt.init(params)` with every leaf strongly typed.
 
-    optax initialises some scalars (L-BFGS's counters and line-search values) as
-    weak-typed; the state a step returns is not, so the second step would compile the
-    whole UDE loss again. Casting once here keeps one compile per stage."""
-    return jax.tree.map(lambda x: jax.lax.convert_element_type(x, jnp.result_type(x))
-                        if eqx.is_array(x) else x, opt.init(params))
+    optax initialises some scalars (L-BFGS's counters) as weak-typed; the state a
+    step returns is not, so the second step would compile again. Casting once here
+    keeps one compile per stage."""
+    return strong_state(opt.init(params))
 
 
 @eqx.filter_jit
-def _ude_step(params, opt_state, static: LossStatic, batch: Windows, weights, opt, lbfgs: bool):
+def _ude_step(params, opt_state, static: LossStatic, batch: Windows, weights, opt):
+    """One Adam step: `(params, opt_state, loss, terms, ok, |grad|)`."""
+    loss, terms, ok, grads = _ude_value_grad(params, static, batch, weights)
+    updates, opt_state = opt.update(grads, opt_state, params)
+    return eqx.apply_updates(params, updates), opt_state, loss, terms, ok, optax.tree.norm(grads)
+
+
+def _ude_value_grad(params, static: LossStatic, batch: Windows, weights):
+    """Weighted mean of the per-window losses, their terms and success flags, and the
+    gradient: `(loss, terms (B,), ok (B,), grads)`."""
     def loss_aux(p):
         terms, ok = trajectory_loss_terms(p, static, batch)
         safe = jnp.where(weights > 0, terms, 0.0)
         return jnp.sum(weights * safe) / jnp.sum(weights), (terms, ok)
 
     (loss, (terms, ok)), grads = eqx.filter_value_and_grad(loss_aux, has_aux=True)(params)
-    if lbfgs:
-        updates, opt_state = opt.update(grads, opt_state, params, value=loss, grad=grads,
-                                        value_fn=lambda p: loss_aux(p)[0])
-    else:
-        updates, opt_state = opt.update(grads, opt_state, params)
-    return eqx.apply_updates(params, updates), opt_state, loss, terms, ok, optax.tree.norm(grads)
+    return loss, terms, ok, grads
+
+
+_ude_value_grad_jit = eqx.filter_jit(_ude_value_grad)
 
 
 @eqx.filter_jit
-def _direct_step(params, opt_state, static, samples: Samples, opt, lbfgs: bool):
+def _direct_step(params, opt_state, static, samples: Samples, opt):
+    """One Adam step on the tension labels: `(params, opt_state, loss, |grad|)`."""
     loss, grads = eqx.filter_value_and_grad(tension_loss)(params, static, samples)
-    if lbfgs:
-        updates, opt_state = opt.update(grads, opt_state, params, value=loss, grad=grads,
-                                        value_fn=lambda p: tension_loss(p, static, samples))
-    else:
-        updates, opt_state = opt.update(grads, opt_state, params)
+    updates, opt_state = opt.update(grads, opt_state, params)
     return eqx.apply_updates(params, updates), opt_state, loss, optax.tree.norm(grads)
+
+
+@eqx.filter_jit
+def _direct_value_grad(params, static, samples: Samples):
+    loss, grads = eqx.filter_value_and_grad(tension_loss)(params, static, samples)
+    return loss, grads, optax.tree.norm(grads)
 
 
 @dataclasses.dataclass
@@ -218,6 +229,7 @@ class Trainer:
         else:
             self.samples = make_samples(self.datasets)
         self.scales = fit_channel_scales(self.samples.state, cfg.loss.channels)
+        self._contexts: dict = {}
 
     @property
     def checkpoint_path(self):
@@ -266,6 +278,8 @@ class Trainer:
         step_ctx = None
         last_loss = history[-1]["loss"] if history else float("nan")
         t_iter = time.perf_counter()
+        lbfgs = _is_lbfgs(cfg)
+        current = None  # L-BFGS: the loss and gradient at `params` (recomputed after a change of problem)
         while it < self.total:
             phase, pstart, pk = self._phase_at(it)
             if phase != cur_phase:
@@ -281,43 +295,59 @@ class Trainer:
                 counters["opt_phase"] = phase
                 step_ctx = None
             if step_ctx is None:
+                if phase == "ude" and (phase, counters["stage"]) not in self._contexts:
+                    self._prepare_stages(it, counters["stage"], static_model, params, opt_state, opt,
+                                         batch_key)
                 step_ctx = self._context(phase, counters["stage"], static_model)
-            good = (params, opt_state)
+                if phase == "ude":
+                    self.progress(f"UDE stage {counters['stage']}: horizon {step_ctx['horizon_s']:.3g} s "
+                                  f"({step_ctx['samples']} samples), {step_ctx['windows'].size} windows")
+                    program = step_ctx["program"].result()
+                current = None
+            entry = {"iteration": it, "phase": phase,
+                     "stage": counters["stage"] if phase == "ude" else -1,
+                     "horizon_s": step_ctx["horizon_s"] if phase == "ude" else 0.0}
             if phase == "direct":
-                params, opt_state, loss, gnorm = _direct_step(params, opt_state, step_ctx["static"],
-                                                              self.samples, opt, _is_lbfgs(cfg))
-                loss, gnorm = float(loss), float(gnorm)
-                if not (math.isfinite(loss) and math.isfinite(gnorm)):
-                    self._fail(it,
-                               f"non-finite {'loss' if not math.isfinite(loss) else 'gradient'} "
-                               f"({loss}) in direct training")
-                entry = {"iteration": it, "phase": "direct", "stage": -1, "horizon_s": 0.0, "loss": loss}
+                if lbfgs:
+                    evaluate = functools.partial(self._direct_evaluation, step_ctx)
+                    if current is None:
+                        current = self._checked(it, evaluate(params), "direct training")
+                    loss = current.value
+                    params, current, opt_state, info = lbfgs_step(evaluate, params, current, opt_state, opt)
+                    entry["evaluations"] = info.evaluations
+                else:
+                    params, opt_state, loss, gnorm = _direct_step(params, opt_state, step_ctx["static"],
+                                                                  self.samples, opt)
+                    loss, gnorm = float(loss), float(gnorm)
+                    if not (math.isfinite(loss) and math.isfinite(gnorm)):
+                        self._fail(it, f"non-finite {'loss' if not math.isfinite(loss) else 'gradient'} "
+                                       f"({loss}) in direct training")
+            elif lbfgs:
+                if current is None:
+                    batch, weights = self._batch(step_ctx, batch_key, it)
+                    step_ctx.update(batch=batch, weights=weights)
+                    evaluate = functools.partial(self._ude_evaluation, program, step_ctx)
+                    current = evaluate(params)
+                    kept = self._usable(it, batch, weights, *current.aux)
+                    if kept[1] is not weights:
+                        step_ctx.update(batch=kept[0], weights=kept[1])
+                        current = evaluate(params)
+                    current = self._checked(it, current, "")
+                loss = current.value
+                params, current, opt_state, info = lbfgs_step(evaluate, params, current, opt_state, opt)
+                entry["evaluations"] = info.evaluations
             else:
                 batch, weights = self._batch(step_ctx, batch_key, it)
-                out = _ude_step(params, opt_state, step_ctx["static"], batch, weights, opt, _is_lbfgs(cfg))
-                terms, ok = np.asarray(out[3]), np.asarray(out[4])
-                bad = np.nonzero(~(ok & np.isfinite(terms)) & (np.asarray(weights) > 0))[0]
-                if bad.size:
-                    desc = ", ".join(self._describe(batch, b) for b in bad[:5])
-                    if tr.on_failure == "stop" or bad.size == int(np.sum(np.asarray(weights) > 0)):
-                        self._fail(it,
-                                   f"solve failed (non-finite state or solver error) in batch member(s) "
-                                   f"{desc}")
-                    self.progress(f"iteration {it}: skipping failed batch member(s) {desc}")
-                    keep = np.ones(batch.size, bool)
-                    keep[bad] = False
-                    first = int(np.nonzero(keep)[0][0])
-                    idx = np.where(keep, np.arange(batch.size), first)
-                    batch = batch.take(idx)
-                    weights = jnp.asarray(np.where(keep, np.asarray(weights), 0.0))
-                    out = _ude_step(good[0], good[1], step_ctx["static"], batch, weights, opt,
-                                    _is_lbfgs(cfg))
+                good = (params, opt_state)
+                out = program(params, opt_state, step_ctx["static"], batch, weights, opt)
+                kept = self._usable(it, batch, weights, out[3], out[4])
+                if kept[1] is not weights:
+                    out = program(*good, step_ctx["static"], *kept, opt)
                 params, opt_state, loss, gnorm = out[0], out[1], float(out[2]), float(out[5])
                 if not (math.isfinite(loss) and math.isfinite(gnorm)):
                     self._fail(it,
                                f"non-finite {'loss' if not math.isfinite(loss) else 'gradient'} ({loss})")
-                entry = {"iteration": it, "phase": "ude", "stage": counters["stage"],
-                         "horizon_s": step_ctx["horizon_s"], "loss": loss}
+            entry["loss"] = loss
             history.append(entry)
             last_loss = loss
             counters["next_iteration"] = it + 1
@@ -325,6 +355,8 @@ class Trainer:
                     history, counters["stage"], counters["stage_start"], it, tr):
                 counters.update(stage=counters["stage"] + 1, stage_start=it + 1)
                 step_ctx = None
+                if lbfgs:  # the curvature pairs of the old horizon's loss do not describe the new one
+                    opt_state = init_opt_state(opt, params)
             it += 1
             model = eqx.combine(params, static_model)
             if it % self.progress_every == 0 or it == self.total:
@@ -348,7 +380,79 @@ class Trainer:
                            wall_s=wall_before + time.perf_counter() - t_start,
                            final_loss=float(last_loss), interrupted=interrupted, n=self.n)
 
+    def _usable(self, it, batch: Windows, weights, terms, ok):
+        """`(batch, weights)`, or (policy `skip`) copies without the windows whose solve
+        failed (`ok` False or a non-finite term); stop under policy `stop` or when every
+        window failed."""
+        terms, ok = np.asarray(terms), np.asarray(ok)
+        bad = np.nonzero(~(ok & np.isfinite(terms)) & (np.asarray(weights) > 0))[0]
+        if not bad.size:
+            return batch, weights
+        desc = ", ".join(self._describe(batch, b) for b in bad[:5])
+        if self.cfg.training.on_failure == "stop" or bad.size == int(np.sum(np.asarray(weights) > 0)):
+            self._fail(it, f"solve failed (non-finite state or solver error) in batch member(s) {desc}")
+        self.progress(f"iteration {it}: skipping failed batch member(s) {desc}")
+        keep = np.asarray(weights) > 0
+        keep[bad] = False
+        # a zero weight is not enough: a NaN in a masked member's solve still poisons the
+        # reverse pass, so the failed members are replaced by a copy of a kept one
+        idx = np.where(keep, np.arange(batch.size), int(np.nonzero(keep)[0][0]))
+        return batch.take(idx), jnp.asarray(np.where(keep, np.asarray(weights), 0.0))
+
+    def _ude_evaluation(self, program, ctx, params) -> Evaluation:
+        loss, terms, ok, grads = program(params, ctx["static"], ctx["batch"], ctx["weights"])
+        live = np.asarray(ctx["weights"]) > 0
+        loss = float(loss)
+        finite = (math.isfinite(loss) and bool(np.all(np.asarray(ok)[live]))
+                  and math.isfinite(float(optax.tree.norm(grads))))
+        return Evaluation(value=loss, grads=grads, aux=(terms, ok), finite=finite)
+
+    def _direct_evaluation(self, ctx, params) -> Evaluation:
+        loss, grads, gnorm = _direct_value_grad(params, ctx["static"], self.samples)
+        loss, gnorm = float(loss), float(gnorm)
+        return Evaluation(value=loss, grads=grads, aux=None,
+                          finite=math.isfinite(loss) and math.isfinite(gnorm))
+
+    def _checked(self, it, e: Evaluation, where: str) -> Evaluation:
+        if not e.finite:
+            what = "loss" if not math.isfinite(e.value) else "gradient"
+            self._fail(it, f"non-finite {what} ({e.value})" + (f" in {where}" if where else ""))
+        return e
+
+    def _stage_minimum(self) -> int:
+        """The fewest iterations a curriculum stage can last (`_plateau`)."""
+        tr = self.cfg.training
+        least = max(tr.min_stage_iterations, tr.patience + 1)
+        return min(least, tr.max_stage_iterations) if tr.max_stage_iterations else least
+
+    def _prepare_stages(self, it, stage, static_model, params, opt_state, opt, batch_key):
+        """Build the window sets of this and every later curriculum stage the remaining
+        iterations can reach, and compile each stage's program on worker threads (XLA
+        compiles outside the GIL): stage k + 1 compiles while stage k iterates. Each
+        context's `program` is a future of the compiled step (Adam) or loss-and-gradient
+        (L-BFGS)."""
+        lbfgs = _is_lbfgs(self.cfg)
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="udeslung-compile")
+        budget = self.total - it
+        for k in range(stage, len(self.cfg.training.horizons)):
+            if k > stage and budget <= (k - stage) * self._stage_minimum():
+                break
+            ctx = self._context("ude", k, static_model)
+            batch, weights = self._batch(ctx, batch_key, it)
+            if lbfgs:
+                lower = functools.partial(_ude_value_grad_jit.lower, params, ctx["static"], batch, weights)
+            else:
+                lower = functools.partial(_ude_step.lower, params, opt_state, ctx["static"], batch, weights, opt)
+            ctx["program"] = pool.submit(lambda lower=lower: lower().compile())
+        pool.shutdown(wait=False)
+
     def _context(self, phase, stage, static_model):
+        key = (phase, stage)
+        if key not in self._contexts:
+            self._contexts[key] = self._new_context(phase, stage, static_model)
+        return self._contexts[key]
+
+    def _new_context(self, phase, stage, static_model):
         if phase == "direct":
             return {"static": tension_static(static_model, self.samples)}
         k, hs = _stage_horizon(self.cfg, self.datasets, stage)
@@ -357,8 +461,7 @@ class Trainer:
         solver = self.cfg.solver_config()
         static = LossStatic(model=static_model, solver=solver, scales=self.scales,
                             substeps=substeps_for(solver, _record_dt(self.datasets)))
-        self.progress(f"UDE stage {stage}: horizon {hs:.3g} s ({k} samples), {windows.size} windows")
-        return {"static": static, "windows": windows, "horizon_s": hs}
+        return {"static": static, "windows": windows, "horizon_s": hs, "samples": k}
 
     def _batch(self, ctx, batch_key, it):
         w: Windows = ctx["windows"]
