@@ -50,7 +50,7 @@ import numpy as np
 
 from .dynamics import SlungLoadSystem, vector_field
 from .simulate import simulate, simulate_fixed
-from .solvers import SolverConfig
+from .solvers import SolverConfig, flat_term
 from .state import SystemState
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -301,24 +301,26 @@ def paper_problem(horizon: float = 2.5, direct_iterations: int = 300) -> PaperPr
 
 
 def scan_rk4(system: SlungLoadSystem, state0: SystemState, t0, dt: float, intervals: int, per: int):
-    """Classical RK4 by two nested `jax.lax.scan`s: `intervals` saves of `per` steps of
+    """Classical RK4 by two nested `jax.lax.scan`s on the flat state vector (as
+    `simulate` and `simulate_fixed` integrate): `intervals` saves of `per` steps of
     `dt` s each. Returns the states at `t0 + k·per·dt`, k = 1 … intervals."""
+    term, y0, unravel = flat_term(vector_field, state0)
+    f = lambda t, y: term.vector_field(t, y, system)
 
     def step(carry, _):
         t, y = carry
-        k1 = vector_field(t, y, system)
-        k2 = vector_field(t + dt / 2, _tree_add(y, k1, dt / 2), system)
-        k3 = vector_field(t + dt / 2, _tree_add(y, k2, dt / 2), system)
-        k4 = vector_field(t + dt, _tree_add(y, k3, dt), system)
-        y = jtu.tree_map(lambda a, b, c, d, e: a + (dt / 6) * (b + 2 * c + 2 * d + e), y, k1, k2, k3, k4)
-        return (t + dt, y), None
+        k1 = f(t, y)
+        k2 = f(t + dt / 2, y + (dt / 2) * k1)
+        k3 = f(t + dt / 2, y + (dt / 2) * k2)
+        k4 = f(t + dt, y + dt * k3)
+        return (t + dt, y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)), None
 
     def outer(carry, _):
         carry, _ = jax.lax.scan(step, carry, None, length=per)
         return carry, carry[1]
 
-    _, ys = jax.lax.scan(outer, (jnp.asarray(t0, float), state0), None, length=intervals)
-    return ys
+    _, ys = jax.lax.scan(outer, (jnp.asarray(t0, float), y0), None, length=intervals)
+    return jax.vmap(unravel)(ys)
 
 
 _scan_rk4 = eqx.filter_jit(scan_rk4)
@@ -1287,27 +1289,33 @@ NOTES = """
 - **Shared machine.** The figures above were taken on a 2-core machine shared with other jobs (see the
   load average at the top); absolute times are inflated and noisy, ratios measured in the same
   process are the reliable part. Rerun `udeslung bench` on an idle machine for absolute figures.
-- **Forward solve, what bounds it.** The 2.5 s Tsit5 solve takes about 90 steps (6 stages each), so
-  about 550 vector-field evaluations; one evaluation costs a few µs inside a compiled loop (the
-  *Per-step cost* line). The rest of each step is diffrax's per-step machinery on CPU: the stage
-  loop is an `eqxi.while_loop` (no fusion across stages), the PID controller, the dense output for
-  `SaveAt(ts)`. `simulate`'s own post-processing is not the cost (a bare `diffeqsolve` of the same
-  problem takes the same time). The 1 ms target therefore needs either a cheaper step loop or fewer
-  steps; for fixed steps the toolkit now has `simulate_fixed` (nested `lax.scan`, the same
-  trajectory), which removes most of the per-step overhead shown in the table.
+- **Forward solve, what bounds it.** The 2.5 s Tsit5 solve takes about 65 steps of 6 stages, so
+  about 400 vector-field evaluations. One evaluation costs a few µs inside a compiled loop (the
+  *Per-step cost* line). diffrax's per-step machinery (stage sums, error norm, PID controller,
+  dense output for `SaveAt(ts)`) used to cost more than that, because it runs once per leaf of
+  the state PyTree (8 leaves here). `simulate` and the UDE rollouts now integrate one flat vector
+  (`udeslung.flat_term`, the same steps and trajectory), which made this solve about 3× faster.
+  What is left is mostly the vector field itself, plus `simulate`'s forces at the 26 saved
+  times (about 0.8 ms). The 1 ms target would need a cheaper right-hand side or fewer steps. For
+  fixed steps, `simulate_fixed` (nested `lax.scan`) also removes the loop machinery.
 - **SciPy ratio.** The NumPy right-hand side costs a few hundred µs per call (Python and NumPy
-  dispatch on 3 × 3 arrays), so the ratio is roughly (SciPy calls × NumPy call cost) / (JAX steps ×
-  JAX step cost); with diffrax's per-step overhead it stays below 50× for this small system.
+  dispatch on 3 × 3 arrays). The ratio is therefore roughly (SciPy calls × NumPy call cost) /
+  (JAX steps × JAX step cost).
 - **Gradients.** Reverse mode through the adaptive Tsit5 solve costs more than 5 forward solves
   (recursive checkpointing recomputes the forward pass and the backward stage loop is itself a
   loop); with the fixed-step RK4 used for training it is under 4×. Central finite differences
   through the *adaptive* solver at rtol 1e-6 are useless (the step-size controller makes the loss
   non-smooth at that level: relative error ≫ 1), through fixed-step RK4 they agree with reverse mode
   to 1e-8 but cost 2p = 526 solves.
-- **Training.** `paper_ude` is dominated by compilation: every curriculum stage has a new window
-  length, hence a new shape and a new compile of the reverse-mode step (tens of seconds each on
-  this CPU); the iterations themselves take a small fraction. `udeslung train` enables JAX's
-  persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips it.
+- **Training.** `paper_ude` is dominated by compilation. Every curriculum stage has a new window
+  length, hence a new shape and one compile of its program (about 12 s to trace and compile a
+  stage's loss and gradient on this CPU; most of the tracing is the reverse pass of diffrax's
+  checkpointed loop). Two changes keep this down. L-BFGS's line search runs on the host, so a
+  stage compiles only the loss and its gradient (optax's in-graph zoom search made each stage's
+  program 3× as costly to build). And the stages' programs compile ahead on worker threads. The
+  iterations themselves are a small fraction of the time. `udeslung train` enables JAX's
+  persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips
+  compiling.
 - **Sweeps.** Throughput under `vmap` rises with the batch up to a few hundred members and then
   falls (working set out of cache); chunks of 64–256 are the sweet spot, which is how
   `cable_mass_sweep` runs. A vmapped adaptive solve steps every member until the slowest is done:

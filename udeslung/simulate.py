@@ -118,7 +118,8 @@ simulate = eqx.filter_jit(_simulate)
 def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
                     substeps: int = 1) -> Solution:
     """Classical RK4 with `substeps` equal steps per interval between saved times `ts`
-    (s, increasing), as two nested `jax.lax.scan`s without diffrax.
+    (s, increasing), as two nested `jax.lax.scan`s without diffrax, on the flat state
+    vector of `flat_term`.
 
     The same trajectory as `simulate` with `SolverConfig(method="rk4", dt=Δt/substeps)`
     on a uniform grid `ts` (spacing Δt), at a lower cost per step on CPU (no per-step
@@ -131,30 +132,27 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     if m < 1:
         raise ValueError(f"simulate_fixed.substeps: must be an integer >= 1, got {substeps}")
 
-    def add(y, k, h):
-        return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
+    term, y0, unravel = flat_term(vector_field, state0)
+    f = lambda t, y: term.vector_field(t, y, system)
 
     def interval(y, t_pair):
         t0, t1 = t_pair[0], t_pair[1]
         h = (t1 - t0) / m
 
-        def step(carry, i):
-            y = carry
+        def step(y, i):
             t = t0 + i * h
-            k1 = vector_field(t, y, system)
-            k2 = vector_field(t + h / 2, add(y, k1, h / 2), system)
-            k3 = vector_field(t + h / 2, add(y, k2, h / 2), system)
-            k4 = vector_field(t + h, add(y, k3, h), system)
-            y = jax.tree_util.tree_map(lambda a, b, c, d, e: a + (h / 6) * (b + 2 * c + 2 * d + e),
-                                       y, k1, k2, k3, k4)
-            return y, None
+            k1 = f(t, y)
+            k2 = f(t + h / 2, y + (h / 2) * k1)
+            k3 = f(t + h / 2, y + (h / 2) * k2)
+            k4 = f(t + h, y + h * k3)
+            return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), None
 
         y, _ = jax.lax.scan(step, y, jnp.arange(m, dtype=ts.dtype))
         return y, y
 
     pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
-    _, ys = jax.lax.scan(interval, state0, pairs)
-    states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state0, ys)
+    _, ys = jax.lax.scan(interval, y0, pairs)
+    states = jax.vmap(unravel)(jnp.concatenate([y0[None], ys]))
     steps = jnp.asarray(m * (ts.shape[0] - 1))
     return _solution(system, ts, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
 
