@@ -603,9 +603,12 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 
 def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 2: reverse mode against one forward evaluation and central differences,
-    for the trajectory loss (MSE over every state entry at the saved times) of the
-    forward problem's network, with Tsit5 (rtol 1e-6) and RK4 (dt 0.01, the training
-    solver)."""
+    for the UDE training loss (`udeslung.ude.losses.trajectory_loss`: per-channel
+    scaled errors of the drone and load positions and velocities at the saved times,
+    the whole record as one window) of the forward problem's network. Solvers:
+    Tsit5 (rtol 1e-6) and RK4 (dt 0.01, the training solver) through diffrax, and the
+    same RK4 steps as a `lax.scan` rollout (`gradcheck.scan_trajectory_loss`, reverse
+    mode storing every step)."""
     from . import gradcheck as gc
 
     prob = pp.problem
@@ -613,11 +616,13 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     x = flat.x0
     p = flat.size
     out: dict = {"parameters": p, "cases": []}
-    for name, solver in (
-        ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8)),
-        ("rk4 dt=0.01", SolverConfig(method="rk4", dt=0.01)),
+    rk4 = SolverConfig(method="rk4", dt=0.01)
+    for name, solver, rollout in (
+        ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8), "diffrax"),
+        ("rk4 dt=0.01", rk4, "diffrax"),
+        ("rk4 dt=0.01, lax.scan rollout", rk4, "scan"),
     ):
-        floss = gc.flat_loss(prob.loss(solver), flat)
+        floss = gc.flat_loss(prob.loss(solver, rollout), flat)
         f = jax.jit(floss)
         g = jax.jit(jax.grad(floss))
         tf, val = time_call(lambda f=f: f(x), cfg.repeats)
@@ -1296,17 +1301,23 @@ NOTES = """
   the state PyTree (8 leaves here). `simulate` and the UDE rollouts now integrate one flat vector
   (`udeslung.flat_term`, the same steps and trajectory), which made this solve about 3× faster.
   What is left is mostly the vector field itself, plus `simulate`'s forces at the 26 saved
-  times (about 0.8 ms). The 1 ms target would need a cheaper right-hand side or fewer steps. For
-  fixed steps, `simulate_fixed` (nested `lax.scan`) also removes the loop machinery.
+  times (about 0.8 ms). The 1 ms target would need a cheaper right-hand side or fewer steps.
+  On the flat state, diffrax's fixed-step RK4 costs no more per step than the hand-written
+  `lax.scan` (`simulate_fixed`). Before the change the scan was 1.5× cheaper. So
+  `simulate_fixed` is now a diffrax-free path with the same trajectory, and no longer a
+  speed-up.
+- **Reverse mode, what bounds it.** The vector field's VJP costs about 2–2.5× one evaluation
+  inside a compiled loop (9.4 µs for the evaluation, 20–24 µs for evaluation plus VJP). The
+  reverse pass through diffrax's checkpointed loop costs 6–12× a forward solve here, so
+  the gap is the backward loop's own per-step work, not the model. A `lax.scan` rollout
+  (every step stored) is no better on this CPU.
 - **SciPy ratio.** The NumPy right-hand side costs a few hundred µs per call (Python and NumPy
   dispatch on 3 × 3 arrays). The ratio is therefore roughly (SciPy calls × NumPy call cost) /
   (JAX steps × JAX step cost).
-- **Gradients.** Reverse mode through the adaptive Tsit5 solve costs more than 5 forward solves
-  (recursive checkpointing recomputes the forward pass and the backward stage loop is itself a
-  loop); with the fixed-step RK4 used for training it is under 4×. Central finite differences
-  through the *adaptive* solver at rtol 1e-6 are useless (the step-size controller makes the loss
-  non-smooth at that level: relative error ≫ 1), through fixed-step RK4 they agree with reverse mode
-  to 1e-8 but cost 2p = 526 solves.
+- **Gradients.** Central finite differences through the *adaptive* solver at rtol 1e-6 are
+  poor (the step-size controller makes the loss non-smooth at that level: relative error
+  about 4e-3). Through fixed-step RK4 they agree with reverse mode to 1e-8, but they cost
+  2p = 526 solves.
 - **Training.** `paper_ude` is dominated by compilation. Every curriculum stage has a new window
   length, hence a new shape and one compile of its program (about 12 s to trace and compile a
   stage's loss and gradient on this CPU; most of the tracing is the reverse pass of diffrax's
@@ -1460,9 +1471,10 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
             f"field {_f(ps['scan_us_per_step'])} µs/step (ratio {ps['ratio_diffrax_over_scan']:.2f}×; "
             f"trajectories agree to {ps['scan_vs_diffrax_load_pos_diff_m']:.1e} m). One vector-field "
             f"evaluation inside a compiled loop: {_f(ps['vector_field_us'])} µs "
-            f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs). Acting on it: "
+            f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs). "
             f"`udeslung.simulate_fixed(system, state0, ts, substeps)` is that scan as a toolkit path "
-            f"(same `Solution`, same trajectory): {_f(ps['simulate_fixed_us_per_step'])} µs/step.",
+            f"(same `Solution`, same trajectory): {_f(ps['simulate_fixed_us_per_step'])} µs/step. What acted "
+            "on the solver overhead is the flat state vector (`udeslung.flat_term`, see *Notes*).",
             "",
         ]
     if "gradient" in res:
@@ -1470,8 +1482,8 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
         L += [
             "## 2. Gradient of the trajectory loss",
             "",
-            f"{gr['parameters']} parameters; loss = MSE of every state entry at the 26 saved times "
-            "over 2.5 s. "
+            f"{gr['parameters']} parameters; loss = the UDE training loss (per-channel scaled position "
+            "and velocity errors at the saved times, the 2.5 s record as one window). "
             "Central differences at h = 1e-6 (2p evaluations), vmapped in chunks; sequential = 2p calls of "
             "the compiled loss.",
             "",

@@ -122,8 +122,9 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     vector of `flat_term`.
 
     The same trajectory as `simulate` with `SolverConfig(method="rk4", dt=Δt/substeps)`
-    on a uniform grid `ts` (spacing Δt), at a lower cost per step on CPU (no per-step
-    controller, interpolation or stage-loop machinery; see `docs/benchmarks.md`).
+    on a uniform grid `ts` (spacing Δt), with no step-size controller, interpolation
+    or stage-loop machinery. On CPU it costs about as much per step as diffrax's RK4
+    on the same flat state (`docs/benchmarks.md`).
     Jittable, vmappable and reverse-differentiable (scan stores every step). `result`
     is always `successful`; `success` flags non-finite states.
     """
