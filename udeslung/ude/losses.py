@@ -89,11 +89,13 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
     sample interval (`diffrax.StepTo`), so every window of a batch takes the same
     steps and the saved times are step ends (no interpolation, no zero-length steps
-    under `vmap`); the recursive-checkpoint adjoint then stores every step (unless
+    under `vmap`; every step is saved and every `substeps`-th kept); the
+    recursive-checkpoint adjoint then stores every step (unless
     `solver.adjoint_checkpoints` says otherwise). Other methods use their adaptive
     controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
+    saveat, every = diffrax.SaveAt(ts=ts), None
     if solver.method == "rk4":
         frac = jnp.arange(substeps, dtype=ts.dtype) / substeps
         grid = (ts[:-1, None] + (ts[1:] - ts[:-1])[:, None] * frac[None, :]).reshape(-1)
@@ -103,17 +105,23 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
         if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
             # the step count is known: store every step, recompute nothing (≈ 1.5× cheaper reverse pass)
             adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=max_steps)
+        if solver.adjoint != "backsolve":  # (backsolve saves at `ts` only)
+            # the saved times are every `substeps`-th step end: keep every step and pick
+            # those (the same states; no per-step save-time search or dense output, which
+            # makes the forward and reverse passes about 1.6x cheaper)
+            saveat, every = diffrax.SaveAt(t0=True, steps=True), substeps
     else:
         controller, dt0, max_steps = solver.controller(), solver.dt, solver.max_steps
         adjoint = solver.adjoint_obj()
     term, y0, unravel = flat_term(vector_field, state0)
     sol = diffrax.diffeqsolve(
         term, solver.solver(), t0=ts[0], t1=ts[-1], dt0=dt0,
-        y0=y0, args=system, saveat=diffrax.SaveAt(ts=ts),
+        y0=y0, args=system, saveat=saveat,
         stepsize_controller=controller, max_steps=max_steps,
         adjoint=adjoint, throw=False)
-    finite = jnp.all(jnp.isfinite(sol.ys))
-    return jax.vmap(unravel)(sol.ys), (sol.result == diffrax.RESULTS.successful) & finite
+    ys = sol.ys if every is None else sol.ys[::every]
+    finite = jnp.all(jnp.isfinite(ys))
+    return jax.vmap(unravel)(ys), (sol.result == diffrax.RESULTS.successful) & finite
 
 
 def _channel(state, name):
