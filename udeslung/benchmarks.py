@@ -50,7 +50,7 @@ import numpy as np
 
 from .dynamics import SlungLoadSystem, vector_field
 from .simulate import simulate, simulate_fixed
-from .solvers import SolverConfig, flat_term
+from .solvers import SolverConfig, flat_term, rk4_step
 from .state import SystemState
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -309,11 +309,7 @@ def scan_rk4(system: SlungLoadSystem, state0: SystemState, t0, dt: float, interv
 
     def step(carry, _):
         t, y = carry
-        k1 = f(t, y)
-        k2 = f(t + dt / 2, y + (dt / 2) * k1)
-        k3 = f(t + dt / 2, y + (dt / 2) * k2)
-        k4 = f(t + dt, y + dt * k3)
-        return (t + dt, y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)), None
+        return (t + dt, rk4_step(f, t, y, dt)), None
 
     def outer(carry, _):
         carry, _ = jax.lax.scan(step, carry, None, length=per)

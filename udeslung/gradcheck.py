@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .dynamics import vector_field
-from .solvers import SolverConfig, flat_term
+from .solvers import SolverConfig, flat_term, rk4_step
 from .state import SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
@@ -373,10 +373,11 @@ def scan_trajectory_loss(params, static, batch):
                          f"{static.solver.method!r}")
     model = eqx.combine(params, static.model)
     m = static.substeps
-    add = lambda y, k, h: jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
 
     def one(ts, target, inputs, p):
         system = SlungLoadSystem(params=p, cable=model, inputs=inputs)
+        term, y0, unravel = flat_term(vector_field, jax.tree_util.tree_map(lambda x: x[0], target))
+        f = lambda t, y: term.vector_field(t, y, system)
         frac = jnp.arange(m, dtype=ts.dtype) / m
 
         def interval(y, pair):
@@ -385,22 +386,13 @@ def scan_trajectory_loss(params, static, batch):
             ends = jnp.concatenate([grid[1:], t1[None]])
 
             def step(y, tt):
-                t, tn = tt
-                h = tn - t
-                k1 = vector_field(t, y, system)
-                k2 = vector_field(t + h / 2, add(y, k1, h / 2), system)
-                k3 = vector_field(t + h / 2, add(y, k2, h / 2), system)
-                k4 = vector_field(tn, add(y, k3, h), system)
-                y = jax.tree_util.tree_map(lambda a, b, c, d, e: a + (h / 6) * (b + 2 * c + 2 * d + e),
-                                           y, k1, k2, k3, k4)
-                return y, None
+                return rk4_step(f, tt[0], y, tt[1] - tt[0]), None
 
             y, _ = jax.lax.scan(step, y, (grid, ends))
             return y, y
 
-        y0 = jax.tree_util.tree_map(lambda x: x[0], target)
         _, ys = jax.lax.scan(interval, y0, (ts[:-1], ts[1:]))
-        pred = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+        pred = jax.vmap(unravel)(jnp.concatenate([y0[None], ys]))
         errs = window_errors(pred, target, static.scales)
         return jnp.mean(jnp.stack(list(errs.values())))
 

@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
-from .solvers import SolverConfig, flat_term
+from .solvers import SolverConfig, flat_term, rk4_step
 from .state import SystemState
 
 
@@ -141,12 +141,7 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
         h = (t1 - t0) / m
 
         def step(y, i):
-            t = t0 + i * h
-            k1 = f(t, y)
-            k2 = f(t + h / 2, y + (h / 2) * k1)
-            k3 = f(t + h / 2, y + (h / 2) * k2)
-            k4 = f(t + h, y + h * k3)
-            return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), None
+            return rk4_step(f, t0 + i * h, y, h), None
 
         y, _ = jax.lax.scan(step, y, jnp.arange(m, dtype=ts.dtype))
         return y, y

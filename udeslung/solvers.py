@@ -156,3 +156,13 @@ def flat_term(vector_field: Callable, y0) -> tuple[diffrax.ODETerm, jax.Array, C
         return ravel_pytree(vector_field(t, unravel(y), args))[0]
 
     return diffrax.ODETerm(f), flat0, unravel
+
+
+def rk4_step(f: Callable, t, y, h):
+    """One classical RK4 step of `ẏ = f(t, y)` from `(t, y)` over `h` (flat arrays, as
+    from `flat_term`): the loop body of `simulate_fixed` and of the scan rollouts."""
+    k1 = f(t, y)
+    k2 = f(t + h / 2, y + (h / 2) * k1)
+    k3 = f(t + h / 2, y + (h / 2) * k2)
+    k4 = f(t + h, y + h * k3)
+    return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
