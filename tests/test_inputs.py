@@ -3,12 +3,14 @@ controller references (`udeslung.inputs.spline_coefficients`), checked against e
 polynomials, its convergence order, and scipy's CubicSpline."""
 
 import diffrax
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from udeslung.inputs import spline_coefficients
+from udeslung.inputs import cubic_evaluate, spline_coefficients
 
 
 def _interp(t, coeffs, tq):
@@ -54,3 +56,26 @@ def test_spline_error_falls_as_h_to_the_fourth_and_beats_backward_hermite():
 def test_spline_rejects_too_few_samples_by_name():
     with pytest.raises(ValueError, match="spline_coefficients: need T >= 4"):
         spline_coefficients(np.arange(3.0), np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("knots", [11, 200])
+def test_cubic_evaluate_is_diffraxs_cubic_interpolation(knots):
+    # The same interval choice (left-continuous at knots, end values held outside)
+    # and arithmetic as diffrax.CubicInterpolation.evaluate, on a short grid
+    # (compare-all search) and a long one (unrolled binary search), PyTree coeffs.
+    rng = np.random.default_rng(knots)
+    ts = np.cumsum(rng.uniform(0.05, 0.15, knots))
+    ys = {"a": rng.normal(size=(knots, 3)), "b": rng.normal(size=(knots, 2, 4))}
+    per_key = {k: spline_coefficients(ts, y) for k, y in ys.items()}
+    coeffs = tuple({k: jnp.asarray(c[i]) for k, c in per_key.items()} for i in range(4))
+    interp = diffrax.CubicInterpolation(jnp.asarray(ts), coeffs)
+    tq = np.concatenate([rng.uniform(ts[0] - 1.0, ts[-1] + 1.0, 64), ts, [ts[0] - 5.0, ts[-1] + 5.0]])
+    ours = jax.jit(jax.vmap(lambda t: cubic_evaluate(jnp.asarray(ts), coeffs, t)))(tq)
+    ref = jax.vmap(lambda t: interp.evaluate(jnp.clip(t, ts[0], ts[-1])))(tq)
+    assert eqx.tree_equal(ours, ref)
+
+
+def test_cubic_evaluate_keeps_float32():
+    ts = jnp.linspace(0.0, 1.0, 6, dtype=jnp.float32)
+    coeffs = tuple(jnp.asarray(c, jnp.float32) for c in spline_coefficients(np.asarray(ts), np.sin(np.asarray(ts))))
+    assert cubic_evaluate(ts, coeffs, jnp.float32(0.3)).dtype == jnp.float32

@@ -60,3 +60,13 @@ def test_quat_derivative_matches_rotation_kinematics():
     h = 1e-6
     rdot = (r.quat_to_rot(q + h * qdot) - r.quat_to_rot(q - h * qdot)) / (2 * h)
     np.testing.assert_allclose(rdot, r.quat_to_rot(q) @ r.hat(w), atol=1e-8)
+
+
+def test_matvec_and_rmatvec_are_matrix_products_with_batch_broadcasting():
+    rng = np.random.default_rng(3)
+    m, v = rng.normal(size=(3, 3)), rng.normal(size=(5, 3))
+    mb = rng.normal(size=(5, 3, 3))
+    np.testing.assert_allclose(r.matvec(m, v), v @ m.T, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(r.rmatvec(m, v), v @ m, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(r.matvec(mb, v), np.einsum("nij,nj->ni", mb, v), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(r.matvec(mb, v[0]), mb @ v[0], rtol=0, atol=1e-14)

@@ -28,7 +28,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .flatness import DroneReference
-from .inputs import AbstractInputs
+from .inputs import AbstractInputs, cubic_evaluate
 from .params import SystemParams, _concrete
 from .rotations import hat, vee
 
@@ -128,7 +128,7 @@ class SampledReference(eqx.Module):
         return cls(interp=diffrax.CubicInterpolation(ts, diffrax.backward_hermite_coefficients(ts, ys)))
 
     def drone_reference(self, t):
-        return self.interp.evaluate(jnp.clip(t, self.interp.t0, self.interp.t1))
+        return cubic_evaluate(self.interp.ts, self.interp.coeffs, t)
 
 
 _CHUNK = 256

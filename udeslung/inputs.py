@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -66,6 +67,29 @@ def spline_coefficients(ts, ys):
     return tuple(x.reshape(shape) for x in (d, c, s0, y0))
 
 
+def cubic_evaluate(ts, coeffs, t):
+    """The piecewise cubic `(d, c, b, a)` on knots `ts` (T,) at time `t` (s; clipped
+    to [ts[0], ts[-1]]): `a + b τ + c τ² + d τ³` on the interval holding `t`, τ = t −
+    t_k; `coeffs` leaves (T − 1, …), any PyTree (as `spline_coefficients` or diffrax's
+    `backward_hermite_coefficients` give).
+
+    The same interval choice and arithmetic as `diffrax.CubicInterpolation.evaluate`
+    (left-continuous), without its `jnp.searchsorted` while-loop: inside a right-hand
+    side that loop was most of a vector-field evaluation's cost (and more of its
+    reverse pass). Short grids compare `t` with every knot; long ones unroll the
+    binary search.
+    """
+    n = ts.shape[-1]
+    t = jnp.clip(t, ts[0], ts[-1])
+    method = "compare_all" if n <= 64 else "scan_unrolled"
+    index = jnp.clip(jnp.searchsorted(ts, t, side="left", method=method) - 1, 0, n - 2)
+    tau = t - ts[index]
+    d, c, b, a = coeffs
+    with jax.numpy_dtype_promotion("standard"):
+        return jax.tree_util.tree_map(
+            lambda a, b, c, d: a[index] + tau * (b[index] + tau * (c[index] + tau * d[index])), a, b, c, d)
+
+
 class SampledInputs(AbstractInputs):
     """Inputs sampled at times `ts` (T,), interpolated between samples.
 
@@ -90,6 +114,8 @@ class SampledInputs(AbstractInputs):
             raise ValueError(f"SampledInputs.kind: expected 'cubic' or 'linear', got {kind!r}")
 
     def __call__(self, t, state, params):
-        t = jnp.clip(t, self.interp.t0, self.interp.t1)
-        v = self.interp.evaluate(t)
+        if isinstance(self.interp, diffrax.CubicInterpolation):
+            v = cubic_evaluate(self.interp.ts, self.interp.coeffs, t)
+        else:
+            v = self.interp.evaluate(jnp.clip(t, self.interp.t0, self.interp.t1))
         return v[..., 0], v[..., 1:]

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .params import SystemParams
+from .rotations import matvec, rmatvec
 from .state import BodyState
 
 
@@ -35,8 +36,8 @@ class Accelerations(eqx.Module):
 def attachment_points(params: SystemParams, load: BodyState):
     """World position (n,3) and velocity (n,3) of the load's attachment points."""
     r = load.rot
-    rho_w = jnp.einsum("ij,nj->ni", r, params.attach)
-    omega_w = jnp.broadcast_to(r @ load.omega, rho_w.shape)
+    rho_w = matvec(r, params.attach)
+    omega_w = jnp.broadcast_to(matvec(r, load.omega), rho_w.shape)
     return load.pos[None, :] + rho_w, load.vel[None, :] + jnp.cross(omega_w, rho_w)
 
 
@@ -47,13 +48,13 @@ def attachment_acceleration(params: SystemParams, load: BodyState, load_acc, loa
     rho = params.attach
     w = jnp.broadcast_to(load.omega, rho.shape)
     local = jnp.cross(jnp.broadcast_to(load_alpha, rho.shape), rho) + jnp.cross(w, jnp.cross(w, rho))
-    return load_acc[None, :] + jnp.einsum("ij,nj->ni", r, local)
+    return load_acc[None, :] + matvec(r, local)
 
 
 def cable_wrench_on_load(params: SystemParams, load: BodyState, on_load):
     """Net force (3, world) and moment about the CoM (3, load frame) of cable forces
     `on_load` (n,3, world) applied at the attachment points."""
-    f_body = jnp.einsum("ji,nj->ni", load.rot, on_load)  # R_Lᵀ f
+    f_body = rmatvec(load.rot, on_load)  # R_Lᵀ f
     return jnp.sum(on_load, axis=0), jnp.sum(jnp.cross(params.attach, f_body), axis=0)
 
 
@@ -65,17 +66,17 @@ def solve_spd3(j: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Arra
     c2 = jnp.cross(j[..., 0, :], j[..., 1, :])
     det = jnp.sum(j[..., 0, :] * c0, axis=-1, keepdims=True)
     adj_t = jnp.stack([c0, c1, c2], axis=-1)  # inverse = adj_t / det (columns are cofactors)
-    return jnp.einsum("...ij,...j->...i", adj_t, v) / det
+    return matvec(adj_t, v) / det
 
 
 def body_accelerations(params: SystemParams, drones: BodyState, load: BodyState,
                        wrenches: Wrenches) -> Accelerations:
     """Newton–Euler: `m a = F`, `J Ω̇ + Ω × J Ω = M` for every body."""
     drone_acc = wrenches.drone_force / params.drone_mass[:, None]
-    jw = jnp.einsum("nij,nj->ni", params.drone_inertia, drones.omega)
+    jw = matvec(params.drone_inertia, drones.omega)
     drone_alpha = solve_spd3(params.drone_inertia, wrenches.drone_moment - jnp.cross(drones.omega, jw))
     load_acc = wrenches.load_force / params.load_mass
-    jwl = params.load_inertia @ load.omega
+    jwl = matvec(params.load_inertia, load.omega)
     load_alpha = solve_spd3(params.load_inertia, wrenches.load_moment - jnp.cross(load.omega, jwl))
     return Accelerations(drone_acc=drone_acc, drone_alpha=drone_alpha, load_acc=load_acc,
                          load_alpha=load_alpha)

@@ -15,6 +15,25 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 
+def matvec(m: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
+    """`m @ v` for (broadcast batches of) 3×3 matrices, as an elementwise product and
+    sum: XLA fuses it with its neighbours, where a dot this small is a separate
+    kernel call (on CPU most of its cost, and more so in the reverse pass)."""
+    m, v = _broadcast_batch(m, v)
+    return jnp.sum(m * v[..., None, :], axis=-1)
+
+
+def rmatvec(m: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
+    """`mᵀ @ v` (as `matvec`); for a rotation, world → body."""
+    m, v = _broadcast_batch(m, v)
+    return jnp.sum(m * v[..., :, None], axis=-2)
+
+
+def _broadcast_batch(m, v):
+    batch = jnp.broadcast_shapes(m.shape[:-2], v.shape[:-1])
+    return jnp.broadcast_to(m, batch + m.shape[-2:]), jnp.broadcast_to(v, batch + v.shape[-1:])
+
+
 def hat(w: Float[Array, "*b 3"]) -> Float[Array, "*b 3 3"]:
     """Skew-symmetric matrix with `hat(w) @ v == cross(w, v)`."""
     x, y, z = w[..., 0], w[..., 1], w[..., 2]

@@ -12,7 +12,6 @@ open loop over seconds (the replay error grows like the open-loop system, see
 
 import dataclasses
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -22,7 +21,7 @@ from jaxtyping import Array, Float
 from ..control import ControllerGains, GeometricController
 from ..dataset import Dataset
 from ..flatness import DroneReference
-from ..inputs import AbstractInputs, spline_coefficients
+from ..inputs import AbstractInputs, cubic_evaluate, spline_coefficients
 from ..params import SystemParams
 from ..state import BodyState, SystemState
 
@@ -40,8 +39,7 @@ class WindowInputs(AbstractInputs):
     coeffs: tuple
 
     def __call__(self, t, state, params):
-        interp = diffrax.CubicInterpolation(self.ts, self.coeffs)
-        v = interp.evaluate(jnp.clip(t, self.ts[0], self.ts[-1]))
+        v = cubic_evaluate(self.ts, self.coeffs, t)
         return v[..., 0], v[..., 1:]
 
 
@@ -54,8 +52,7 @@ class _InterpolatedReference(eqx.Module):
     coeffs: tuple
 
     def drone_reference(self, t) -> DroneReference:
-        interp = diffrax.CubicInterpolation(self.ts, self.coeffs)
-        return interp.evaluate(jnp.clip(t, self.ts[0], self.ts[-1]))
+        return cubic_evaluate(self.ts, self.coeffs, t)
 
 
 class WindowController(AbstractInputs):

@@ -21,6 +21,7 @@ from jaxtyping import Array, Float
 
 from ..kinematics import Wrenches, attachment_acceleration, attachment_points, solve_spd3
 from ..params import SystemParams
+from ..rotations import matvec, rmatvec
 from ..state import SystemState
 
 GROUPS = ("r", "v", "a")
@@ -31,7 +32,7 @@ def free_load_accelerations(params: SystemParams, state: SystemState, ext: Wrenc
     non-cable wrenches `ext` alone."""
     load = state.load
     acc = ext.load_force / params.load_mass
-    jw = params.load_inertia @ load.omega
+    jw = matvec(params.load_inertia, load.omega)
     alpha = solve_spd3(params.load_inertia, ext.load_moment - jnp.cross(load.omega, jw))
     return acc, alpha
 
@@ -43,7 +44,7 @@ def relative_motion(params: SystemParams, state: SystemState, ext: Wrenches):
     acc_l, alpha_l = free_load_accelerations(params, state, ext)
     pdd = attachment_acceleration(params, state.load, acc_l, alpha_l)
     drone_acc = ext.drone_force / params.drone_mass[:, None]
-    to_load = lambda w: jnp.einsum("ji,nj->ni", rot, w)  # R_Lᵀ w
+    to_load = lambda w: rmatvec(rot, w)  # R_Lᵀ w
     return (to_load(state.drones.pos - p), to_load(state.drones.vel - pdot),
             to_load(drone_acc - pdd))
 

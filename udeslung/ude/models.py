@@ -32,6 +32,7 @@ import jax.numpy as jnp
 from ..cables._base import AbstractCableModel, CableForces
 from ..cables.rigid import RigidCable, _cable_geometry
 from ..kinematics import Wrenches, cable_wrench_on_load
+from ..rotations import matvec
 from .features import Normalisation, cable_features
 
 KINDS = ("massless", "massive")
@@ -144,7 +145,7 @@ class TensionNetwork(AbstractCableModel):
         s = self.norm.force_scale
         z = self.raw_outputs(params, state, ext)
         rot = state.load.rot
-        to_world = lambda f: jnp.einsum("ij,nj->ni", rot, f)
+        to_world = lambda f: matvec(rot, f)
         if spec.output == "vector":
             on_drone = to_world(s * z[:, 0:3])
             on_load = to_world(s * z[:, 3:6]) if spec.massive else -on_drone
