@@ -1,6 +1,6 @@
 """Datasets for the UDE experiments (paper_direct, paper_ude, generalise, cable_mass).
 
-    python experiments/ude_data.py [--out runs/ude_data] [--only NAME ...]
+    python experiments/ude_data.py [--out runs/ude_data] [--only NAME ...] [--group flat|closed_loop|mass ...]
 
 Writes, in the dataset format (see `docs/ude.md` for what each is for):
 
@@ -72,14 +72,27 @@ MASS_TRAIN = (0.0, 0.05, 0.1, 0.2)
 MASS_TEST = (0.075, 0.15)
 
 
+GROUPS = ("flat", "closed_loop", "mass")
+
+
+def group_names() -> dict:
+    return {"flat": list(FLAT), "closed_loop": ["paper_circle_closed_loop"],
+            "mass": [f"mass_circle_{m:g}" for m in MASS_TRAIN + MASS_TEST] + ["mass_figure8_0.1"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/ude_data")
     ap.add_argument("--only", nargs="*", help="names to (re)generate (default: all missing)")
+    ap.add_argument("--group", action="append", choices=GROUPS,
+                    help="generate only these groups (repeatable; default all): exact flatness "
+                         "records, the closed-loop paper circle, the cable-mass records")
     a = ap.parse_args(argv)
     os.makedirs(a.out, exist_ok=True)
-    want = lambda name: (a.only is None and not os.path.exists(os.path.join(a.out, name + ".npz"))) or (
-        a.only is not None and name in a.only)
+    in_group = {name: g for g, names in group_names().items() for name in names}
+    want = lambda name: (a.group is None or in_group[name] in a.group) and (
+        (a.only is None and not os.path.exists(os.path.join(a.out, name + ".npz")))
+        or (a.only is not None and name in a.only))
     for name, make in FLAT.items():
         if want(name):
             save_dataset(os.path.join(a.out, name + ".npz"), make())

@@ -77,5 +77,6 @@ def test_cubic_evaluate_is_diffraxs_cubic_interpolation(knots):
 
 def test_cubic_evaluate_keeps_float32():
     ts = jnp.linspace(0.0, 1.0, 6, dtype=jnp.float32)
-    coeffs = tuple(jnp.asarray(c, jnp.float32) for c in spline_coefficients(np.asarray(ts), np.sin(np.asarray(ts))))
+    raw = spline_coefficients(np.asarray(ts), np.sin(np.asarray(ts)))
+    coeffs = tuple(jnp.asarray(c, jnp.float32) for c in raw)
     assert cubic_evaluate(ts, coeffs, jnp.float32(0.3)).dtype == jnp.float32

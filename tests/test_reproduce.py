@@ -14,10 +14,12 @@ def test_reproduce_smoke_runs_every_step(tmp_path):
     assert main(["--quiet", "reproduce", "--smoke", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     names = [s["name"] for s in summary["steps"]]
-    assert names == ["data", "paper_direct", "paper_ude", "paper_ude_closed_loop", "generalise_train",
-                     "generalise_eval",
+    assert names == ["data", "data_closed_loop", "data_mass", "paper_direct", "paper_ude",
+                     "paper_ude_closed_loop", "generalise_train", "generalise_eval",
                      "cable_mass_train", "cable_mass_eval", "sweep", "gradcheck"]
-    assert all(s["status"] == "ok" for s in summary["steps"]), summary["steps"]
+    truth_data = {"data_closed_loop", "data_mass"}  # the smoke steps train on the flatness circle
+    assert all(s["status"] == ("not run in smoke mode" if s["name"] in truth_data else "ok")
+               for s in summary["steps"]), summary["steps"]
     targets = [t for s in summary["steps"] for t in s.get("targets", [])]
     assert len(targets) == summary["targets_total"] >= 15
     assert all(t["value"] is not None for t in targets), [t for t in targets if t["value"] is None]

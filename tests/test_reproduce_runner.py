@@ -105,3 +105,58 @@ def test_bad_plans_exit_2_with_one_line(tmp_path, capsys, text, message):
     assert main(["reproduce", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+SLEEPER = """
+import json, sys, time
+t0 = time.time()
+time.sleep(float(sys.argv[2]))
+json.dump({"start": t0, "end": time.time()}, open(sys.argv[1], "w"))
+print("slept", sys.argv[2])
+sys.exit(int(sys.argv[3]))
+"""
+
+
+def _sleep_step(name, seconds=0.6, code=0, **extra):
+    lines = [f'[[step]]\nname = "{name}"',
+             f'run = ["python", "{{out}}/sleep.py", "{{out}}/{name}.json", "{seconds}", "{code}"]']
+    lines += [f"{k} = {json.dumps(v)}" for k, v in extra.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_parallel_runner_overlaps_independent_steps_and_respects_needs_and_exclusive(tmp_path):
+    # a ∥ b; c needs a and is exclusive, so it waits for b too and holds back d;
+    # f fails, so e (needing it) is skipped; g is not run in smoke mode and h,
+    # which needs it, still runs.
+    plan = tmp_path / "plan.toml"
+    plan.write_text(_sleep_step("a") + _sleep_step("b", 1.0) + _sleep_step("c", needs=["a"], exclusive=True)
+                    + _sleep_step("d") + _sleep_step("f", 0.1, code=3) + _sleep_step("e", needs=["f"])
+                    + _sleep_step("g", skip_in=["smoke"]) + _sleep_step("h", 0.1, needs=["g"]))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "sleep.py").write_text(SLEEPER)
+    code = main(["--quiet", "reproduce", "--smoke", "--jobs", "2", "--plan", str(plan), "--out", str(out)])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["jobs"] == 2
+    status = {s["name"]: s["status"] for s in summary["steps"]}
+    assert [s["name"] for s in summary["steps"]] == list("abcdfegh")
+    assert status == {"a": "ok", "b": "ok", "c": "ok", "d": "ok", "f": "failed (exit 3)", "h": "ok",
+                      "e": "skipped", "g": "not run in smoke mode"}
+    t = {n: json.loads((out / f"{n}.json").read_text()) for n in "abcdh"}
+    assert t["a"]["start"] < t["b"]["end"] and t["b"]["start"] < t["a"]["end"]  # a and b overlapped
+    assert t["c"]["start"] >= max(t["a"]["end"], t["b"]["end"])  # exclusive: alone
+    assert t["d"]["start"] >= t["c"]["end"]
+    assert not (out / "g.json").exists()
+    assert (out / "logs" / "b.log").read_text().strip() == "slept 1.0"
+    assert "up to 2 steps at once" in (out / "report.md").read_text()
+
+
+def test_jobs_and_skip_in_are_validated(tmp_path, capsys):
+    plan = tmp_path / "plan.toml"
+    plan.write_text("[[step]]\nname='a'\nrun=['simulate', '--help']\nskip_in=['fast']\n")
+    assert main(["reproduce", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
+    assert "skip_in: unknown mode(s) ['fast']" in capsys.readouterr().err
+    plan.write_text("[[step]]\nname='a'\nrun=['simulate', '--help']\n")
+    assert main(["reproduce", "--jobs", "0", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
+    assert "--jobs: must be >= 1" in capsys.readouterr().err

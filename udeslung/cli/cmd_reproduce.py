@@ -7,6 +7,12 @@ output must meet (a JSON value, or the ratio `key / over` of two). Every step wr
 its own run folder under `--out`; the runner then writes `summary.json` (each
 headline figure, its target and pass/fail) and `report.md` (the table and every PNG
 the steps wrote).
+
+`--jobs N` runs up to N steps at once, each as its own `python -m udeslung`
+process with its output in `{out}/logs/STEP.log`, as soon as the steps it `needs`
+have finished. A step marked `exclusive` (one whose own wall time is a target) runs
+with nothing beside it. With one job (the default) the steps run one after another
+in this process.
 """
 
 import json
@@ -26,7 +32,7 @@ HELP = ("reproduce the paper's study end to end (data, direct and UDE training, 
 
 MODES = ("full", "quick", "smoke")
 _STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
-              "needs"}
+              "needs", "exclusive", "skip_in"}
 _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
 
 
@@ -44,6 +50,10 @@ def add_arguments(p):
                       help="tiny settings for the test suite: checks the pipeline, not the figures")
     p.add_argument("--plan", default=None, help="study plan TOML (default experiments/reproduce.toml)")
     p.add_argument("--only", action="append", default=[], metavar="STEP", help="run only these steps")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="run up to N independent steps at once, each in its own process with its log "
+                        "in OUT/logs (default 1: one after another, in this process); the steps' own "
+                        "wall times then include the wait for shared cores")
 
 
 def load_plan(path: str) -> list[dict]:
@@ -71,6 +81,12 @@ def load_plan(path: str) -> list[dict]:
                 raise UserError(f"plan {path}: step {s['name']!r} needs {need!r}, "
                                 "which is not an earlier step")
         names.add(s["name"])
+        if not isinstance(s.get("exclusive", False), bool):
+            raise UserError(f"plan {path}: step {s['name']!r}: 'exclusive' must be true or false")
+        bad = set(s.get("skip_in", [])) - set(MODES)
+        if bad:
+            raise UserError(f"plan {path}: step {s['name']!r}: skip_in: unknown mode(s) {sorted(bad)}; "
+                            f"allowed {list(MODES)}")
         for t in s.get("targets", []):
             bad = set(t) - _TARGET_KEYS
             if bad or not {"name", "file", "key"} <= set(t):
@@ -104,11 +120,40 @@ def _git_revision() -> str | None:
         return None
 
 
-def run(args) -> int:
-    from .. import __version__
+def _step_argv(step, mode, subs, quiet: bool) -> tuple[list[str], str]:
+    base = step.get(f"{mode}_run", step["run"])
+    argv = _fmt(base, subs) + _fmt(step.get(mode, []) if mode != "full" else [], subs)
+    if quiet and argv and argv[0] != "python":
+        argv = ["--quiet", *argv]
+    command = shlex.join(argv) if argv and argv[0] == "python" else "udeslung " + shlex.join(argv)
+    return argv, command
+
+
+def _run_here(argv) -> int:
     from . import main as cli_main
 
+    if argv and argv[0] == "python":
+        return subprocess.run([sys.executable, *argv[1:]]).returncode
+    try:
+        return cli_main(argv)
+    except SystemExit as e:  # argparse errors inside a step
+        return int(e.code or 0)
+
+
+def _start_process(argv, log_path):
+    cmd = [sys.executable, *argv[1:]] if argv and argv[0] == "python" else [sys.executable, "-m", "udeslung",
+                                                                             *argv]
+    log = open(log_path, "w")
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log
+
+
+def run(args) -> int:
+    from .. import __version__
+
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
+    jobs = int(getattr(args, "jobs", 1))
+    if jobs < 1:
+        raise UserError(f"--jobs: must be >= 1, got {jobs}")
     plan_path = args.plan or default_plan()
     steps = load_plan(plan_path)
     if args.only:
@@ -120,43 +165,21 @@ def run(args) -> int:
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     subs = {"out": out, "experiments": os.path.dirname(os.path.abspath(plan_path))}
-    results, failed = [], set()
     t_all = time.perf_counter()
-    for k, step in enumerate(steps, 1):
-        name = step["name"]
-        base = step.get(f"{mode}_run", step["run"])
-        argv = _fmt(base, subs) + _fmt(step.get(mode, []) if mode != "full" else [], subs)
-        if getattr(args, "quiet", False) and argv and argv[0] != "python":
-            argv = ["--quiet", *argv]
-        if argv and argv[0] == "python":
-            command = shlex.join(argv)
-        else:
-            command = "udeslung " + shlex.join(argv)
-        rec = {"name": name, "title": step.get("title", name), "command": command}
-        missing = [n for n in step.get("needs", []) if n in failed]
-        if missing:
-            rec.update(status="skipped", reason=f"needs failed step(s) {missing}")
-            failed.add(name)
-            results.append(rec)
-            progress(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})")
-            continue
-        progress(args, f"[{k}/{len(steps)}] {name}: {rec['command']}")
-        t0 = time.perf_counter()
-        try:
-            if argv and argv[0] == "python":
-                code = subprocess.run([sys.executable, *argv[1:]]).returncode
-            else:
-                code = cli_main(argv)
-        except SystemExit as e:  # argparse errors inside a step
-            code = int(e.code or 0)
-        rec["wall_s"] = round(time.perf_counter() - t0, 2)
-        rec["status"] = "ok" if code == 0 else f"failed (exit {code})"
-        if code != 0:
-            failed.add(name)
-        rec["targets"] = [_check_target(t, subs) for t in step.get("targets", [])]
-        rec["figures"] = [f for f in _fmt(step.get("figures", []), subs) if os.path.exists(f)]
-        results.append(rec)
-        progress(args, f"[{k}/{len(steps)}] {name}: {rec['status']} in {rec['wall_s']} s")
+    quiet = getattr(args, "quiet", False)
+    not_run = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"]),
+                           "command": _step_argv(s, mode, subs, quiet)[1],
+                           "status": f"not run in {mode} mode"}
+               for s in steps if mode in s.get("skip_in", [])}
+    for name in not_run:
+        progress(args, f"{name}: not run in {mode} mode")
+    todo = [s for s in steps if s["name"] not in not_run]
+    if jobs == 1:
+        results, failed = _run_sequential(args, todo, mode, subs, quiet)
+    else:
+        results, failed = _run_parallel(args, todo, mode, subs, quiet, jobs, out, t_all)
+    by_name = {r["name"]: r for r in results} | not_run
+    results = [by_name[s["name"]] for s in steps]
     targets = [t for r in results for t in r.get("targets", [])]
     summary = {
         "mode": mode,
@@ -165,6 +188,7 @@ def run(args) -> int:
         "git_revision": _git_revision(),
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count()},
+        "jobs": jobs,
         "wall_s": round(time.perf_counter() - t_all, 2),
         "steps": results,
         "targets_passed": sum(t["pass"] is True for t in targets),
@@ -177,6 +201,93 @@ def run(args) -> int:
                    f"{summary['targets_total']} targets met, {len(failed)} step(s) failed, "
                    f"{summary['wall_s']} s")
     return 1 if failed else 0
+
+
+def _finish(rec, step, code, wall_s, subs):
+    rec["wall_s"] = round(wall_s, 2)
+    rec["status"] = "ok" if code == 0 else f"failed (exit {code})"
+    rec["targets"] = [_check_target(t, subs) for t in step.get("targets", [])]
+    rec["figures"] = [f for f in _fmt(step.get("figures", []), subs) if os.path.exists(f)]
+
+
+def _run_sequential(args, steps, mode, subs, quiet):
+    results, failed = [], set()
+    for k, step in enumerate(steps, 1):
+        name = step["name"]
+        argv, command = _step_argv(step, mode, subs, quiet)
+        rec = {"name": name, "title": step.get("title", name), "command": command}
+        missing = [n for n in step.get("needs", []) if n in failed]
+        if missing:
+            rec.update(status="skipped", reason=f"needs failed step(s) {missing}")
+            failed.add(name)
+            results.append(rec)
+            progress(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})")
+            continue
+        progress(args, f"[{k}/{len(steps)}] {name}: {rec['command']}")
+        t0 = time.perf_counter()
+        code = _run_here(argv)
+        _finish(rec, step, code, time.perf_counter() - t0, subs)
+        if code != 0:
+            failed.add(name)
+        results.append(rec)
+        progress(args, f"[{k}/{len(steps)}] {name}: {rec['status']} in {rec['wall_s']} s")
+    return results, failed
+
+
+def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
+    """Start each step once the steps it needs (among those selected) are done, in
+    plan order, up to `jobs` at once; an exclusive step waits for the others to end
+    and holds back every later step while it runs."""
+    selected = {s["name"] for s in steps}
+    recs = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"])} for s in steps}
+    order = {s["name"]: k for k, s in enumerate(steps, 1)}
+    logs = os.path.join(out, "logs")
+    os.makedirs(logs, exist_ok=True)
+    pending, running, done, failed = list(steps), {}, set(), set()
+    tag = lambda name: f"[{order[name]}/{len(steps)}] {name}"
+    try:
+        while pending or running:
+            for step in list(pending):
+                missing = [n for n in step.get("needs", []) if n in failed]
+                if missing:
+                    recs[step["name"]].update(command=_step_argv(step, mode, subs, True)[1], status="skipped",
+                                              reason=f"needs failed step(s) {missing}")
+                    failed.add(step["name"])
+                    pending.remove(step)
+                    progress(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})")
+            for step in list(pending):
+                if len(running) >= jobs or any(r["exclusive"] for r in running.values()):
+                    break
+                if not all(n in done or n not in selected for n in step.get("needs", [])):
+                    continue
+                if step.get("exclusive", False) and running:
+                    break
+                name = step["name"]
+                argv, command = _step_argv(step, mode, subs, True)
+                log_path = os.path.join(logs, f"{name}.log")
+                proc, log = _start_process(argv, log_path)
+                recs[name].update(command=command, log=log_path,
+                                  started_s=round(time.perf_counter() - t_all, 2))
+                running[name] = {"proc": proc, "log": log, "t0": time.perf_counter(), "step": step,
+                                 "exclusive": bool(step.get("exclusive", False))}
+                pending.remove(step)
+                progress(args, f"{tag(name)}: started ({command}; log {log_path})")
+            time.sleep(0.2)
+            for name, r in list(running.items()):
+                code = r["proc"].poll()
+                if code is None:
+                    continue
+                r["log"].close()
+                _finish(recs[name], r["step"], code, time.perf_counter() - r["t0"], subs)
+                (done if code == 0 else failed).add(name)
+                del running[name]
+                progress(args, f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s")
+    finally:
+        for r in running.values():
+            r["proc"].terminate()
+            r["proc"].wait()
+            r["log"].close()
+    return [recs[s["name"]] for s in steps], failed
 
 
 def _check_target(t, subs):
@@ -207,7 +318,9 @@ def report_markdown(summary: dict, out: str) -> str:
     lines = [f"# udeslung reproduce ({summary['mode']} mode)", "",
              f"udeslung {summary['udeslung_version']}, git {summary['git_revision']}, "
              f"{summary['machine']['platform']}, {summary['machine']['cpus']} CPUs; "
-             f"total wall time {summary['wall_s']} s.", "",
+             f"total wall time {summary['wall_s']} s"
+             + (f", up to {summary['jobs']} steps at once (each step's time includes waiting for "
+                "shared cores)" if summary.get("jobs", 1) > 1 else "") + ".", "",
              f"**{summary['targets_passed']} of {summary['targets_total']} targets met.**", "",
              "| step | figure | value | target | pass |", "|---|---|---|---|---|"]
     for r in summary["steps"]:
