@@ -64,6 +64,7 @@ class BenchConfig:
     - `direct_iterations`: direct-training iterations of the forward problem's network.
     - `scipy_repeats`: timed `solve_ivp` runs (each is slow).
     - `fd_sequential`: also time central differences as 2p separate compiled calls.
+    - `pullback_loops`: loop length of `pullback_costs` (≥ 1).
     - `train_direct_iterations`, `train_ude_iterations`: training runs (0: skip, −1:
       the experiment config's own count).
     - `sweep_batches`: batch sizes of the throughput tables; `sweep_members`: size of
@@ -78,6 +79,7 @@ class BenchConfig:
     direct_iterations: int = 300
     scipy_repeats: int = 3
     fd_sequential: bool = True
+    pullback_loops: int = 400
     train_direct_iterations: int = -1
     train_ude_iterations: int = -1
     sweep_batches: tuple = (1, 4, 16, 64, 256, 1024, 4096)
@@ -93,7 +95,7 @@ class BenchConfig:
     scaling_duration: float = 0.25
 
     def __post_init__(self):
-        for name in ("repeats", "scipy_repeats", "direct_iterations"):
+        for name in ("repeats", "scipy_repeats", "direct_iterations", "pullback_loops"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"BenchConfig.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
         for name in ("train_direct_iterations", "train_ude_iterations"):
@@ -139,6 +141,7 @@ TINY = BenchConfig(
     direct_iterations=20,
     scipy_repeats=1,
     fd_sequential=False,
+    pullback_loops=4,
     train_direct_iterations=3,
     train_ude_iterations=3,
     sweep_batches=(1, 2),
@@ -597,6 +600,49 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 # ------------------------------------------------------------------ gradient
 
 
+def pullback_costs(prob, loops: int = 400, repeats: int = 5) -> dict:
+    """What one reverse step costs against one forward step, for the problem's
+    network and system on the flat state (`gradcheck.UDEProblem`): µs per vector-field
+    evaluation, per evaluation plus its VJP (the pull-back of a state cotangent to
+    the state and the network's arrays, as the reverse pass does), per RK4 step
+    (dt 0.01 s) and per RK4 step plus its VJP; each in a compiled `lax.scan` of
+    `loops` iterations feeding the next, at times 2.5 ms apart (so the input
+    interpolation is not constant-folded)."""
+    term, y0, _ = flat_term(vector_field, prob.state0)
+    th = prob.theta
+    ts = 2.5e-3 * jnp.arange(loops, dtype=y0.dtype)
+
+    def f(theta, t, y):
+        return term.vector_field(t, y, prob.make_system(theta))
+
+    def step(theta, t, y):
+        return rk4_step(lambda tt, yy: f(theta, tt, yy), t, y, 0.01)
+
+    def forward(fn):
+        def run(theta, y):
+            return jax.lax.scan(lambda c, t: (c + 1e-6 * fn(theta, t, c), None), y, ts)[0]
+        return run
+
+    def pullback(fn):
+        def run(theta, y):
+            def body(carry, t):
+                lam, g = carry
+                _, vjp = jax.vjp(lambda a, b: fn(a, t, b), theta, y + 1e-6 * lam)
+                gt, gy = vjp(lam)
+                return (lam + 1e-6 * gy, jtu.tree_map(jnp.add, g, gt)), None
+            return jax.lax.scan(body, (y, jtu.tree_map(jnp.zeros_like, theta)), ts)[0]
+        return run
+
+    out = {"loops": loops}
+    for name, fn in (("vector_field", f), ("rk4_step", step)):
+        tf, _ = time_call(lambda run=jax.jit(forward(fn)): run(th, y0), repeats)
+        tb, _ = time_call(lambda run=jax.jit(pullback(fn)): run(th, y0), repeats)
+        out[f"{name}_us"] = 1e6 * tf.median / loops
+        out[f"{name}_vjp_us"] = 1e6 * tb.median / loops
+        out[f"{name}_vjp_over_eval"] = tb.median / tf.median
+    return out
+
+
 def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 2: reverse mode against one forward evaluation and central differences,
     for the UDE training loss (`udeslung.ude.losses.trajectory_loss`: per-channel
@@ -650,6 +696,11 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
             f"gradient: {name}: forward {1e3 * tf.median:.2f} ms, reverse {1e3 * tg.median:.2f} ms "
             f"({tg.median / tf.median:.1f}x), central FD (vmapped) {1e3 * tfd.median:.0f} ms"
         )
+    out["pullback"] = pullback_costs(prob, loops=cfg.pullback_loops, repeats=cfg.repeats)
+    pb = out["pullback"]
+    progress(f"gradient: vector field {pb['vector_field_us']:.1f} us, with its VJP "
+             f"{pb['vector_field_vjp_us']:.1f} us; RK4 step {pb['rk4_step_us']:.1f} us, with its VJP "
+             f"{pb['rk4_step_vjp_us']:.1f} us")
     return out
 
 
@@ -1302,11 +1353,20 @@ NOTES = """
   `lax.scan` (`simulate_fixed`). Before the change the scan was 1.5× cheaper. So
   `simulate_fixed` is now a diffrax-free path with the same trajectory, and no longer a
   speed-up.
-- **Reverse mode, what bounds it.** The vector field's VJP costs about 2–2.5× one evaluation
-  inside a compiled loop (9.4 µs for the evaluation, 20–24 µs for evaluation plus VJP). The
-  reverse pass through diffrax's checkpointed loop costs 6–12× a forward solve here, so
-  the gap is the backward loop's own per-step work, not the model. A `lax.scan` rollout
-  (every step stored) is no better on this CPU.
+- **Reverse mode, what bounds it.** The *What one reverse step costs* line in section 2 measures
+  it: inside a compiled loop the vector field's VJP (its evaluation included) costs 4–6× one
+  evaluation, and an RK4 step's VJP 5–7× the step (ranges over runs on this VM). The forward step
+  is a few dozen fused XLA kernels; its transpose has about three times as many (the pads and adds
+  that transpose every slice of the state and of the 3-vectors, and the network's weight
+  gradients), and on a CPU a kernel this small costs about its launch. So the reverse pass
+  through fixed-step RK4 costs 7–10× its forward solve, the rest being the backward loop's own
+  per-step work; a `lax.scan` rollout (every step stored, or every step recomputed with
+  `jax.checkpoint`) is no better. Tsit5's forward pass carries more per-step machinery (error
+  norm, step control, dense output) that its reverse pass does not repeat, so its ratio is lower
+  (3–5×). Two changes to the right-hand side made both passes about 10–15 % cheaper (medians of an
+  in-process A/B of the training loss and its gradient): the inputs' cubic spline is evaluated
+  without `jnp.searchsorted`'s while-loop (`udeslung.inputs.cubic_evaluate`), and the 3 × 3
+  products are elementwise sums (`udeslung.rotations.matvec`) rather than tiny dots.
 - **SciPy ratio.** The NumPy right-hand side costs a few hundred µs per call (Python and NumPy
   dispatch on 3 × 3 arrays). The ratio is therefore roughly (SciPy calls × NumPy call cost) /
   (JAX steps × JAX step cost).
@@ -1498,6 +1558,16 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
                 f" | {_f(c['fd_vs_reverse']['rel_l2'], '.1e')} | {_f(c['reverse']['compile_s'])} |"
             )
         L.append("")
+        pb = gr.get("pullback")
+        if pb:
+            L += [
+                f"**What one reverse step costs** (`pullback_costs`: compiled loops of {pb['loops']}, the "
+                "network and system above on the flat state): a vector-field evaluation "
+                f"{_f(pb['vector_field_us'])} µs, evaluation plus its VJP {_f(pb['vector_field_vjp_us'])} µs "
+                f"({pb['vector_field_vjp_over_eval']:.1f}×); an RK4 step {_f(pb['rk4_step_us'])} µs, "
+                f"step plus its VJP {_f(pb['rk4_step_vjp_us'])} µs ({pb['rk4_step_vjp_over_eval']:.1f}×).",
+                "",
+            ]
     if "training" in res:
         tr = res["training"]
         L += [
