@@ -250,7 +250,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             for step in list(pending):
                 missing = [n for n in step.get("needs", []) if n in failed]
                 if missing:
-                    recs[step["name"]].update(command=_step_argv(step, mode, subs, True)[1], status="skipped",
+                    recs[step["name"]].update(command=_step_argv(step, mode, subs, quiet)[1], status="skipped",
                                               reason=f"needs failed step(s) {missing}")
                     failed.add(step["name"])
                     pending.remove(step)
@@ -263,7 +263,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 if step.get("exclusive", False) and running:
                     break
                 name = step["name"]
-                argv, command = _step_argv(step, mode, subs, True)
+                argv, command = _step_argv(step, mode, subs, quiet)
                 log_path = os.path.join(logs, f"{name}.log")
                 proc, log = _start_process(argv, log_path)
                 recs[name].update(command=command, log=log_path,
