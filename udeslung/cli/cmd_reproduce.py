@@ -250,8 +250,8 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             for step in list(pending):
                 missing = [n for n in step.get("needs", []) if n in failed]
                 if missing:
-                    recs[step["name"]].update(command=_step_argv(step, mode, subs, quiet)[1], status="skipped",
-                                              reason=f"needs failed step(s) {missing}")
+                    recs[step["name"]].update(command=_step_argv(step, mode, subs, quiet)[1],
+                                              status="skipped", reason=f"needs failed step(s) {missing}")
                     failed.add(step["name"])
                     pending.remove(step)
                     progress(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})")
