@@ -263,10 +263,6 @@ def _jaxlib_version():
         return None
 
 
-def _tree_add(y, k, h):
-    return jtu.tree_map(lambda a, b: a + h * b, y, k)
-
-
 def fit_exponent(xs, ys) -> float:
     """Least-squares slope of log y against log x (the scaling exponent)."""
     lx, ly = np.log(np.asarray(xs, float)), np.log(np.asarray(ys, float))
@@ -327,13 +323,15 @@ _scan_rk4 = eqx.filter_jit(scan_rk4)
 
 @eqx.filter_jit
 def _vf_loop(system, y, k: int):
-    """`k` vector-field evaluations in a compiled loop (each feeding the next, at a new
-    time so that the input interpolation is not constant-folded)."""
+    """`k` vector-field evaluations in a compiled loop on the flat state (as the solves
+    integrate it, `flat_term`), each feeding the next, at a new time so that the input
+    interpolation is not constant-folded."""
+    term, y0, _ = flat_term(vector_field, y)
 
-    def body(i, y):
-        return _tree_add(y, vector_field(1e-3 * i, y, system), 1e-12)
+    def body(i, x):
+        return x + 1e-12 * term.vector_field(1e-3 * i, x, system)
 
-    return jax.lax.fori_loop(0, k, body, y)
+    return jax.lax.fori_loop(0, k, body, y0)
 
 
 class NumpyPaperModel:
