@@ -321,17 +321,20 @@ def scan_rk4(system: SlungLoadSystem, state0: SystemState, t0, dt: float, interv
 _scan_rk4 = eqx.filter_jit(scan_rk4)
 
 
+def _feed_loop(fn, theta, y, ts):
+    """`fn(theta, t, y)` evaluated once per time of `ts` in a `lax.scan`, each result
+    feeding the next state (`y + 1e-6 fn`), at new times so that the input
+    interpolation is not constant-folded: the per-call cost inside a compiled loop."""
+    return jax.lax.scan(lambda c, t: (c + 1e-6 * fn(theta, t, c), None), y, ts)[0]
+
+
 @eqx.filter_jit
 def _vf_loop(system, y, k: int):
-    """`k` vector-field evaluations in a compiled loop on the flat state (as the solves
-    integrate it, `flat_term`), each feeding the next, at a new time so that the input
-    interpolation is not constant-folded."""
+    """`k` vector-field evaluations in a compiled loop (`_feed_loop`) on the flat
+    state, as the solves integrate it (`flat_term`)."""
     term, y0, _ = flat_term(vector_field, y)
-
-    def body(i, x):
-        return x + 1e-12 * term.vector_field(1e-3 * i, x, system)
-
-    return jax.lax.fori_loop(0, k, body, y0)
+    return _feed_loop(lambda _, t, x: term.vector_field(t, x, system), None, y0,
+                      2.5e-3 * jnp.arange(k, dtype=y0.dtype))
 
 
 class NumpyPaperModel:
@@ -603,9 +606,8 @@ def pullback_costs(prob, loops: int = 400, repeats: int = 5) -> dict:
     network and system on the flat state (`gradcheck.UDEProblem`): µs per vector-field
     evaluation, per evaluation plus its VJP (the pull-back of a state cotangent to
     the state and the network's arrays, as the reverse pass does), per RK4 step
-    (dt 0.01 s) and per RK4 step plus its VJP; each in a compiled `lax.scan` of
-    `loops` iterations feeding the next, at times 2.5 ms apart (so the input
-    interpolation is not constant-folded)."""
+    (dt 0.01 s) and per RK4 step plus its VJP; each in a compiled loop of `loops`
+    iterations feeding the next, at times 2.5 ms apart (`_feed_loop`)."""
     term, y0, _ = flat_term(vector_field, prob.state0)
     th = prob.theta
     ts = 2.5e-3 * jnp.arange(loops, dtype=y0.dtype)
@@ -617,9 +619,7 @@ def pullback_costs(prob, loops: int = 400, repeats: int = 5) -> dict:
         return rk4_step(lambda tt, yy: f(theta, tt, yy), t, y, 0.01)
 
     def forward(fn):
-        def run(theta, y):
-            return jax.lax.scan(lambda c, t: (c + 1e-6 * fn(theta, t, c), None), y, ts)[0]
-        return run
+        return lambda theta, y: _feed_loop(fn, theta, y, ts)
 
     def pullback(fn):
         def run(theta, y):
