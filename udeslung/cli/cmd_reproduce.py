@@ -144,7 +144,11 @@ def _start_process(argv, log_path):
     cmd = [sys.executable, *argv[1:]] if argv and argv[0] == "python" else [sys.executable, "-m", "udeslung",
                                                                              *argv]
     log = open(log_path, "w")
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log
+    try:
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log
+    except BaseException:
+        log.close()
+        raise
 
 
 def run(args) -> int:
