@@ -78,14 +78,22 @@ def test_vmapped_chunks_equal_single_runs(small_sweep):
 
 
 def test_end_forces_differ_by_cable_weight_and_momentum(small_sweep):
-    # Newton for each whole cable: F_drone_end + F_load_end (forces ON the cable, i.e. minus
-    # what it applies) + weight = d(momentum)/dt. Check the vertical balance on average:
-    # heavier cables load the drones more, by about their weight.
+    # Newton for each whole cable, vertical, averaged over the run: the forces ON the
+    # cable from its two ends (minus what it applies to them) and its weight change
+    # its momentum, so mean(−F_drone,z − F_load,z) = m_c g + ΔP_z / T, with P_z from
+    # the recorded bead velocities (trapezoid over 0.05 s samples: ~2e-3 N).
     _, r = small_sweep
+    span = r.ts[-1] - r.ts[0]
+    for b, m in enumerate(r.masses):
+        fz = -r.on_drone[b][..., 2] - r.on_load[b][..., 2]  # (T, n)
+        mean_f = np.trapezoid(fz, r.ts, axis=0) / span
+        m_b = max(m / 2, r.settings["min_bead_mass"])  # inertia of each of the 2 beads
+        pz = m_b * r.bead_vel[b][..., 2].sum(-1)  # (T, n)
+        np.testing.assert_allclose(mean_f, m * 9.81 + (pz[-1] - pz[0]) / span, rtol=5e-3, atol=5e-3)
+        np.testing.assert_allclose(mean_f, m * 9.81, rtol=0.03, atol=5e-3)  # mostly the weight
     rows = r.summary()
     d = [row["end_difference_mean"] for row in rows]
     assert d[0] < d[1] < d[2]
-    np.testing.assert_allclose(d[2] - d[1], 0.2 * 9.81, rtol=0.25)
 
 
 def test_cli_writes_datasets_and_summary(tmp_path):

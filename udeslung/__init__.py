@@ -23,6 +23,7 @@ from .cables import ElasticCable as ElasticCable  # noqa: E402
 from .cables import LumpedCable as LumpedCable  # noqa: E402
 from .cables import LumpedCableState as LumpedCableState  # noqa: E402
 from .cables import RigidCable as RigidCable  # noqa: E402
+from .cables import RigidChainCable as RigidChainCable  # noqa: E402
 from .cables import lumped_hover as lumped_hover  # noqa: E402
 from .cables import rigid_tension_formula as rigid_tension_formula  # noqa: E402
 from .catenary import solve_catenary as solve_catenary  # noqa: E402

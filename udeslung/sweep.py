@@ -21,10 +21,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .cables.chain import pretensioned_start
 from .cables.lumped import LumpedCable, segment_rest
 from .control import ControllerGains, GeometricController, SampledReference
 from .dataset import Dataset, dataset_from_solution, make_meta
-from .dynamics import SlungLoadSystem
+from .dynamics import SlungLoadSystem, external_wrenches
 from .flatness import FlatnessMap, _settings_of
 from .params import SystemParams
 from .rotations import rot_to_quat, vee
@@ -198,7 +199,8 @@ def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration:
 
     The flatness reference of `trajectory` (massless cables) is tabulated on
     [0, duration]; the initial state is the reference state at t = 0 with the beads
-    on the straight cable lines.
+    on the straight cable lines at their rest lengths. Each member of a sweep then
+    pre-tensions that chain for its own cable mass (`pretensioned_start`).
     """
     fm = FlatnessMap(params, trajectory, internal_force, pretension=pretension)
     ref = SampledReference.tabulate(fm, 0.0, float(duration), reference_dt)
@@ -218,11 +220,15 @@ def run_members(masses, params, ref, cable, state0, ts, solver, gains=None):
 
 
 def _member(mass, params, ref, cable, state0, ts, solver, gains):
-    """One closed-loop simulation with every cable of mass `mass` (kg)."""
+    """One closed-loop simulation with every cable of mass `mass` (kg), from `state0`
+    with its chains pre-tensioned (`pretensioned_start`: the segments carry the
+    link forces of inextensible cables at t = 0, so the load is not dropped)."""
     n = params.n
     p = eqx.tree_at(lambda q: q.cable_mass, params, jnp.broadcast_to(mass, (n,)))
     k = ControllerGains.default(p) if gains is None else gains
     system = SlungLoadSystem(params=p, cable=cable, inputs=GeometricController(ref, k))
+    thrust, moment = system.inputs(ts[0], state0, p)
+    state0 = pretensioned_start(p, cable, state0, external_wrenches(p, state0, thrust, moment))
     return simulate(system, state0, ts, solver)
 
 
@@ -296,6 +302,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     refs = jax.vmap(ref.drone_reference)(jnp.asarray(ts))  # on the grid every reference_dt
     settings = {
         "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
+        "initial_chain": "pretensioned (rigid-chain link forces at t = 0)",
         "solver": solver.method, "step": solver.dt, "rtol": solver.rtol, "atol": solver.atol,
         "duration": float(duration), "save_dt": float(save_dt), "controller": "geometric SE(3) (Lee 2010)",
         "trajectory": _settings_of(trajectory),

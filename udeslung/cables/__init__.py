@@ -2,6 +2,8 @@
 
 from ._base import AbstractCableModel as AbstractCableModel
 from ._base import CableForces as CableForces
+from .chain import RigidChainCable as RigidChainCable
+from .chain import pretensioned_start as pretensioned_start
 from .elastic import ElasticCable as ElasticCable
 from .lumped import LumpedCable as LumpedCable
 from .lumped import LumpedCableState as LumpedCableState

@@ -60,6 +60,34 @@ class LumpedCableState(eqx.Module):
     vel: Float[Array, "n N 3"]
 
 
+def straight_chain(params: SystemParams, drones: BodyState, load: BodyState, beads: int) -> LumpedCableState:
+    """N = `beads` beads per cable at their midpoint stations (b − ½)/N on the straight
+    line from drone i to attachment point i, moving with the velocity interpolated
+    linearly between the two ends (world frame). The initial cable state of the
+    bead-chain models."""
+    p, pdot = attachment_points(params, load)
+    s = ((jnp.arange(beads, dtype=p.dtype) + 0.5) / beads)[None, :, None]
+    pos = drones.pos[:, None, :] + s * (p - drones.pos)[:, None, :]
+    vel = drones.vel[:, None, :] + s * (pdot - drones.vel)[:, None, :]
+    return LumpedCableState(pos=pos, vel=vel)
+
+
+def bead_mass(params: SystemParams, beads: int, min_bead_mass):
+    """`(gravity mass, inertial mass)` (n,) kg of each of the N = `beads` beads of every
+    cable: `cable_mass / N`, the inertia floored at `min_bead_mass`."""
+    m = params.cable_mass / beads
+    return m, jnp.maximum(m, min_bead_mass)
+
+
+def bead_loads(params: SystemParams, beads: LumpedCableState, gravity_mass, drag_linear, drag_quadratic):
+    """Gravity and aerodynamic drag on every bead, (n, N, 3) N world:
+    `−m_g g e₃ − c_lin v − c_quad |v| v` with per-bead coefficients."""
+    v = beads.vel
+    speed = jnp.sqrt(jnp.sum(v * v, axis=-1, keepdims=True) + 1e-30)
+    grav = -(gravity_mass * params.g)[:, None, None] * _E3[None, None, :]
+    return grav - drag_linear * v - drag_quadratic * speed * v
+
+
 class ChainForces(eqx.Module):
     """Segment forces of the chains (world frame).
 
@@ -147,19 +175,13 @@ class LumpedCable(AbstractCableModel):
 
     def bead_mass(self, params: SystemParams):
         """`(gravity mass, inertial mass)` of each bead, (n,) kg each."""
-        m = params.cable_mass / self.beads
-        return m, jnp.maximum(m, self.min_bead_mass)
+        return bead_mass(params, self.beads, self.min_bead_mass)
 
     # --- state --------------------------------------------------------------------
     def init_state(self, params: SystemParams, drones: BodyState, load: BodyState) -> LumpedCableState:
-        """Beads at their midpoint stations (b − ½)/N on the straight line drone →
-        attachment point, moving with the velocity interpolated linearly between the
-        two ends."""
-        p, pdot = attachment_points(params, load)
-        s = ((jnp.arange(self.beads, dtype=p.dtype) + 0.5) / self.beads)[None, :, None]
-        pos = drones.pos[:, None, :] + s * (p - drones.pos)[:, None, :]
-        vel = drones.vel[:, None, :] + s * (pdot - drones.vel)[:, None, :]
-        return LumpedCableState(pos=pos, vel=vel)
+        """Beads at their midpoint stations on the straight line drone → attachment
+        point (`straight_chain`)."""
+        return straight_chain(params, drones, load, self.beads)
 
     def chain(self, params: SystemParams, state: SystemState) -> ChainForces:
         """Segment forces of every cable in `state`."""
@@ -172,11 +194,9 @@ class LumpedCable(AbstractCableModel):
         """World accelerations (n, N, 3) of the beads under the spring forces
         `on_beads`, gravity and drag."""
         m_g, m_i = self.bead_mass(params)
-        v = beads.vel
-        speed = jnp.sqrt(jnp.sum(v * v, axis=-1, keepdims=True) + 1e-30)
-        drag = -(self.drag_linear / self.beads) * v - (self.drag_quadratic / self.beads) * speed * v
-        grav = -(m_g * params.g)[:, None, None] * _E3[None, None, :]
-        return (on_beads + grav + drag) / m_i[:, None, None]
+        loads = bead_loads(params, beads, m_g, self.drag_linear / self.beads,
+                           self.drag_quadratic / self.beads)
+        return (on_beads + loads) / m_i[:, None, None]
 
     def __call__(self, t, state, params, ext) -> CableForces:
         cf = self.chain(params, state)

@@ -27,6 +27,9 @@ def add_arguments(p):
                         "data.inputs)")
     p.add_argument("--baseline", choices=BASELINES, default="none",
                    help="also evaluate a physics cable model (massless elastic or rigid) for comparison")
+    p.add_argument("--prior", action="store_true",
+                   help="evaluate the hybrid's physics prior alone: the model with its learned correction "
+                        "set to zero (models with model.physics other than 'none')")
     p.add_argument("--out", required=True, help="output JSON")
 
 
@@ -35,10 +38,15 @@ def run(args) -> int:
     from ..solvers import SolverConfig
     from ..ude.data import check_compatible
     from ..ude.evaluation import evaluate_model
+    from ..ude.models import zero_correction
     from ..ude.serialization import load_model
     from .cmd_train import enable_compile_cache
 
     model, header = load_model(args.run_dir)
+    if args.prior:
+        if model.spec.physics == "none":
+            raise UserError(f"--prior: {args.run_dir} has no physics prior (model.physics = 'none')")
+        model = zero_correction(model)
     solver_kw = {"method": "rk4", "dt": 0.01}
     inputs = "recorded"
     cfg_path = os.path.join(args.run_dir, "config.json")
@@ -69,6 +77,7 @@ def run(args) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     out["model"] = os.path.abspath(args.run_dir)
+    out["prior_only"] = bool(args.prior)
     out["solver"] = solver_kw
     if args.baseline != "none":
         cable = ElasticCable() if args.baseline == "elastic" else RigidCable()

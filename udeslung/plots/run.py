@@ -60,7 +60,8 @@ class RecordFigureData:
     - `ok` (W,): window solved. `load_err` (W, H), `drone_err` (W, H, n) m: Euclidean
       position errors after each window's first sample.
     - `model_drone`, `model_load` (T, n, 3) N: the model's cable forces at the
-      recorded states and inputs. `massive`: the model has distinct cable ends.
+      recorded states and inputs, or along its rollouts when `forces_along` is
+      "rollout" (models with cable state). `massive`: the model has distinct cable ends.
     - `horizon_s`: window length, s (None: the whole record). `inputs`: drone inputs
       of the rollouts ("recorded": open loop).
     """
@@ -87,6 +88,11 @@ class RecordFigureData:
     massive: bool
     horizon_s: float | None
     inputs: str = "recorded"
+    forces_along: str = "recorded states"
+
+    @property
+    def forces_along_words(self) -> str:
+        return "recorded states" if self.forces_along == "recorded states" else "its own rollout"
 
     @property
     def ends_differ(self) -> bool:
@@ -118,11 +124,9 @@ def record_figure_data(model, ds, solver, horizon_s: float | None = None,
     """Roll `model` (a `TensionNetwork` or any cable model) out on dataset `ds` (whole
     record, or back-to-back windows of `horizon_s` s) with `solver` and drone
     `inputs` ("recorded": open loop; "controller": the record's controller, closed
-    loop), and evaluate its forces at the recorded states (the definitions of
-    `udeslung.ude.evaluation`)."""
-    from ..ude.data import make_samples
-    from ..ude.evaluation import trajectory_errors
-    from ..ude.losses import predict_forces
+    loop), and evaluate its forces at the recorded states, or along its rollout for a
+    model with cable state (the definitions of `udeslung.ude.evaluation`)."""
+    from ..ude.evaluation import is_stateful, record_forces, trajectory_errors
 
     el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
     rho = np.asarray(ds.system_params().attach)
@@ -130,7 +134,7 @@ def record_figure_data(model, ds, solver, horizon_s: float | None = None,
     p_load, p_quat = np.asarray(pred.load.pos), np.asarray(pred.load.quat)
     p_drone = np.asarray(pred.drones.pos)
     p_attach, p_rel = _attach_and_rel(rho, p_load, p_quat, p_drone)
-    md, ml = predict_forces(model, make_samples([ds]))
+    md, ml = record_forces(model, ds, w, pred)
     beads = ds.extras.get("cable_bead_pos")
     if beads is not None and beads.shape[:2] != (ds.t.shape[0], ds.n):
         beads = None
@@ -141,7 +145,8 @@ def record_figure_data(model, ds, solver, horizon_s: float | None = None,
         pred_t=np.asarray(w.ts), pred_load_pos=p_load, pred_drone_pos=p_drone, pred_attach=p_attach,
         pred_rel=p_rel, ok=np.asarray(ok), load_err=np.sqrt(el), drone_err=np.sqrt(ed),
         model_drone=np.asarray(md), model_load=np.asarray(ml),
-        massive=bool(spec is not None and spec.massive), horizon_s=horizon_s, inputs=inputs)
+        massive=bool(spec is not None and spec.massive), horizon_s=horizon_s, inputs=inputs,
+        forces_along="rollout" if is_stateful(model, ds) else "recorded states")
 
 
 def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: str = "",
@@ -167,7 +172,7 @@ def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: s
         out += plot_end_tensions(d.t, norm(d.tension_drone), norm(d.tension_load), stem("ends"),
                                  model_t=d.t, model_drone_end=norm(d.model_drone),
                                  model_load_end=norm(d.model_load),
-                                 title=f"{title or os.path.basename(d.source)}: model at recorded states",
+                                 title=f"{title or os.path.basename(d.source)}: model at {d.forces_along_words}",
                                  formats=formats)
     idx = pick_instants(d.t, 4)
     pw, pk = _pred_at(d, idx)

@@ -9,7 +9,8 @@ train = ["circle.npz"]           # datasets (relative to the config file)
 inputs = "recorded"              # drone inputs of rollouts: "recorded" (open loop) or
                                  #   "controller" (the record's own controller, closed loop)
 [model]                          # ModelSpec: kind, output, physics, width, depth,
-kind = "massless"                #   activation, use_accel, final_init, rigid_alpha
+kind = "massless"                #   activation, use_accel, final_init, rigid_alpha,
+                                 #   beads, min_bead_mass (physics = "chain")
 [training]
 mode = "ude"                     # "direct" | "ude" | "direct+ude" (warm start)
 iterations = 300                 # UDE iterations (direct: direct iterations)
@@ -143,6 +144,10 @@ class TrainConfig:
             _bad("data.train", "must list at least one dataset file")
         if self.inputs not in INPUTS:
             _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
+        if self.model.stateful and self.training.mode != "ude":
+            _bad("training.mode", f"must be 'ude' with model.physics = 'chain': the model's beads are "
+                 "state that recorded data does not hold, so there are no states to fit tension labels "
+                 f"at; got {self.training.mode!r}")
         if self.optimizer.name == "lbfgs":
             if self.training.batch_size:
                 _bad("training.batch_size", "must be 0 (all windows) with optimizer.name = 'lbfgs': "

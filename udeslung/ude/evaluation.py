@@ -10,7 +10,11 @@
   metres, world frame) over all saved samples after each window's first.
 - Tensions (records with labels): the model's forces at the **recorded** states and
   inputs against the labels; `tension_drone_rel_rmse = sqrt(mean |F̂_d − F_d|²) /
-  sqrt(mean |F_d|²)`, likewise at the load end.
+  sqrt(mean |F_d|²)`, likewise at the load end. A cable model with its own state
+  (beads, `init_state` not None) cannot be evaluated at recorded states, which hold
+  no cable state: its forces are taken along its own rollouts instead (every saved
+  sample of every window, the first included), at the predicted state and inputs —
+  a stricter test, which includes the trajectory error.
 """
 
 import equinox as eqx
@@ -18,6 +22,7 @@ import jax
 import numpy as np
 
 from ..dataset import Dataset
+from ..dynamics import SlungLoadSystem, evaluate
 from ..solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
@@ -36,6 +41,50 @@ def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfi
 
 
 _predict_forces = eqx.filter_jit(predict_forces)
+
+
+@eqx.filter_jit
+def rollout_forces(model, windows: Windows, pred):
+    """The model's cable forces along predicted states `pred` (B, H+1, …) of
+    `windows`: `(on_drone, on_load)`, each (B, H+1, n, 3) N world."""
+
+    def one(ts, states, inputs, p):
+        system = SlungLoadSystem(params=p, cable=model, inputs=inputs)
+
+        def at(t, state):
+            _, _, cf, _ = evaluate(t, state, system)
+            return cf.on_drone, cf.on_load
+
+        return jax.vmap(at)(ts, states)
+
+    return jax.vmap(one)(windows.ts, pred, windows.inputs, windows.params)
+
+
+def is_stateful(model, ds: Dataset) -> bool:
+    """Whether `model` carries its own cable state (beads) on the record `ds`."""
+    s = make_samples([ds])
+    first = jax.tree_util.tree_map(lambda x: x[0], s)
+    return model.init_state(first.params, first.state.drones, first.state.load) is not None
+
+
+def record_forces(model, ds: Dataset, windows: Windows, pred):
+    """The model's cable forces on the record `ds`: `(on_drone, on_load)`, each
+    (T, n, 3) N world. Stateless models: at the recorded states and inputs.
+    Stateful models: along the rollouts `pred` of `windows` (from
+    `trajectory_errors`), placed at their sample indices (NaN where no window reaches)."""
+    if not is_stateful(model, ds):
+        d, lo = _predict_forces(model, make_samples([ds]))
+        return np.asarray(d), np.asarray(lo)
+    d, lo = (np.asarray(x) for x in rollout_forces(model, windows, pred))
+    idx = np.asarray(windows.start)[:, None] + np.arange(windows.ts.shape[1])[None, :]
+    out_d = np.full((ds.t.shape[0], ds.n, 3), np.nan)
+    out_l = np.full_like(out_d, np.nan)
+    out_d[idx], out_l[idx] = d, lo
+    return out_d, out_l
+
+
+def _rel(sq_err, sq_ref):
+    return float(np.sqrt(np.sum(sq_err) / np.sum(sq_ref)))
 
 
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
@@ -74,8 +123,10 @@ def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: Solve
                    horizon_s: float | None = None, inputs: str = "recorded") -> dict:
     """Figures over all `datasets` (see the module docstring), plus per record."""
     el_all, ed_all, per, failed = [], [], [], []
+    stateful = bool(datasets) and is_stateful(model, datasets[0])
+    sums = np.zeros(4)  # rollout forces: Σ|err_d|², Σ|F_d|², Σ|err_l|², Σ|F_l|²
     for i, ds in enumerate(datasets):
-        el, ed, ok, _, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
+        el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
         for b in np.nonzero(~ok)[0]:
             failed.append(f"record {i} ('{ds.source}') window from t = {ds.t[int(w.start[b])]:.4g} s")
         el_all.append(el.ravel())
@@ -83,14 +134,28 @@ def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: Solve
         rec = {"source": ds.source, "windows": int(el.shape[0]),
                "load_position_rmse_m": _rmse(el), "drone_position_rmse_m": _rmse(ed),
                "load_position_max_m": float(np.sqrt(np.max(el))) if np.all(np.isfinite(el)) else None}
-        te = tension_errors(model, [ds])
-        if te:
-            rec.update(te)
+        if stateful and ds.has_tensions:
+            d, lo = (np.asarray(x) for x in rollout_forces(model, w, pred))
+            idx = np.asarray(w.start)[:, None] + np.arange(w.ts.shape[1])[None, :]
+            td, tl = ds.tension_drone[idx], ds.tension_load[idx]
+            s4 = np.array([np.sum((d - td) ** 2), np.sum(td**2), np.sum((lo - tl) ** 2), np.sum(tl**2)])
+            sums += s4
+            rec.update({"tension_drone_rel_rmse": _rel(s4[0], s4[1]),
+                        "tension_load_rel_rmse": _rel(s4[2], s4[3])})
+        elif not stateful:
+            te = tension_errors(model, [ds])
+            if te:
+                rec.update(te)
         per.append(rec)
     out = {"load_position_rmse_m": _rmse(np.concatenate(el_all)),
            "drone_position_rmse_m": _rmse(np.concatenate(ed_all)),
-           "horizon_s": horizon_s, "inputs": inputs, "records": per, "failed_windows": failed}
-    te = tension_errors(model, datasets)
+           "horizon_s": horizon_s, "inputs": inputs, "records": per, "failed_windows": failed,
+           "tensions_along": "rollout" if stateful else "recorded states"}
+    if stateful:
+        te = ({"tension_drone_rel_rmse": _rel(sums[0], sums[1]),
+               "tension_load_rel_rmse": _rel(sums[2], sums[3])} if sums[1] > 0 else None)
+    else:
+        te = tension_errors(model, datasets)
     out.update(te or {"tension_drone_rel_rmse": None, "tension_load_rel_rmse": None})
     return out
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
 from ..solvers import SolverConfig, flat_term
+from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import TensionNetwork
 
@@ -86,6 +87,10 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     """Integrate one window from `state0` at `ts[0]`, saving at `ts`. Returns
     `(states (H+1, …), ok)` with `ok` False if the solver failed or went non-finite.
 
+    Only the drones and the load of `state0` are used: a cable model with its own
+    state (beads) starts from `model.init_state` of them (recorded data holds no cable
+    state), and the returned states carry that cable state.
+
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
     sample interval (`diffrax.StepTo`), so every window of a batch takes the same
     steps and the saved times are step ends (no interpolation, no zero-length steps
@@ -95,6 +100,8 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
+    state0 = SystemState(drones=state0.drones, load=state0.load,
+                         cable=model.init_state(params, state0.drones, state0.load))
     saveat, every = diffrax.SaveAt(ts=ts), None
     if solver.method == "rk4":
         frac = jnp.arange(substeps, dtype=ts.dtype) / substeps

@@ -18,6 +18,13 @@ One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
   applied as known extra forces*, so the cables keep their length; the network learns
   only what the constraint does not give (sag, cable inertia, drag).
   `physics="none"` with `output="structured"`: `T = soft₊(force_scale·(1 + z₀))`.
+- `physics="chain"` (`kind="massive"` only): the physics prior is a cable *with
+  mass and its own state*, `RigidChainCable` with `beads` beads per cable (bead
+  positions and velocities join the state); the learned corrections `c_d`, `c_l`
+  act as known extra forces on the drone and at the attachment point while the link
+  forces are solved, as for `physics="rigid"`. The beads start on the straight
+  line of every window (`init_state`); recorded data holds no cable state, so
+  such a model trains on trajectories only (`training.mode = "ude"`).
 
 `soft₊(x) = ε·log(1 + eˣ/ε)` with ε = 1 % of `force_scale` keeps T ≥ 0 and is exact to
 within 1e-40 N for a taut cable.
@@ -30,6 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from ..cables._base import AbstractCableModel, CableForces
+from ..cables.chain import RigidChainCable
+from ..cables.lumped import LumpedCableState
 from ..cables.rigid import RigidCable, _cable_geometry
 from ..kinematics import Wrenches, cable_wrench_on_load
 from ..rotations import matvec
@@ -37,7 +46,7 @@ from .features import Normalisation, cable_features
 
 KINDS = ("massless", "massive")
 OUTPUTS = ("vector", "structured")
-PHYSICS = ("none", "elastic", "rigid")
+PHYSICS = ("none", "elastic", "rigid", "chain")
 ACTIVATIONS = {"tanh": jnp.tanh, "softplus": jax.nn.softplus, "gelu": jax.nn.gelu,
                "swish": jax.nn.swish}
 
@@ -51,7 +60,9 @@ class ModelSpec:
     - `width` (≥ 1), `depth` (hidden layers, ≥ 0), `activation` (tanh, softplus, gelu, swish).
     - `use_accel`: feed the cable-free relative acceleration (paper's 9 inputs).
     - `final_init`: scale of the last layer's initial weights (its bias starts at 0).
-    - `rigid_alpha`: Baumgarte rate (1/s) for `physics="rigid"`.
+    - `rigid_alpha`: Baumgarte rate (1/s) for `physics="rigid"` and `"chain"`.
+    - `beads` (≥ 1) and `min_bead_mass` (> 0 kg, bead inertia floor): the chain
+      prior of `physics="chain"` (`RigidChainCable`); unused otherwise.
     """
 
     kind: str = "massless"
@@ -63,6 +74,8 @@ class ModelSpec:
     use_accel: bool = True
     final_init: float = 1.0
     rigid_alpha: float = 10.0
+    beads: int = 1
+    min_bead_mass: float = 1e-3
 
     def __post_init__(self):
         for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
@@ -79,10 +92,26 @@ class ModelSpec:
             raise ValueError(f"model.final_init: must be >= 0, got {self.final_init}")
         if not self.rigid_alpha > 0:
             raise ValueError(f"model.rigid_alpha: must be > 0 1/s, got {self.rigid_alpha}")
+        if self.physics == "chain" and self.kind != "massive":
+            raise ValueError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
+                             f"got {self.kind!r}")
+        if not (isinstance(self.beads, int) and not isinstance(self.beads, bool) and self.beads >= 1):
+            raise ValueError(f"model.beads: must be an integer >= 1, got {self.beads!r}")
+        if not (isinstance(self.min_bead_mass, int | float) and self.min_bead_mass > 0):
+            raise ValueError(f"model.min_bead_mass: must be > 0 kg, got {self.min_bead_mass!r}")
 
     @property
     def massive(self) -> bool:
         return self.kind == "massive"
+
+    @property
+    def stateful(self) -> bool:
+        """Whether the model carries cable state (beads) in `SystemState.cable`."""
+        return self.physics == "chain"
+
+    def chain(self) -> RigidChainCable:
+        """The physics prior of `physics="chain"`."""
+        return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass)
 
     @property
     def in_size(self) -> int:
@@ -111,7 +140,8 @@ def _soft_plus(x, eps):
 
 
 class TensionNetwork(AbstractCableModel):
-    """A learned cable model (see the module docstring). Stateless.
+    """A learned cable model (see the module docstring). Stateless except with
+    `physics="chain"`, whose state is the prior's beads (`LumpedCableState`).
 
     - `mlp`: the trained network, `in_size → out_size`, applied to every cable.
     - `norm`: `Normalisation` of its inputs and unit of its outputs (not trained).
@@ -134,6 +164,12 @@ class TensionNetwork(AbstractCableModel):
         self.norm = norm
         self.spec = spec
 
+    def init_state(self, params, drones, load):
+        """The chain prior's beads on the straight cable lines, or None (stateless)."""
+        if not self.spec.stateful:
+            return None
+        return self.spec.chain().init_state(params, drones, load)
+
     def raw_outputs(self, params, state, ext):
         """Network outputs (n, out_size), dimensionless, for every cable."""
         x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
@@ -152,9 +188,17 @@ class TensionNetwork(AbstractCableModel):
             tension = jnp.linalg.norm(on_drone, axis=-1)
             return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
 
-        d, ddot, length, q = _cable_geometry(params, state)
         c_d = to_world(s * z[:, 1:4])
         c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
+        if spec.physics == "chain":
+            f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
+            ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,
+                             load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+            sol = spec.chain().solve(state, params, ext_c)
+            return CableForces(on_drone=sol.on_drone + c_d, on_load=sol.on_load + c_l,
+                               tension=sol.segment[:, 0],
+                               state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
+        d, ddot, length, q = _cable_geometry(params, state)
         if spec.physics == "rigid":
             f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
             ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,
@@ -192,3 +236,11 @@ def split(model: TensionNetwork):
 def num_parameters(model: TensionNetwork) -> int:
     params, _ = split(model)
     return int(sum(x.size for x in jax.tree_util.tree_leaves(params)))
+
+
+def zero_correction(model: TensionNetwork) -> TensionNetwork:
+    """The model with every trainable array set to zero. For the hybrids
+    (`physics` ≠ "none") this is the physics prior alone: the corrections vanish
+    (`elastic` within the 1e-40 N softplus smoothing)."""
+    params, static = split(model)
+    return eqx.combine(jax.tree_util.tree_map(jnp.zeros_like, params), static)

@@ -1,0 +1,146 @@
+"""The `physics="chain"` hybrid: a tension network on a cable model with its own state
+(beads on rigid links). Limit case against `RigidChainCable`, validation, rollout
+evaluation on a spring-bead truth record, gradients against finite differences,
+save/load."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udeslung as u
+from udeslung.cables import RigidChainCable
+from udeslung.solvers import SolverConfig
+from udeslung.sweep import closed_loop_dataset
+from udeslung.ude import (
+    ModelSpec,
+    Normalisation,
+    TensionNetwork,
+    config_from_dict,
+    load_model,
+    save_model,
+    split,
+)
+from udeslung.ude.data import make_samples, make_windows
+from udeslung.ude.evaluation import evaluate_model, record_forces, trajectory_errors
+from udeslung.ude.losses import LossStatic, fit_channel_scales, trajectory_loss
+
+SPEC = ModelSpec(kind="massive", output="structured", physics="chain", beads=2, width=6)
+
+
+def _net(spec, key, zero=False):
+    m = TensionNetwork(spec, Normalisation.identity(spec.in_size, 1.5), key=key)
+    if zero:
+        params, static = split(m)
+        m = eqx.combine(jax.tree_util.tree_map(jnp.zeros_like, params), static)
+    return m
+
+
+@pytest.fixture(scope="module")
+def record():
+    """A 0.6 s closed-loop spring-bead (LumpedCable, 2 beads) record with 0.1 kg cables."""
+    from udeslung.trajectories import Circle
+
+    return closed_loop_dataset(u.presets.seed(), Circle(radius=1.5, speed=3.0), np.arange(0.0, 0.61, 0.02),
+                               cable_mass=0.1)
+
+
+def _state(p, m, key):
+    drones = u.BodyState.at_rest(jnp.asarray(p.attach) + jnp.array([[0.1, 0.0, 0.99], [0.0, 0.1, 0.99],
+                                                                     [-0.1, 0.05, 0.99]]))
+    load = eqx.tree_at(lambda b: b.vel, u.BodyState.at_rest(jnp.zeros(3)), jnp.array([0.2, -0.1, 0.05]))
+    cable = m.init_state(p, drones, load)
+    cable = eqx.tree_at(lambda c: c.vel, cable, cable.vel + 0.1 * jax.random.normal(key, cable.vel.shape))
+    return u.SystemState(drones=drones, load=load, cable=cable)
+
+
+def test_zero_correction_chain_hybrid_is_the_link_chain(getkey):
+    p = u.presets.seed(cable_mass=0.1)
+    m = _net(SPEC, getkey(), zero=True)
+    assert m.spec.stateful and not ModelSpec(kind="massive", output="structured", physics="rigid").stateful
+    state = _state(p, m, getkey())
+    ext = u.external_wrenches(p, state, jnp.full(3, 7.0), jnp.zeros((3, 3)))
+    got, want = m(0.0, state, p, ext), RigidChainCable(beads=2)(0.0, state, p, ext)
+    assert eqx.tree_equal(got, want, rtol=1e-13, atol=1e-13)
+    assert got.state_dot is not None and float(jnp.max(jnp.abs(got.on_drone + got.on_load))) > 0.5
+    # with a correction the chain is still solved exactly: on_drone − c_d is the link force
+    m1 = _net(dataclass_replace(SPEC, final_init=1.0), getkey())
+    assert float(jnp.max(jnp.abs(m1(0.0, state, p, ext).on_drone - got.on_drone))) > 1e-4
+
+
+def test_chain_spec_and_config_validation():
+    with pytest.raises(ValueError, match="model.kind: physics='chain'"):
+        ModelSpec(output="structured", physics="chain")
+    with pytest.raises(ValueError, match="model.beads"):
+        ModelSpec(kind="massive", output="structured", physics="chain", beads=0)
+    with pytest.raises(ValueError, match="model.min_bead_mass"):
+        ModelSpec(kind="massive", output="structured", physics="chain", min_bead_mass=0.0)
+    base = {"data": {"train": ["a.npz"]},
+            "model": {"kind": "massive", "output": "structured", "physics": "chain"}}
+    assert config_from_dict(base).model.stateful
+    for mode in ("direct", "direct+ude"):
+        with pytest.raises(ValueError, match="training.mode: must be 'ude' with model.physics = 'chain'"):
+            config_from_dict({**base, "training": {"mode": mode}})
+
+
+@pytest.mark.slow
+def test_link_chain_prior_reproduces_a_spring_bead_record(record, getkey):
+    """Independent check: the truth is the spring-bead simulator at 1 ms; the chain
+    prior with the same beads, rolled out at 10 ms with the record's controller,
+    stays within a millimetre and its end forces along its own rollout within 1 %
+    (measured 0.3 mm, 0.2 %)."""
+    m = _net(SPEC, getkey(), zero=True)
+    inertia = float(record.meta["settings"]["min_bead_mass"])
+    assert 0.1 / 2 > inertia  # the record's beads are not floored: true inertia
+    solver = SolverConfig(method="rk4", dt=0.01)
+    ev = evaluate_model(m, [record], solver, inputs="controller")
+    assert ev["tensions_along"] == "rollout"
+    assert ev["load_position_rmse_m"] < 1e-3 and ev["drone_position_rmse_m"] < 1e-3
+    assert ev["tension_drone_rel_rmse"] < 1e-2 and ev["tension_load_rel_rmse"] < 1e-2
+    # the two ends really differ by the cable's weight and momentum
+    _, _, _, pred, w = trajectory_errors(m, record, solver, None, "controller")
+    fd, fl = record_forces(m, record, w, pred)
+    assert np.all(np.isfinite(fd)) and fd.shape == record.tension_drone.shape
+    gap = np.linalg.norm(fd, axis=-1) - np.linalg.norm(fl, axis=-1)
+    assert np.min(gap) > 0.5 * 0.1 * 9.81
+    # the massless elastic physics model is far off on the same record
+    base = evaluate_model(u.ElasticCable(), [record], solver, inputs="controller")
+    assert base["load_position_rmse_m"] > 10 * ev["load_position_rmse_m"]
+
+
+@pytest.mark.slow
+def test_chain_loss_gradient_matches_finite_differences(record, getkey):
+    m = _net(dataclass_replace(SPEC, final_init=0.3), getkey())
+    params, static_model = split(m)
+    samples = make_samples([record])
+    static = LossStatic(model=static_model, solver=SolverConfig(method="rk4", dt=0.02),
+                        scales=fit_channel_scales(samples.state), substeps=1)
+    batch = make_windows([record], 6, 6, inputs="controller")
+    loss = eqx.filter_jit(trajectory_loss)
+    grad = eqx.filter_jit(eqx.filter_grad(trajectory_loss))(params, static, batch)
+    flat_g, _ = jax.flatten_util.ravel_pytree(grad)
+    flat_p, unravel = jax.flatten_util.ravel_pytree(params)
+    assert float(jnp.linalg.norm(flat_g)) > 1e-8
+    for _ in range(2):
+        v = jax.random.normal(getkey(), flat_p.shape)
+        h = 1e-6
+        lp, lm = loss(unravel(flat_p + h * v), static, batch), loss(unravel(flat_p - h * v), static, batch)
+        ad = float(flat_g @ v)
+        assert abs(float((lp - lm) / (2 * h)) - ad) <= 1e-6 * abs(ad)
+
+
+def dataclass_replace(spec, **kw):
+    import dataclasses
+
+    return dataclasses.replace(spec, **kw)
+
+
+def test_chain_model_save_load_round_trip(tmp_path, getkey):
+    m = _net(dataclass_replace(SPEC, beads=3, min_bead_mass=0.02, final_init=0.5), getkey())
+    m2, _ = load_model(save_model(tmp_path / "chain", m, n=3))
+    assert m2.spec == m.spec and m2.spec.beads == 3
+    p = u.presets.seed(cable_mass=0.1)
+    state = _state(p, m, getkey())
+    ext = u.external_wrenches(p, state, jnp.full(3, 7.0), jnp.zeros((3, 3)))
+    assert eqx.tree_equal(m(0.0, state, p, ext), m2(0.0, state, p, ext))

@@ -1,0 +1,203 @@
+"""Cables with mass that do not stretch: a chain of beads joined by rigid links.
+
+Cable i is the same chain of nodes as `LumpedCable`'s (drone i = node 0, N beads,
+attachment point ρ_i = node N + 1, midpoint stations, segment rest lengths l_j from
+`segment_rest`), but every segment is an inextensible link: the holonomic constraints
+
+    φ_j = ½ (|x_{j+1} − x_j|² − l_j²) = 0,        j = 0 … N
+
+hold, and the segment forces f_j (N, along u_j = unit(x_{j+1} − x_j), positive when
+pulling) are their Lagrange multipliers. At every evaluation the n(N + 1) × n(N + 1)
+linear system
+
+    φ̈_j + 2α φ̇_j + α² φ_j = 0          (Baumgarte stabilisation, rate α in 1/s)
+
+is solved exactly for all f_j together (the chains couple through the load), exactly
+as `RigidCable` does for massless cables; the constraint accelerations are affine in
+f, so one `jacfwd` gives the matrix. Bead b then moves by
+
+    m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − c_lin v_b − c_quad |v_b| v_b
+
+(world frame, the same law as `LumpedCable` without the axial springs), the force on
+the drone is `f_0 u_0` and the force on the load `−f_N u_N`; they differ by the
+cable's weight and the rate of change of its momentum.
+
+Why: the axial modes of a real cable are hundreds of times faster than its swing
+(pendulum) modes; a spring chain must resolve them (RK4 at ~1 ms for the seed preset,
+or an inertia floor), while the link chain keeps the cable's mass, sag and swing and
+integrates with the rigid bodies' step (10 ms). It is the physics prior of the UDE's
+`physics="chain"` hybrid (`udeslung.ude.models`). Limits: the links never stretch
+and never go slack — negative f_j (a link would have to push) is returned as such,
+as by `RigidCable`.
+
+Frames: bead positions and velocities are in the **world** frame (m, m/s); the state
+is a `LumpedCableState`.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..kinematics import (
+    Wrenches,
+    attachment_acceleration,
+    attachment_points,
+    body_accelerations,
+    cable_wrench_on_load,
+)
+from ..params import SystemParams, _concrete
+from ..state import BodyState, SystemState
+from ._base import AbstractCableModel, CableForces
+from .lumped import LumpedCableState, bead_loads, bead_mass, segment_rest, straight_chain
+
+
+class ChainSolution(eqx.Module):
+    """The solved link forces and what follows from them (world frame).
+
+    - `segment` (n, N + 1): link force f_j, N (index 0 at the drone; negative = push).
+    - `on_drone`, `on_load` (n, 3): the chain's force on drone i and on the load at ρ_i.
+    - `bead_acc` (n, N, 3): bead accelerations, m/s².
+    """
+
+    segment: jax.Array
+    on_drone: jax.Array
+    on_load: jax.Array
+    bead_acc: jax.Array
+
+
+class RigidChainCable(AbstractCableModel):
+    """Cables with mass, sag and swing, but no stretch: N beads on rigid links
+    (module docstring).
+
+    **Fields:**
+
+    - `beads`: N ≥ 1 beads per cable (static).
+    - `alpha`: > 0 1/s, Baumgarte rate of the link constraints.
+    - `drag_linear`: ≥ 0 N s/m, `drag_quadratic`: ≥ 0 N s²/m², drag of a whole cable,
+      split equally over its beads (as `LumpedCable`).
+    - `min_bead_mass`: > 0 kg, floor of each bead's inertia (a massless bead would
+      make the constraint system singular; gravity uses the true bead mass).
+
+    `CableForces.tension` is the drone-end link force f_0.
+    """
+
+    beads: int = eqx.field(static=True, default=2)
+    alpha: float = 10.0
+    drag_linear: float = 0.0
+    drag_quadratic: float = 0.0
+    min_bead_mass: float = 1e-3
+
+    def __check_init__(self):
+        if not isinstance(self.beads, int | np.integer) or self.beads < 1:
+            raise ValueError(f"RigidChainCable.beads: must be an integer >= 1, got {self.beads!r}")
+        for name, ok, allowed in (("alpha", lambda v: v > 0, "> 0 1/s"),
+                                  ("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
+                                  ("drag_quadratic", lambda v: v >= 0, ">= 0 N s^2/m^2"),
+                                  ("min_bead_mass", lambda v: v > 0, "> 0 kg")):
+            v = _concrete(getattr(self, name))
+            if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
+                raise ValueError(f"RigidChainCable.{name}: must be a finite scalar {allowed}, got {v}")
+
+    def segment_rest(self, params: SystemParams):
+        """Link lengths (n, N + 1) m, drone end first."""
+        return segment_rest(params.cable_length, self.beads)
+
+    def bead_mass(self, params: SystemParams):
+        """`(gravity mass, inertial mass)` of each bead, (n,) kg each."""
+        return bead_mass(params, self.beads, self.min_bead_mass)
+
+    def init_state(self, params: SystemParams, drones: BodyState, load: BodyState) -> LumpedCableState:
+        """Beads on the straight line drone → attachment point (`straight_chain`)."""
+        return straight_chain(params, drones, load, self.beads)
+
+    def solve(self, state: SystemState, params: SystemParams, ext: Wrenches) -> ChainSolution:
+        """Link forces of every chain under the non-cable wrenches `ext`."""
+        drones, load, beads = state.drones, state.load, state.cable
+        p, pdot = attachment_points(params, load)
+        x = jnp.concatenate([drones.pos[:, None], beads.pos, p[:, None]], axis=1)  # (n, N+2, 3)
+        v = jnp.concatenate([drones.vel[:, None], beads.vel, pdot[:, None]], axis=1)
+        d = x[:, 1:] - x[:, :-1]  # (n, N+1, 3)
+        dv = v[:, 1:] - v[:, :-1]
+        length = jnp.sqrt(jnp.sum(d * d, axis=-1))
+        u = d / length[..., None]
+        rest = self.segment_rest(params)
+        phi = 0.5 * (length**2 - rest**2)
+        phid = jnp.sum(d * dv, axis=-1)
+        m_g, m_i = self.bead_mass(params)
+        loads = bead_loads(params, beads, m_g, self.drag_linear / self.beads, self.drag_quadratic / self.beads)
+
+        def forces(f):
+            seg = f[..., None] * u  # on node j from link j, towards node j + 1
+            zero = jnp.zeros_like(seg[:, :1])
+            node = jnp.concatenate([seg, zero], axis=1) - jnp.concatenate([zero, seg], axis=1)
+            return node[:, 0], node[:, 1:-1], node[:, -1]
+
+        def accelerations(f):
+            on_drone, on_beads, on_load = forces(f)
+            f_l, m_l = cable_wrench_on_load(params, load, on_load)
+            w = Wrenches(drone_force=ext.drone_force + on_drone, drone_moment=ext.drone_moment,
+                         load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+            acc = body_accelerations(params, drones, load, w)
+            pdd = attachment_acceleration(params, load, acc.load_acc, acc.load_alpha)
+            bead_acc = (on_beads + loads) / m_i[:, None, None]
+            return acc.drone_acc, bead_acc, pdd
+
+        def residual(f):
+            a_d, a_b, a_p = accelerations(f)
+            a = jnp.concatenate([a_d[:, None], a_b, a_p[:, None]], axis=1)
+            phidd = jnp.sum(d * (a[:, 1:] - a[:, :-1]), axis=-1) + jnp.sum(dv * dv, axis=-1)
+            return phidd + 2 * self.alpha * phid + self.alpha**2 * phi
+
+        k = rest.size
+        zero = jnp.zeros_like(rest)
+        r0 = residual(zero)
+        a = jax.jacfwd(residual)(zero).reshape(k, k)  # exact: the residual is affine in f
+        f = jnp.linalg.solve(a, -r0.reshape(k)).reshape(rest.shape)
+        on_drone, _, on_load = forces(f)
+        _, bead_acc, _ = accelerations(f)
+        return ChainSolution(segment=f, on_drone=on_drone, on_load=on_load, bead_acc=bead_acc)
+
+    def __call__(self, t, state, params, ext) -> CableForces:
+        sol = self.solve(state, params, ext)
+        return CableForces(on_drone=sol.on_drone, on_load=sol.on_load, tension=sol.segment[:, 0],
+                           state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
+
+    def kinetic_energy(self, params: SystemParams, state: SystemState):
+        """Σ ½ m v² of the beads (inertial mass), J."""
+        _, m_i = self.bead_mass(params)
+        return 0.5 * jnp.sum(m_i[:, None] * jnp.sum(state.cable.vel**2, axis=-1))
+
+    def potential_energy(self, params: SystemParams, state: SystemState):
+        """Gravity energy of the beads, J (the links store none)."""
+        m_g, _ = self.bead_mass(params)
+        return params.g * jnp.sum(m_g[:, None] * state.cable.pos[..., 2])
+
+
+def pretensioned_start(params: SystemParams, cable, state: SystemState, ext: Wrenches) -> SystemState:
+    """A spring-bead (`LumpedCable`) state whose segments already carry the forces
+    that inextensible links would carry, instead of starting unstretched.
+
+    Beads on the straight line at their rest lengths carry no force at all, so a
+    simulation started there has the load in free fall at t = 0 and rings the
+    cables' axial modes for the first ~0.2 s. Here the link forces f_j of the
+    `RigidChainCable` with the same beads, masses and drag are solved at `state`
+    under the non-cable wrenches `ext` (thrust at t = 0), each segment is stretched
+    by `max(f_j, 0) / k_j`, and the chain is laid out again along the same straight
+    line from the attachment point; the drone moves outwards by the total stretch
+    (≈ 1 mm for the seed preset). Velocities are kept. Traceable (use under `vmap`).
+    """
+    link = RigidChainCable(beads=cable.beads, drag_linear=cable.drag_linear,
+                           drag_quadratic=cable.drag_quadratic, min_bead_mass=cable.min_bead_mass)
+    f = link.solve(state, params, ext).segment
+    k, _ = cable.segment_stiffness(params)
+    lengths = cable.segment_rest(params) + jnp.maximum(f, 0.0) / k  # (n, N+1), drone end first
+    p, _ = attachment_points(params, state.load)
+    d = state.drones.pos - p
+    e = d / jnp.linalg.norm(d, axis=-1, keepdims=True)  # attachment → drone
+    from_attach = jnp.cumsum(lengths[:, ::-1], axis=1)[:, ::-1]  # node j's distance from p, j = 0 … N
+    drone_pos = p + from_attach[:, 0:1] * e
+    bead_pos = p[:, None, :] + from_attach[:, 1:, None] * e[:, None, :]
+    drones = BodyState(pos=drone_pos, vel=state.drones.vel, quat=state.drones.quat, omega=state.drones.omega)
+    return SystemState(drones=drones, load=state.load,
+                       cable=LumpedCableState(pos=bead_pos, vel=state.cable.vel))
