@@ -619,6 +619,13 @@ def test_dataset_whose_n_differs_from_the_model(files, capsys, model_file):
                lambda: check_compatible([load_dataset(data)], N), ["n=4", f"n={N}"])
 
 
+def test_prior_of_a_model_without_physics(files, capsys, model_file):
+    data = write_npz(files["dir"] / "ds.npz", dataset_arrays())
+    line = cli_error(capsys, ["evaluate", model_file, "--prior", "--data", data, "--out",
+                              str(files["dir"] / "eval.json")])
+    assert "--prior" in line and "no physics prior" in line and "model.physics = 'none'" in line
+
+
 BAD_CONFIGS = [
     ("seeds = 1\n", ["unknown key(s) ['seeds']", "allowed", "'seed'"]),
     ("[training]\niteratons = 5\n", ["training", "unknown key(s) ['iteratons']", "'iterations'"]),
@@ -626,6 +633,9 @@ BAD_CONFIGS = [
     ("[model]\nwidht = 5\n", ["unknown key(s) ['widht']", "'width'"]),
     ("[optimizer]\nlearning_rate = -1.0\n", ["optimizer.learning_rate", "> 0"]),
     ("[data]\ntrain = 3\n", ["data.train", "list of dataset paths"]),
+    ('[model]\nkind = "massive"\noutput = "structured"\nphysics = "chain"\n[training]\nmode = "direct"\n',
+     ["training.mode", "must be 'ude' with model.physics = 'chain'"]),
+    ('[model]\nphysics = "chain"\noutput = "structured"\n', ["model.kind", "needs kind='massive'"]),
 ]
 
 

@@ -21,6 +21,7 @@ from udeslung.ude import (
     load_model,
     save_model,
     split,
+    zero_correction,
 )
 from udeslung.ude.data import make_samples, make_windows
 from udeslung.ude.evaluation import evaluate_model, record_forces, trajectory_errors
@@ -31,10 +32,7 @@ SPEC = ModelSpec(kind="massive", output="structured", physics="chain", beads=2, 
 
 def _net(spec, key, zero=False):
     m = TensionNetwork(spec, Normalisation.identity(spec.in_size, 1.5), key=key)
-    if zero:
-        params, static = split(m)
-        m = eqx.combine(jax.tree_util.tree_map(jnp.zeros_like, params), static)
-    return m
+    return zero_correction(m) if zero else m
 
 
 @pytest.fixture(scope="module")

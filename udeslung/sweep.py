@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cables.chain import pretensioned_start
+from .cables.elastic import ElasticCable, prestretched_start
 from .cables.lumped import LumpedCable, segment_rest
 from .control import ControllerGains, GeometricController, SampledReference
 from .dataset import Dataset, dataset_from_solution, make_meta
@@ -336,9 +337,10 @@ def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
                        generator: str = "udeslung closed loop") -> Dataset:
     """One closed-loop record with any **stateless** cable model (`RigidCable`,
     `ElasticCable`, a trained `TensionNetwork`): the geometric controller tracks the
-    massless flatness reference of `trajectory`; saved at `ts` (T,) s from 0. The
-    record carries its controller (`controller_record`). Raises `ValueError` if the
-    simulation fails."""
+    massless flatness reference of `trajectory`; saved at `ts` (T,) s from 0, from the
+    reference state at t = 0 (elastic cables pre-stretched to their rigid tensions,
+    `prestretched_start`, so the load is not dropped). The record carries its
+    controller (`controller_record`). Raises `ValueError` if the simulation fails."""
     ts = np.asarray(ts, dtype=float)
     if ts.ndim != 1 or ts.size < 2 or ts[0] != 0.0:
         raise ValueError("closed_loop_record.ts: expected increasing sample times starting at 0")
@@ -349,10 +351,15 @@ def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
                          load=load_state(trajectory, 0.0))
     k = ControllerGains.default(params) if gains is None else gains
     system = SlungLoadSystem(params=params, cable=cable, inputs=GeometricController(ref, k))
+    if isinstance(cable, ElasticCable):
+        thrust, moment = system.inputs(jnp.asarray(0.0), state0, params)
+        state0 = prestretched_start(params, state0, external_wrenches(params, state0, thrust, moment))
     sol = simulate(system, state0, jnp.asarray(ts), solver)
     if not bool(sol.success):
         raise ValueError(f"closed_loop_record: the simulation failed ({sol.result})")
     extras, settings = controller_record(ts, ref, k)
+    if isinstance(cable, ElasticCable):
+        settings["initial_state"] = "cables pre-stretched to the rigid tensions at t = 0"
     settings.update(cable_model=type(cable).__name__, controller="geometric SE(3) (Lee 2010)",
                     trajectory=_settings_of(trajectory), solver=solver.method, step=solver.dt)
     ds = dataset_from_solution(sol, params, generator, settings)

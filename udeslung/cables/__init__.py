@@ -5,6 +5,7 @@ from ._base import CableForces as CableForces
 from .chain import RigidChainCable as RigidChainCable
 from .chain import pretensioned_start as pretensioned_start
 from .elastic import ElasticCable as ElasticCable
+from .elastic import prestretched_start as prestretched_start
 from .lumped import LumpedCable as LumpedCable
 from .lumped import LumpedCableState as LumpedCableState
 from .lumped import lumped_hover as lumped_hover
