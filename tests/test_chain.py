@@ -1,4 +1,4 @@
-"""RigidChainCable (beads on inextensible links) and the pre-tensioned truth start:
+"""RigidChainCable (beads on inextensible links) and the pre-tensioned truth starts:
 hover equilibrium, energy and momentum balance, the stiff-spring limit."""
 
 import equinox as eqx
@@ -163,3 +163,17 @@ def test_stiff_spring_chains_converge_to_the_links():
         errs.append(float(jnp.max(jnp.abs(a.states.load.pos - b.states.load.pos))))
     assert errs[1] < 0.2 * errs[0], errs
     assert errs[1] < 1e-5, errs
+
+
+def test_prestretched_elastic_start_is_the_elastic_hover():
+    # Independent: `hover(elastic=True)` stretches each cable by T l / EA in closed form;
+    # prestretched_start must reach the same state from the unstretched hover.
+    from udeslung.cables import prestretched_start
+
+    p = u.presets.seed()
+    rigid, inputs, t = u.hover(p)
+    want, _, _ = u.hover(p, elastic=True)
+    got = prestretched_start(p, rigid, u.external_wrenches(p, rigid, inputs.thrust, inputs.moment))
+    np.testing.assert_allclose(np.asarray(got.drones.pos), np.asarray(want.drones.pos), rtol=0, atol=1e-14)
+    cf = u.ElasticCable()(0.0, got, p, None)
+    np.testing.assert_allclose(np.asarray(cf.tension), t, rtol=1e-10)
