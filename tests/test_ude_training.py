@@ -283,3 +283,33 @@ learning_rate = 0.01
     pe = _cli("train", str(cfg), "--out", str(a), env=env)
     rc, _, err = _finish(pe, 120)
     assert rc == 2 and "already holds a run" in err
+
+
+def test_minimal_correction_penalty(records, getkey):
+    """`loss.correction_weight`: the UDE loss gains λ · mean(z²) of the hybrid's
+    learned outputs at the recorded states; zero for a zero correction, validated."""
+    from udeslung.ude import zero_correction
+    from udeslung.ude.data import Samples
+    from udeslung.ude.losses import correction_penalty, penalised_loss
+
+    cfg = config_from_dict({"data": {"train": ["x.npz"]}, "loss": {"correction_weight": 0.5},
+                            "model": {"output": "structured", "physics": "elastic", "final_init": 1.0}})
+    assert config_from_dict(cfg.to_dict()) == cfg
+    model = build_model(cfg, records, getkey())
+    s = make_samples(records)
+    samples = Samples(t=s.t, state=s.state, thrust=s.thrust, moment=s.moment, params=s.params,
+                      tension_drone=None, tension_load=None)
+    for m, positive in ((model, True), (zero_correction(model), False)):
+        params, static_model = split(m)
+        static = LossStatic(model=static_model, solver=cfg.solver_config(), scales=fit_channel_scales(s.state),
+                            penalty_samples=samples, penalty_weight=0.5)
+        pen = float(correction_penalty(params, static))
+        z = jax.vmap(lambda st, th, mo, p: m.raw_outputs(p, st, u.external_wrenches(p, st, th, mo)))(
+            s.state, s.thrust, s.moment, s.params)
+        np.testing.assert_allclose(pen, float(jnp.mean(z**2)), rtol=1e-14)
+        assert (pen > 1e-3) if positive else (pen == 0.0)
+        np.testing.assert_allclose(float(penalised_loss(1.0, params, static)), 1.0 + 0.5 * pen, rtol=1e-14)
+    with pytest.raises(ValueError, match="loss.correction_weight: must be a finite number >= 0"):
+        config_from_dict({"data": {"train": ["x.npz"]}, "loss": {"correction_weight": -1.0}})
+    with pytest.raises(ValueError, match="loss.correction_weight: penalises a hybrid's learned correction"):
+        config_from_dict({"data": {"train": ["x.npz"]}, "loss": {"correction_weight": 0.1}})

@@ -31,6 +31,7 @@ final_fraction = 0.05            # lr at the end / lr at the start
 clip_norm = 0.0                  # global gradient clipping (0: off)
 [loss]
 channels = ["load_pos", ...]     # state channels (default: all eight)
+correction_weight = 0.0          # λ of the minimal-correction penalty (hybrids only, losses.py)
 [solver]                         # SolverConfig for training and evaluation rollouts
 method = "rk4"
 dt = 0.01
@@ -115,8 +116,12 @@ class OptimizerSection:
 @dataclasses.dataclass(frozen=True)
 class LossSection:
     channels: tuple = CHANNELS
+    correction_weight: float = 0.0
 
     def __post_init__(self):
+        w = self.correction_weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
+            _bad("loss.correction_weight", f"must be a finite number >= 0, got {w!r}")
         for c in self.channels:
             if c not in CHANNELS:
                 _bad("loss.channels", f"unknown channel {c!r}; allowed {CHANNELS}")
@@ -144,6 +149,9 @@ class TrainConfig:
             _bad("data.train", "must list at least one dataset file")
         if self.inputs not in INPUTS:
             _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
+        if self.loss.correction_weight and self.model.physics == "none":
+            _bad("loss.correction_weight", "penalises a hybrid's learned correction; model.physics = "
+                 f"'none' has no physics prior to prefer (got {self.loss.correction_weight})")
         if self.model.stateful and self.training.mode != "ude":
             _bad("training.mode", f"must be 'ude' with model.physics = 'chain': the model's beads are "
                  "state that recorded data does not hold, so there are no states to fit tension labels "
@@ -175,7 +183,7 @@ class TrainConfig:
             "model": self.model.to_dict(),
             "training": {**dataclasses.asdict(self.training), "horizons": list(self.training.horizons)},
             "optimizer": dataclasses.asdict(self.optimizer),
-            "loss": {"channels": list(self.loss.channels)},
+            "loss": {"channels": list(self.loss.channels), "correction_weight": self.loss.correction_weight},
             "solver": dict(self.solver),
         }
 

@@ -70,12 +70,15 @@ def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
 
 class LossStatic(eqx.Module):
     """The non-trained part of the trajectory loss: model skeleton (from `split`),
-    solver and channel scales."""
+    solver and channel scales; optionally the recorded samples (`Samples`, labels
+    dropped) and weight of the minimal-correction penalty (`correction_penalty`)."""
 
     model: TensionNetwork
     solver: SolverConfig
     scales: ChannelScales
     substeps: int = eqx.field(static=True, default=1)
+    penalty_samples: Samples | None = None
+    penalty_weight: float = 0.0
 
 
 def substeps_for(solver: SolverConfig, sample_dt: float) -> int:
@@ -156,6 +159,33 @@ def trajectory_loss_terms(params, static: LossStatic, batch: Windows):
         return jnp.mean(jnp.stack(list(errs.values()))), ok
 
     return jax.vmap(one)(batch.ts, batch.target, batch.inputs, batch.params)
+
+
+def correction_penalty(params, static: LossStatic):
+    """Mean square of a hybrid's learned outputs (dimensionless: units of
+    `force_scale`) at the recorded states and inputs of `static.penalty_samples`.
+
+    Added to the UDE loss with weight λ = `static.penalty_weight` (config
+    `loss.correction_weight`), it prefers, among corrections that fit the
+    trajectories equally well, the smallest: the physics prior wherever the data do
+    not say otherwise (the minimal-norm principle of APHYNITY, Yin et al., ICLR 2021).
+    The network's inputs are body features only, so models with cable state are
+    penalised at the recorded states too."""
+    model = eqx.combine(params, static.model)
+    s = static.penalty_samples
+
+    def one(state, thrust, moment, p):
+        return model.raw_outputs(p, state, external_wrenches(p, state, thrust, moment))
+
+    z = jax.vmap(one)(s.state, s.thrust, s.moment, s.params)
+    return jnp.mean(z**2)
+
+
+def penalised_loss(data_loss, params, static: LossStatic):
+    """`data_loss + λ · correction_penalty` (just `data_loss` when λ = 0)."""
+    if static.penalty_samples is None or not static.penalty_weight:
+        return data_loss
+    return data_loss + static.penalty_weight * correction_penalty(params, static)
 
 
 def trajectory_loss(params, static: LossStatic, batch: Windows, weights=None):

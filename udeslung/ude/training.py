@@ -44,6 +44,7 @@ from .features import cable_features, fit_normalisation
 from .losses import (
     LossStatic,
     fit_channel_scales,
+    penalised_loss,
     substeps_for,
     tension_loss,
     tension_static,
@@ -137,7 +138,7 @@ def _ude_value_grad(params, static: LossStatic, batch: Windows, weights):
     def loss_aux(p):
         terms, ok = trajectory_loss_terms(p, static, batch)
         safe = jnp.where(weights > 0, terms, 0.0)
-        return jnp.sum(weights * safe) / jnp.sum(weights), (terms, ok)
+        return penalised_loss(jnp.sum(weights * safe) / jnp.sum(weights), p, static), (terms, ok)
 
     (loss, (terms, ok)), grads = eqx.filter_value_and_grad(loss_aux, has_aux=True)(params)
     return loss, terms, ok, grads
@@ -459,8 +460,15 @@ class Trainer:
         stride = max(1, int(round(self.cfg.training.stride * k)))
         windows = make_windows(self.datasets, k, stride, inputs=self.cfg.inputs)
         solver = self.cfg.solver_config()
+        lam = self.cfg.loss.correction_weight
+        penalty = None
+        if lam:
+            s = self.samples
+            penalty = Samples(t=s.t, state=s.state, thrust=s.thrust, moment=s.moment, params=s.params,
+                              tension_drone=None, tension_load=None)
         static = LossStatic(model=static_model, solver=solver, scales=self.scales,
-                            substeps=substeps_for(solver, _record_dt(self.datasets)))
+                            substeps=substeps_for(solver, _record_dt(self.datasets)),
+                            penalty_samples=penalty, penalty_weight=float(lam))
         return {"static": static, "windows": windows, "horizon_s": hs, "samples": k}
 
     def _batch(self, ctx, batch_key, it):
