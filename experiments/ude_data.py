@@ -1,6 +1,7 @@
 """Datasets for the UDE experiments (paper_direct, paper_ude, generalise, cable_mass).
 
-    python experiments/ude_data.py [--out runs/ude_data] [--only NAME ...] [--group flat|closed_loop|mass|mass_fine ...]
+    python experiments/ude_data.py [--out runs/ude_data] [--only NAME ...]
+                                   [--group flat|closed_loop|mass|mass_fine ...]
 
 Writes, in the dataset format (see `docs/ude.md` for what each is for):
 

@@ -71,7 +71,8 @@ def _swinging(p, beads, key, speed=1.0):
     drones = eqx.tree_at(lambda d: d.vel, state.drones, pdot + dv)
     side = 0.6 * speed * jax.random.normal(k[3], (p.n, beads, 3)) * jnp.array([[[1.0, 1.0, 0.0]]])
     beads_v = jnp.broadcast_to(pdot[:, None, :] * jnp.array([[[0.0, 0.0, 1.0]]]), side.shape) + side
-    return cab, u.SystemState(drones=drones, load=load, cable=LumpedCableState(pos=state.cable.pos, vel=beads_v))
+    cable = LumpedCableState(pos=state.cable.pos, vel=beads_v)
+    return cab, u.SystemState(drones=drones, load=load, cable=cable)
 
 
 def _link_residual(cab, p, s):
@@ -91,7 +92,8 @@ def test_energy_is_conserved_and_links_keep_their_length_in_free_flight():
     assert bool(sol.success)
 
     def energy(s):
-        return kinetic_energy(p, s) + gravity_energy(p, s) + cab.kinetic_energy(p, s) + cab.potential_energy(p, s)
+        return (kinetic_energy(p, s) + gravity_energy(p, s) + cab.kinetic_energy(p, s)
+                + cab.potential_energy(p, s))
 
     e = np.asarray(jax.vmap(energy)(sol.states))
     scale = float(cab.kinetic_energy(p, state) + kinetic_energy(p, state))

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _gradients import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.cables import RigidChainCable
@@ -115,17 +116,7 @@ def test_chain_loss_gradient_matches_finite_differences(record, getkey):
     static = LossStatic(model=static_model, solver=SolverConfig(method="rk4", dt=0.02),
                         scales=fit_channel_scales(samples.state), substeps=1)
     batch = make_windows([record], 6, 6, inputs="controller")
-    loss = eqx.filter_jit(trajectory_loss)
-    grad = eqx.filter_jit(eqx.filter_grad(trajectory_loss))(params, static, batch)
-    flat_g, _ = jax.flatten_util.ravel_pytree(grad)
-    flat_p, unravel = jax.flatten_util.ravel_pytree(params)
-    assert float(jnp.linalg.norm(flat_g)) > 1e-8
-    for _ in range(2):
-        v = jax.random.normal(getkey(), flat_p.shape)
-        h = 1e-6
-        lp, lm = loss(unravel(flat_p + h * v), static, batch), loss(unravel(flat_p - h * v), static, batch)
-        ad = float(flat_g @ v)
-        assert abs(float((lp - lm) / (2 * h)) - ad) <= 1e-6 * abs(ad)
+    assert_matches_central_differences(trajectory_loss, params, (static, batch), [getkey(), getkey()])
 
 
 def dataclass_replace(spec, **kw):

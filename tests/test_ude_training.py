@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _gradients import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.dataset import DatasetError, dataset_from_solution, make_meta, save_dataset
@@ -85,17 +86,8 @@ def test_trajectory_loss_gradient_matches_finite_differences(records, getkey):
     static = LossStatic(model=static_model, solver=cfg.solver_config(),
                         scales=fit_channel_scales(samples.state), substeps=2)
     batch = make_windows(records, 3, 3)
-    loss = eqx.filter_jit(trajectory_loss)
-    grad = eqx.filter_jit(eqx.filter_grad(trajectory_loss))(params, static, batch)
-    flat_g, _ = jax.flatten_util.ravel_pytree(grad)
-    flat_p, unravel = jax.flatten_util.ravel_pytree(params)
-    assert float(jnp.linalg.norm(flat_g)) > 1e-6
-    for _ in range(2):
-        v = jax.random.normal(getkey(), flat_p.shape)
-        h = 1e-6
-        lp, lm = loss(unravel(flat_p + h * v), static, batch), loss(unravel(flat_p - h * v), static, batch)
-        ad = flat_g @ v
-        assert abs(float((lp - lm) / (2 * h) - ad)) <= 1e-6 * abs(float(ad))
+    assert_matches_central_differences(trajectory_loss, params, (static, batch), [getkey(), getkey()],
+                                       min_norm=1e-6)
 
 
 def test_training_lowers_the_loss_and_resume_is_bit_identical(records, tmp_path):
@@ -301,10 +293,10 @@ def test_minimal_correction_penalty(records, getkey):
                       tension_drone=None, tension_load=None)
     for m, positive in ((model, True), (zero_correction(model), False)):
         params, static_model = split(m)
-        static = LossStatic(model=static_model, solver=cfg.solver_config(), scales=fit_channel_scales(s.state),
-                            penalty_samples=samples, penalty_weight=0.5)
+        static = LossStatic(model=static_model, solver=cfg.solver_config(),
+                            scales=fit_channel_scales(s.state), penalty_samples=samples, penalty_weight=0.5)
         pen = float(correction_penalty(params, static))
-        z = jax.vmap(lambda st, th, mo, p: m.raw_outputs(p, st, u.external_wrenches(p, st, th, mo)))(
+        z = jax.vmap(lambda st, th, mo, p, m=m: m.raw_outputs(p, st, u.external_wrenches(p, st, th, mo)))(
             s.state, s.thrust, s.moment, s.params)
         np.testing.assert_allclose(pen, float(jnp.mean(z**2)), rtol=1e-14)
         assert (pen > 1e-3) if positive else (pen == 0.0)

@@ -37,7 +37,6 @@ is a `LumpedCableState`.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..kinematics import (
     Wrenches,
@@ -46,10 +45,17 @@ from ..kinematics import (
     body_accelerations,
     cable_wrench_on_load,
 )
-from ..params import SystemParams, _concrete
+from ..params import SystemParams
 from ..state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
-from .lumped import LumpedCableState, bead_loads, bead_mass, segment_rest, straight_chain
+from .lumped import (
+    LumpedCableState,
+    bead_loads,
+    bead_mass,
+    check_chain_fields,
+    segment_rest,
+    straight_chain,
+)
 
 
 class ChainSolution(eqx.Module):
@@ -89,15 +95,7 @@ class RigidChainCable(AbstractCableModel):
     min_bead_mass: float = 1e-3
 
     def __check_init__(self):
-        if not isinstance(self.beads, int | np.integer) or self.beads < 1:
-            raise ValueError(f"RigidChainCable.beads: must be an integer >= 1, got {self.beads!r}")
-        for name, ok, allowed in (("alpha", lambda v: v > 0, "> 0 1/s"),
-                                  ("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
-                                  ("drag_quadratic", lambda v: v >= 0, ">= 0 N s^2/m^2"),
-                                  ("min_bead_mass", lambda v: v > 0, "> 0 kg")):
-            v = _concrete(getattr(self, name))
-            if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
-                raise ValueError(f"RigidChainCable.{name}: must be a finite scalar {allowed}, got {v}")
+        check_chain_fields(self, extra=(("alpha", lambda v: v > 0, "> 0 1/s"),))
 
     def segment_rest(self, params: SystemParams):
         """Link lengths (n, N + 1) m, drone end first."""
@@ -125,7 +123,8 @@ class RigidChainCable(AbstractCableModel):
         phi = 0.5 * (length**2 - rest**2)
         phid = jnp.sum(d * dv, axis=-1)
         m_g, m_i = self.bead_mass(params)
-        loads = bead_loads(params, beads, m_g, self.drag_linear / self.beads, self.drag_quadratic / self.beads)
+        loads = bead_loads(params, beads, m_g, self.drag_linear / self.beads,
+                           self.drag_quadratic / self.beads)
 
         def forces(f):
             seg = f[..., None] * u  # on node j from link j, towards node j + 1

@@ -60,6 +60,24 @@ class LumpedCableState(eqx.Module):
     vel: Float[Array, "n N 3"]
 
 
+CHAIN_FIELDS = (("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
+                ("drag_quadratic", lambda v: v >= 0, ">= 0 N s^2/m^2"),
+                ("min_bead_mass", lambda v: v > 0, "> 0 kg"))
+
+
+def check_chain_fields(cable, extra=()) -> None:
+    """Validate a bead-chain cable model's fields: `beads` an integer ≥ 1, and each
+    `(name, ok, allowed)` of `CHAIN_FIELDS + extra` a finite scalar satisfying `ok`
+    (skipped while traced). Errors name `ClassName.field` and the allowed range."""
+    cls = type(cable).__name__
+    if not isinstance(cable.beads, int | np.integer) or cable.beads < 1:
+        raise ValueError(f"{cls}.beads: must be an integer >= 1, got {cable.beads!r}")
+    for name, ok, allowed in tuple(extra) + CHAIN_FIELDS:
+        v = _concrete(getattr(cable, name))
+        if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
+            raise ValueError(f"{cls}.{name}: must be a finite scalar {allowed}, got {v}")
+
+
 def straight_chain(params: SystemParams, drones: BodyState, load: BodyState, beads: int) -> LumpedCableState:
     """N = `beads` beads per cable at their midpoint stations (b − ½)/N on the straight
     line from drone i to attachment point i, moving with the velocity interpolated
@@ -154,14 +172,7 @@ class LumpedCable(AbstractCableModel):
     min_bead_mass: float = 1e-3
 
     def __check_init__(self):
-        if not isinstance(self.beads, int | np.integer) or self.beads < 1:
-            raise ValueError(f"LumpedCable.beads: must be an integer >= 1, got {self.beads!r}")
-        for name, ok, allowed in (("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
-                                  ("drag_quadratic", lambda v: v >= 0, ">= 0 N s^2/m^2"),
-                                  ("min_bead_mass", lambda v: v > 0, "> 0 kg")):
-            v = _concrete(getattr(self, name))
-            if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
-                raise ValueError(f"LumpedCable.{name}: must be a finite scalar {allowed}, got {v}")
+        check_chain_fields(self)
 
     # --- per-cable constants ------------------------------------------------------
     def segment_rest(self, params: SystemParams):

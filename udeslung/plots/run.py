@@ -172,7 +172,8 @@ def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: s
         out += plot_end_tensions(d.t, norm(d.tension_drone), norm(d.tension_load), stem("ends"),
                                  model_t=d.t, model_drone_end=norm(d.model_drone),
                                  model_load_end=norm(d.model_load),
-                                 title=f"{title or os.path.basename(d.source)}: model at {d.forces_along_words}",
+                                 title=(f"{title or os.path.basename(d.source)}: model at "
+                                        f"{d.forces_along_words}"),
                                  formats=formats)
     idx = pick_instants(d.t, 4)
     pw, pk = _pred_at(d, idx)

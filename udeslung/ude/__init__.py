@@ -24,8 +24,8 @@ from .models import ModelSpec as ModelSpec
 from .models import TensionNetwork as TensionNetwork
 from .models import num_parameters as num_parameters
 from .models import split as split
-from .models import zero_correction as zero_correction
 from .models import trainable_filter as trainable_filter
+from .models import zero_correction as zero_correction
 from .serialization import ModelFileError as ModelFileError
 from .serialization import load_model as load_model
 from .serialization import save_model as save_model

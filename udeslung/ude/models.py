@@ -97,8 +97,9 @@ class ModelSpec:
                              f"got {self.kind!r}")
         if not (isinstance(self.beads, int) and not isinstance(self.beads, bool) and self.beads >= 1):
             raise ValueError(f"model.beads: must be an integer >= 1, got {self.beads!r}")
-        if not (isinstance(self.min_bead_mass, int | float) and self.min_bead_mass > 0):
-            raise ValueError(f"model.min_bead_mass: must be > 0 kg, got {self.min_bead_mass!r}")
+        m = self.min_bead_mass
+        if isinstance(m, bool) or not isinstance(m, int | float) or not 0 < m < float("inf"):
+            raise ValueError(f"model.min_bead_mass: must be a finite number > 0 kg, got {m!r}")
 
     @property
     def massive(self) -> bool:
