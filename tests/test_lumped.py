@@ -5,11 +5,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _checks import system_energy
 
 import udeslung as u
 from udeslung.cables import LumpedCable, LumpedCableState, RigidCable, lumped_hover
 from udeslung.cables.lumped import chain_forces
-from udeslung.dynamics import SlungLoadSystem, gravity_energy, kinetic_energy, vector_field
+from udeslung.dynamics import SlungLoadSystem, kinetic_energy, vector_field
 from udeslung.inputs import ConstantInputs, FunctionInputs
 
 
@@ -76,11 +77,7 @@ def test_energy_is_conserved_without_damping_and_drag():
     sol = u.simulate(system, state, ts, u.SolverConfig(rtol=1e-11, atol=1e-13, max_steps=200_000))
     assert bool(sol.success)
 
-    def energy(s):
-        return (kinetic_energy(p, s) + gravity_energy(p, s) + cab.kinetic_energy(p, s)
-                + cab.potential_energy(p, s))
-
-    e = np.asarray(jax.vmap(energy)(sol.states))
+    e = np.asarray(jax.vmap(lambda s: system_energy(p, cab, s))(sol.states))
     scale = float(cab.kinetic_energy(p, state) + kinetic_energy(p, state))
     assert np.max(np.abs(e - e[0])) < 1e-7 * scale
     # the cables did work: elastic energy changed by much more than the tolerance

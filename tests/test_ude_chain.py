@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _gradients import assert_matches_central_differences
+from _checks import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.cables import RigidChainCable

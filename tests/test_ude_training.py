@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _gradients import assert_matches_central_differences
+from _checks import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.dataset import DatasetError, dataset_from_solution, make_meta, save_dataset

@@ -67,6 +67,11 @@ def is_stateful(model, ds: Dataset) -> bool:
     return model.init_state(first.params, first.state.drones, first.state.load) is not None
 
 
+def window_indices(windows: Windows) -> np.ndarray:
+    """Record sample index (B, H+1) of every saved sample of every window."""
+    return np.asarray(windows.start)[:, None] + np.arange(windows.ts.shape[1])[None, :]
+
+
 def record_forces(model, ds: Dataset, windows: Windows, pred):
     """The model's cable forces on the record `ds`: `(on_drone, on_load)`, each
     (T, n, 3) N world. Stateless models: at the recorded states and inputs.
@@ -76,7 +81,7 @@ def record_forces(model, ds: Dataset, windows: Windows, pred):
         d, lo = _predict_forces(model, make_samples([ds]))
         return np.asarray(d), np.asarray(lo)
     d, lo = (np.asarray(x) for x in rollout_forces(model, windows, pred))
-    idx = np.asarray(windows.start)[:, None] + np.arange(windows.ts.shape[1])[None, :]
+    idx = window_indices(windows)
     out_d = np.full((ds.t.shape[0], ds.n, 3), np.nan)
     out_l = np.full_like(out_d, np.nan)
     out_d[idx], out_l[idx] = d, lo
@@ -136,7 +141,7 @@ def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: Solve
                "load_position_max_m": float(np.sqrt(np.max(el))) if np.all(np.isfinite(el)) else None}
         if stateful and ds.has_tensions:
             d, lo = (np.asarray(x) for x in rollout_forces(model, w, pred))
-            idx = np.asarray(w.start)[:, None] + np.arange(w.ts.shape[1])[None, :]
+            idx = window_indices(w)
             td, tl = ds.tension_drone[idx], ds.tension_load[idx]
             s4 = np.array([np.sum((d - td) ** 2), np.sum(td**2), np.sum((lo - tl) ** 2), np.sum(tl**2)])
             sums += s4

@@ -1,4 +1,5 @@
-"""Shared check: a reverse-mode gradient against central differences."""
+"""Shared test checks: a reverse-mode gradient against central differences, and the
+total energy of bodies and beads."""
 
 import equinox as eqx
 import jax
@@ -19,3 +20,12 @@ def assert_matches_central_differences(loss, params, args, keys, *, h=1e-6, rtol
         lp, lm = value(unravel(flat_p + h * v), *args), value(unravel(flat_p - h * v), *args)
         ad = float(flat_g @ v)
         assert abs(float((lp - lm) / (2 * h)) - ad) <= rtol * abs(ad), (float((lp - lm) / (2 * h)), ad)
+
+
+def system_energy(params, cable, state):
+    """Kinetic + gravity energy of drones and load plus the cable model's own bead
+    energy (`cable.kinetic_energy`, `cable.potential_energy`), J."""
+    from udeslung.dynamics import gravity_energy, kinetic_energy
+
+    return (kinetic_energy(params, state) + gravity_energy(params, state)
+            + cable.kinetic_energy(params, state) + cable.potential_energy(params, state))
