@@ -117,12 +117,15 @@ def test_training_stragglers_sharding_tiny(monkeypatch):
     quiet = lambda m: None
     own = b.experiment_config
 
-    def with_adam(name, iterations=None):  # plumbing only: Adam compiles a smaller program (no line search)
+    def with_adam(name, iterations=None):
+        # plumbing only: Adam compiles a smaller program (no line search), and one
+        # curriculum stage compiles one step (the others would compile ahead on threads)
         d, where = own(name, iterations)
-        return dict(d, optimizer={"name": "adam"}), where
+        return dict(d, optimizer={"name": "adam"}, training=dict(d["training"], horizons=[0.1])), where
 
     monkeypatch.setattr(b, "experiment_config", with_adam)
-    cfg = dataclasses.replace(b.TINY, train_direct_iterations=2, train_ude_iterations=2)
+    cfg = dataclasses.replace(b.TINY, train_direct_iterations=2, train_ude_iterations=2,
+                              straggler_members=2)  # one chunk: the chunked runs reuse the batch compile
     tr = b.bench_training(cfg, quiet)
     assert [r["name"] for r in tr["runs"]] == ["paper_direct", "paper_ude"]
     for r in tr["runs"]:

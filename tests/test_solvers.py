@@ -71,6 +71,13 @@ def test_solver_config_validation(kwargs, field):
         u.SolverConfig(**kwargs)
 
 
+def test_fixed_step_checkpoints():
+    assert [u.fixed_step_checkpoints(n) for n in (1, 10, 16, 17, 30, 250)] == [1, 10, 16, 9, 15, 125]
+    for bad in (0, -3):
+        with pytest.raises(ValueError, match="fixed_step_checkpoints.num_steps"):
+            u.fixed_step_checkpoints(bad)
+
+
 def test_kvaerno5_agrees_on_stiff_elastic_hover():
     params = u.presets.ring(3, cable_ea=2.0e5, cable_damping=50.0)
     state, inputs, _ = u.hover(params, elastic=True)

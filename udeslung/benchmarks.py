@@ -42,6 +42,7 @@ import sys
 import time
 from collections.abc import Callable
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -50,7 +51,7 @@ import numpy as np
 
 from .dynamics import SlungLoadSystem, vector_field
 from .simulate import simulate, simulate_fixed
-from .solvers import SolverConfig, flat_term, rk4_step
+from .solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from .state import SystemState
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -595,7 +596,37 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         f"forward: per RK4 step diffrax {1e6 * diffrax_step:.1f} us, scan "
         f"{1e6 * tm_scan.median / n_steps:.1f} us, vector field {1e6 * tm_vf.median / 1000:.2f} us"
     )
+    ts5 = out["cases"][0]
+    tm_floor, floor_steps = time_call(lambda: _tsit5_floor(y0_size(s0), ts, ts5["steps"]), cfg.repeats)
+    out["solver_floor"] = {
+        "what": "diffrax Tsit5 + PIDController(rtol 1e-6, atol 1e-8, dtmax = T/steps) + SaveAt(ts) "
+                "on dy/dt = -0.3 y of the same state size",
+        "steps": int(floor_steps),
+        "median_ms": 1e3 * tm_floor.median,
+        "us_per_step": 1e6 * tm_floor.median / int(floor_steps),
+        "fraction_of_tsit5_solve": 1e3 * tm_floor.median / ts5["median_ms"],
+    }
+    progress(f"forward: diffrax's own Tsit5 machinery for {int(floor_steps)} steps (trivial vector field): "
+             f"{1e3 * tm_floor.median:.3f} ms")
     return out
+
+
+def y0_size(state) -> int:
+    return int(sum(x.size for x in jax.tree_util.tree_leaves(state)))
+
+
+@eqx.filter_jit
+def _tsit5_floor(n: int, ts, steps: int):
+    """What diffrax's adaptive Tsit5 costs without the model: the same state size `n`,
+    saved times `ts` and (at least) `steps` steps, on the trivial `ẏ = −0.3 y` (the
+    step-size cap `dtmax` forces the step count). Returns the steps taken."""
+    t0, t1 = ts[0], ts[-1]
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(lambda t, y, a: -0.3 * y), diffrax.Tsit5(), t0, t1, (t1 - t0) / steps,
+        jnp.ones(n, dtype=ts.dtype), saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.PIDController(rtol=1e-6, atol=1e-8, dtmax=(t1 - t0) / steps),
+        max_steps=4 * steps + 16, throw=False)
+    return sol.stats["num_steps"]
 
 
 # ------------------------------------------------------------------ gradient
@@ -648,7 +679,9 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     the whole record as one window) of the forward problem's network. Solvers:
     Tsit5 (rtol 1e-6) and RK4 (dt 0.01, the training solver) through diffrax, and the
     same RK4 steps as a `lax.scan` rollout (`gradcheck.scan_trajectory_loss`, reverse
-    mode storing every step)."""
+    mode storing every step). RK4 through diffrax stores `fixed_step_checkpoints`
+    (half the steps), as training does; its row also times the same gradient with
+    every step stored (`every_step_stored`)."""
     from . import gradcheck as gc
 
     prob = pp.problem
@@ -656,7 +689,9 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     x = flat.x0
     p = flat.size
     out: dict = {"parameters": p, "cases": []}
-    rk4 = SolverConfig(method="rk4", dt=0.01)
+    steps = int(np.ceil(float(prob.ts[-1] - prob.ts[0]) / 0.01 - 1e-9))
+    rk4 = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=fixed_step_checkpoints(steps))
+    every = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=steps)
     for name, solver, rollout in (
         ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8), "diffrax"),
         ("rk4 dt=0.01", rk4, "diffrax"),
@@ -683,6 +718,18 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
             "ratio_fd_sequential_estimate_over_reverse": 2 * p * tf.median / tg.median,
             "fd_vs_reverse": gc.compare(g_fd, np.asarray(grad)),
         }
+        if solver is rk4 and rollout == "diffrax":
+            # the same gradient with every step stored (the toolkit stores half: fixed_step_checkpoints)
+            g_all = jax.jit(jax.grad(gc.flat_loss(prob.loss(every, rollout), flat)))
+            tga, grad_all = time_call(lambda g=g_all: g(x), cfg.repeats)
+            row["every_step_stored"] = {
+                "checkpoints": steps,
+                "checkpoints_default": rk4.adjoint_checkpoints,
+                "reverse": tga.as_dict("ms"),
+                "ratio_reverse_over_forward": tga.median / tf.median,
+                "ratio_over_default_reverse": tga.median / tg.median,
+                "vs_default_gradient": gc.compare(np.asarray(grad_all), np.asarray(grad)),
+            }
         if cfg.fd_sequential:
             t0 = time.perf_counter()
             for i in range(2 * p):
@@ -1345,8 +1392,14 @@ NOTES = """
   dense output for `SaveAt(ts)`) used to cost more than that, because it runs once per leaf of
   the state PyTree (8 leaves here). `simulate` and the UDE rollouts now integrate one flat vector
   (`udeslung.flat_term`, the same steps and trajectory), which made this solve about 3× faster.
-  What is left is mostly the vector field itself, plus `simulate`'s forces at the 26 saved
-  times (about 0.8 ms). The 1 ms target would need a cheaper right-hand side or fewer steps.
+  What is left is the vector field itself and diffrax's own machinery. The *Solver floor* line
+  measures the latter alone: the same adaptive Tsit5 steps on a trivial vector field take about
+  0.65 ms (about 10 µs per step: some sixty tiny XLA kernels, each costing about its launch on a
+  CPU). That leaves under 1 µs per vector-field evaluation for a 1 ms solve, against the 3–5 µs
+  one costs, so on this CPU the target is out of reach of any right-hand side written in
+  diffrax's terms. (An A/B of the network's two small matrix products written as elementwise
+  sums, which halves the cost of an isolated vector-field loop, did not change the solve's
+  time at all; it was not kept.)
   On the flat state, diffrax's fixed-step RK4 costs no more per step than the hand-written
   `lax.scan` (`simulate_fixed`). Before the change the scan was 1.5× cheaper. So
   `simulate_fixed` is now a diffrax-free path with the same trajectory, and no longer a
@@ -1356,12 +1409,20 @@ NOTES = """
   evaluation, and an RK4 step's VJP 5–7× the step (ranges over runs on this VM). The forward step
   is a few dozen fused XLA kernels; its transpose has about three times as many (the pads and adds
   that transpose every slice of the state and of the 3-vectors, and the network's weight
-  gradients), and on a CPU a kernel this small costs about its launch. So the reverse pass
-  through fixed-step RK4 costs 7–10× its forward solve, the rest being the backward loop's own
-  per-step work; a `lax.scan` rollout (every step stored, or every step recomputed with
-  `jax.checkpoint`) is no better. Tsit5's forward pass carries more per-step machinery (error
-  norm, step control, dense output) that its reverse pass does not repeat, so its ratio is lower
-  (3–5×). Two changes to the right-hand side made both passes about 10–15 % cheaper (medians of an
+  gradients), and on a CPU a kernel this small costs about its launch. The reverse pass through
+  fixed-step RK4 depends on how many steps diffrax's recursive-checkpoint adjoint stores. Storing
+  every step (which recomputes nothing, and was the toolkit's setting before) measured 1.4–1.7×
+  *slower* than storing half of them, for 20–1000-step solves, in the training loss under `vmap`
+  and in this section alike (the *Checkpoints* line), with bit-identical gradients. Why is not
+  established (equinox's checkpointed loop, jax 0.10.2). Fixed-step rollouts and `gradcheck` now
+  store `fixed_step_checkpoints(steps)` (half the steps, or every step up to 16 steps, where
+  storing all was the cheaper). That brought RK4 from 10–13× to about 7× its forward
+  solve. The remaining gap to 5× is the VJP's kernel count above. A `lax.scan` rollout (every
+  step stored, or every step recomputed with `jax.checkpoint`) is no better. Tsit5's forward pass
+  carries more per-step machinery (error norm, step control, dense output) that its reverse pass
+  does not repeat, so its ratio is usually lower, but it scatters widely between runs on this VM
+  (4.7–8.2×). Its step count is not known in advance, so it keeps diffrax's default checkpoints.
+  Two changes to the right-hand side made both passes about 10–15 % cheaper (medians of an
   in-process A/B of the training loss and its gradient): the inputs' cubic spline is evaluated
   without `jnp.searchsorted`'s while-loop (`udeslung.inputs.cubic_evaluate`), and the 3 × 3
   products are elementwise sums (`udeslung.rotations.matvec`) rather than tiny dots.
@@ -1531,6 +1592,16 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
             "on the solver overhead is the flat state vector (`udeslung.flat_term`, see *Notes*).",
             "",
         ]
+        fl = fw.get("solver_floor")
+        if fl:
+            L += [
+                f"**Solver floor** (what bounds the 1 ms target): diffrax's own Tsit5 machinery for "
+                f"{fl['steps']} steps — the same state size, saved times and step-size controller, on the "
+                f"trivial `ẏ = −0.3 y` (a step cap forces the step count) — takes {_f(fl['median_ms'])} ms "
+                f"({_f(fl['us_per_step'])} µs/step), {100 * fl['fraction_of_tsit5_solve']:.0f} % of the "
+                "UDE solve above, before any model is evaluated.",
+                "",
+            ]
     if "gradient" in res:
         gr = res["gradient"]
         L += [
@@ -1556,6 +1627,19 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
                 f" | {_f(c['fd_vs_reverse']['rel_l2'], '.1e')} | {_f(c['reverse']['compile_s'])} |"
             )
         L.append("")
+        for c in gr["cases"]:
+            ev = c.get("every_step_stored")
+            if ev:
+                L += [
+                    f"**Checkpoints** ({c['solver']}): the reverse pass above stores "
+                    f"{ev['checkpoints_default']} of the {ev['checkpoints']} steps "
+                    "(`fixed_step_checkpoints`, as training does) and recomputes the rest. Storing every "
+                    f"step instead: {_f(ev['reverse']['median_ms'])} ms, "
+                    f"{ev['ratio_reverse_over_forward']:.2f}× the forward evaluation, "
+                    f"{ev['ratio_over_default_reverse']:.2f}× the reverse pass above "
+                    f"(same gradient to {_f(ev['vs_default_gradient']['rel_l2'], '.1e')}).",
+                    "",
+                ]
         pb = gr.get("pullback")
         if pb:
             L += [

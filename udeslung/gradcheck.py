@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .dynamics import vector_field
-from .solvers import SolverConfig, flat_term, rk4_step
+from .solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from .state import SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
@@ -578,6 +578,8 @@ def adjoint_options(solver: SolverConfig, num_steps: int | None) -> dict:
     - `checkpoint-every-step`: every step stored (`adjoint_checkpoints`: the
       solver's own if set, else `num_steps` for a fixed-step solver, else the step
       budget `max_steps`);
+    - `checkpoint-half` (known `num_steps` only): `fixed_step_checkpoints(num_steps)`
+      stored, the toolkit's choice for fixed-step solves;
     - `backsolve`: the continuous adjoint (optimise-then-discretise);
     - fixed step only: `scan` (the same RK4 steps as nested `lax.scan`s, plain
       `jax.grad`) and `loss-scan` (its forward evaluation).
@@ -592,6 +594,9 @@ def adjoint_options(solver: SolverConfig, num_steps: int | None) -> dict:
                                   "reverse"),
         "backsolve": (sv(adjoint="backsolve", adjoint_checkpoints=None), "diffrax", "reverse"),
     }
+    if num_steps is not None:
+        half = fixed_step_checkpoints(num_steps)
+        out["checkpoint-half"] = (sv(adjoint="recursive", adjoint_checkpoints=half), "diffrax", "reverse")
     if solver.method == "rk4":
         out["loss-scan"] = (solver, "scan", "value")
         out["scan"] = (solver, "scan", "reverse")

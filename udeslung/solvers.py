@@ -86,9 +86,10 @@ class SolverConfig(eqx.Module):
       stores. None: diffrax's default, about √(2·max_steps), the other steps are
       recomputed (binomial checkpointing); an integer ≥ the number of steps taken
       stores every step and recomputes nothing (memory linear in the steps; diffrax
-      clips it to the step budget of the solve). A fixed-step solve knows its step
-      count, so there `adjoint_checkpoints=max_steps` is the cheaper reverse pass
-      (`docs/gradcheck.md`).
+      clips it to the step budget of the solve). In the fixed-step UDE rollouts
+      (`ude.losses.rollout`), which know their step count, None means
+      `fixed_step_checkpoints(steps)` instead: half the steps, which on CPU measured
+      1.4–1.7× cheaper than storing every step (`docs/benchmarks.md`).
     """
 
     method: str = eqx.field(static=True, default="tsit5")
@@ -138,6 +139,23 @@ class SolverConfig(eqx.Module):
         if self.adjoint == "forward":
             return diffrax.ForwardMode()
         return diffrax.RecursiveCheckpointAdjoint(checkpoints=self.adjoint_checkpoints)
+
+
+def fixed_step_checkpoints(num_steps: int) -> int:
+    """Checkpoints for the recursive-checkpoint reverse pass of a solve of exactly
+    `num_steps` steps: every step up to 16 steps, otherwise half of them (rounded up).
+
+    The gradient is the same either way (to round-off: the stored and recomputed
+    steps are the same operations). The choice is a measured cost, not a theory:
+    with jax 0.10.2 / equinox 0.13.8 on CPU, storing *every* step of a 20–1000-step
+    RK4 solve made the backward pass of the paper network's loss 1.4–1.7× slower than
+    storing half of them (which recomputes some forward steps); at 10 steps storing
+    every step is the cheaper. `udeslung bench` measures both side by side
+    (section 2) so a change of this behaviour shows there."""
+    n = int(num_steps)
+    if n < 1:
+        raise ValueError(f"fixed_step_checkpoints.num_steps: must be >= 1, got {num_steps!r}")
+    return n if n <= 16 else (n + 1) // 2
 
 
 def flat_term(vector_field: Callable, y0) -> tuple[diffrax.ODETerm, jax.Array, Callable]:

@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 
-from ..solvers import METHODS, SolverConfig
+from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
 from ._common import progress, write_json
 
@@ -37,8 +37,9 @@ class Case:
     `max_steps`: the solver's step budget, which also sizes diffrax's checkpoint
     buffers (None: the exact step count for rk4, 4096 for adaptive methods).
     `checkpoint_every_step` (rk4): recursive checkpointing stores every step
-    (`SolverConfig.adjoint_checkpoints`), so the backward pass recomputes nothing
-    (see docs/gradcheck.md for what each adjoint costs)."""
+    (`SolverConfig.adjoint_checkpoints`), so the backward pass recomputes nothing;
+    false (the default) stores `fixed_step_checkpoints(steps)`, half of them, which
+    measured cheaper (see docs/gradcheck.md for what each adjoint costs)."""
 
     name: str
     method: str
@@ -52,7 +53,7 @@ class Case:
     float32_adjoints: tuple = ("recursive",)
     fd: bool = True
     max_steps: int | None = None
-    checkpoint_every_step: bool = True
+    checkpoint_every_step: bool = False
 
     @classmethod
     def from_dict(cls, d: dict, i: int) -> "Case":
@@ -88,9 +89,10 @@ class Case:
     def solver(self, horizon: float, adjoint="recursive", reference=False) -> SolverConfig:
         if self.method == "rk4":
             steps = self.max_steps or int(np.ceil(horizon / self.dt - 1e-9)) + 1
-            every = self.checkpoint_every_step and adjoint == "recursive"
+            ck = (steps if self.checkpoint_every_step else fixed_step_checkpoints(steps)) \
+                if adjoint == "recursive" else None
             return SolverConfig(method="rk4", dt=self.dt, adjoint=adjoint, max_steps=steps,
-                                adjoint_checkpoints=steps if every else None)
+                                adjoint_checkpoints=ck)
         rtol, atol = (self.reference_rtol, self.reference_atol) if reference else (self.rtol, self.atol)
         return SolverConfig(method=self.method, rtol=rtol, atol=atol, dt=self.dt, adjoint=adjoint,
                             max_steps=self.max_steps or 4096)

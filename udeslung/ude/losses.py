@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solvers import SolverConfig, flat_term
+from ..solvers import SolverConfig, fixed_step_checkpoints, flat_term
 from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import TensionNetwork
@@ -98,9 +98,9 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     sample interval (`diffrax.StepTo`), so every window of a batch takes the same
     steps and the saved times are step ends (no interpolation, no zero-length steps
     under `vmap`; every step is saved and every `substeps`-th kept); the
-    recursive-checkpoint adjoint then stores every step (unless
-    `solver.adjoint_checkpoints` says otherwise). Other methods use their adaptive
-    controller.
+    recursive-checkpoint adjoint then stores `fixed_step_checkpoints(steps)` of them
+    (unless `solver.adjoint_checkpoints` says otherwise). Other methods use their
+    adaptive controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
     state0 = SystemState(drones=state0.drones, load=state0.load,
@@ -113,8 +113,7 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
         controller, dt0, max_steps = diffrax.StepTo(grid), None, grid.shape[0] - 1
         adjoint = solver.adjoint_obj()
         if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
-            # the step count is known: store every step, recompute nothing (≈ 1.5× cheaper reverse pass)
-            adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=max_steps)
+            adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(max_steps))
         if solver.adjoint != "backsolve":  # (backsolve saves at `ts` only)
             # the saved times are every `substeps`-th step end: keep every step and pick
             # those (the same states; no per-step save-time search or dense output, which
