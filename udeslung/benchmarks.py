@@ -597,7 +597,8 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         f"{1e6 * tm_scan.median / n_steps:.1f} us, vector field {1e6 * tm_vf.median / 1000:.2f} us"
     )
     ts5 = out["cases"][0]
-    tm_floor, floor_steps = time_call(lambda: _tsit5_floor(y0_size(s0), ts, ts5["steps"]), cfg.repeats)
+    n_state = _state_size(s0)
+    tm_floor, floor_steps = time_call(lambda: _tsit5_floor(n_state, ts, ts5["steps"]), cfg.repeats)
     out["solver_floor"] = {
         "what": "diffrax Tsit5 + PIDController(rtol 1e-6, atol 1e-8, dtmax = T/steps) + SaveAt(ts) "
                 "on dy/dt = -0.3 y of the same state size",
@@ -611,7 +612,8 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     return out
 
 
-def y0_size(state) -> int:
+def _state_size(state) -> int:
+    """Number of scalars in a state PyTree (the flat state's length)."""
     return int(sum(x.size for x in jax.tree_util.tree_leaves(state)))
 
 
@@ -1393,13 +1395,14 @@ NOTES = """
   the state PyTree (8 leaves here). `simulate` and the UDE rollouts now integrate one flat vector
   (`udeslung.flat_term`, the same steps and trajectory), which made this solve about 3× faster.
   What is left is the vector field itself and diffrax's own machinery. The *Solver floor* line
-  measures the latter alone: the same adaptive Tsit5 steps on a trivial vector field take about
-  0.65 ms (about 10 µs per step: some sixty tiny XLA kernels, each costing about its launch on a
-  CPU). That leaves under 1 µs per vector-field evaluation for a 1 ms solve, against the 3–5 µs
-  one costs, so on this CPU the target is out of reach of any right-hand side written in
-  diffrax's terms. (An A/B of the network's two small matrix products written as elementwise
-  sums, which halves the cost of an isolated vector-field loop, did not change the solve's
-  time at all; it was not kept.)
+  measures the latter alone: the same adaptive Tsit5 steps on a trivial vector field take
+  0.65–1.06 ms over runs (10–17 µs per step of stage sums, error norm, step control and
+  interpolation, each a tiny XLA kernel costing about its launch on a CPU). That leaves about
+  1 µs or less per vector-field evaluation for a 1 ms solve, against the 3–5 µs one costs, so
+  on this CPU the target is out of reach of any right-hand side written in diffrax's terms.
+  (An A/B of the network's two small matrix products written as elementwise sums, which halves
+  the cost of an isolated vector-field loop, did not change the solve's time at all; it was not
+  kept.)
   On the flat state, diffrax's fixed-step RK4 costs no more per step than the hand-written
   `lax.scan` (`simulate_fixed`). Before the change the scan was 1.5× cheaper. So
   `simulate_fixed` is now a diffrax-free path with the same trajectory, and no longer a
