@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung import benchmarks as b
+from benchmarks import suite as b
 from udeslung.cli import main
 
 

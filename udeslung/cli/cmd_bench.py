@@ -1,12 +1,15 @@
 """`udeslung bench [--quick] --out FILE.json`: the performance benchmarks of issue 8
-(`udeslung.benchmarks`), written as JSON and as the markdown table `docs/benchmarks.md`.
+(`benchmarks/suite.py` of the source tree, outside the library package), written as JSON
+and as the markdown table `docs/benchmarks.md`.
 
 Run it on an otherwise idle machine: every figure is a wall time. The load average at
 the start and the end is recorded in both outputs.
 """
 
+import importlib
 import os
 import shlex
+import sys
 
 from . import UserError
 from ._common import progress, write_json
@@ -42,8 +45,21 @@ def add_arguments(p):
     )
 
 
+def suite():
+    """The benchmark module `benchmarks/suite.py` next to this package's source tree
+    (an editable install, `pip install -e .`, or a checkout); a clear error elsewhere."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if not os.path.exists(os.path.join(root, "benchmarks", "suite.py")):
+        raise UserError("udeslung bench: the benchmark suite (benchmarks/suite.py) lives in the source "
+                        "tree, which is not next to this installation; run it from a checkout "
+                        "installed with `pip install -e .`")
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    return importlib.import_module("benchmarks.suite")
+
+
 def _sections(spec: str):
-    from ..benchmarks import SECTIONS
+    SECTIONS = suite().SECTIONS
 
     if spec.strip() == "all":
         return SECTIONS
@@ -55,7 +71,7 @@ def _sections(spec: str):
 
 
 def run(args) -> int:
-    from .. import benchmarks as b
+    b = suite()
 
     sections = _sections(args.sections)
     if not args.out.endswith(".json"):

@@ -49,10 +49,10 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
 
-from .dynamics import SlungLoadSystem, vector_field
-from .simulate import simulate, simulate_fixed
-from .solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
-from .state import SystemState
+from udeslung.dynamics import SlungLoadSystem, vector_field
+from udeslung.simulate import simulate, simulate_fixed
+from udeslung.solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
+from udeslung.state import SystemState
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
 
@@ -293,7 +293,7 @@ class PaperProblem:
 
 
 def paper_problem(horizon: float = 2.5, direct_iterations: int = 300) -> PaperProblem:
-    from . import gradcheck as gc
+    from udeslung import gradcheck as gc
 
     prob = gc.paper_ude_problem(horizon=horizon)
     prob, dl = gc.train_direct(prob, direct_iterations)
@@ -684,7 +684,7 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     mode storing every step). RK4 through diffrax stores `fixed_step_checkpoints`
     (half the steps), as training does; its row also times the same gradient with
     every step stored (`every_step_stored`)."""
-    from . import gradcheck as gc
+    from udeslung import gradcheck as gc
 
     prob = pp.problem
     flat = gc.FlatParams(prob.theta)
@@ -757,9 +757,9 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 def paper_training_data(sample_dt: float = 0.01, duration: float = 2.5):
     """The paper's circle as an exact flatness `Dataset` (seed preset), sampled every
     `sample_dt` s."""
-    from .flatness import generate_dataset
-    from .presets import seed
-    from .trajectories import Circle
+    from udeslung.flatness import generate_dataset
+    from udeslung.presets import seed
+    from udeslung.trajectories import Circle
 
     ts = np.arange(0.0, duration + 0.5 * sample_dt, sample_dt)
     return generate_dataset(seed(), Circle(radius=2.0, speed=5.0), ts)
@@ -836,7 +836,7 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
     `evaluate_model` over the whole 2.5 s record. Compile excluded: the first
     iteration of each newly compiled step is replaced by the median iteration of its
     stage. Iterations: the experiment's own count unless `cfg` sets one."""
-    from .ude import Trainer, config_from_dict, evaluate_model
+    from udeslung.ude import Trainer, config_from_dict, evaluate_model
 
     ds = paper_training_data(sample_dt=0.02)
     out: dict = {"data": {"samples": int(ds.t.shape[0]), "sample_dt_s": 0.02, "duration_s": 2.5}, "runs": []}
@@ -901,9 +901,9 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
 def _lumped_setup(duration: float, beads: int = 2, dt: float = 1e-3):
     """The sweep's closed-loop pieces for the paper circle: `(params, ref, cable,
     state0, solver)` with RK4 at `dt` and the explicit-stability bead floor."""
-    from .presets import seed
-    from .sweep import closed_loop_setup, explicit_bead_mass_floor
-    from .trajectories import Circle
+    from udeslung.presets import seed
+    from udeslung.sweep import closed_loop_setup, explicit_bead_mass_floor
+    from udeslung.trajectories import Circle
 
     params = seed()
     solver = SolverConfig(method="rk4", dt=dt)
@@ -951,7 +951,7 @@ def _ude_batch(system, states, ts, solver):
 
 def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 4 (see the module docstring)."""
-    from .sweep import cable_mass_sweep, run_members
+    from udeslung.sweep import cable_mass_sweep, run_members
 
     out: dict = {}
     dur = cfg.sweep_duration
@@ -975,7 +975,7 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     }
 
     if cfg.sweep_members:
-        from .trajectories import Circle
+        from udeslung.trajectories import Circle
 
         masses = np.linspace(0.0, 0.2, cfg.sweep_members)
         t0 = time.perf_counter()
@@ -1027,7 +1027,7 @@ def bench_stragglers(cfg: BenchConfig, progress=print) -> dict:
     0.002 … 0.2 kg (lighter = stiffer = more steps) with Tsit5, a batch of
     `straggler_members` members in random order and in 4 chunks, shuffled against
     sorted by mass (grouping similar members); against fixed-step RK4."""
-    from .sweep import run_members
+    from udeslung.sweep import run_members
 
     dur = cfg.straggler_duration
     params, ref, cable, state0, _ = _lumped_setup(dur, dt=1e-3)
@@ -1086,7 +1086,7 @@ def sharding_child(devices: int, batch: int, duration: float, repeats: int) -> d
     from jax.sharding import NamedSharding
     from jax.sharding import PartitionSpec as P
 
-    from .sweep import run_members
+    from udeslung.sweep import run_members
 
     devs = jax.devices()
     params, ref, cable, state0, solver = _lumped_setup(duration)
@@ -1115,8 +1115,10 @@ def bench_sharding(cfg: BenchConfig, progress=print) -> dict:
         env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={cfg.shard_devices}"
     )
     env["JAX_PLATFORMS"] = env.get("JAX_PLATFORMS", "cpu")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
     code = (
-        "import json, udeslung.benchmarks as b; "
+        "import json; from benchmarks import suite as b; "
         f"print('RESULT' + json.dumps(b.sharding_child({cfg.shard_devices}, {cfg.shard_batch}, "
         f"{cfg.sweep_duration}, {max(1, cfg.repeats // 2)})))"
     )
@@ -1147,7 +1149,7 @@ def _scaling_point(system, state0, duration, repeats):
 def _ude_scaling_model(n_features: int = 9, seed: int = 0):
     """The paper-sized network (20 tanh) with the structured elastic head, near-zero
     last layer: costs what a UDE costs and stays at hover."""
-    from .ude import ModelSpec, Normalisation, TensionNetwork
+    from udeslung.ude import ModelSpec, Normalisation, TensionNetwork
 
     spec = ModelSpec(output="structured", physics="elastic", final_init=0.01)
     return TensionNetwork(spec, Normalisation.identity(n_features, 1.0), key=jax.random.PRNGKey(seed))
@@ -1159,11 +1161,11 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     (seed preset, `LumpedCable`; 0 beads = `ElasticCable`). Exponents are the
     log-log least-squares slopes over the points with n ≥ 4 (or N ≥ 4 beads), where
     per-call overheads no longer dominate."""
-    from .cables import ElasticCable, RigidCable
-    from .cables.lumped import LumpedCable, lumped_hover
-    from .equilibrium import hover
-    from .presets import ring, seed
-    from .sweep import explicit_bead_mass_floor
+    from udeslung.cables import ElasticCable, RigidCable
+    from udeslung.cables.lumped import LumpedCable, lumped_hover
+    from udeslung.equilibrium import hover
+    from udeslung.presets import ring, seed
+    from udeslung.sweep import explicit_bead_mass_floor
 
     dur = cfg.scaling_duration
     out: dict = {"duration_s": dur, "drones": [], "beads": []}
@@ -1220,12 +1222,12 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     UDE train step and a gradient check; and backend-compile counts for repeated calls
     that must not recompile (new parameter values, new initial state, new saved-time
     values) against those that must (new shapes, a new static solver setting)."""
-    from . import gradcheck as gc
+    from udeslung import gradcheck as gc
 
     out: dict = {}
     system, s0, ts = pp.system, pp.state0, pp.ts
     solver = SolverConfig(rtol=1e-6, atol=1e-8)
-    from .simulate import _simulate
+    from udeslung.simulate import _simulate
 
     for name, sv in (("simulate tsit5", solver), ("simulate rk4", SolverConfig(method="rk4", dt=1e-3))):
         f = eqx.filter_jit(lambda s, y, t, sv=sv: _simulate(s, y, t, sv))
@@ -1241,7 +1243,7 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     # a UDE train step, as Trainer compiles it
     import optax
 
-    from .ude.training import _ude_step
+    from udeslung.ude.training import _ude_step
 
     out.update(_train_step_compile(optax, _ude_step))
 
@@ -1297,14 +1299,14 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 
 
 def _train_step_compile(optax, step) -> dict:
-    from .ude import LossStatic, fit_channel_scales, make_samples, make_windows
-    from .ude.losses import substeps_for
-    from .ude.models import ModelSpec, TensionNetwork, split
-    from .ude.training import force_scale
+    from udeslung.ude import LossStatic, fit_channel_scales, make_samples, make_windows
+    from udeslung.ude.losses import substeps_for
+    from udeslung.ude.models import ModelSpec, TensionNetwork, split
+    from udeslung.ude.training import force_scale
 
     ds = paper_training_data(duration=0.5)
     samples = make_samples([ds])
-    from .ude.features import Normalisation
+    from udeslung.ude.features import Normalisation
 
     model = TensionNetwork(
         ModelSpec(), Normalisation.identity(9, force_scale([ds])), key=jax.random.PRNGKey(0)
@@ -1533,7 +1535,7 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
     L = [
         "# Benchmarks",
         "",
-        f"Produced by `{command}` on {m['date']}. Every figure is the median of repeated calls after a "
+        f"Produced by `{command}` (the suite is `benchmarks/suite.py`) on {m['date']}. Every figure is the median of repeated calls after a "
         "warm-up call, each ended by `jax.block_until_ready`; compile time (warm-up minus median) is "
         "reported apart. Comparisons ran in the same process.",
         "",
