@@ -1535,7 +1535,8 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
     L = [
         "# Benchmarks",
         "",
-        f"Produced by `{command}` (the suite is `benchmarks/suite.py`) on {m['date']}. Every figure is the median of repeated calls after a "
+        f"Produced by `{command}` (the suite is `benchmarks/suite.py`) on {m['date']}. "
+        "Every figure is the median of repeated calls after a "
         "warm-up call, each ended by `jax.block_until_ready`; compile time (warm-up minus median) is "
         "reported apart. Comparisons ran in the same process.",
         "",
