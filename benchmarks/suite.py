@@ -691,7 +691,7 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     x = flat.x0
     p = flat.size
     out: dict = {"parameters": p, "cases": []}
-    steps = int(np.ceil(float(prob.ts[-1] - prob.ts[0]) / 0.01 - 1e-9))
+    steps = prob.num_steps(SolverConfig(method="rk4", dt=0.01))
     rk4 = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=fixed_step_checkpoints(steps))
     every = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=steps)
     for name, solver, rollout in (

@@ -59,14 +59,13 @@ def suite():
 
 
 def _sections(spec: str):
-    SECTIONS = suite().SECTIONS
-
+    known = suite().SECTIONS
     if spec.strip() == "all":
-        return SECTIONS
+        return known
     names = tuple(s.strip() for s in spec.split(",") if s.strip())
-    bad = [s for s in names if s not in SECTIONS]
+    bad = [s for s in names if s not in known]
     if bad or not names:
-        raise UserError(f"--sections: expected 'all' or a comma list of {', '.join(SECTIONS)}, got {spec!r}")
+        raise UserError(f"--sections: expected 'all' or a comma list of {', '.join(known)}, got {spec!r}")
     return names
 
 
