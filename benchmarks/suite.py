@@ -51,7 +51,7 @@ import numpy as np
 
 from udeslung.dynamics import SlungLoadSystem, vector_field
 from udeslung.simulate import simulate, simulate_fixed
-from udeslung.solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
+from udeslung.solvers import RK4, SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from udeslung.state import SystemState
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -1237,8 +1237,14 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     flat = gc.FlatParams(pp.problem.theta)
     floss = gc.flat_loss(pp.problem.loss(SolverConfig(method="rk4", dt=0.01)), flat)
     t0 = time.perf_counter()
-    jax.jit(jax.grad(floss)).lower(flat.x0).compile()
-    out["reverse gradient (rk4 dt=0.01, 2.5 s) compile_s"] = time.perf_counter() - t0
+    lowered = jax.jit(jax.grad(floss)).lower(flat.x0)
+    t1 = time.perf_counter()
+    lowered.compile()
+    t2 = time.perf_counter()
+    out["reverse gradient (rk4 dt=0.01, 2.5 s) compile_s"] = t2 - t0
+    out["reverse gradient: trace + lower_s"] = t1 - t0
+    out["reverse gradient: XLA compile_s"] = t2 - t1
+    out["nested_jit"] = _nested_jit_compile(pp)
 
     # a UDE train step, as Trainer compiles it
     import optax
@@ -1295,6 +1301,45 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         checks.append({"call": what, "backend_compiles": c.count})
     out["recompilation"] = checks
     progress("compile: " + ", ".join(f"{k} {v:.1f}" for k, v in out.items() if isinstance(v, float)))
+    return out
+
+
+def _nested_jit_compile(pp: PaperProblem, horizon: float = 1.0, dt: float = 0.01) -> dict:
+    """Trace + lower and XLA-compile times of one reverse pass, with the vector field
+    as a nested jit (`flat_term`'s default) and as a plain function (`jit=False`),
+    in this process, the nested jit first (so it pays any first-use costs); the
+    gradients must agree bit for bit. The loss: the paper
+    network's RK4 solve over `horizon` s from the circle's first state, squared
+    load-position error at every step, `fixed_step_checkpoints` stored."""
+    from udeslung.gradcheck import FlatParams
+
+    prob = pp.problem
+    n = int(round(horizon / dt))
+    ref = simulate(pp.system, pp.state0, jnp.linspace(0.0, horizon, n + 1),
+                   SolverConfig(method="rk4", dt=dt)).states.load.pos
+    flat = FlatParams(prob.theta)
+    out = {"horizon_s": horizon, "steps": n}
+    grads = {}
+    for jit in (True, False):
+
+        def loss(x, jit=jit):
+            term, y0, unravel = flat_term(vector_field, pp.state0, jit=jit)
+            sol = diffrax.diffeqsolve(
+                term, RK4(), 0.0, horizon, dt, y0, args=prob.make_system(flat.unravel(x)),
+                saveat=diffrax.SaveAt(t0=True, steps=True), max_steps=n,
+                adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(n)))
+            return jnp.mean((jax.vmap(unravel)(sol.ys).load.pos - ref) ** 2)
+
+        t0 = time.perf_counter()
+        lowered = jax.jit(jax.grad(loss)).lower(flat.x0)
+        t1 = time.perf_counter()
+        fn = lowered.compile()
+        t2 = time.perf_counter()
+        grads[jit] = np.asarray(fn(flat.x0))
+        key = "nested_jit" if jit else "plain"
+        out[key] = {"trace_lower_s": t1 - t0, "compile_s": t2 - t1}
+    out["trace_lower_ratio"] = out["plain"]["trace_lower_s"] / out["nested_jit"]["trace_lower_s"]
+    out["gradients_bit_identical"] = bool(np.array_equal(grads[False], grads[True]))
     return out
 
 
@@ -1770,8 +1815,26 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
         cp = res["compile"]
         L += ["## 6. Compile times and recompilation", "", "| what | seconds |", "|---|---|"]
         for k, v in cp.items():
-            if k != "recompilation" and v is not None:
+            if k not in ("recompilation", "nested_jit") and v is not None:
                 L.append(f"| {k} | {_f(v)} |")
+        nj = cp.get("nested_jit")
+        if nj:
+            L += [
+                "",
+                f"The vector field as a nested jit (`flat_term`'s default) against a plain function "
+                f"(`jit=False`), one reverse pass of a {_f(nj['horizon_s'])} s RK4 solve "
+                f"({nj['steps']} steps), in this process (the nested jit first, so it pays any "
+                "first-use costs):",
+                "",
+                "| vector field | trace + lower (s) | XLA compile (s) |",
+                "|---|---|---|",
+                f"| plain function | {_f(nj['plain']['trace_lower_s'])} | {_f(nj['plain']['compile_s'])} |",
+                f"| nested jit | {_f(nj['nested_jit']['trace_lower_s'])} "
+                f"| {_f(nj['nested_jit']['compile_s'])} |",
+                "",
+                f"Trace + lower, plain / nested jit: {_f(nj['trace_lower_ratio'])}×; gradients "
+                f"bit-identical: {'yes' if nj['gradients_bit_identical'] else '**no**'}.",
+            ]
         L += [
             "",
             "Backend compiles during repeated `simulate` calls (counted with `jax.monitoring`):",

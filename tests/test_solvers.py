@@ -112,5 +112,45 @@ def test_flat_term_solve_is_the_pytree_solve():
     np.testing.assert_allclose(_flat_rows(sim.states), _flat_rows(tree.ys), rtol=0, atol=1e-12)
 
 
+def _nested_jit_names(jaxpr) -> list[str]:
+    """Names of the nested jit equations anywhere in `jaxpr` (sub-jaxprs included)."""
+    names = []
+    for e in jaxpr.eqns:
+        if e.primitive.name in ("pjit", "jit"):
+            names.append(e.params["name"])
+        for p in e.params.values():
+            for sub in p if isinstance(p, list | tuple) else [p]:
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    names += _nested_jit_names(inner)
+    return names
+
+
+def test_flat_term_nested_jit_changes_no_result():
+    """`flat_term`'s default nested jit (what makes tracing a reverse pass 2–2.5×
+    faster, timed in `udeslung bench` section 6): the reverse pass of an RK4 solve
+    (20 steps, recursive checkpoints) holds the vector field as nested-jit equations
+    with `jit=True` and not with `jit=False`, and the gradient is the same to the
+    last bit."""
+    system, state = _swinging_seed()
+
+    def loss(scale, jit):
+        s = eqx.tree_at(lambda s: s.load.vel, state, scale * state.load.vel)
+        term, y0, unravel = u.flat_term(u.vector_field, s, jit=jit)
+        sol = diffrax.diffeqsolve(term, u.RK4(), 0.0, 0.2, 0.01, y0, args=system,
+                                  saveat=diffrax.SaveAt(t1=True),
+                                  adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=10))
+        return jnp.sum(unravel(sol.ys[-1]).load.pos ** 2)
+
+    grads = {}
+    for jit in (False, True):
+        g = jax.grad(lambda a, jit=jit: loss(a, jit))
+        names = _nested_jit_names(jax.make_jaxpr(g)(1.0).jaxpr)
+        assert ("flat_vector_field" in names) is jit, (jit, sorted(set(names)))
+        grads[jit] = float(jax.jit(g)(1.0))
+    assert np.isfinite(grads[True]) and grads[True] != 0.0
+    assert grads[True] == grads[False]
+
+
 def _flat_rows(states):
     return jnp.concatenate([x.reshape(x.shape[0], -1) for x in jax.tree_util.tree_leaves(states)], -1)

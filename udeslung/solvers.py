@@ -158,7 +158,7 @@ def fixed_step_checkpoints(num_steps: int) -> int:
     return n if n <= 16 else (n + 1) // 2
 
 
-def flat_term(vector_field: Callable, y0) -> tuple[diffrax.ODETerm, jax.Array, Callable]:
+def flat_term(vector_field: Callable, y0, *, jit: bool = True) -> tuple[diffrax.ODETerm, jax.Array, Callable]:
     """The ODE `ẏ = vector_field(t, y, args)` on PyTree states `y` shaped like `y0`,
     as a term on one flat vector: returns `(term, flat y0 (N,), unravel)`, where
     `unravel(flat) -> PyTree` (use `jax.vmap(unravel)` on saved states `(T, N)`).
@@ -167,12 +167,23 @@ def flat_term(vector_field: Callable, y0) -> tuple[diffrax.ODETerm, jax.Array, C
     adaptive steps; but every per-step operation of the solver (stage sums, error
     norm, step-size control, dense output) is one array operation instead of one
     per leaf, which on CPU makes a small system's solve about 3× faster
-    (`docs/benchmarks.md`). The dynamics stay written on the PyTree."""
+    (`docs/benchmarks.md`). The dynamics stay written on the PyTree.
+
+    With `jit=True` (the default) the term's function is an `eqx.filter_jit`. Inside
+    a solve it is then one nested-jit equation, which XLA inlines, so the compiled
+    program and its results are the same. But every JAX transformation of the solve
+    (JVP, partial evaluation, transpose, `vmap`, and the re-tracing of the loop body
+    by diffrax's checkpointed reverse pass) handles that one equation, with its
+    transformed jaxprs cached, instead of the vector field's several hundred small
+    operations one by one. That makes tracing and lowering the reverse pass of a UDE
+    loss 2–2.5× faster (`docs/benchmarks.md`, section 6, where `jit=False` is timed
+    beside it)."""
     flat0, unravel = ravel_pytree(y0)
 
-    def f(t, y, args):
+    def flat_vector_field(t, y, args):
         return ravel_pytree(vector_field(t, unravel(y), args))[0]
 
+    f = eqx.filter_jit(flat_vector_field) if jit else flat_vector_field
     return diffrax.ODETerm(f), flat0, unravel
 
 

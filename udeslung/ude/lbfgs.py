@@ -89,6 +89,7 @@ def _direction(grads, state, params, opt):
 
 @eqx.filter_jit
 def _along(params, d, t):
+    """`params − t d`; `t` a 0-d array, so one compile serves every step length."""
     return jax.tree.map(lambda x, v: x - t * v, params, d)
 
 
@@ -118,7 +119,7 @@ def lbfgs_step(evaluate: Callable[[Any], Evaluation], params, current: Evaluatio
     lo, hi, t = 0.0, math.inf, 1.0
     armijo = None
     for k in range(1, int(settings.max_evaluations) + 1):
-        trial = _along(params, d, t)
+        trial = _along(params, d, jnp.asarray(t))
         e = evaluate(trial)
         if not e.finite or not e.value <= f0 + c1 * t * slope:
             hi = t
