@@ -748,7 +748,8 @@ def check_gradients(
     `timing` (loss evaluation, sequential FD, `round_robin`: the float64 loss and AD
     gradients timed by `time_gradients`, and `ratios` / `ratios_min`: AD gradient
     over one loss evaluation from that round-robin timing (median of same-round
-    ratios / ratio of minima), FD over the fastest reverse-mode gradient).
+    ratios / ratio of minima), FD over the fastest reverse-mode gradient (its
+    round-robin median / minimum where the round robin ran, else its own timing)).
     """
     say = progress or (lambda msg: None)
     for d in dtypes:
@@ -882,7 +883,11 @@ def check_gradients(
             if r["kind"] in AD_MODES and rr is not None:
                 ratios[f"{r['name']}_over_loss"] = rr["functions"][r["name"]]["ratio" if suffix == "s"
                                                                              else "ratio_min"]
-        rev = [r[key] for r in f64 if r["kind"] == "reverse"]
+        # reverse-mode time: the round-robin timing where it ran (warmed up, every round
+        # beside the loss; the row's own timing follows its compile directly)
+        rev = [rr["functions"][r["name"]]["median_s" if suffix == "s" else "min_s"]
+               if rr is not None and r["name"] in rr["functions"] else r[key]
+               for r in f64 if r["kind"] == "reverse"]
         if rev:
             cen = [r[key] for r in f64 if r["name"] == "fd-central"]
             if cen:
