@@ -1484,12 +1484,21 @@ NOTES = """
   about 4e-3). Through fixed-step RK4 they agree with reverse mode to 1e-8, but they cost
   2p = 526 solves.
 - **Training.** `paper_ude` is dominated by compilation. Every curriculum stage has a new window
-  length, hence a new shape and one compile of its program (about 12 s to trace and compile a
-  stage's loss and gradient on this CPU; most of the tracing is the reverse pass of diffrax's
-  checkpointed loop). Two changes keep this down. L-BFGS's line search runs on the host, so a
-  stage compiles only the loss and its gradient (optax's in-graph zoom search made each stage's
-  program 3× as costly to build). And the stages' programs compile ahead on worker threads. The
-  iterations themselves are a small fraction of the time. `udeslung train` enables JAX's
+  length, hence a new shape and one compile of its program. Building one reverse pass splits
+  into JAX's tracing and lowering (most of it the reverse pass of diffrax's checkpointed loop)
+  and XLA's compile (section 6: 4.4 s and 7.4 s for the 2.5 s RK4 loss). The vector field enters
+  every solve as a nested jit (`udeslung.flat_term`): XLA inlines it, so the program and its
+  results are unchanged, but each JAX transformation of the solve handles one equation, with its
+  transformed jaxprs cached, instead of the vector field's several hundred. That made tracing
+  and lowering 2.5× faster (section 6's in-process A/B) and `paper_ude` in the quick study
+  train in 36 s instead of 57 s on the same VM. (No XLA option tried changed the compile time:
+  `jax_optimization_level` O0/O1, `jax_exec_time_optimization_effort=-1`,
+  `--xla_llvm_disable_expensive_passes`; `--xla_backend_optimization_level=0` made the gradient
+  2× slower to run and compiled only 12 % faster.) Two further changes keep this down. L-BFGS's
+  line search runs on the host, so a stage compiles only the loss and its gradient (optax's
+  in-graph zoom search made each stage's program 3× as costly to build). And the stages'
+  programs compile ahead on worker threads. The iterations themselves are a small fraction of
+  the time. `udeslung train` enables JAX's
   persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips
   compiling.
 - **Sweeps.** Throughput under `vmap` rises with the batch up to a few hundred members and then
