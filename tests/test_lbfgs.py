@@ -37,6 +37,30 @@ def test_rosenbrock_converges_with_wolfe_steps():
     np.testing.assert_allclose(np.asarray(p["x"]), 1.0, atol=1e-6)
 
 
+def test_trial_points_compile_once_for_every_step_length(caplog):
+    """The line search's trial points `params − t d` compile one program whatever the
+    step lengths t tried (t is passed as an array, not as a static Python float): 30
+    Rosenbrock iterations, which try several step lengths, compile `_along` at most
+    once."""
+    import logging
+
+    opt = lbfgs_optimizer()
+    p = {"x": jnp.array([-1.2, 1.0, -1.2, 1.0, -1.2])}
+    cur, state = _evaluate(p), strong_state(opt.init(p))
+    caplog.set_level(logging.WARNING, logger="jax")
+    jax.config.update("jax_log_compiles", True)
+    try:
+        steps = set()
+        for _ in range(30):
+            p, cur, state, info = lbfgs_step(_evaluate, p, cur, state, opt)
+            steps.add(info.step)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert len(steps) >= 3, steps  # several step lengths were accepted (more were tried)
+    along = [r for r in caplog.records if r.getMessage().startswith("Compiling jit(_along)")]
+    assert len(along) <= 1, [r.getMessage() for r in along]
+
+
 def test_non_finite_trial_points_are_backtracked():
     """A loss that is NaN beyond x = 0.5 (as a diverging solve): the search never
     accepts a NaN point and still moves towards the minimum at 0.4."""
