@@ -114,15 +114,14 @@ def test_flat_term_solve_is_the_pytree_solve():
 
 def _nested_jit_names(jaxpr) -> list[str]:
     """Names of the nested jit equations anywhere in `jaxpr` (sub-jaxprs included)."""
+    from udeslung.gradcheck import _sub_jaxprs
+
     names = []
     for e in jaxpr.eqns:
         if e.primitive.name in ("pjit", "jit"):
             names.append(e.params["name"])
-        for p in e.params.values():
-            for sub in p if isinstance(p, list | tuple) else [p]:
-                inner = getattr(sub, "jaxpr", sub)
-                if hasattr(inner, "eqns"):
-                    names += _nested_jit_names(inner)
+        for sub in _sub_jaxprs(e):
+            names += _nested_jit_names(sub)
     return names
 
 
