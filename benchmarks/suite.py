@@ -1308,9 +1308,10 @@ def _nested_jit_compile(pp: PaperProblem, horizon: float = 1.0, dt: float = 0.01
     """Trace + lower and XLA-compile times of one reverse pass, with the vector field
     as a nested jit (`flat_term`'s default) and as a plain function (`jit=False`),
     in this process, the nested jit first (so it pays any first-use costs); the
-    gradients must agree bit for bit. The loss: the paper
-    network's RK4 solve over `horizon` s from the circle's first state, squared
-    load-position error at every step, `fixed_step_checkpoints` stored."""
+    gradients must agree bit for bit. The loss: the paper network's RK4 solve over
+    `horizon` s from the circle's first state, mean squared load-position error (m²)
+    against the trained network's trajectory at every step, `fixed_step_checkpoints`
+    stored."""
     from udeslung.gradcheck import FlatParams
 
     prob = pp.problem
