@@ -160,3 +160,46 @@ def test_jobs_and_skip_in_are_validated(tmp_path, capsys):
     plan.write_text("[[step]]\nname='a'\nrun=['simulate', '--help']\n")
     assert main(["reproduce", "--jobs", "0", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
     assert "--jobs: must be >= 1" in capsys.readouterr().err
+
+
+def test_worker_runs_steps_in_process_and_survives_a_failing_one(tmp_path):
+    # the protocol of `udeslung.cli._worker`: one JSON request per line, one answer per step;
+    # a `python` step is a child of the worker, its output goes to the step's log
+    import subprocess
+    import sys
+
+    script = tmp_path / "pid.py"
+    script.write_text("import os\nprint('parent', os.getppid())\n")
+    proc = subprocess.Popen([sys.executable, "-m", "udeslung.cli._worker"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    requests = [(["no-such-command"], "bad.log"), (["--quiet", "simulate", "--help"], "help.log"),
+                (["python", str(script)], "pid.log")]
+    out, _ = proc.communicate("".join(json.dumps({"argv": a, "log": str(tmp_path / log)}) + "\n"
+                                      for a, log in requests), timeout=120)
+    assert [json.loads(line)["code"] for line in out.splitlines()] == [2, 0, 0]
+    assert proc.returncode == 0
+    assert "invalid choice: 'no-such-command'" in (tmp_path / "bad.log").read_text()
+    assert "usage: udeslung simulate" in (tmp_path / "help.log").read_text()
+    assert (tmp_path / "pid.log").read_text().split() == ["parent", str(proc.pid)]
+
+
+KILLER = """
+import os, signal
+os.kill(os.getppid(), signal.SIGKILL)
+"""
+
+
+def test_parallel_runner_replaces_a_worker_that_dies(tmp_path):
+    # k kills the worker running it: k fails, the others still run (one of them after k,
+    # in the replacement worker)
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "k"\nrun = ["python", "{out}/kill.py"]\n'
+                    + _sleep_step("a", 0.1) + _sleep_step("b", 0.1, needs=["k"]) + _sleep_step("c", 0.1))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "sleep.py").write_text(SLEEPER)
+    (out / "kill.py").write_text(KILLER)
+    code = main(["--quiet", "reproduce", "--jobs", "2", "--plan", str(plan), "--out", str(out)])
+    assert code == 1
+    status = {s["name"]: s["status"] for s in json.loads((out / "summary.json").read_text())["steps"]}
+    assert status == {"k": "failed (exit -9)", "a": "ok", "b": "skipped", "c": "ok"}

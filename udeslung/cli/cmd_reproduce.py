@@ -8,9 +8,9 @@ its own run folder under `--out`; the runner then writes `summary.json` (each
 headline figure, its target and pass/fail) and `report.md` (the table and every PNG
 the steps wrote).
 
-`--jobs N` runs up to N steps at once, each as its own `python -m udeslung`
-process with its output in `{out}/logs/STEP.log`, as soon as the steps it `needs`
-have finished. A step marked `exclusive` (one whose own wall time is a target) runs
+`--jobs N` runs up to N steps at once, in N worker processes that each run one step
+at a time in-process as the one-job runner does (`udeslung.cli._worker`), with each
+step's output in `{out}/logs/STEP.log`, as soon as the steps it `needs` have finished. A step marked `exclusive` (one whose own wall time is a target) runs
 with nothing beside it. With one job (the default) the steps run one after another
 in this process.
 """
@@ -18,9 +18,11 @@ in this process.
 import json
 import os
 import platform
+import queue
 import shlex
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 
@@ -140,15 +142,47 @@ def _run_here(argv) -> int:
         return int(e.code or 0)
 
 
-def _start_process(argv, log_path):
-    cmd = [sys.executable, *argv[1:]] if argv and argv[0] == "python" else [sys.executable, "-m", "udeslung",
-                                                                             *argv]
-    log = open(log_path, "w")
-    try:
-        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log
-    except BaseException:
-        log.close()
-        raise
+class _Worker:
+    """A step worker process (`udeslung.cli._worker`) and a thread that forwards its
+    answers `(worker, exit status)` to `answers`; `(worker, None)` when it ended."""
+
+    def __init__(self, k: int, answers: queue.Queue, logs: str):
+        self.k, self.name = k, None
+        self.err = open(os.path.join(logs, f"_worker{k}.log"), "a")
+        try:
+            self.proc = subprocess.Popen([sys.executable, "-m", "udeslung.cli._worker"], stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, stderr=self.err, text=True, bufsize=1)
+        except BaseException:
+            self.err.close()
+            raise
+        self.reader = threading.Thread(target=self._forward, args=(answers,), daemon=True)
+        self.reader.start()
+
+    def _forward(self, answers):
+        for line in self.proc.stdout:
+            answers.put((self, int(json.loads(line)["code"])))
+        answers.put((self, None))
+
+    def submit(self, name, argv, log_path):
+        self.name = name
+        self.proc.stdin.write(json.dumps({"argv": argv, "log": log_path}) + "\n")
+        self.proc.stdin.flush()
+
+    def close(self, kill: bool):
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        if kill:
+            self.proc.terminate()
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.reader.join(timeout=5)
+        self.proc.stdout.close()
+        self.err.close()
 
 
 def run(args) -> int:
@@ -241,7 +275,9 @@ def _run_sequential(args, steps, mode, subs, quiet):
 def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
     """Start each step once the steps it needs (among those selected) are done, in
     plan order, up to `jobs` at once; an exclusive step waits for the others to end
-    and holds back every later step while it runs."""
+    and holds back every later step while it runs. The steps run in `jobs` worker
+    processes (`udeslung.cli._worker`), each step in whichever worker is free; a
+    worker that dies fails its step and is replaced."""
     selected = {s["name"] for s in steps}
     recs = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"])} for s in steps}
     order = {s["name"]: k for k, s in enumerate(steps, 1)}
@@ -249,7 +285,12 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
     os.makedirs(logs, exist_ok=True)
     pending, running, done, failed = list(steps), {}, set(), set()
     tag = lambda name: f"[{order[name]}/{len(steps)}] {name}"
+    answers: queue.Queue = queue.Queue()
+    workers: list[_Worker] = []
     try:
+        for k in range(jobs):
+            workers.append(_Worker(k, answers, logs))
+        idle = list(workers)
         while pending or running:
             for step in list(pending):
                 missing = [n for n in step.get("needs", []) if n in failed]
@@ -260,7 +301,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                     pending.remove(step)
                     progress(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})")
             for step in list(pending):
-                if len(running) >= jobs or any(r["exclusive"] for r in running.values()):
+                if not idle or any(r["exclusive"] for r in running.values()):
                     break
                 if not all(n in done or n not in selected for n in step.get("needs", [])):
                     continue
@@ -269,28 +310,37 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 name = step["name"]
                 argv, command = _step_argv(step, mode, subs, quiet)
                 log_path = os.path.join(logs, f"{name}.log")
-                proc, log = _start_process(argv, log_path)
+                worker = idle.pop(0)
                 recs[name].update(command=command, log=log_path,
                                   started_s=round(time.perf_counter() - t_all, 2))
-                running[name] = {"proc": proc, "log": log, "t0": time.perf_counter(), "step": step,
+                running[name] = {"t0": time.perf_counter(), "step": step,
                                  "exclusive": bool(step.get("exclusive", False))}
+                worker.submit(name, argv, log_path)
                 pending.remove(step)
                 progress(args, f"{tag(name)}: started ({command}; log {log_path})")
-            time.sleep(0.2)
-            for name, r in list(running.items()):
-                code = r["proc"].poll()
-                if code is None:
-                    continue
-                r["log"].close()
-                _finish(recs[name], r["step"], code, time.perf_counter() - r["t0"], subs)
-                (done if code == 0 else failed).add(name)
-                del running[name]
-                progress(args, f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s")
+            if not running:
+                continue
+            try:
+                worker, code = answers.get(timeout=1.0)
+            except queue.Empty:
+                continue
+            name, worker.name = worker.name, None
+            if code is None:  # the worker died (its step crashed the interpreter)
+                code = worker.proc.wait() or 1
+                worker.close(kill=False)
+                workers.remove(worker)
+                worker = _Worker(worker.k, answers, logs)
+                workers.append(worker)
+            idle.append(worker)
+            if name is None:
+                continue
+            r = running.pop(name)
+            _finish(recs[name], r["step"], code, time.perf_counter() - r["t0"], subs)
+            (done if code == 0 else failed).add(name)
+            progress(args, f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s")
     finally:
-        for r in running.values():
-            r["proc"].terminate()
-            r["proc"].wait()
-            r["log"].close()
+        for w in workers:
+            w.close(kill=bool(running))
     return [recs[s["name"]] for s in steps], failed
 
 
