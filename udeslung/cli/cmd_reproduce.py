@@ -53,7 +53,7 @@ def add_arguments(p):
     p.add_argument("--plan", default=None, help="study plan TOML (default experiments/reproduce.toml)")
     p.add_argument("--only", action="append", default=[], metavar="STEP", help="run only these steps")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="run up to N independent steps at once, each in its own process with its log "
+                   help="run up to N independent steps at once, in N worker processes, each step's log "
                         "in OUT/logs (default 1: one after another, in this process); the steps' own "
                         "wall times then include the wait for shared cores")
 
