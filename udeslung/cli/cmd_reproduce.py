@@ -8,11 +8,12 @@ its own run folder under `--out`; the runner then writes `summary.json` (each
 headline figure, its target and pass/fail) and `report.md` (the table and every PNG
 the steps wrote).
 
-`--jobs N` runs up to N steps at once, in N worker processes that each run one step
-at a time in-process as the one-job runner does (`udeslung.cli._worker`), with each
-step's output in `{out}/logs/STEP.log`, as soon as the steps it `needs` have finished. A step marked `exclusive` (one whose own wall time is a target) runs
-with nothing beside it. With one job (the default) the steps run one after another
-in this process.
+`--jobs N` runs up to N steps at once, each as soon as the steps it `needs` have
+finished, in N worker processes that each run one step at a time in-process as the
+one-job runner does (`udeslung.cli._worker`), with each step's output in
+`{out}/logs/STEP.log`. A step marked `exclusive` (one whose own wall time is a target)
+runs with nothing beside it. With one job (the default) the steps run one after
+another in this process.
 """
 
 import json
@@ -150,8 +151,9 @@ class _Worker:
         self.k, self.name = k, None
         self.err = open(os.path.join(logs, f"_worker{k}.log"), "a")
         try:
-            self.proc = subprocess.Popen([sys.executable, "-m", "udeslung.cli._worker"], stdin=subprocess.PIPE,
-                                         stdout=subprocess.PIPE, stderr=self.err, text=True, bufsize=1)
+            self.proc = subprocess.Popen([sys.executable, "-m", "udeslung.cli._worker"],
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.err,
+                                         text=True, bufsize=1)
         except BaseException:
             self.err.close()
             raise
@@ -165,8 +167,11 @@ class _Worker:
 
     def submit(self, name, argv, log_path):
         self.name = name
-        self.proc.stdin.write(json.dumps({"argv": argv, "log": log_path}) + "\n")
-        self.proc.stdin.flush()
+        try:
+            self.proc.stdin.write(json.dumps({"argv": argv, "log": log_path}) + "\n")
+            self.proc.stdin.flush()
+        except OSError:  # it has died: its end-of-output answer fails this step
+            pass
 
     def close(self, kill: bool):
         try:
