@@ -209,6 +209,7 @@ def run(args) -> int:
     os.makedirs(out, exist_ok=True)
     subs = {"out": out, "experiments": os.path.dirname(os.path.abspath(plan_path))}
     t_all = time.perf_counter()
+    revision = _git_revision()  # of the code that runs, not of a checkout changed meanwhile
     quiet = getattr(args, "quiet", False)
     not_run = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"]),
                            "command": _step_argv(s, mode, subs, quiet)[1],
@@ -228,7 +229,7 @@ def run(args) -> int:
         "mode": mode,
         "plan": plan_path,
         "udeslung_version": __version__,
-        "git_revision": _git_revision(),
+        "git_revision": revision,
         "machine": {"platform": platform.platform(), "processor": platform.processor(),
                     "cpus": os.cpu_count()},
         "jobs": jobs,
