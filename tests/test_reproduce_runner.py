@@ -203,3 +203,31 @@ def test_parallel_runner_replaces_a_worker_that_dies(tmp_path):
     assert code == 1
     status = {s["name"]: s["status"] for s in json.loads((out / "summary.json").read_text())["steps"]}
     assert status == {"k": "failed (exit -9)", "a": "ok", "b": "skipped", "c": "ok"}
+
+
+DELAYED_KILLER = """
+import os, subprocess, sys
+code = f"import os, signal, time; time.sleep(1.0); os.kill({os.getppid()}, signal.SIGKILL)"
+subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+"""
+
+
+def test_parallel_runner_replaces_a_worker_killed_while_idle(tmp_path):
+    # k returns at once and has its worker killed a second later, while it waits for c and
+    # d (which need the 3 s step a): they must run in the replacement, not be sent to the
+    # dead worker (the runner would then wait for them for ever, hence the timeout)
+    import subprocess
+    import sys
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text(_sleep_step("a", 3.0) + '[[step]]\nname = "k"\nrun = ["python", "{out}/kill.py"]\n'
+                    + _sleep_step("c", 0.1, needs=["a"]) + _sleep_step("d", 0.1, needs=["a"]))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "sleep.py").write_text(SLEEPER)
+    (out / "kill.py").write_text(DELAYED_KILLER)
+    run = subprocess.run([sys.executable, "-m", "udeslung", "--quiet", "reproduce", "--jobs", "2",
+                          "--plan", str(plan), "--out", str(out)], timeout=120)
+    assert run.returncode == 0
+    status = {s["name"]: s["status"] for s in json.loads((out / "summary.json").read_text())["steps"]}
+    assert status == {"a": "ok", "k": "ok", "c": "ok", "d": "ok"}

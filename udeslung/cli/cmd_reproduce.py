@@ -331,10 +331,12 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             except queue.Empty:
                 continue
             name, worker.name = worker.name, None
-            if code is None:  # the worker died (its step crashed the interpreter)
+            if code is None:  # the worker died: its step crashed the interpreter, or it was killed idle
                 code = worker.proc.wait() or 1
                 worker.close(kill=False)
                 workers.remove(worker)
+                if worker in idle:
+                    idle.remove(worker)
                 worker = _Worker(worker.k, answers, logs)
                 workers.append(worker)
             idle.append(worker)
