@@ -1,5 +1,5 @@
-"""Shared test checks: a reverse-mode gradient against central differences, and the
-total energy of bodies and beads."""
+"""Shared test checks: a reverse-mode gradient against central differences, the
+total energy of bodies and beads, and the host callbacks in a program."""
 
 import equinox as eqx
 import jax
@@ -29,3 +29,22 @@ def system_energy(params, cable, state):
 
     return (kinetic_energy(params, state) + gravity_energy(params, state)
             + cable.kinetic_energy(params, state) + cable.potential_energy(params, state))
+
+
+def host_callbacks(fn, *args) -> list[str]:
+    """Names of the host-callback primitives (`pure_callback`, `io_callback`, …) in
+    the jaxpr of `fn(*args)`, sub-jaxprs included. JAX's persistent compilation
+    cache does not store a program that has any."""
+    from udeslung.gradcheck import _sub_jaxprs
+
+    out = []
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            if "callback" in eqn.primitive.name:
+                out.append(eqn.primitive.name)
+            for sub in _sub_jaxprs(eqn):
+                walk(sub)
+
+    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    return out

@@ -211,6 +211,43 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     assert 1e-9 < gc.compare(g32, g)["rel_l2"] < 1e-4
 
 
+def test_training_loss_programs_go_into_the_compile_cache(small_ude, tmp_path, monkeypatch):
+    """The RK4 training loss and its reverse pass have no host callbacks, so
+    `compile_cache(True)` (what train, evaluate, plot, simulate and sweep call) stores
+    their programs; `compile_cache(False)` (gradcheck, bench) neither stores nor reads
+    them."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    from _checks import host_callbacks
+    from udeslung.cli import _common
+
+    prob = small_ude
+    flat = gc.FlatParams(prob.theta)
+    f = gc.flat_loss(prob.loss(u.SolverConfig(method="rk4", dt=0.01)), flat)
+    assert host_callbacks(f, flat.x0) == [] and host_callbacks(jax.grad(f), flat.x0) == []
+    saved = {k: getattr(jax.config, k) for k in ("jax_compilation_cache_dir", "jax_enable_compilation_cache",
+                                                 "jax_persistent_cache_min_compile_time_secs")}
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("UDESLUNG_CACHE", str(cache))
+    monkeypatch.setattr(_common, "CACHE_MIN_COMPILE_S", 0.0)  # store even fast compiles
+    entries = lambda: sorted(p.name for p in cache.glob("jit_*")) if cache.exists() else []
+    try:
+        assert _common.compile_cache(True) == str(cache)
+        jax.jit(jax.grad(f)).lower(flat.x0).compile()
+        stored = entries()
+        assert any(name.startswith("jit_f-") for name in stored), stored
+        assert _common.compile_cache(False) is None
+        jax.jit(lambda x: 2.0 * f(x)).lower(flat.x0).compile()
+        assert entries() == stored
+        monkeypatch.setenv("UDESLUNG_CACHE", "off")
+        assert _common.compile_cache(True) is None
+    finally:
+        for k, v in saved.items():
+            jax.config.update(k, v)
+        compilation_cache.reset_cache()
+
+
 # ---------------------------------------------------------------- trajectory loss through diffrax
 
 

@@ -141,6 +141,29 @@ class SolverConfig(eqx.Module):
         return diffrax.RecursiveCheckpointAdjoint(checkpoints=self.adjoint_checkpoints)
 
 
+class StepGrid(diffrax.StepTo):
+    """`diffrax.StepTo` for a step grid built by the caller: steps to exactly `ts`
+    (strictly increasing, `ts[0] = t0`, `ts[-1] = t1`), without `StepTo`'s runtime
+    checks of those conditions.
+
+    The checks are `equinox.error_if`s, that is host callbacks in the compiled
+    program, and JAX's persistent compilation cache does not store a program with
+    host callbacks: every solve through `StepTo` recompiles in every new process.
+    Use it only where the grid is correct by construction (as in
+    `udeslung.ude.losses.rollout`, from recorded sample times that the dataset
+    loader has checked are strictly increasing); otherwise use `StepTo`.
+    """
+
+    def wrap(self, direction):
+        return type(self)(ts=self.ts * direction)
+
+    def init(self, terms, t0, t1, y0, dt0, args, func, error_order):
+        del terms, t0, t1, y0, args, func, error_order
+        if dt0 is not None:
+            raise ValueError("StepGrid: dt0 must be None (the steps are the grid's)")
+        return self.ts[1], 2
+
+
 def fixed_step_checkpoints(num_steps: int) -> int:
     """Checkpoints for the recursive-checkpoint reverse pass of a solve of exactly
     `num_steps` steps: every step up to 16 steps, otherwise half of them (rounded up).

@@ -1,4 +1,5 @@
-"""Helpers shared by the subcommands (argument types, progress, output folders)."""
+"""Helpers shared by the subcommands (argument types, progress, output folders, the
+compilation cache)."""
 
 import json
 import os
@@ -30,3 +31,39 @@ def write_json(path, obj) -> None:
         json.dump(obj, f, indent=2, sort_keys=True)
         f.write("\n")
     os.replace(tmp, path)
+
+
+CACHE_ENV = "UDESLUNG_CACHE"
+CACHE_MIN_COMPILE_S = 1.0
+
+
+def cache_dir() -> str | None:
+    """The persistent compilation cache folder: `$UDESLUNG_CACHE`, default
+    `~/.cache/udeslung/jax`; None if that is `off` (or `0`, `none`, empty)."""
+    where = os.environ.get(CACHE_ENV, os.path.expanduser("~/.cache/udeslung/jax"))
+    return None if where.strip().lower() in ("off", "0", "none", "") else where
+
+
+def compile_cache(enabled: bool) -> str | None:
+    """Turn JAX's persistent compilation cache on (at `cache_dir()`, programs that
+    took >= 1 s to compile) or off, for the rest of this process; returns the folder
+    in use (None: off).
+
+    On for the commands whose programs a rerun, a resume or an evaluation of the same
+    problem compiles again (train, evaluate, plot, simulate, sweep). Off for the
+    commands that report compile times (gradcheck, bench): a warm cache would turn
+    those into cache loads. Commands of `udeslung reproduce` run one after another
+    in one process, so each sets it for itself."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    where = cache_dir() if enabled else None
+    if (jax.config.jax_compilation_cache_dir == where
+            and jax.config.jax_enable_compilation_cache == (where is not None)):
+        return where
+    jax.config.update("jax_compilation_cache_dir", where)
+    jax.config.update("jax_enable_compilation_cache", where is not None)
+    if where is not None:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
+    compilation_cache.reset_cache()  # JAX decides once per process whether to use it
+    return where

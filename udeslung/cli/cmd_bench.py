@@ -70,6 +70,9 @@ def _sections(spec: str):
 
 
 def run(args) -> int:
+    from ._common import compile_cache
+
+    compile_cache(False)  # it reports compile times
     b = suite()
 
     sections = _sections(args.sections)

@@ -40,7 +40,7 @@ def run(args) -> int:
     from ..ude.evaluation import evaluate_model
     from ..ude.models import zero_correction
     from ..ude.serialization import load_model
-    from .cmd_train import enable_compile_cache
+    from ._common import compile_cache
 
     model, header = load_model(args.run_dir)
     if args.prior:
@@ -68,7 +68,7 @@ def run(args) -> int:
         check_compatible(datasets, header["n"])
     except ValueError as e:
         raise UserError(str(e)) from None
-    enable_compile_cache()
+    compile_cache(True)
     what = "whole records" if args.horizon is None else f"every {args.horizon:g} s window"
     progress(args, f"evaluating {args.run_dir} on {len(datasets)} record(s), {what}, {solver.method}, "
                    f"{inputs} inputs ...")

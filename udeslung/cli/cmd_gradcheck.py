@@ -191,6 +191,9 @@ def run(args) -> int:
         raise UserError(f"--out: expected a .json path, got {out!r}")
     from .. import gradcheck as gc
     from ..plots.gradcheck import plot_fd_sweeps
+    from ._common import compile_cache
+
+    compile_cache(False)  # it reports compile times
 
     prob_cfg, chk = cfg["problem"], cfg["check"]
     cases = [Case(**{**c, **{k: tuple(c[k]) for k in ("dtypes", "adjoints", "float32_adjoints")}})

@@ -22,10 +22,10 @@ def run(args) -> int:
     from ..plots import plot_folder
     from ..plots._style import check_formats
     from ..plots.run import RunFolderError
-    from .cmd_train import enable_compile_cache
+    from ._common import compile_cache
 
     formats = check_formats(args.format.split(","))
-    enable_compile_cache()
+    compile_cache(True)
     try:
         written = plot_folder(args.run_dir, args.out, formats, progress=lambda m: progress(args, m))
     except RunFolderError as e:

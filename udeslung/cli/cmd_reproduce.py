@@ -132,11 +132,24 @@ def _step_argv(step, mode, subs, quiet: bool) -> tuple[list[str], str]:
     return argv, command
 
 
+def _script_env() -> dict:
+    """The environment of a `python SCRIPT` step: the persistent compilation cache of
+    the `udeslung` commands (`_common.cache_dir`), through JAX's environment variables."""
+    from ._common import CACHE_MIN_COMPILE_S, cache_dir
+
+    env = dict(os.environ)
+    where = cache_dir()
+    if where is not None:
+        env.setdefault("JAX_COMPILATION_CACHE_DIR", where)
+        env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", str(CACHE_MIN_COMPILE_S))
+    return env
+
+
 def _run_here(argv) -> int:
     from . import main as cli_main
 
     if argv and argv[0] == "python":
-        return subprocess.run([sys.executable, *argv[1:]]).returncode
+        return subprocess.run([sys.executable, *argv[1:]], env=_script_env()).returncode
     try:
         return cli_main(argv)
     except SystemExit as e:  # argparse errors inside a step

@@ -47,6 +47,9 @@ def _times(duration, dt):
 
 
 def run(args) -> int:
+    from ._common import compile_cache
+
+    compile_cache(True)
     cable = CABLE_MODELS[args.cable_model]()
     solver = SolverConfig(method=args.solver, rtol=args.rtol, atol=args.atol,
                           dt=args.step if args.solver == "rk4" else None)

@@ -60,7 +60,10 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..sweep import cable_mass_sweep, parse_grid
+    from ._common import compile_cache
     from .cmd_generate import trajectory_from_args
+
+    compile_cache(True)
 
     masses = parse_grid(args.cable_mass)
     params = get_preset(args.preset)

@@ -13,22 +13,9 @@ import signal
 
 from ..dataset import load_dataset
 from . import UserError
-from ._common import progress, write_json
+from ._common import compile_cache, progress, write_json
 
 HELP = "train a tension network (direct, UDE, or UDE warm-started from direct) from a TOML config"
-
-
-def enable_compile_cache() -> None:
-    """Persistent XLA compilation cache (`$UDESLUNG_CACHE`, default
-    `~/.cache/udeslung/jax`; set `UDESLUNG_CACHE=off` to disable): reruns, resumes and
-    evaluations of the same problem skip recompiling."""
-    import jax
-
-    where = os.environ.get("UDESLUNG_CACHE", os.path.expanduser("~/.cache/udeslung/jax"))
-    if where.lower() in ("off", "0", "none", ""):
-        return
-    jax.config.update("jax_compilation_cache_dir", where)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def add_arguments(p):
@@ -79,7 +66,7 @@ def run(args) -> int:
     os.makedirs(run_dir, exist_ok=True)
     write_json(cfg_path, cfg.to_dict())
     datasets = [load_dataset(p) for p in cfg.train]
-    enable_compile_cache()
+    compile_cache(True)
 
     stop = {"flag": False}
 

@@ -120,4 +120,4 @@ def fit_normalisation(features: np.ndarray, force_scale: float, use_accel: bool,
     if not force_scale > 0:
         raise ValueError(f"normalisation.force_scale: must be > 0 N, got {force_scale}")
     return Normalisation(mean=jnp.asarray(mean), scale=jnp.asarray(scale),
-                         force_scale=jnp.asarray(float(force_scale)))
+                         force_scale=jnp.asarray(float(force_scale), dtype=float))  # strong type, as loaded

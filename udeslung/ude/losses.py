@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solvers import SolverConfig, fixed_step_checkpoints, flat_term
+from ..solvers import SolverConfig, StepGrid, fixed_step_checkpoints, flat_term
 from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import TensionNetwork
@@ -95,7 +95,7 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     state), and the returned states carry that cable state.
 
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
-    sample interval (`diffrax.StepTo`), so every window of a batch takes the same
+    sample interval (`udeslung.StepGrid`), so every window of a batch takes the same
     steps and the saved times are step ends (no interpolation, no zero-length steps
     under `vmap`; every step is saved and every `substeps`-th kept); the
     recursive-checkpoint adjoint then stores `fixed_step_checkpoints(steps)` of them
@@ -110,7 +110,7 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
         frac = jnp.arange(substeps, dtype=ts.dtype) / substeps
         grid = (ts[:-1, None] + (ts[1:] - ts[:-1])[:, None] * frac[None, :]).reshape(-1)
         grid = jnp.concatenate([grid, ts[-1:]])
-        controller, dt0, max_steps = diffrax.StepTo(grid), None, grid.shape[0] - 1
+        controller, dt0, max_steps = StepGrid(grid), None, grid.shape[0] - 1
         adjoint = solver.adjoint_obj()
         if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
             adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(max_steps))
