@@ -1501,7 +1501,9 @@ NOTES = """
   programs compile ahead on worker threads. The iterations themselves are a small fraction of
   the time. `udeslung train` enables JAX's
   persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips
-  compiling.
+  compiling (since the rollouts step with `udeslung.StepGrid`: diffrax's `StepTo` checks its
+  grid with a host callback, and JAX does not store programs with host callbacks;
+  `docs/ude.md`).
 - **Sweeps.** Throughput under `vmap` rises with the batch up to a few hundred members and then
   falls (working set out of cache); chunks of 64–256 are the sweet spot, which is how
   `cable_mass_sweep` runs. A vmapped adaptive solve steps every member until the slowest is done:

@@ -211,15 +211,36 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     assert 1e-9 < gc.compare(g32, g)["rel_l2"] < 1e-4
 
 
+def test_paper_ude_problem_from_a_record(small_ude):
+    """Built from a record sampled every 0.05 s (`record=`, what `udeslung gradcheck
+    --data` does), the problem is the one built from the flatness samples every 0.1 s:
+    the same times and loss (1e-10 relative: different rounding of the sample times);
+    a record whose interval does not divide `sample_dt`, or too short, is refused."""
+    from udeslung.flatness import generate_dataset
+    from udeslung.trajectories import Circle
+
+    rec = generate_dataset(u.get_preset("seed"), Circle(radius=2.0, speed=5.0), np.arange(0.0, 0.425, 0.05))
+    prob = gc.paper_ude_problem(horizon=0.3, sample_dt=0.1, record=rec)
+    np.testing.assert_allclose(prob.ts, small_ude.ts, rtol=0, atol=1e-15)
+    assert prob.info["record"] == rec.source and "trajectory" not in prob.info
+    rk4 = u.SolverConfig(method="rk4", dt=0.01)
+    assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(float(small_ude.loss(rk4)(small_ude.theta)),
+                                                              rel=1e-10)
+    with pytest.raises(ValueError, match="does not divide sample_dt"):
+        gc.paper_ude_problem(horizon=0.3, sample_dt=0.125, record=rec)
+    with pytest.raises(ValueError, match="shorter than horizon"):
+        gc.paper_ude_problem(horizon=0.5, sample_dt=0.1, record=rec)
+
+
 def test_training_loss_programs_go_into_the_compile_cache(small_ude, tmp_path, monkeypatch):
     """The RK4 training loss and its reverse pass have no host callbacks, so
     `compile_cache(True)` (what train, evaluate, plot, simulate and sweep call) stores
     their programs; `compile_cache(False)` (gradcheck, bench) neither stores nor reads
     them."""
     import jax
+    from _checks import host_callbacks
     from jax.experimental.compilation_cache import compilation_cache
 
-    from _checks import host_callbacks
     from udeslung.cli import _common
 
     prob = small_ude

@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _checks import host_callbacks
 
 import udeslung as u
-from _checks import host_callbacks
 
 
 def _swinging_seed():

@@ -83,11 +83,11 @@ class Dataset:
     def system_params(self) -> SystemParams:
         return SystemParams.from_dict(self.meta["params"])
 
-    def slice(self, start: int, stop: int) -> "Dataset":
-        """Samples `start:stop` (same meta)."""
+    def slice(self, start: int, stop: int, step: int = 1) -> "Dataset":
+        """Samples `start:stop:step` (same meta)."""
         kw = {k: getattr(self, k) for k in REQUIRED + OPTIONAL}
-        kw = {k: (None if v is None else v[start:stop]) for k, v in kw.items()}
-        extras = {k: v[start:stop] for k, v in self.extras.items()
+        kw = {k: (None if v is None else v[start:stop:step]) for k, v in kw.items()}
+        extras = {k: v[start:stop:step] for k, v in self.extras.items()
                   if v.ndim and v.shape[0] == self.t.shape[0]}
         return Dataset(**kw, meta=self.meta, extras=extras, source=self.source)
 

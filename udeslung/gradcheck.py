@@ -131,16 +131,19 @@ def compare(g, ref) -> dict:
 
 
 def _steps(x, h):
-    """Per-component step actually representable in x's dtype."""
-    return (x + jnp.asarray(h, x.dtype)) - x
+    """Per-component step actually representable in x's dtype (NumPy, x's dtype)."""
+    x = np.asarray(x)
+    return (x + np.asarray(h, x.dtype)) - x
 
 
 def _batched_eval(floss, batch: int):
-    """`points (m, p) -> f (m,)`, vmapped in chunks of `batch` rows (one compile per
-    dtype: the last chunk is padded)."""
+    """`points (m, p) -> f (m,)` (NumPy), vmapped in chunks of `batch` rows (one
+    compile per dtype: the last chunk is padded). Points, chunks and values stay on
+    the host as NumPy arrays, so no small eager JAX operation is compiled besides."""
     f = jax.jit(jax.vmap(floss))
 
     def run(points):
+        points = np.asarray(points)
         m = points.shape[0]
         size = min(batch, m)
         out = []
@@ -148,38 +151,42 @@ def _batched_eval(floss, batch: int):
             chunk = points[start:start + size]
             k = chunk.shape[0]
             if k < size:
-                chunk = jnp.concatenate([chunk, jnp.broadcast_to(chunk[:1], (size - k, chunk.shape[1]))])
-            out.append(f(chunk)[:k])
-        return jnp.concatenate(out)
+                chunk = np.concatenate([chunk, np.broadcast_to(chunk[:1], (size - k, chunk.shape[1]))])
+            out.append(f(chunk))
+        return np.concatenate([np.asarray(v) for v in out])[:m]
 
     return run
 
 
 def fd_points(x, h, scheme: str):
-    """Evaluation points (m, p) and the step vector (p,) of one FD gradient."""
+    """Evaluation points (m, p) and the step vector (p,) of one FD gradient (NumPy,
+    in the dtype of `x`)."""
+    x = np.asarray(x)
     hv = _steps(x, h)
-    e = jnp.diag(hv)
-    xx = jnp.broadcast_to(x[None, :], e.shape)
+    e = np.diag(hv)
+    xx = np.broadcast_to(x[None, :], e.shape)
     if scheme == "forward":
-        return jnp.concatenate([x[None, :], xx + e]), hv
+        return np.concatenate([x[None, :], xx + e]), hv
     if scheme == "central":
-        return jnp.concatenate([xx + e, xx - e]), hv
+        return np.concatenate([xx + e, xx - e]), hv
     if scheme == "five_point":
-        return jnp.concatenate([xx + e, xx - e, xx + 2 * e, xx - 2 * e]), hv
+        return np.concatenate([xx + e, xx - e, xx + 2 * e, xx - 2 * e]), hv
     raise ValueError(f"scheme: expected one of {FD_SCHEMES}, got {scheme!r}")
 
 
 def fd_combine(f, hv, scheme: str):
-    """FD gradient (p,) from the loss values `f` at `fd_points`."""
+    """FD gradient (p,) from the loss values `f` at `fd_points` (NumPy, in their dtype)."""
+    f, hv = np.asarray(f), np.asarray(hv)
     p = hv.shape[0]
-    if scheme == "forward":
-        g = (f[1:] - f[0]) / hv
-    elif scheme == "central":
-        g = (f[:p] - f[p:]) / (2 * hv)
-    else:
-        fp, fm, f2p, f2m = f[:p], f[p:2 * p], f[2 * p:3 * p], f[3 * p:]
-        g = (f2m - 8 * fm + 8 * fp - f2p) / (12 * hv)
-    return jnp.where(hv != 0, g, jnp.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if scheme == "forward":
+            g = (f[1:] - f[0]) / hv
+        elif scheme == "central":
+            g = (f[:p] - f[p:]) / (2 * hv)
+        else:
+            fp, fm, f2p, f2m = f[:p], f[p:2 * p], f[2 * p:3 * p], f[3 * p:]
+            g = (f2m - 8 * fm + 8 * fp - f2p) / (12 * hv)
+    return np.where(hv != 0, g, np.nan).astype(np.result_type(f, hv))
 
 
 def fd_gradient(floss: Callable, x, h: float, scheme: str = "central", *, batch: int = 64):
@@ -205,8 +212,8 @@ def _sweep(ev, f0, x, steps):
         f = ev(pts)
         out["five_point"].append(fd_combine(f, hv, "five_point"))
         out["central"].append(fd_combine(f[:2 * p], hv, "central"))
-        out["forward"].append(fd_combine(jnp.concatenate([f0[None], f[:p]]), hv, "forward"))
-    return {s: np.asarray(jnp.stack(v)) for s, v in out.items()}
+        out["forward"].append(fd_combine(np.concatenate([np.asarray(f0)[None], f[:p]]), hv, "forward"))
+    return {s: np.stack(v) for s, v in out.items()}
 
 
 def richardson_gradient(floss: Callable, x, h0: float = 1e-2, levels: int = 4, *, batch: int = 64):
@@ -476,7 +483,7 @@ class UDEProblem:
 
 def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float = 5.0,
                       horizon: float = 1.0, sample_dt: float = 0.1, width: int = 20, depth: int = 1,
-                      seed: int = 0) -> UDEProblem:
+                      seed: int = 0, record=None) -> UDEProblem:
     """The paper's UDE: its tension network (massless, free 3-vector output, 9 inputs
     → `depth` × `width` tanh → 3; 263 parameters by default) as the cable model of
     the `preset` system, and its load circle (`radius` m, `speed` m/s, exact
@@ -484,7 +491,13 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     window (recorded thrusts and moments replayed as the training loss does). The
     network is at random initialisation (PRNG `seed`), inputs normalised on the
     record, force unit the record's RMS tension. The loss is the UDE training loss
-    (`udeslung.ude.losses.trajectory_loss`, channel scales fitted on the record)."""
+    (`udeslung.ude.losses.trajectory_loss`, channel scales fitted on the record).
+
+    `record`: a `Dataset` to take the samples from instead (its system, its
+    trajectory, every `sample_dt` s from its first sample over `horizon` s; its
+    sample interval must divide `sample_dt`), e.g. `paper_circle.npz` of
+    `experiments/ude_data.py`, the same exact flatness samples without computing
+    them again; `preset`, `radius` and `speed` are then not used."""
     import equinox as eqx
 
     from .dataset import initial_state
@@ -498,9 +511,16 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
 
     if not (horizon > 0 and sample_dt > 0 and horizon >= sample_dt):
         raise ValueError(f"horizon/sample_dt: need horizon >= sample_dt > 0 s, got {horizon}, {sample_dt}")
-    params = get_preset(preset)
-    ts = np.arange(0.0, horizon + 0.5 * sample_dt, sample_dt)
-    ds = generate_dataset(params, Circle(radius=radius, speed=speed), ts)
+    if record is None:
+        params = get_preset(preset)
+        ts = np.arange(0.0, horizon + 0.5 * sample_dt, sample_dt)
+        ds = generate_dataset(params, Circle(radius=radius, speed=speed), ts)
+        about = {"preset": preset, "trajectory": {"type": "Circle", "radius": radius, "speed": speed}}
+    else:
+        ds = _record_samples(record, horizon, sample_dt)
+        params = ds.system_params()
+        ts = np.asarray(ds.t)
+        about = {"record": record.source, "record_settings": record.meta.get("settings")}
     target = record_states(ds)
     windows = make_windows([ds], None)
     scales = fit_channel_scales(target)
@@ -510,7 +530,8 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
         ext = external_wrenches(params, state, thrust, moment)
         return cable_features(params, state, ext, use_accel=True, cable_inputs=False)
 
-    x = jax.vmap(feats)(target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment)).reshape(-1, spec.in_size)
+    x = jax.jit(jax.vmap(feats))(target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment))
+    x = x.reshape(-1, spec.in_size)
     rms_t = float(np.sqrt(np.mean(np.sum(ds.tension_drone**2, axis=-1))))
     norm = fit_normalisation(np.asarray(x), rms_t, use_accel=True, cable_inputs=False)
     network = TensionNetwork(spec, norm, key=jax.random.PRNGKey(seed))
@@ -521,8 +542,7 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
         return SlungLoadSystem(params=params, cable=eqx.combine(th, model), inputs=inputs0)
 
     n_params = int(sum(a.size for a in jax.tree_util.tree_leaves(theta)))
-    info = {"preset": preset, "trajectory": {"type": "Circle", "radius": radius, "speed": speed},
-            "horizon_s": horizon, "sample_dt_s": sample_dt, "samples": int(ts.shape[0]),
+    info = {**about, "horizon_s": horizon, "sample_dt_s": sample_dt, "samples": int(ts.shape[0]),
             "network": {"inputs": spec.in_size, "width": width, "depth": depth, "outputs": spec.out_size,
                         "activation": spec.activation, "parameters": n_params},
             "loss": {"function": "udeslung.ude.losses.trajectory_loss", "windows": 1,
@@ -542,6 +562,21 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     return UDEProblem(theta=theta, model=model, windows=windows, scales=scales, sample_dt=float(sample_dt),
                       make_system=make_system, state0=initial_state(ds), ts=ts, target=target,
                       direct_loss=direct_loss, info=info)
+
+
+def _record_samples(record, horizon: float, sample_dt: float):
+    """`record` every `sample_dt` s from its first sample over `horizon` s."""
+    t = np.asarray(record.t, dtype=float)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else math.nan
+    every = int(round(sample_dt / dt)) if np.isfinite(dt) and dt > 0 else 0
+    if every < 1 or abs(every * dt - sample_dt) > 1e-9 * max(1.0, sample_dt):
+        raise ValueError(f"record {record.source!r}: its sample interval {dt:g} s does not divide "
+                         f"sample_dt = {sample_dt:g} s")
+    samples = int(round(horizon / sample_dt))
+    if samples * every >= t.size or t[samples * every] - t[0] < horizon - 1e-9:
+        raise ValueError(f"record {record.source!r}: spans {t[-1] - t[0]:g} s, shorter than "
+                         f"horizon = {horizon:g} s")
+    return record.slice(0, samples * every + 1, every)
 
 
 def train_direct(problem: UDEProblem, iterations: int = 500, learning_rate: float = 1e-2) -> tuple:

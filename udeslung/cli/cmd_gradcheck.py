@@ -159,6 +159,10 @@ def add_arguments(p):
                         "built-in settings)")
     p.add_argument("--out", default="gradcheck.json",
                    help="report JSON; the Markdown table and the PNG are written beside it")
+    p.add_argument("--data", metavar="RECORD.npz",
+                   help="take the problem's samples from this record (dataset format; e.g. "
+                        "paper_circle.npz of experiments/ude_data.py) instead of computing the "
+                        "circle's flatness samples; problem.preset, radius and speed are then unused")
 
 
 def _summary(points: dict) -> dict:
@@ -199,9 +203,16 @@ def run(args) -> int:
     cases = [Case(**{**c, **{k: tuple(c[k]) for k in ("dtypes", "adjoints", "float32_adjoints")}})
              for c in cfg["case"]]
     t_start = time.perf_counter()
-    progress(args, "building the paper-network UDE problem (flatness data, network) ...")
+    record = None
+    if getattr(args, "data", None):
+        from ..dataset import load_dataset
+
+        record = load_dataset(args.data)
+    progress(args, "building the paper-network UDE problem ("
+             + ("flatness data" if record is None else f"samples of {args.data}") + ", network) ...")
     base = gc.paper_ude_problem(**{k: prob_cfg[k] for k in ("preset", "radius", "speed", "horizon",
-                                                             "sample_dt", "width", "depth", "seed")})
+                                                             "sample_dt", "width", "depth", "seed")},
+                                record=record)
     problems = {}
     if "random" in prob_cfg["points"]:
         problems["random"] = (base, {"point": "random initialisation", "seed": prob_cfg["seed"]})
@@ -273,12 +284,15 @@ def markdown_report(report: dict) -> str:
 
     info = report["problem"]
     net = info["network"]
+    if "record" in info:
+        where = f"the samples of the record `{info['record']}`"
+    else:
+        where = (f"preset `{info['preset']}`, load circle r = {info['trajectory']['radius']} m at "
+                 f"{info['trajectory']['speed']} m/s")
     lines = ["# Gradient check", "",
              f"UDE trajectory loss of the paper's tension network ({net['inputs']} → {net['depth']}×"
              f"{net['width']} {net['activation']} → {net['outputs']}, {net['parameters']} parameters), "
-             f"preset `{info['preset']}`, load circle r = {info['trajectory']['radius']} m at "
-             f"{info['trajectory']['speed']} m/s, {info['horizon_s']} s sampled every "
-             f"{info['sample_dt_s']} s.", ""]
+             f"{where}, {info['horizon_s']} s sampled every {info['sample_dt_s']} s.", ""]
     for pname, pt in report["points"].items():
         lines += [f"## {pname}: {pt['info']['point']}", ""]
         for cname, rep in pt["cases"].items():
