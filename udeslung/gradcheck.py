@@ -365,7 +365,7 @@ def trajectory_loss(make_system: Callable, state0: SystemState, ts, target: Syst
 def scan_trajectory_loss(params, static, batch):
     """`udeslung.ude.losses.trajectory_loss(params, static, batch)` for
     `static.solver.method == "rk4"`, with the rollout written as two nested
-    `jax.lax.scan`s instead of `diffrax.diffeqsolve`: the same steps (the StepTo grid
+    `jax.lax.scan`s instead of `diffrax.diffeqsolve`: the same steps (the `StepGrid` grid
     of `ude.losses.rollout`, `static.substeps` per sample interval), the same vector
     field and error terms, no solver machinery (reverse mode stores every step).
     Equal to the training loss to round-off; used to measure what diffrax's loop
