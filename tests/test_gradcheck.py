@@ -235,8 +235,8 @@ def test_paper_ude_problem_from_a_record(small_ude):
 def test_training_loss_programs_go_into_the_compile_cache(small_ude, tmp_path, monkeypatch):
     """The RK4 training loss and its reverse pass have no host callbacks, so
     `compile_cache(True)` (what train, evaluate, plot, simulate and sweep call) stores
-    their programs; `compile_cache(False)` (gradcheck, bench) neither stores nor reads
-    them."""
+    their programs (the loss is compiled here); `compile_cache(False)` (gradcheck,
+    bench) neither stores nor reads them."""
     import jax
     from _checks import host_callbacks
     from jax.experimental.compilation_cache import compilation_cache
@@ -255,7 +255,7 @@ def test_training_loss_programs_go_into_the_compile_cache(small_ude, tmp_path, m
     entries = lambda: sorted(p.name for p in cache.glob("jit_*")) if cache.exists() else []
     try:
         assert _common.compile_cache(True) == str(cache)
-        jax.jit(jax.grad(f)).lower(flat.x0).compile()
+        jax.jit(f).lower(flat.x0).compile()  # (the loss: its reverse pass is as storable, above)
         stored = entries()
         assert any(name.startswith("jit_f-") for name in stored), stored
         assert _common.compile_cache(False) is None

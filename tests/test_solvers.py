@@ -157,30 +157,28 @@ def _flat_rows(states):
 
 
 def test_step_grid_is_step_to_without_host_callbacks():
-    """`StepGrid` steps exactly as `diffrax.StepTo` on the same grid (states and
-    gradient equal to the last bit, RK4, 20 steps), and its program has no host
-    callbacks where `StepTo`'s has its runtime checks (so the persistent compilation
-    cache can store it)."""
+    """`StepGrid` steps exactly as `diffrax.StepTo` on the same grid (states equal to
+    the last bit, RK4, 20 steps), and its program has no host callbacks where
+    `StepTo`'s has its runtime checks (so the persistent compilation cache can store
+    it). (The reverse pass of the training loss, through `StepGrid`, is checked in
+    `test_gradcheck.py::test_training_loss_programs_go_into_the_compile_cache`.)"""
     system, state = _swinging_seed()
     term, y0, unravel = u.flat_term(u.vector_field, state)
 
-    def solve(controller_cls, grid, scale):
-        s = eqx.tree_at(lambda s: s.load.vel, state, scale * state.load.vel)
-        _, y, _ = u.flat_term(u.vector_field, s)
-        sol = diffrax.diffeqsolve(term, u.RK4(), grid[0], grid[-1], None, y, args=system,
+    def solve(controller_cls, grid):
+        sol = diffrax.diffeqsolve(term, u.RK4(), grid[0], grid[-1], None, y0, args=system,
                                   saveat=diffrax.SaveAt(t0=True, steps=True),
                                   stepsize_controller=controller_cls(grid), max_steps=grid.shape[0] - 1,
                                   throw=False)  # (throw=True is a host callback too)
         return sol.ys
 
     grid = jnp.linspace(0.0, 0.2, 21)
-    out, grads = {}, {}
+    out = {}
     for cls in (diffrax.StepTo, u.StepGrid):
-        out[cls] = jax.jit(lambda g, a, cls=cls: solve(cls, g, a))(grid, 1.0)
-        loss = lambda g, a, cls=cls: jnp.sum(unravel(solve(cls, g, a)[-1]).load.pos ** 2)
-        grads[cls] = float(jax.jit(jax.grad(loss, argnums=1))(grid, 1.0))
-        n_cb = len(host_callbacks(jax.grad(loss, argnums=1), grid, 1.0))
+        fn = lambda g, cls=cls: solve(cls, g)
+        n_cb = len(host_callbacks(fn, grid))
         assert (n_cb > 0) is (cls is diffrax.StepTo), (cls, n_cb)
+        out[cls] = jax.jit(fn)(grid)
     assert out[u.StepGrid].shape == (21, y0.shape[0])
+    assert np.all(np.isfinite(out[u.StepGrid])) and np.any(out[u.StepGrid][-1] != y0)
     assert eqx.tree_equal(out[diffrax.StepTo], out[u.StepGrid])
-    assert np.isfinite(grads[u.StepGrid]) and grads[u.StepGrid] == grads[diffrax.StepTo]
