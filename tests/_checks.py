@@ -35,16 +35,7 @@ def host_callbacks(fn, *args) -> list[str]:
     """Names of the host-callback primitives (`pure_callback`, `io_callback`, …) in
     the jaxpr of `fn(*args)`, sub-jaxprs included. JAX's persistent compilation
     cache does not store a program that has any."""
-    from udeslung.gradcheck import _sub_jaxprs
+    from udeslung.gradcheck import _equations
 
-    out = []
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            if "callback" in eqn.primitive.name:
-                out.append(eqn.primitive.name)
-            for sub in _sub_jaxprs(eqn):
-                walk(sub)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
-    return out
+    return [e.primitive.name for e in _equations(jax.make_jaxpr(fn)(*args).jaxpr)
+            if "callback" in e.primitive.name]

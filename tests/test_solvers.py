@@ -115,15 +115,9 @@ def test_flat_term_solve_is_the_pytree_solve():
 
 def _nested_jit_names(jaxpr) -> list[str]:
     """Names of the nested jit equations anywhere in `jaxpr` (sub-jaxprs included)."""
-    from udeslung.gradcheck import _sub_jaxprs
+    from udeslung.gradcheck import _equations
 
-    names = []
-    for e in jaxpr.eqns:
-        if e.primitive.name in ("pjit", "jit"):
-            names.append(e.params["name"])
-        for sub in _sub_jaxprs(e):
-            names += _nested_jit_names(sub)
-    return names
+    return [e.params["name"] for e in _equations(jaxpr) if e.primitive.name in ("pjit", "jit")]
 
 
 def test_flat_term_nested_jit_changes_no_result():

@@ -282,6 +282,15 @@ def _sub_jaxprs(eqn):
                 yield q
 
 
+def _equations(jaxpr):
+    """Every equation of `jaxpr` and of its sub-jaxprs (loops, conditionals, custom
+    derivatives, nested jits), depth first."""
+    for eqn in jaxpr.eqns:
+        yield eqn
+        for sub in _sub_jaxprs(eqn):
+            yield from _equations(sub)
+
+
 def float64_ops(fn: Callable, *args) -> list[str]:
     """Primitives in the jaxpr of `fn(*args)` (sub-jaxprs of loops, conditionals and
     custom derivatives included) whose output is a float64 array that is not weakly
@@ -289,17 +298,11 @@ def float64_ops(fn: Callable, *args) -> list[str]:
     to end. Conversions of float64 constants (e.g. a module-level `jnp.array`) to
     float32 appear as `convert_element_type` only if their output is float64."""
     out = []
-
-    def walk(jaxpr):
-        for eqn in jaxpr.eqns:
-            for v in eqn.outvars:
-                aval = getattr(v, "aval", None)
-                if getattr(aval, "dtype", None) == jnp.float64 and not getattr(aval, "weak_type", False):
-                    out.append(eqn.primitive.name)
-            for sub in _sub_jaxprs(eqn):
-                walk(sub)
-
-    walk(jax.make_jaxpr(fn)(*args).jaxpr)
+    for eqn in _equations(jax.make_jaxpr(fn)(*args).jaxpr):
+        for v in eqn.outvars:
+            aval = getattr(v, "aval", None)
+            if getattr(aval, "dtype", None) == jnp.float64 and not getattr(aval, "weak_type", False):
+                out.append(eqn.primitive.name)
     return out
 
 
