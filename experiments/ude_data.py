@@ -49,11 +49,14 @@ def flat(traj, **kw):
 
 
 def closed_loop(traj, masses, beads=2, duration=DURATION, step=1e-3):
+    """Closed-loop truth-simulator records, every call one chunk of
+    len(MASS_TRAIN + MASS_TEST) members (padded), so the circle and the figure-8
+    share one compiled program."""
     from udeslung.solvers import SolverConfig
     from udeslung.sweep import cable_mass_sweep
 
     res = cable_mass_sweep(u.presets.seed(), traj, np.asarray(masses, float), duration=duration,
-                           save_dt=DT, beads=beads, batch=len(masses),
+                           save_dt=DT, beads=beads, batch=len(MASS_TRAIN + MASS_TEST), pad=True,
                            solver=SolverConfig(method="rk4", dt=step))
     return [res.dataset(b) for b in range(len(masses))]
 

@@ -1,6 +1,7 @@
 """Input interpolation: the not-a-knot spline used for recorded thrusts, moments and
 controller references (`udeslung.inputs.spline_coefficients`), checked against exact
-polynomials, its convergence order, and scipy's CubicSpline."""
+polynomials, its convergence order, and scipy's CubicSpline; the host-side
+backward-Hermite coefficients (`hermite_coefficients`) against diffrax's."""
 
 import diffrax
 import equinox as eqx
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from udeslung.inputs import cubic_evaluate, spline_coefficients
+from udeslung.inputs import SampledInputs, cubic_evaluate, hermite_coefficients, spline_coefficients
 
 
 def _interp(t, coeffs, tq):
@@ -80,3 +81,42 @@ def test_cubic_evaluate_keeps_float32():
     raw = spline_coefficients(np.asarray(ts), np.sin(np.asarray(ts)))
     coeffs = tuple(jnp.asarray(c, jnp.float32) for c in raw)
     assert cubic_evaluate(ts, coeffs, jnp.float32(0.3)).dtype == jnp.float32
+
+
+def test_hermite_coefficients_are_diffraxs_backward_hermite_on_the_host():
+    # Same interpolant and arithmetic as diffrax.backward_hermite_coefficients (NaN-free
+    # samples), on a non-uniform grid, for a PyTree of leaves of several shapes.
+    rng = np.random.default_rng(3)
+    ts = np.cumsum(rng.uniform(0.05, 0.15, 40))
+    ys = {"a": rng.normal(size=(40,)), "b": rng.normal(size=(40, 2, 3))}
+    ours = hermite_coefficients(ts, ys)
+    ref = diffrax.backward_hermite_coefficients(jnp.asarray(ts), jax.tree_util.tree_map(jnp.asarray, ys))
+    for o, r in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(ref)):
+        assert o.shape == r.shape
+        np.testing.assert_allclose(o, np.asarray(r), rtol=1e-13, atol=1e-13)
+    # C¹: value and slope continuous at the inner knots
+    d, c, b, a = (x["b"] for x in ours)
+    h = np.diff(ts)[:, None, None]
+    np.testing.assert_allclose((a + h * (b + h * (c + h * d)))[:-1], a[1:], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose((b + h * (2 * c + 3 * h * d))[:-1], b[1:], rtol=1e-9, atol=1e-9)
+
+
+def test_hermite_coefficients_refuse_bad_samples():
+    with pytest.raises(ValueError, match="hermite_coefficients.ts"):
+        hermite_coefficients(np.array([0.0, 0.2, 0.1]), np.zeros(3))
+    with pytest.raises(ValueError, match="hermite_coefficients.ys"):
+        hermite_coefficients(np.arange(3.0), np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(ValueError, match="hermite_coefficients.ys"):
+        hermite_coefficients(np.arange(3.0), np.zeros((4, 2)))
+
+
+def test_sampled_inputs_host_and_traced_coefficients_agree():
+    rng = np.random.default_rng(4)
+    ts = np.linspace(0.0, 1.0, 21)
+    thrust, moment = rng.uniform(5.0, 10.0, (21, 3)), rng.normal(size=(21, 3, 3))
+    host = SampledInputs(ts, thrust, moment)
+    traced = eqx.filter_jit(lambda th, mo: SampledInputs(ts, th, mo))(thrust, moment)
+    tq = jnp.linspace(-0.1, 1.1, 37)
+    f = lambda u: jax.vmap(lambda t: u(t, None, None))(tq)
+    for x, y in zip(f(host), f(traced)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)

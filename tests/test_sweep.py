@@ -77,6 +77,29 @@ def test_vmapped_chunks_equal_single_runs(small_sweep):
     np.testing.assert_allclose(r.on_drone[2], np.asarray(sol.cable.on_drone), rtol=1e-9, atol=1e-10)
 
 
+def test_padded_sweeps_of_any_size_and_trajectory_share_one_program(small_sweep, caplog):
+    # `pad=True`: a 1-member sweep runs as a chunk of `batch` members (the padding is
+    # discarded) and reuses the program of the 3-member sweep, even for another
+    # trajectory type; the member equals its unpadded run.
+    import logging
+
+    p, r = small_sweep
+    caplog.set_level(logging.WARNING, logger="jax")
+    jax.config.update("jax_log_compiles", True)
+    try:
+        one = cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), [0.1], duration=0.3, save_dt=0.05,
+                               beads=2, batch=2, pad=True)
+        fig8 = cable_mass_sweep(p, u.trajectories.Figure8(amplitude=1.5, period=4.0), [0.1], duration=0.3,
+                                save_dt=0.05, beads=2, batch=2, pad=True)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert not [m.getMessage() for m in caplog.records if m.getMessage().startswith("Compiling jit(run_members)")]
+    assert one.masses.shape == (1,) and one.drone_pos.shape[0] == 1 and np.all(fig8.success)
+    np.testing.assert_allclose(one.drone_pos[0], r.drone_pos[1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(one.on_drone[0], r.on_drone[1], rtol=1e-10, atol=1e-10)
+    assert not np.allclose(fig8.drone_pos[0], one.drone_pos[0])
+
+
 def test_end_forces_differ_by_cable_weight_and_momentum(small_sweep):
     # Newton for each whole cable, vertical, averaged over the run: the forces ON the
     # cable from its two ends (minus what it applies to them) and its weight change

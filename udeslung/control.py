@@ -28,7 +28,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .flatness import DroneReference
-from .inputs import AbstractInputs, cubic_evaluate
+from .inputs import AbstractInputs, cubic_evaluate, hermite_coefficients
 from .params import SystemParams, _concrete
 from .rotations import hat, vee
 
@@ -97,8 +97,9 @@ ConstantReference = DroneReference
 
 
 class SampledReference(eqx.Module):
-    """A reference tabulated on a time grid and interpolated (C¹ cubic Hermite, diffrax
-    `backward_hermite_coefficients`), field by field.
+    """A reference tabulated on a time grid and interpolated (C¹ cubic Hermite,
+    `udeslung.inputs.hermite_coefficients`, diffrax's backward-Hermite interpolant),
+    field by field.
 
     The flatness map differentiates the load trajectory to sixth order at every call;
     inside an ODE right-hand side that dominates compile and run time. Tabulating it
@@ -122,10 +123,10 @@ class SampledReference(eqx.Module):
         # fixed-size chunks: one compiled program serves every duration
         pad = -ts.size % _CHUNK
         grid = np.concatenate([ts, ts[-1] + (ts[1] - ts[0]) * np.arange(1, pad + 1)])
-        parts = [_sample_reference(reference, jnp.asarray(c)) for c in grid.reshape(-1, _CHUNK)]
+        parts = [sample_reference(reference, jnp.asarray(c)) for c in grid.reshape(-1, _CHUNK)]
         ys = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[: ts.size], *parts)
-        ts = jnp.asarray(ts)
-        return cls(interp=diffrax.CubicInterpolation(ts, diffrax.backward_hermite_coefficients(ts, ys)))
+        coeffs = jax.tree_util.tree_map(jnp.asarray, hermite_coefficients(ts, ys))
+        return cls(interp=diffrax.CubicInterpolation(jnp.asarray(ts), coeffs))
 
     def drone_reference(self, t):
         return cubic_evaluate(self.interp.ts, self.interp.coeffs, t)
@@ -135,7 +136,9 @@ _CHUNK = 256
 
 
 @eqx.filter_jit
-def _sample_reference(reference, ts):
+def sample_reference(reference, ts):
+    """`reference.drone_reference` at every time of `ts` (T,) s, in one compiled call
+    (one compile per reference type and grid size), with a leading T axis."""
     return jax.vmap(reference.drone_reference)(ts)
 
 

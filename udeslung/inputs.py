@@ -67,6 +67,38 @@ def spline_coefficients(ts, ys):
     return tuple(x.reshape(shape) for x in (d, c, s0, y0))
 
 
+def hermite_coefficients(ts, ys):
+    """C¹ backward-Hermite coefficients of samples `ys` (any PyTree of (T, …) leaves)
+    at times `ts` (T,) (T ≥ 2, increasing, every sample finite), in the convention
+    `(d, c, b, a)` of `spline_coefficients`, as NumPy arrays on the host.
+
+    The interpolant of `diffrax.backward_hermite_coefficients`, with the same
+    arithmetic: the slope at knot k is the backward difference
+    `(y_k − y_{k−1}) / (t_k − t_{k−1})` (the forward difference at k = 0), and on
+    [t_k, t_k+1] the cubic matches y_k, that slope, and y_k+1. diffrax also handles
+    NaN (missing) samples, with scans over the grid that take seconds to compile
+    for a reference of a dozen fields; here nothing is compiled.
+    """
+    t = np.asarray(ts, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 2 or not np.all(np.diff(t) > 0):
+        raise ValueError(f"hermite_coefficients.ts: expected T >= 2 increasing times, got shape {t.shape}")
+
+    def leaf(y):
+        y = np.asarray(y, dtype=float)
+        if y.shape[:1] != t.shape or not np.all(np.isfinite(y)):
+            raise ValueError(f"hermite_coefficients.ys: expected finite samples with a leading axis of "
+                             f"{t.shape[0]}, got shape {y.shape}")
+        h = np.diff(t).reshape((-1,) + (1,) * (y.ndim - 1))
+        secant = (y[1:] - y[:-1]) / h
+        slope = np.concatenate([secant[:1], secant[:-1]])
+        dd = secant - slope
+        return -dd / h**2, 2 * dd / h, slope, y[:-1]
+
+    leaves, treedef = jax.tree_util.tree_flatten(ys)
+    parts = [leaf(y) for y in leaves]
+    return tuple(jax.tree_util.tree_unflatten(treedef, [p[k] for p in parts]) for k in range(4))
+
+
 def cubic_evaluate(ts, coeffs, t):
     """The piecewise cubic `(d, c, b, a)` on knots `ts` (T,) at time `t` (s; clipped
     to [ts[0], ts[-1]]): `a + b τ + c τ² + d τ³` on the interval holding `t`, τ = t −
@@ -93,8 +125,9 @@ def cubic_evaluate(ts, coeffs, t):
 class SampledInputs(AbstractInputs):
     """Inputs sampled at times `ts` (T,), interpolated between samples.
 
-    `kind="cubic"` (default): C¹ cubic Hermite interpolation (diffrax
-    `backward_hermite_coefficients`); `"linear"`: piecewise linear. Outside
+    `kind="cubic"` (default): C¹ cubic Hermite interpolation (`hermite_coefficients`
+    on the host; diffrax's `backward_hermite_coefficients` for traced samples);
+    `"linear"`: piecewise linear. Outside
     [ts[0], ts[-1]] the end values are held (diffrax clips `t`).
     """
 
@@ -106,7 +139,10 @@ class SampledInputs(AbstractInputs):
             [jnp.asarray(thrust, float)[..., None], jnp.asarray(moment, float)], axis=-1
         )  # (T, n, 4)
         if kind == "cubic":
-            coeffs = diffrax.backward_hermite_coefficients(ts, values)
+            if isinstance(values, jax.core.Tracer) or isinstance(ts, jax.core.Tracer):
+                coeffs = diffrax.backward_hermite_coefficients(ts, values)
+            else:
+                coeffs = tuple(jnp.asarray(c) for c in hermite_coefficients(ts, values))
             self.interp = diffrax.CubicInterpolation(ts, coeffs)
         elif kind == "linear":
             self.interp = diffrax.LinearInterpolation(ts, values)

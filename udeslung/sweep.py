@@ -24,7 +24,7 @@ import numpy as np
 from .cables.chain import pretensioned_start
 from .cables.elastic import ElasticCable, prestretched_start
 from .cables.lumped import LumpedCable, segment_rest
-from .control import ControllerGains, GeometricController, SampledReference
+from .control import ControllerGains, GeometricController, SampledReference, sample_reference
 from .dataset import Dataset, dataset_from_solution, make_meta
 from .dynamics import SlungLoadSystem, external_wrenches
 from .flatness import FlatnessMap, _settings_of
@@ -183,6 +183,17 @@ class SweepResult:
         )
 
 
+@eqx.filter_jit
+def _positions(trajectory, ts):
+    return jax.vmap(trajectory.position)(ts)
+
+
+def _at_start(reference):
+    """`reference.drone_reference(0)`, compiled (an eager call compiles each operation)."""
+    return jax.tree_util.tree_map(lambda x: x[0], sample_reference(reference, jnp.zeros(1)))
+
+
+@eqx.filter_jit
 def load_state(trajectory, t) -> BodyState:
     """The load's reference `BodyState` at time `t` (s): position and velocity (world),
     attitude, body angular velocity `Ω = vee(Rᵀ Ṙ)` (exact, forward-mode autodiff)."""
@@ -206,7 +217,7 @@ def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration:
     fm = FlatnessMap(params, trajectory, internal_force, pretension=pretension)
     ref = SampledReference.tabulate(fm, 0.0, float(duration), reference_dt)
     cable = LumpedCable(beads=beads, min_bead_mass=min_bead_mass)
-    d = ref.drone_reference(jnp.asarray(0.0))  # a grid node: exact
+    d = _at_start(ref)  # a grid node: exact
     drones = BodyState(pos=d.pos, vel=d.vel, quat=rot_to_quat(d.rot), omega=d.omega)
     load = load_state(trajectory, 0.0)
     state0 = SystemState(drones=drones, load=load, cable=cable.init_state(params, drones, load))
@@ -237,7 +248,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                      save_dt: float = 0.01, beads: int = 2,
                      solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
                      batch: int = 64, min_bead_mass: float | None = None,
-                     gains: ControllerGains | None = None,
+                     gains: ControllerGains | None = None, pad: bool = False,
                      progress: Callable[[str], None] | None = None) -> SweepResult:
     """Closed-loop lumped-cable simulations for every cable mass in `masses` (kg,
     the same for every cable).
@@ -249,7 +260,11 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
       reference for the controller).
     - `duration` s, `save_dt` s: saved times `0, save_dt, …, duration`.
     - `beads`: N per cable. `solver`: `SolverConfig` (default RK4 at 1 ms).
-    - `batch`: members per vmapped chunk (memory ∝ batch · T).
+    - `batch`: members per vmapped chunk (memory ∝ batch · T); a sweep of fewer
+      members runs as one chunk of its own size, unless `pad`.
+    - `pad`: run every chunk at `batch` members (the last padded with copies of
+      its last member, discarded), so sweeps of any size over the same setup (system,
+      trajectory type, duration, solver) share one compiled program.
     - `min_bead_mass`: bead inertia floor, kg; default: `explicit_bead_mass_floor`
       for a fixed-step RK4 solver, 1e-3 kg otherwise.
     - `gains`: controller gains; default `ControllerGains.default` per member.
@@ -270,7 +285,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     if min_bead_mass is None:
         min_bead_mass = (explicit_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
                          else 1e-3)
-    batch = int(min(batch, masses.size))
+    batch = int(batch) if pad else int(min(batch, masses.size))
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
     fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
                                                min_bead_mass=jnp.asarray(min_bead_mass, dtype=float))
@@ -300,7 +315,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     success = cat(lambda s: s.success)
     finite = np.all(np.stack([np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
                               for v in arrays.values()]), axis=0)
-    refs = jax.vmap(ref.drone_reference)(jnp.asarray(ts))  # on the grid every reference_dt
+    refs = sample_reference(ref, jnp.asarray(ts))
     settings = {
         "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
         "initial_chain": "pretensioned (rigid-chain link forces at t = 0)",
@@ -310,7 +325,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     }
     return SweepResult(masses=masses, ts=ts, success=success & finite, arrays=arrays,
                        ref_drone_pos=np.asarray(refs.pos),
-                       ref_load_pos=np.asarray(jax.vmap(trajectory.position)(jnp.asarray(ts))),
+                       ref_load_pos=np.asarray(_positions(trajectory, jnp.asarray(ts))),
                        num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings,
                        reference={f.name: np.asarray(getattr(refs, f.name))
                                   for f in dataclasses.fields(refs)},
@@ -321,7 +336,7 @@ def controller_record(ts, reference, gains: ControllerGains) -> tuple[dict, dict
     """What a record needs to rebuild its closed loop: `(extras, settings)` with the
     extras `reference_<field>` (T, …) (the `DroneReference` fields of `reference` at
     `ts` (T,) s) and the settings entry `controller_gains` (lists)."""
-    refs = jax.vmap(reference.drone_reference)(jnp.asarray(ts))
+    refs = sample_reference(reference, jnp.asarray(ts))
     extras = {f"reference_{f.name}": np.asarray(getattr(refs, f.name)) for f in dataclasses.fields(refs)}
     return extras, {"controller_gains": _gains_settings(gains)}
 
@@ -346,7 +361,7 @@ def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
         raise ValueError("closed_loop_record.ts: expected increasing sample times starting at 0")
     fm = FlatnessMap(params, trajectory, "min-norm")
     ref = SampledReference.tabulate(fm, 0.0, float(ts[-1]), 2e-3)
-    d = ref.drone_reference(jnp.asarray(0.0))
+    d = _at_start(ref)
     state0 = SystemState(drones=BodyState(pos=d.pos, vel=d.vel, quat=rot_to_quat(d.rot), omega=d.omega),
                          load=load_state(trajectory, 0.0))
     k = ControllerGains.default(params) if gains is None else gains

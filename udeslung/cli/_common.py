@@ -19,6 +19,19 @@ def positive_float(name):
     return parse
 
 
+def add_format_argument(p) -> None:
+    """`--format` of the commands that draw figures (read with `figure_formats`)."""
+    p.add_argument("--format", default="png,pdf", metavar="FORMATS",
+                   help="figure formats, a comma list of png, pdf (default png,pdf)")
+
+
+def figure_formats(args) -> tuple[str, ...]:
+    """The formats of `--format`; `ValueError` (exit status 2) naming the allowed ones."""
+    from ..plots._style import check_formats
+
+    return check_formats(args.format.split(","))
+
+
 def progress(args, msg: str) -> None:
     if not getattr(args, "quiet", False):
         print(msg, file=sys.stderr, flush=True)

@@ -3,7 +3,7 @@ a run folder (training run, sweep, gradcheck report, or a folder of those such a
 `udeslung reproduce`'s output); see `udeslung.plots.run`."""
 
 from . import UserError
-from ._common import progress
+from ._common import add_format_argument, figure_formats, progress
 
 HELP = ("regenerate every figure (PNG, PDF) of a run folder: training run, sweep, gradcheck, "
         "or a reproduce folder")
@@ -14,17 +14,15 @@ def add_arguments(p):
                    help="a folder written by `udeslung train`, `sweep`, `gradcheck` or `reproduce`")
     p.add_argument("--out", metavar="DIR", help="write the figures here (default: RUN_DIR itself; "
                                                 "a reproduce folder's runs go to DIR/<run>)")
-    p.add_argument("--format", default="png,pdf", metavar="FORMATS",
-                   help="comma list of png, pdf (default png,pdf)")
+    add_format_argument(p)
 
 
 def run(args) -> int:
     from ..plots import plot_folder
-    from ..plots._style import check_formats
     from ..plots.run import RunFolderError
     from ._common import compile_cache
 
-    formats = check_formats(args.format.split(","))
+    formats = figure_formats(args)
     compile_cache(True)
     try:
         written = plot_folder(args.run_dir, args.out, formats, progress=lambda m: progress(args, m))

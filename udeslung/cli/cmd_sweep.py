@@ -8,7 +8,7 @@ from ..presets import PRESETS, get_preset
 from ..solvers import SolverConfig
 from ..trajectories import TRAJECTORIES
 from . import UserError
-from ._common import positive_float, progress, write_json
+from ._common import add_format_argument, figure_formats, positive_float, progress, write_json
 
 HELP = "sweep cable mass: closed-loop lumped-cable simulations as one jitted vmap, one dataset each"
 
@@ -56,6 +56,7 @@ def add_arguments(p):
                    help="members per vmapped chunk (default 64)")
     p.add_argument("--no-datasets", action="store_true", help="write only the summary")
     p.add_argument("--out", required=True, help="output folder")
+    add_format_argument(p)
 
 
 def run(args) -> int:
@@ -63,6 +64,7 @@ def run(args) -> int:
     from ._common import compile_cache
     from .cmd_generate import trajectory_from_args
 
+    formats = figure_formats(args)
     compile_cache(True)
 
     masses = parse_grid(args.cable_mass)
@@ -106,7 +108,7 @@ def run(args) -> int:
     try:  # tension_vs_mass.png / .pdf (`udeslung plot DIR` redraws it)
         from ..plots.run import plot_sweep
 
-        plot_sweep(args.out)
+        plot_sweep(args.out, formats=formats)
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished sweep
         progress(args, f"warning: sweep figures not written ({type(e).__name__}: {e})")
     for r in failed:

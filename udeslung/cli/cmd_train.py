@@ -13,7 +13,7 @@ import signal
 
 from ..dataset import load_dataset
 from . import UserError
-from ._common import compile_cache, progress, write_json
+from ._common import add_format_argument, compile_cache, figure_formats, progress, write_json
 
 HELP = "train a tension network (direct, UDE, or UDE warm-started from direct) from a TOML config"
 
@@ -27,6 +27,7 @@ def add_arguments(p):
     p.add_argument("--iterations", type=int, help="= --set training.iterations=N")
     p.add_argument("--seed", type=int, help="= --set seed=S")
     p.add_argument("--progress-every", type=int, default=10, help="progress line every K iterations")
+    add_format_argument(p)
 
 
 def _resolved(args):
@@ -45,6 +46,7 @@ def run(args) -> int:
     from ..ude.training import CHECKPOINT, Trainer, TrainingError
 
     cfg = _resolved(args)
+    figure_formats(args)  # a bad --format fails before training, not after it
     if args.progress_every < 1:
         raise UserError(f"--progress-every: must be >= 1, got {args.progress_every}")
     run_dir = args.out
@@ -123,7 +125,7 @@ def finish(cfg, result, datasets, run_dir, args) -> dict:
         from ..plots import train_figures
 
         train_figures(run_dir, result.history, result.model, datasets[:1], solver,
-                      inputs=getattr(cfg, "inputs", "recorded"))
+                      inputs=getattr(cfg, "inputs", "recorded"), formats=figure_formats(args))
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
         progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"

@@ -111,9 +111,11 @@ def _attach_and_rel(attach_body, load_pos, load_quat, drone_pos):
     """Attachment points (…, n, 3) world and `R_Lᵀ (x_i − p_i)` (…, n, 3) load frame,
     from `attach_body` (n, 3) (ρ_i, load frame), `load_pos` (…, 3), `load_quat`
     (…, 4) and `drone_pos` (…, n, 3)."""
+    import jax
+
     from ..rotations import quat_to_rot
 
-    rot = np.asarray(quat_to_rot(np.asarray(load_quat)))  # (…, 3, 3), load body → world
+    rot = np.asarray(jax.jit(quat_to_rot)(np.asarray(load_quat)))  # (…, 3, 3), load body → world
     attach = load_pos[..., None, :] + np.einsum("...ij,nj->...ni", rot, attach_body)
     rel = np.einsum("...ji,...nj->...ni", rot, drone_pos - attach)
     return attach, rel
