@@ -91,7 +91,7 @@ def test_hermite_coefficients_are_diffraxs_backward_hermite_on_the_host():
     ys = {"a": rng.normal(size=(40,)), "b": rng.normal(size=(40, 2, 3))}
     ours = hermite_coefficients(ts, ys)
     ref = diffrax.backward_hermite_coefficients(jnp.asarray(ts), jax.tree_util.tree_map(jnp.asarray, ys))
-    for o, r in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(ref)):
+    for o, r in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(ref), strict=True):
         assert o.shape == r.shape
         np.testing.assert_allclose(o, np.asarray(r), rtol=1e-13, atol=1e-13)
     # C¹: value and slope continuous at the inner knots
@@ -118,5 +118,5 @@ def test_sampled_inputs_host_and_traced_coefficients_agree():
     traced = eqx.filter_jit(lambda th, mo: SampledInputs(ts, th, mo))(thrust, moment)
     tq = jnp.linspace(-0.1, 1.1, 37)
     f = lambda u: jax.vmap(lambda t: u(t, None, None))(tq)
-    for x, y in zip(f(host), f(traced)):
+    for x, y in zip(f(host), f(traced), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)

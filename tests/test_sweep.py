@@ -93,7 +93,8 @@ def test_padded_sweeps_of_any_size_and_trajectory_share_one_program(small_sweep,
                                 save_dt=0.05, beads=2, batch=2, pad=True)
     finally:
         jax.config.update("jax_log_compiles", False)
-    assert not [m.getMessage() for m in caplog.records if m.getMessage().startswith("Compiling jit(run_members)")]
+    compiles = [m.getMessage() for m in caplog.records]
+    assert not [m for m in compiles if m.startswith("Compiling jit(run_members)")]
     assert one.masses.shape == (1,) and one.drone_pos.shape[0] == 1 and np.all(fig8.success)
     np.testing.assert_allclose(one.drone_pos[0], r.drone_pos[1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(one.on_drone[0], r.on_drone[1], rtol=1e-10, atol=1e-10)
