@@ -61,10 +61,17 @@ def rollout_forces(model, windows: Windows, pred):
 
 
 def is_stateful(model, ds: Dataset) -> bool:
-    """Whether `model` carries its own cable state (beads) on the record `ds`."""
-    s = make_samples([ds])
-    first = jax.tree_util.tree_map(lambda x: x[0], s)
-    return model.init_state(first.params, first.state.drones, first.state.load) is not None
+    """Whether `model` carries its own cable state (beads) on the record `ds`.
+
+    Decided from the shape of `model.init_state` at the record's first sample
+    (`jax.eval_shape`: traced abstractly, nothing compiled or run)."""
+
+    def first_state():
+        s = make_samples([ds])
+        first = jax.tree_util.tree_map(lambda x: x[0], s)
+        return model.init_state(first.params, first.state.drones, first.state.load)
+
+    return jax.eval_shape(first_state) is not None
 
 
 def window_indices(windows: Windows) -> np.ndarray:
