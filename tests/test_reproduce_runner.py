@@ -125,14 +125,13 @@ def _sleep_step(name, seconds=0.6, code=0, **extra):
 
 
 def test_parallel_runner_overlaps_independent_steps_and_respects_needs_and_exclusive(tmp_path):
-    # a ∥ b; c needs a and is exclusive, so it waits until nothing else runs or is
-    # ready (b, d, h), and i, which needs it, starts after it; f fails, so e (needing
-    # it) is skipped; g is not run in smoke mode and h, which needs it, still runs.
+    # a ∥ b; c needs a and is exclusive, so it waits for b too and holds back d;
+    # f fails, so e (needing it) is skipped; g is not run in smoke mode and h,
+    # which needs it, still runs.
     plan = tmp_path / "plan.toml"
     plan.write_text(_sleep_step("a") + _sleep_step("b", 1.0) + _sleep_step("c", needs=["a"], exclusive=True)
                     + _sleep_step("d") + _sleep_step("f", 0.1, code=3) + _sleep_step("e", needs=["f"])
-                    + _sleep_step("g", skip_in=["smoke"]) + _sleep_step("h", 0.1, needs=["g"])
-                    + _sleep_step("i", 0.1, needs=["c"]))
+                    + _sleep_step("g", skip_in=["smoke"]) + _sleep_step("h", 0.1, needs=["g"]))
     out = tmp_path / "out"
     out.mkdir()
     (out / "sleep.py").write_text(SLEEPER)
@@ -141,14 +140,13 @@ def test_parallel_runner_overlaps_independent_steps_and_respects_needs_and_exclu
     summary = json.loads((out / "summary.json").read_text())
     assert summary["jobs"] == 2
     status = {s["name"]: s["status"] for s in summary["steps"]}
-    assert [s["name"] for s in summary["steps"]] == list("abcdfeghi")
+    assert [s["name"] for s in summary["steps"]] == list("abcdfegh")
     assert status == {"a": "ok", "b": "ok", "c": "ok", "d": "ok", "f": "failed (exit 3)", "h": "ok",
-                      "e": "skipped", "g": "not run in smoke mode", "i": "ok"}
-    t = {n: json.loads((out / f"{n}.json").read_text()) for n in "abcdhi"}
+                      "e": "skipped", "g": "not run in smoke mode"}
+    t = {n: json.loads((out / f"{n}.json").read_text()) for n in "abcdh"}
     assert t["a"]["start"] < t["b"]["end"] and t["b"]["start"] < t["a"]["end"]  # a and b overlapped
-    assert t["d"]["start"] < t["b"]["end"]  # d did not wait for the exclusive c
-    assert t["c"]["start"] >= max(t[n]["end"] for n in "abdh")  # exclusive: alone, after the rest
-    assert t["i"]["start"] >= t["c"]["end"]
+    assert t["c"]["start"] >= max(t["a"]["end"], t["b"]["end"])  # exclusive: alone
+    assert t["d"]["start"] >= t["c"]["end"]
     assert not (out / "g.json").exists()
     assert (out / "logs" / "b.log").read_text().strip() == "slept 1.0"
     assert "up to 2 steps at once" in (out / "report.md").read_text()

@@ -291,24 +291,10 @@ def _run_sequential(args, steps, mode, subs, quiet):
     return results, failed
 
 
-def _startable(pending, running, done, selected, free: int) -> list[dict]:
-    """The steps of `pending` (plan order) to start now on `free` idle workers: those
-    whose needs (among the `selected` steps) are `done`; an exclusive step only when
-    no other is ready and nothing runs, and none beside a running exclusive step."""
-    if free < 1 or any(r["exclusive"] for r in running.values()):
-        return []
-    ready = [s for s in pending if all(n in done or n not in selected for n in s.get("needs", []))]
-    shared = [s for s in ready if not s.get("exclusive", False)]
-    if shared:
-        return shared[:free]
-    return ready[:1] if not running else []
-
-
 def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
     """Start each step once the steps it needs (among those selected) are done, in
-    plan order, up to `jobs` at once. An exclusive step runs alone: it starts only
-    when nothing else runs and no other step is ready to start (so no core idles
-    while it waits), and nothing starts beside it. The steps run in `jobs` worker
+    plan order, up to `jobs` at once; an exclusive step waits for the others to end
+    and holds back every later step while it runs. The steps run in `jobs` worker
     processes (`udeslung.cli._worker`), each step in whichever worker is free; a
     worker that dies fails its step and is replaced."""
     selected = {s["name"] for s in steps}
@@ -333,7 +319,13 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                     failed.add(step["name"])
                     pending.remove(step)
                     progress(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})")
-            for step in _startable(pending, running, done, selected, len(idle)):
+            for step in list(pending):
+                if not idle or any(r["exclusive"] for r in running.values()):
+                    break
+                if not all(n in done or n not in selected for n in step.get("needs", [])):
+                    continue
+                if step.get("exclusive", False) and running:
+                    break
                 name = step["name"]
                 argv, command = _step_argv(step, mode, subs, quiet)
                 log_path = os.path.join(logs, f"{name}.log")
