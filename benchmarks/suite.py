@@ -951,18 +951,19 @@ def _ude_batch(system, states, ts, solver):
 
 def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 4 (see the module docstring)."""
-    from udeslung.sweep import cable_mass_sweep, run_members
+    from udeslung.sweep import cable_mass_sweep, fixed_substeps, run_members
 
     out: dict = {}
     dur = cfg.sweep_duration
     params, ref, cable, state0, solver = _lumped_setup(dur)
     ts = _saved(dur)
+    sub = fixed_substeps(float(ts[1] - ts[0]), solver)  # as cable_mass_sweep steps
     rows = []
     for b in cfg.sweep_batches:
         masses = jnp.linspace(0.0, 0.2, int(b))
         reps = max(1, cfg.repeats if b <= 64 else cfg.repeats // 3 if b < 1024 else 1)
         tm, sol = time_call(
-            lambda masses=masses: run_members(masses, params, ref, cable, state0, ts, solver), reps
+            lambda masses=masses: run_members(masses, params, ref, cable, state0, ts, solver, None, sub), reps
         )
         rows.append(
             {**_throughput_row(int(b), tm, dur), "all_succeeded": bool(np.all(np.asarray(sol.success)))}

@@ -38,6 +38,7 @@ from udeslung.trajectories import Circle, Figure8, Lissajous
 
 DT = 0.02
 DURATION = 2.5
+SWEEP_BATCH = 16
 
 
 def ts(duration=DURATION, dt=DT):
@@ -49,14 +50,14 @@ def flat(traj, **kw):
 
 
 def closed_loop(traj, masses, beads=2, duration=DURATION, step=1e-3):
-    """Closed-loop truth-simulator records, every call one chunk of
-    len(MASS_TRAIN + MASS_TEST) members (padded), so the circle and the figure-8
-    share one compiled program."""
+    """Closed-loop truth-simulator records, every call one chunk of `SWEEP_BATCH`
+    members (padded), saved every `DT`: the circle, the figure-8 and the reproduce
+    study's sweep step (`--dt 0.02 --batch 16`) share one compiled program."""
     from udeslung.solvers import SolverConfig
     from udeslung.sweep import cable_mass_sweep
 
     res = cable_mass_sweep(u.presets.seed(), traj, np.asarray(masses, float), duration=duration,
-                           save_dt=DT, beads=beads, batch=len(MASS_TRAIN + MASS_TEST), pad=True,
+                           save_dt=DT, beads=beads, batch=SWEEP_BATCH, pad=True,
                            solver=SolverConfig(method="rk4", dt=step))
     return [res.dataset(b) for b in range(len(masses))]
 

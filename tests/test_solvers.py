@@ -176,3 +176,29 @@ def test_step_grid_is_step_to_without_host_callbacks():
     assert out[u.StepGrid].shape == (21, y0.shape[0])
     assert np.all(np.isfinite(out[u.StepGrid])) and np.any(out[u.StepGrid][-1] != y0)
     assert eqx.tree_equal(out[diffrax.StepTo], out[u.StepGrid])
+
+
+def test_simulate_substeps_steps_onto_the_saved_times_without_host_callbacks():
+    """`simulate(..., substeps=k)`: exactly k equal RK4 steps per saved interval
+    (non-uniform `ts`), the trajectory of the diffrax-free `simulate_fixed` (a second
+    integrator, to round-off), and of `ConstantStepSize` where the steps coincide;
+    its program has no host callbacks, where saving at `ts` by interpolation has
+    diffrax's runtime checks of the saved times as callbacks."""
+    system, state = _swinging_seed()
+    solver = u.SolverConfig(method="rk4", dt=0.01)
+    ts = jnp.array([0.0, 0.05, 0.1, 0.2, 0.25])
+    got = u.simulate(system, state, ts, solver, 5)
+    ref = u.simulate_fixed(system, state, ts, 5)
+    assert bool(got.success) and int(got.num_steps) == 20
+    np.testing.assert_allclose(_flat_rows(got.states), _flat_rows(ref.states), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.asarray(got.cable.tension), np.asarray(ref.cable.tension), rtol=1e-12)
+    uniform = jnp.linspace(0.0, 0.2, 5)
+    const = u.simulate(system, state, uniform, u.SolverConfig(method="rk4", dt=0.01))
+    sub = u.simulate(system, state, uniform, solver, 5)
+    np.testing.assert_allclose(_flat_rows(sub.states), _flat_rows(const.states), rtol=0, atol=1e-12)
+    assert host_callbacks(lambda t: u.simulate(system, state, t, solver, 5).states, ts) == []
+    assert host_callbacks(lambda t: u.simulate(system, state, t, solver).states, ts)
+    for bad, kw in (("tsit5", 5), ("rk4", 0), ("rk4", 2.0)):
+        cfg = u.SolverConfig(method=bad, dt=0.01)
+        with pytest.raises(ValueError, match="substeps"):
+            u.simulate(system, state, ts, cfg, kw)

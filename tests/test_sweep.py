@@ -18,6 +18,7 @@ from udeslung.sweep import (
     cable_mass_sweep,
     closed_loop_setup,
     explicit_bead_mass_floor,
+    fixed_substeps,
     parse_grid,
 )
 from udeslung.trajectories import Circle
@@ -72,7 +73,8 @@ def test_vmapped_chunks_equal_single_runs(small_sweep):
     fm, ref, cable, s0 = closed_loop_setup(p, Circle(radius=2.0, speed=5.0), beads=2, duration=0.3,
                                            min_bead_mass=r.settings["min_bead_mass"])
     solver = u.SolverConfig("rk4", dt=1e-3)
-    sol = _member(jnp.asarray(0.3), p, ref, cable, s0, jnp.asarray(r.ts), solver, None)
+    assert fixed_substeps(0.05, solver) == 50 and r.settings["step"] == pytest.approx(1e-3)
+    sol = _member(jnp.asarray(0.3), p, ref, cable, s0, jnp.asarray(r.ts), solver, None, 50)
     np.testing.assert_allclose(r.drone_pos[2], np.asarray(sol.states.drones.pos), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(r.on_drone[2], np.asarray(sol.cable.on_drone), rtol=1e-9, atol=1e-10)
 

@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
-from .solvers import SolverConfig, flat_term, rk4_step
+from .solvers import SolverConfig, flat_term, rk4_step, saved_at
 from .state import SystemState
 
 
@@ -71,30 +71,26 @@ def _result_message(code: int) -> str:
 
 
 def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
-             solver: SolverConfig = SolverConfig()) -> Solution:
+              solver: SolverConfig = SolverConfig(), substeps: int | None = None) -> Solution:
     """Integrate from `state0` at `ts[0]` and save at every time in `ts` (s, increasing).
+
+    - `solver`: `SolverConfig`; with `method="rk4"` the steps are `dt` and the saved
+      states are interpolated at `ts`, unless `substeps` is given.
+    - `substeps` (static int, RK4 only): exactly `substeps` equal steps per interval
+      of `ts` instead (`dt` unused), saved at step ends (`udeslung.solvers.saved_at`).
+      The compiled program then has no host callbacks (diffrax's runtime checks of the
+      saved times), so JAX's persistent compilation cache can store it.
 
     Jittable and vmappable over `system` (parameters, inputs), `state0` and `ts`.
     Failures never raise here: they are flagged in `Solution.success`; call
     `Solution.raise_if_failed()` outside `jit`/`vmap` to raise.
     """
     ts = jnp.asarray(ts, dtype=float)
+    kw, every = saved_at(solver, ts, substeps)
     term, y0, unravel = flat_term(vector_field, state0)
-    sol = diffrax.diffeqsolve(
-        term,
-        solver.solver(),
-        t0=ts[0],
-        t1=ts[-1],
-        dt0=solver.dt,
-        y0=y0,
-        args=system,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=solver.controller(),
-        max_steps=solver.max_steps,
-        adjoint=solver.adjoint_obj(),
-        throw=False,
-    )
-    return _solution(system, ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
+    sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
+    ys = sol.ys if every is None else sol.ys[::every]
+    return _solution(system, ts, jax.vmap(unravel)(ys), sol.result, sol.stats["num_steps"],
                      sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
 
 

@@ -181,6 +181,55 @@ def fixed_step_checkpoints(num_steps: int) -> int:
     return n if n <= 16 else (n + 1) // 2
 
 
+def substep_grid(ts, substeps: int):
+    """Exactly `substeps` equal steps per interval of the increasing times `ts` (T,)
+    s: the step ends, ((T − 1)·substeps + 1,), every `substeps`-th one a time of `ts`."""
+    frac = jnp.arange(substeps, dtype=ts.dtype) / substeps
+    grid = (ts[:-1, None] + (ts[1:] - ts[:-1])[:, None] * frac[None, :]).reshape(-1)
+    return jnp.concatenate([grid, ts[-1:]])
+
+
+def saved_at(solver: SolverConfig, ts, substeps: int | None = None) -> tuple[dict, int | None]:
+    """`diffrax.diffeqsolve` keyword arguments (`t0`, `t1`, `dt0`, `saveat`,
+    `stepsize_controller`, `max_steps`, `adjoint`) of a solve from `ts[0]` to `ts[-1]`
+    that saves at every time of `ts` (T,) s, and `every`: keep every `every`-th saved
+    state (None: the solve saves exactly at `ts`).
+
+    - `substeps` None: the solver's own steps (`ConstantStepSize` at `dt`, or the
+      adaptive controller), saved at `ts` by interpolation.
+    - `substeps` k (RK4 only): exactly k equal steps per interval of `ts`
+      (`StepGrid`), the saved times being step ends (no interpolation, and no
+      zero-length steps under `vmap`); every step is saved and every k-th kept.
+      With the recursive-checkpoint adjoint the reverse pass stores
+      `fixed_step_checkpoints(steps)` (unless `solver.adjoint_checkpoints` says
+      otherwise). Neither `StepGrid` nor step saving has diffrax's runtime checks of
+      the grid and of the saved times (host callbacks), so the compiled program can
+      be stored in JAX's persistent compilation cache. Backsolve saves at `ts`.
+    """
+    t0, t1 = ts[0], ts[-1]
+    if substeps is None:
+        return dict(t0=t0, t1=t1, dt0=solver.dt, saveat=diffrax.SaveAt(ts=ts),
+                    stepsize_controller=solver.controller(), max_steps=solver.max_steps,
+                    adjoint=solver.adjoint_obj()), None
+    if solver.method != "rk4":
+        raise ValueError(f"substeps: equal steps per saved interval are for method 'rk4', got "
+                         f"{solver.method!r} (use substeps=None)")
+    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+    grid = substep_grid(ts, int(substeps))
+    steps = grid.shape[0] - 1
+    adjoint = solver.adjoint_obj()
+    if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
+        adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(steps))
+    kw = dict(t0=t0, t1=t1, dt0=None, stepsize_controller=StepGrid(grid), max_steps=steps, adjoint=adjoint)
+    if solver.adjoint == "backsolve":
+        return {**kw, "saveat": diffrax.SaveAt(ts=ts)}, None
+    # keeping every step and picking the saved ones (the same states) spares the
+    # per-step save-time search and dense output: forward and reverse passes about
+    # 1.6x cheaper
+    return {**kw, "saveat": diffrax.SaveAt(t0=True, steps=True)}, int(substeps)
+
+
 def flat_term(vector_field: Callable, y0, *, jit: bool = True) -> tuple[diffrax.ODETerm, jax.Array, Callable]:
     """The ODE `ẏ = vector_field(t, y, args)` on PyTree states `y` shaped like `y0`,
     as a term on one flat vector: returns `(term, flat y0 (N,), unravel)`, where

@@ -14,6 +14,7 @@ recorded in every dataset's settings.
 """
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import equinox as eqx
@@ -224,24 +225,32 @@ def closed_loop_setup(params: SystemParams, trajectory, *, beads: int, duration:
     return fm, ref, cable, state0
 
 
+def fixed_substeps(save_dt: float, solver: SolverConfig) -> int | None:
+    """Steps per saved interval of `save_dt` s for a fixed-step RK4 `solver`: the fewest
+    equal steps of at most `solver.dt`, `ceil(save_dt / dt)` (None for adaptive
+    solvers, which step on their own)."""
+    return max(1, math.ceil(save_dt / solver.dt - 1e-9)) if solver.method == "rk4" else None
+
+
 @eqx.filter_jit
-def run_members(masses, params, ref, cable, state0, ts, solver, gains=None):
+def run_members(masses, params, ref, cable, state0, ts, solver, gains=None, substeps=None):
     """`vmap` of `_member` over `masses` (B,) kg, compiled once per shape and solver."""
-    return jax.vmap(_member, in_axes=(0, None, None, None, None, None, None, None))(
-        masses, params, ref, cable, state0, ts, solver, gains)
+    return jax.vmap(_member, in_axes=(0, None, None, None, None, None, None, None, None))(
+        masses, params, ref, cable, state0, ts, solver, gains, substeps)
 
 
-def _member(mass, params, ref, cable, state0, ts, solver, gains):
+def _member(mass, params, ref, cable, state0, ts, solver, gains, substeps=None):
     """One closed-loop simulation with every cable of mass `mass` (kg), from `state0`
     with its chains pre-tensioned (`pretensioned_start`: the segments carry the
-    link forces of inextensible cables at t = 0, so the load is not dropped)."""
+    link forces of inextensible cables at t = 0, so the load is not dropped);
+    `substeps`: as in `simulate`."""
     n = params.n
     p = eqx.tree_at(lambda q: q.cable_mass, params, jnp.broadcast_to(mass, (n,)))
     k = ControllerGains.default(p) if gains is None else gains
     system = SlungLoadSystem(params=p, cable=cable, inputs=GeometricController(ref, k))
     thrust, moment = system.inputs(ts[0], state0, p)
     state0 = pretensioned_start(p, cable, state0, external_wrenches(p, state0, thrust, moment))
-    return simulate(system, state0, ts, solver)
+    return simulate(system, state0, ts, solver, substeps)
 
 
 def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: float = 2.5,
@@ -259,7 +268,11 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     - `trajectory`: a `udeslung.trajectories` load trajectory (massless flatness
       reference for the controller).
     - `duration` s, `save_dt` s: saved times `0, save_dt, …, duration`.
-    - `beads`: N per cable. `solver`: `SolverConfig` (default RK4 at 1 ms).
+    - `beads`: N per cable. `solver`: `SolverConfig` (default RK4 at 1 ms). A
+      fixed-step RK4 sweep takes `ceil(save_dt / dt)` equal steps per saved interval
+      (steps of at most `dt`, `settings["step"]`), saved at step ends
+      (`simulate(..., substeps=...)`), so its compiled program has no host callbacks
+      and goes into JAX's persistent compilation cache.
     - `batch`: members per vmapped chunk (memory ∝ batch · T); a sweep of fewer
       members runs as one chunk of its own size, unless `pad`.
     - `pad`: run every chunk at `batch` members (the last padded with copies of
@@ -287,6 +300,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                          else 1e-3)
     batch = int(batch) if pad else int(min(batch, masses.size))
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
+    substeps = fixed_substeps(save_dt, solver)
     fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
                                                min_bead_mass=jnp.asarray(min_bead_mass, dtype=float))
     out = []
@@ -295,7 +309,8 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     for c in range(nchunks):
         chunk = masses[c * batch:(c + 1) * batch]
         padded = np.concatenate([chunk, np.full(batch - chunk.size, chunk[-1])])
-        sol = run_members(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains)
+        sol = run_members(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains,
+                          substeps)
         sol = jax.block_until_ready(sol)
         out.append(jax.tree_util.tree_map(lambda x, k=chunk.size: np.asarray(x)[:k], sol))
         if progress is not None:
@@ -319,7 +334,8 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     settings = {
         "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
         "initial_chain": "pretensioned (rigid-chain link forces at t = 0)",
-        "solver": solver.method, "step": solver.dt, "rtol": solver.rtol, "atol": solver.atol,
+        "solver": solver.method, "step": save_dt / substeps if substeps else solver.dt,
+        "rtol": solver.rtol, "atol": solver.atol,
         "duration": float(duration), "save_dt": float(save_dt), "controller": "geometric SE(3) (Lee 2010)",
         "trajectory": _settings_of(trajectory),
     }

@@ -2,6 +2,7 @@
 truth simulations with lumped-mass cables over a grid of cable masses (docs/cables.md)."""
 
 import csv
+import math
 import os
 
 from ..presets import PRESETS, get_preset
@@ -76,8 +77,15 @@ def run(args) -> int:
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise UserError(f"--out {args.out!r} exists and is not a folder")
     os.makedirs(args.out, exist_ok=True)
-    solver = (SolverConfig(method="rk4", dt=args.step, max_steps=10**7) if args.solver == "rk4"
-              else SolverConfig(method="tsit5", rtol=args.rtol, atol=args.atol, max_steps=10**6))
+    if args.solver == "rk4":
+        # the default step budget where it suffices: the same program as a library
+        # sweep with the default solver (and its persistent-cache entry)
+        solver = SolverConfig(method="rk4", dt=args.step)
+        steps = math.ceil(args.duration / args.step) + 1
+        if steps > solver.max_steps:
+            solver = SolverConfig(method="rk4", dt=args.step, max_steps=2 * steps)
+    else:
+        solver = SolverConfig(method="tsit5", rtol=args.rtol, atol=args.atol, max_steps=10**6)
     progress(args, f"sweep: {masses.size} cable masses {masses.min():.4g}–{masses.max():.4g} kg, "
                    f"{args.trajectory} on {args.preset}, {args.duration:g} s, {args.beads} beads, "
                    f"{args.solver}, batches of {min(args.batch, masses.size)} (first chunk compiles) ...")

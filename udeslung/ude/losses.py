@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solvers import SolverConfig, StepGrid, fixed_step_checkpoints, flat_term
+from ..solvers import SolverConfig, flat_term, saved_at
 from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import TensionNetwork
@@ -95,39 +95,16 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     state), and the returned states carry that cable state.
 
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
-    sample interval (`udeslung.StepGrid`), so every window of a batch takes the same
-    steps and the saved times are step ends (no interpolation, no zero-length steps
-    under `vmap`; every step is saved and every `substeps`-th kept); the
-    recursive-checkpoint adjoint then stores `fixed_step_checkpoints(steps)` of them
-    (unless `solver.adjoint_checkpoints` says otherwise). Other methods use their
+    sample interval (`udeslung.solvers.saved_at`), so every window of a batch takes
+    the same steps and the saved times are step ends. Other methods use their
     adaptive controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
     state0 = SystemState(drones=state0.drones, load=state0.load,
                          cable=model.init_state(params, state0.drones, state0.load))
-    saveat, every = diffrax.SaveAt(ts=ts), None
-    if solver.method == "rk4":
-        frac = jnp.arange(substeps, dtype=ts.dtype) / substeps
-        grid = (ts[:-1, None] + (ts[1:] - ts[:-1])[:, None] * frac[None, :]).reshape(-1)
-        grid = jnp.concatenate([grid, ts[-1:]])
-        controller, dt0, max_steps = StepGrid(grid), None, grid.shape[0] - 1
-        adjoint = solver.adjoint_obj()
-        if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
-            adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(max_steps))
-        if solver.adjoint != "backsolve":  # (backsolve saves at `ts` only)
-            # the saved times are every `substeps`-th step end: keep every step and pick
-            # those (the same states; no per-step save-time search or dense output, which
-            # makes the forward and reverse passes about 1.6x cheaper)
-            saveat, every = diffrax.SaveAt(t0=True, steps=True), substeps
-    else:
-        controller, dt0, max_steps = solver.controller(), solver.dt, solver.max_steps
-        adjoint = solver.adjoint_obj()
+    kw, every = saved_at(solver, ts, substeps if solver.method == "rk4" else None)
     term, y0, unravel = flat_term(vector_field, state0)
-    sol = diffrax.diffeqsolve(
-        term, solver.solver(), t0=ts[0], t1=ts[-1], dt0=dt0,
-        y0=y0, args=system, saveat=saveat,
-        stepsize_controller=controller, max_steps=max_steps,
-        adjoint=adjoint, throw=False)
+    sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
     ys = sol.ys if every is None else sol.ys[::every]
     finite = jnp.all(jnp.isfinite(ys))
     return jax.vmap(unravel)(ys), (sol.result == diffrax.RESULTS.successful) & finite
