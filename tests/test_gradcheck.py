@@ -121,6 +121,31 @@ def test_analytic_report(analytic_report):
     assert "| fd-central | float64 |" in md and "| rev | float32 |" in md
 
 
+def test_programs_compile_first_and_in_parallel_with_the_same_results(analytic_report):
+    # With compile_workers=2 every program of the check (reference, each AD method per
+    # dtype, the loss and its vmapped FD form per dtype; one loss object here, so 4 per
+    # dtype) is in the cache before anything is measured; the numbers equal the
+    # sequential check's.
+    methods = [gc.ADMethod("rev", _loss), gc.ADMethod("fwd", _loss, "forward")]
+    flat = gc.FlatParams(THETA)
+    seen = []
+    cache = {}
+    r = gc.check_gradients(THETA, methods=methods, fd_loss=_loss, reference_loss=_loss, repeats=1,
+                           cache=cache, compile_workers=2,
+                           progress=lambda m: seen.append((m, len(cache))))
+    assert seen[0] == ("compiling 8 programs, 2 at a time", 0)
+    assert seen[1][0].startswith("reference") and seen[1][1] == len(cache) == 8
+    assert all(len(k) == 5 and k[3] == flat.treedef for k in cache)
+    for a, b in zip(r["methods"], analytic_report["methods"], strict=True):
+        assert (a["name"], a["dtype"], a["step"]) == (b["name"], b["dtype"], b["step"])
+        assert a["rel_l2"] == b["rel_l2"] and a["worst"] == b["worst"]
+    assert r["fd_sweep"] == analytic_report["fd_sweep"]
+    assert r["reference"]["gradient"] == analytic_report["reference"]["gradient"]
+    before = dict(cache)
+    gc.compile_programs(cache, flat, [("reverse", _loss, "float64")], workers=2)
+    assert cache == before  # nothing compiled twice
+
+
 def test_validation():
     with pytest.raises(ValueError, match="ADMethod.mode"):
         gc.ADMethod("x", _loss, mode="sideways")

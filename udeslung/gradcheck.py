@@ -136,16 +136,18 @@ def _steps(x, h):
     return (x + np.asarray(h, x.dtype)) - x
 
 
-def _batched_eval(floss, batch: int):
+def _batched_eval(floss, batch: int, compiled: Callable | None = None):
     """`points (m, p) -> f (m,)` (NumPy), vmapped in chunks of `batch` rows (one
     compile per dtype: the last chunk is padded). Points, chunks and values stay on
-    the host as NumPy arrays, so no small eager JAX operation is compiled besides."""
-    f = jax.jit(jax.vmap(floss))
+    the host as NumPy arrays, so no small eager JAX operation is compiled besides.
+    `compiled`: the vmapped loss already compiled for chunks of `batch` rows (every
+    chunk is then padded to `batch` rows)."""
+    f = compiled if compiled is not None else jax.jit(jax.vmap(floss))
 
     def run(points):
         points = np.asarray(points)
         m = points.shape[0]
-        size = min(batch, m)
+        size = batch if compiled is not None else min(batch, m)
         out = []
         for start in range(0, m, size):
             chunk = points[start:start + size]
@@ -642,7 +644,7 @@ def adjoint_options(solver: SolverConfig, num_steps: int | None) -> dict:
 
 
 def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int = 9,
-                   dtype: str = "float64", cache: dict | None = None,
+                   dtype: str = "float64", cache: dict | None = None, compile_workers: int = 1,
                    progress: Callable[[str], None] | None = None) -> dict:
     """Wall time of several loss evaluations and gradients at `θ`, in one process.
 
@@ -657,6 +659,7 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
     (`time.process_time`, all threads of this process: on a machine shared with other
     jobs it counts only this process's work, so it is the load-insensitive cost)
     `cpu_median_s`, `cpu_min_s` and `ratio_cpu` (median of same-round CPU ratios).
+    `compile_workers`: programs compiled at a time (`compile_programs`).
     """
     say = progress or (lambda msg: None)
     if baseline not in losses:
@@ -670,11 +673,12 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
     for name, (loss, mode) in losses.items():
         if mode not in ("value", *AD_MODES):
             raise ValueError(f"losses[{name!r}]: mode must be 'value', 'reverse' or 'forward', got {mode!r}")
-        say(f"compiling {name} ({mode}, {dtype})")
-        kind = "loss" if mode == "value" else mode
-        build = (lambda loss=loss: flat_loss(loss, flat)) if mode == "value" else \
-            (lambda loss=loss, mode=mode: _ad_grad(flat_loss(loss, flat), mode))
-        fns[name], c = _compile_cached(cache, kind, loss, flat, dtype, x, build)
+    kinds = {name: "loss" if mode == "value" else mode for name, (_, mode) in losses.items()}
+    compile_programs(cache, flat, [(kinds[name], loss, dtype) for name, (loss, _) in losses.items()],
+                     workers=compile_workers, progress=say)
+    for name, (loss, mode) in losses.items():
+        build, _ = _program(kinds[name], loss, flat, dtype)
+        fns[name], c = _compile_cached(cache, kinds[name], loss, flat, dtype, x, build)
         jax.block_until_ready(fns[name](x))
         rows[name] = {"mode": mode, "compile_s": c}
     times = {name: [] for name in fns}
@@ -707,6 +711,54 @@ def _compile_cached(cache, kind, loss, flat, dname, x, build):
         fn = jax.jit(build()).lower(x).compile()
         cache[key] = (fn, time.perf_counter() - t0, loss)  # the loss is kept alive: its id stays unique
     return cache[key][0], cache[key][1]
+
+
+def _program(kind, loss, flat: FlatParams, dname: str):
+    """`(build, example argument)` of one program of a check: `kind` is `"loss"`,
+    an AD mode (`"reverse"`, `"forward"`) or `("vmap", rows)` (the loss vmapped over
+    chunks of `rows` points, for finite differences)."""
+    x = flat.x0.astype(DTYPES[dname])
+    if kind == "loss":
+        return (lambda: flat_loss(loss, flat)), x
+    if kind in AD_MODES:
+        return (lambda: _ad_grad(flat_loss(loss, flat), kind)), x
+    return (lambda: jax.vmap(flat_loss(loss, flat))), jnp.zeros((kind[1], flat.size), x.dtype)
+
+
+def compile_programs(cache: dict, flat: FlatParams, programs, *, workers: int = 1,
+                     progress: Callable[[str], None] | None = None) -> None:
+    """Compile every `(kind, loss, dtype)` of `programs` (see `_program`) not yet in
+    `cache`, `workers` at a time on threads, before anything is timed.
+
+    XLA releases the GIL while it compiles, so on a multi-core CPU one program
+    compiles while the next is traced (tracing itself holds the GIL). Each program's
+    `compile_s` is its own trace + lower + compile wall time, which is longer than
+    alone when programs overlap; `workers=1` compiles them one after another."""
+    todo, seen = [], set()
+    for kind, loss, dname in programs:
+        key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+        if key not in cache and key not in seen:
+            seen.add(key)
+            todo.append((kind, loss, dname))
+    if not todo:
+        return
+    if progress is not None:
+        progress(f"compiling {len(todo)} programs" + (f", {workers} at a time" if workers > 1 else ""))
+
+    def one(item):
+        kind, loss, dname = item
+        build, x = _program(kind, loss, flat, dname)
+        _compile_cached(cache, kind, loss, flat, dname, x, build)
+
+    if workers <= 1 or len(todo) == 1:
+        for item in todo:
+            one(item)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=int(workers)) as pool:
+        for fut in [pool.submit(one, item) for item in todo]:
+            fut.result()
 
 
 # ---------------------------------------------------------------- the check
@@ -755,6 +807,7 @@ def check_gradients(
     time_sequential_fd: bool = True,
     progress: Callable[[str], None] | None = None,
     cache: dict | None = None,
+    compile_workers: int = 1,
 ) -> dict:
     """Measure every gradient method of a scalar loss at `θ` against the reference.
 
@@ -780,6 +833,9 @@ def check_gradients(
     - `cache`: a dict kept across calls at several points θ of the same structure
       (same loss objects) so that each function is compiled once; the compile time
       reported is the first one.
+    - `compile_workers`: every program of the check (reference, AD methods, losses,
+      vmapped finite-difference losses) is compiled first, this many at a time
+      (`compile_programs`), then everything is measured.
 
     Returns a JSON-ready dict (NaN as None): `n_params`, `reference`, `methods` (one
     row per method and dtype; FD rows at their best step), `fd_sweep` (every step),
@@ -807,23 +863,32 @@ def check_gradients(
     cache = {} if cache is None else cache
     results: dict = {}
 
-    def compiled(kind, loss, dname, build):
-        """Compile once per (function, dtype) across calls sharing `cache`; time here."""
-        fn, c = _compile_cached(cache, kind, loss, flat, dname, xs[dname], build)
+    def program(kind, loss, dname):
+        """Compiled once per (function, dtype) across calls sharing `cache`."""
+        build, x = _program(kind, loss, flat, dname)
+        return _compile_cached(cache, kind, loss, flat, dname, x, build)
+
+    def compiled(kind, loss, dname):
+        fn, c = program(kind, loss, dname)
         return fn, c, time_python(lambda: fn(xs[dname]), repeats=repeats)
 
     def ad(loss, mode, dname):
         key = (id(loss), mode, dname)
         if key not in results:
-            fn, c, t = compiled(mode, loss, dname, lambda: _ad_grad(flat_loss(loss, flat), mode))
+            fn, c, t = compiled(mode, loss, dname)
             results[key] = (np.asarray(fn(xs[dname])), c, t)
         return results[key]
 
     def evaluator(loss, dname):
-        key = ("vmap", id(loss), dname, flat.treedef, tuple(flat.shapes), chunk)
-        if key not in cache:
-            cache[key] = _batched_eval(flat_loss(loss, flat), chunk)
-        return cache[key]
+        return _batched_eval(None, chunk, program(("vmap", chunk), loss, dname)[0])
+
+    plan = [("reverse", reference_loss, "float64"), ("loss", reference_loss, "float64"),
+            (("vmap", chunk), reference_loss, "float64")]
+    for dname in dtypes:
+        plan += [(m.mode, m.loss, dname) for m in methods if m.dtypes is None or dname in m.dtypes]
+        if fd_loss is not None:
+            plan += [("loss", fd_loss, dname), (("vmap", chunk), fd_loss, dname)]
+    compile_programs(cache, flat, plan, workers=compile_workers, progress=say)
 
     say(f"reference: float64 reverse mode of the reference loss ({p} parameters)")
     ref, ref_c, ref_t = ad(reference_loss, "reverse", "float64")
@@ -839,8 +904,7 @@ def check_gradients(
     rich_est, rich_h0, rich = min(tried, key=lambda z: z[0])
     reference = {
         "method": "reverse mode, float64, reference loss",
-        "loss": float(compiled("loss", reference_loss, "float64",
-                               lambda: flat_loss(reference_loss, flat))[0](xs["float64"])),
+        "loss": float(program("loss", reference_loss, "float64")[0](xs["float64"])),
         "norm": float(np.linalg.norm(ref)),
         "gradient": ref.tolist(),
         "compile_s": ref_c, "time_s": ref_t[0], "time_min_s": ref_t[1],
@@ -861,7 +925,7 @@ def check_gradients(
             rows.append({"name": m.name, "kind": m.mode, "dtype": dname, "step": None, "scheme": None,
                          "time_s": t[0], "time_min_s": t[1], "compile_s": c, **compare(g, ref)})
         if fd_loss is not None:
-            fn, c, t = compiled("loss", fd_loss, dname, lambda: flat_loss(fd_loss, flat))
+            fn, c, t = compiled("loss", fd_loss, dname)
             loss_fns[dname] = fn
             timing[f"loss_{dname}_s"], timing[f"loss_{dname}_min_s"] = t
             timing[f"loss_{dname}_compile_s"] = c
@@ -895,8 +959,7 @@ def check_gradients(
                              "step": steps[best], "scheme": scheme, "time_s": fd_t[0], "time_min_s": fd_t[1],
                              "compile_s": None, **errs[best]})
         if time_sequential_fd:
-            f = loss_fns.get("float64") or compiled("loss", fd_loss, "float64",
-                                                    lambda: flat_loss(fd_loss, flat))[0]
+            f = loss_fns.get("float64") or program("loss", fd_loss, "float64")[0]
             h = sweep.get("float64", {}).get("central", {}).get("best_step") or 1e-6
             pts, hv = fd_points(xs["float64"], h, "central")
             pts_list = list(pts)

@@ -104,7 +104,7 @@ PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "
 CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": [1e-2, 1e-3, 1e-4],
               "richardson_levels": 4,
               "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True,
-              "adjoint_timing": True, "timing_repeats": 9}
+              "adjoint_timing": True, "timing_repeats": 9, "compile_workers": 2}
 
 
 def load_config(path: str | None) -> dict:
@@ -138,7 +138,7 @@ def load_config(path: str | None) -> dict:
     h0 = chk["richardson_h0"]
     chk["richardson_h0"] = [_pos("check.richardson_h0[]", h) for h in (h0 if isinstance(h0, list) else [h0])]
     for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1),
-                  ("timing_repeats", 1)):
+                  ("timing_repeats", 1), ("compile_workers", 1)):
         if not isinstance(chk[k], int) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
     for k in ("sequential_fd", "adjoint_timing"):
@@ -250,7 +250,7 @@ def run(args) -> int:
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
                 time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
-                progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
+                compile_workers=chk["compile_workers"], progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
             if "float32" in case.dtypes and pname == next(iter(problems)):
                 rep["float32_audit"] = gc.float32_audit(prob.theta, loss(case.solver(hz)))
@@ -259,7 +259,7 @@ def run(args) -> int:
                 opts = gc.adjoint_options(sv, base.num_steps(sv))
                 rep["adjoint_timing"] = gc.time_gradients(
                     prob.theta, {k: (loss(s, r), mode) for k, (s, r, mode) in opts.items()},
-                    repeats=chk["timing_repeats"], cache=cache,
+                    repeats=chk["timing_repeats"], cache=cache, compile_workers=chk["compile_workers"],
                     progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] adjoints: {m}"))
             points[pname]["cases"][case.name] = rep
             if rep["fd_sweep"]:
