@@ -372,7 +372,7 @@ def test_cli_config_resolves_defaults():
     from udeslung.cli.cmd_gradcheck import load_config
 
     cfg = load_config("experiments/gradcheck.toml")
-    assert [c["name"] for c in cfg["case"]] == ["rk4", "tsit5", "tsit5-loose"]
+    assert [c["name"] for c in cfg["case"]] == ["tsit5", "tsit5-loose", "rk4"]  # RK4 (the timed targets) last
     assert cfg["check"]["steps"][0] == 0.1 and cfg["check"]["steps"][-1] == 1e-12
     assert load_config(None)["problem"]["width"] == 20
 
@@ -383,6 +383,7 @@ def test_cli_config_resolves_defaults():
     ("[[case]]\nname = 'a'\nmethod = 'euler'\n", "method"),
     ("[[case]]\nname = 'a'\nmethod = 'tsit5'\ndtypes = ['float32']\n", "float64"),
     ("[check]\nsteps = [1e-3, -1.0]\n", "steps"),
+    ("[check]\ncompile_workers = 0\n", "compile_workers"),
     ("[problem]\npoints = ['best']\n", "points"),
     ("not toml = = 1", "TOML"),
 ])
