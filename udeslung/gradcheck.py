@@ -670,7 +670,7 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
     x = flat.x0.astype(DTYPES[dtype])
     cache = {} if cache is None else cache
     fns, rows = {}, {}
-    for name, (loss, mode) in losses.items():
+    for name, (_, mode) in losses.items():
         if mode not in ("value", *AD_MODES):
             raise ValueError(f"losses[{name!r}]: mode must be 'value', 'reverse' or 'forward', got {mode!r}")
     kinds = {name: "loss" if mode == "value" else mode for name, (_, mode) in losses.items()}

@@ -250,7 +250,8 @@ def run(args) -> int:
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
                 time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
-                compile_workers=chk["compile_workers"], progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
+                compile_workers=chk["compile_workers"],
+                progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
             if "float32" in case.dtypes and pname == next(iter(problems)):
                 rep["float32_audit"] = gc.float32_audit(prob.theta, loss(case.solver(hz)))
