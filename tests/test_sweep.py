@@ -32,6 +32,18 @@ def test_parse_grid():
             parse_grid(bad)
 
 
+def test_sweep_cli_solver_keeps_the_default_step_budget_where_it_suffices():
+    from argparse import Namespace
+
+    from udeslung.cli.cmd_sweep import sweep_solver
+
+    rk4 = lambda duration: sweep_solver(Namespace(solver="rk4", step=1e-3, duration=duration))
+    assert rk4(2.5) == u.SolverConfig(method="rk4", dt=1e-3)  # the library sweep's default
+    assert rk4(250.0).max_steps == 2 * 250_001 > u.SolverConfig(method="rk4", dt=1e-3).max_steps
+    ts5 = sweep_solver(Namespace(solver="tsit5", rtol=1e-6, atol=1e-8, duration=2.5))
+    assert (ts5.method, ts5.rtol, ts5.max_steps) == ("tsit5", 1e-6, 10**6)
+
+
 def test_bead_floor_puts_fastest_mode_on_the_stability_bound():
     # Independent check: eigenvalues of the linearised bead dynamics (fixed ends, taut
     # chain) at the floor mass, from the Jacobian of the actual force law.

@@ -60,6 +60,19 @@ def add_arguments(p):
     add_format_argument(p)
 
 
+def sweep_solver(args) -> SolverConfig:
+    """The sweep's `SolverConfig` from `--solver`, `--step`, `--rtol`, `--atol` and
+    `--duration`. RK4 keeps the library's default step budget where it suffices, so
+    the program is a library sweep's with the default solver (the same
+    persistent-cache entry), and doubles the steps the run needs otherwise."""
+    if args.solver != "rk4":
+        return SolverConfig(method="tsit5", rtol=args.rtol, atol=args.atol, max_steps=10**6)
+    solver = SolverConfig(method="rk4", dt=args.step)
+    steps = math.ceil(args.duration / args.step) + 1
+    return solver if steps <= solver.max_steps else SolverConfig(method="rk4", dt=args.step,
+                                                                max_steps=2 * steps)
+
+
 def run(args) -> int:
     from ..sweep import cable_mass_sweep, parse_grid
     from ._common import compile_cache
@@ -77,15 +90,7 @@ def run(args) -> int:
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise UserError(f"--out {args.out!r} exists and is not a folder")
     os.makedirs(args.out, exist_ok=True)
-    if args.solver == "rk4":
-        # the default step budget where it suffices: the same program as a library
-        # sweep with the default solver (and its persistent-cache entry)
-        solver = SolverConfig(method="rk4", dt=args.step)
-        steps = math.ceil(args.duration / args.step) + 1
-        if steps > solver.max_steps:
-            solver = SolverConfig(method="rk4", dt=args.step, max_steps=2 * steps)
-    else:
-        solver = SolverConfig(method="tsit5", rtol=args.rtol, atol=args.atol, max_steps=10**6)
+    solver = sweep_solver(args)
     progress(args, f"sweep: {masses.size} cable masses {masses.min():.4g}–{masses.max():.4g} kg, "
                    f"{args.trajectory} on {args.preset}, {args.duration:g} s, {args.beads} beads, "
                    f"{args.solver}, batches of {min(args.batch, masses.size)} (first chunk compiles) ...")
