@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
-from .solvers import SolverConfig, flat_term, rk4_step, saved_at
+from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step, saved_at
 from .state import SystemState
 
 
@@ -77,21 +77,48 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
     - `solver`: `SolverConfig`; with `method="rk4"` the steps are `dt` and the saved
       states are interpolated at `ts`, unless `substeps` is given.
     - `substeps` (static int, RK4 only): exactly `substeps` equal steps per interval
-      of `ts` instead (`dt` unused), saved at step ends (`udeslung.solvers.saved_at`).
-      The compiled program then has no host callbacks (diffrax's runtime checks of the
-      saved times), so JAX's persistent compilation cache can store it.
+      of `ts` instead (`dt` unused), as one solve per interval (`jax.lax.scan`) that
+      saves its end. The compiled program then has no host callbacks (diffrax's
+      run-time checks of saved times), so JAX's persistent compilation cache can
+      store it, and it keeps only the saved states.
 
     Jittable and vmappable over `system` (parameters, inputs), `state0` and `ts`.
     Failures never raise here: they are flagged in `Solution.success`; call
     `Solution.raise_if_failed()` outside `jit`/`vmap` to raise.
     """
     ts = jnp.asarray(ts, dtype=float)
-    kw, every = saved_at(solver, ts, substeps)
     term, y0, unravel = flat_term(vector_field, state0)
+    if substeps is not None:
+        ys, result, steps = _step_onto(term, y0, system, ts, solver, substeps)
+        return _solution(system, ts, jax.vmap(unravel)(ys), result, steps, steps, jnp.asarray(0))
+    kw, _ = saved_at(solver, ts)
     sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
-    ys = sol.ys if every is None else sol.ys[::every]
-    return _solution(system, ts, jax.vmap(unravel)(ys), sol.result, sol.stats["num_steps"],
+    return _solution(system, ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
                      sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
+
+
+def _step_onto(term, y0, args, ts, solver: SolverConfig, substeps: int):
+    """`substeps` equal RK4 steps over each interval of `ts` (`StepGrid`, one diffrax
+    solve per interval, saving its end): `(ys (T, N), result, num_steps)`, the result
+    being the first interval's failure, if any."""
+    check_substeps(solver, substeps)
+    k = int(substeps)
+    frac = jnp.arange(k + 1, dtype=ts.dtype) / k
+
+    def interval(carry, pair):
+        y, res, steps = carry
+        a, b = pair[0], pair[1]
+        grid = (a + (b - a) * frac).at[-1].set(b)
+        sol = diffrax.diffeqsolve(term, solver.solver(), t0=a, t1=b, dt0=None, y0=y, args=args,
+                                  saveat=diffrax.SaveAt(t1=True), stepsize_controller=StepGrid(grid),
+                                  max_steps=k, adjoint=solver.adjoint_obj(), throw=False)
+        res = diffrax.RESULTS.where(res == diffrax.RESULTS.successful, sol.result, res)
+        y1 = sol.ys[-1]
+        return (y1, res, steps + sol.stats["num_steps"]), y1
+
+    pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
+    (_, result, steps), ys = jax.lax.scan(interval, (y0, diffrax.RESULTS.successful, jnp.asarray(0)), pairs)
+    return jnp.concatenate([y0[None], ys]), result, steps
 
 
 def _solution(system, ts, states, result, steps, accepted, rejected) -> Solution:

@@ -189,6 +189,16 @@ def substep_grid(ts, substeps: int):
     return jnp.concatenate([grid, ts[-1:]])
 
 
+def check_substeps(solver: SolverConfig, substeps) -> None:
+    """`substeps` (equal RK4 steps per saved interval) must be an integer >= 1, and
+    the method RK4."""
+    if solver.method != "rk4":
+        raise ValueError(f"substeps: equal steps per saved interval are for method 'rk4', got "
+                         f"{solver.method!r} (use substeps=None)")
+    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+
+
 def saved_at(solver: SolverConfig, ts, substeps: int | None = None) -> tuple[dict, int | None]:
     """`diffrax.diffeqsolve` keyword arguments (`t0`, `t1`, `dt0`, `saveat`,
     `stepsize_controller`, `max_steps`, `adjoint`) of a solve from `ts[0]` to `ts[-1]`
@@ -211,11 +221,7 @@ def saved_at(solver: SolverConfig, ts, substeps: int | None = None) -> tuple[dic
         return dict(t0=t0, t1=t1, dt0=solver.dt, saveat=diffrax.SaveAt(ts=ts),
                     stepsize_controller=solver.controller(), max_steps=solver.max_steps,
                     adjoint=solver.adjoint_obj()), None
-    if solver.method != "rk4":
-        raise ValueError(f"substeps: equal steps per saved interval are for method 'rk4', got "
-                         f"{solver.method!r} (use substeps=None)")
-    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+    check_substeps(solver, substeps)
     grid = substep_grid(ts, int(substeps))
     steps = grid.shape[0] - 1
     adjoint = solver.adjoint_obj()
