@@ -702,10 +702,14 @@ def time_gradients(theta, losses: dict, *, baseline: str = "loss", repeats: int 
                       "functions": rows})
 
 
+def _cache_key(kind, loss, flat: FlatParams, dname: str) -> tuple:
+    return (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+
+
 def _compile_cached(cache, kind, loss, flat, dname, x, build):
     """`(compiled, compile_s)` of `build()` at `x`, compiled once per (function, dtype)
     across calls sharing `cache`; the compile time reported is the first one."""
-    key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+    key = _cache_key(kind, loss, flat, dname)
     if key not in cache:
         t0 = time.perf_counter()
         fn = jax.jit(build()).lower(x).compile()
@@ -736,7 +740,7 @@ def compile_programs(cache: dict, flat: FlatParams, programs, *, workers: int = 
     alone when programs overlap; `workers=1` compiles them one after another."""
     todo, seen = [], set()
     for kind, loss, dname in programs:
-        key = (kind, id(loss), dname, flat.treedef, tuple(flat.shapes))
+        key = _cache_key(kind, loss, flat, dname)
         if key not in cache and key not in seen:
             seen.add(key)
             todo.append((kind, loss, dname))
@@ -785,6 +789,9 @@ class ADMethod:
                              f"got {self.dtypes!r}")
         if not self.name:
             raise ValueError("ADMethod.name: must be non-empty")
+
+    def measured_in(self, dtype: str) -> bool:
+        return self.dtypes is None or dtype in self.dtypes
 
 
 def _ad_grad(floss, mode):
@@ -885,7 +892,7 @@ def check_gradients(
     plan = [("reverse", reference_loss, "float64"), ("loss", reference_loss, "float64"),
             (("vmap", chunk), reference_loss, "float64")]
     for dname in dtypes:
-        plan += [(m.mode, m.loss, dname) for m in methods if m.dtypes is None or dname in m.dtypes]
+        plan += [(m.mode, m.loss, dname) for m in methods if m.measured_in(dname)]
         if fd_loss is not None:
             plan += [("loss", fd_loss, dname), (("vmap", chunk), fd_loss, dname)]
     compile_programs(cache, flat, plan, workers=compile_workers, progress=say)
@@ -918,7 +925,7 @@ def check_gradients(
     loss_fns = {}
     for dname in dtypes:
         for m in methods:
-            if m.dtypes is not None and dname not in m.dtypes:
+            if not m.measured_in(dname):
                 continue
             say(f"{m.name}: {m.mode} mode, {dname}")
             g, c, t = ad(m.loss, m.mode, dname)
@@ -974,7 +981,7 @@ def check_gradients(
         say(f"timing the loss and the float64 AD gradients round-robin ({repeats} rounds)")
         rr = time_gradients(theta, {"loss": (fd_loss, "value"),
                                     **{m.name: (m.loss, m.mode) for m in methods
-                                       if m.dtypes is None or "float64" in m.dtypes}},
+                                       if m.measured_in("float64")}},
                             repeats=repeats, cache=cache)
         timing["round_robin"] = rr
     for stat, suffix in (("ratios", "s"), ("ratios_min", "min_s")):

@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
-from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step, saved_at
+from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step, saved_at, substep_grid
 from .state import SystemState
 
 
@@ -103,14 +103,12 @@ def _step_onto(term, y0, args, ts, solver: SolverConfig, substeps: int):
     being the first interval's failure, if any."""
     check_substeps(solver, substeps)
     k = int(substeps)
-    frac = jnp.arange(k + 1, dtype=ts.dtype) / k
 
     def interval(carry, pair):
         y, res, steps = carry
-        a, b = pair[0], pair[1]
-        grid = (a + (b - a) * frac).at[-1].set(b)
-        sol = diffrax.diffeqsolve(term, solver.solver(), t0=a, t1=b, dt0=None, y0=y, args=args,
-                                  saveat=diffrax.SaveAt(t1=True), stepsize_controller=StepGrid(grid),
+        sol = diffrax.diffeqsolve(term, solver.solver(), t0=pair[0], t1=pair[1], dt0=None, y0=y, args=args,
+                                  saveat=diffrax.SaveAt(t1=True),
+                                  stepsize_controller=StepGrid(substep_grid(pair, k)),
                                   max_steps=k, adjoint=solver.adjoint_obj(), throw=False)
         res = diffrax.RESULTS.where(res == diffrax.RESULTS.successful, sol.result, res)
         y1 = sol.ys[-1]
