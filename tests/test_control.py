@@ -105,3 +105,31 @@ def test_closed_loop_circle_and_figure8_bounded_10s():
             # reference by t = 30 s, measured)
             e = np.linalg.norm(r.load_pos - r.ref_load_pos[None], axis=-1)
             assert np.all(e[:, -25:].max(axis=1) <= 1.25 * e[:, 50:75].max(axis=1) + 0.05), (preset, traj)
+
+
+
+def test_sample_reference_of_a_flatness_map_shares_its_second_stage(caplog):
+    """`sample_reference` of a `FlatnessMap` runs the two stages of `flatness.sample`
+    (which test_flatness checks against vmapping `drone_reference`): a second
+    trajectory compiles only its load derivatives, not the stage every trajectory shares."""
+    import logging
+
+    from udeslung.control import sample_reference
+    from udeslung.flatness import FlatnessMap, sample
+    from udeslung.trajectories import Circle, Lissajous
+
+    p = u.presets.seed()
+    ts = jnp.linspace(0.0, 1.0, 600)  # bucket 1024: a size no other test samples at
+    circle, other = (FlatnessMap(p, traj, "min-norm")
+                     for traj in (Circle(radius=2.0, speed=5.0), Lissajous()))
+    assert eqx.tree_equal(sample_reference(circle, ts), sample(circle, ts).drones)
+    caplog.set_level(logging.WARNING, logger="jax")
+    jax.config.update("jax_log_compiles", True)
+    try:
+        ref = sample_reference(other, ts)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    compiled = [m.getMessage() for m in caplog.records if m.getMessage().startswith("Compiling jit(")]
+    assert any("_load_series" in m for m in compiled), compiled
+    assert not any("_from_series" in m for m in compiled), compiled
+    assert ref.pos.shape == (600, 3, 3) and bool(jnp.all(jnp.isfinite(ref.pos)))

@@ -230,6 +230,7 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     # float32: cast θ, and the loss computes in float32 end to end
     audit = gc.float32_audit(prob.theta, prob.loss(rk4))
     assert audit == {"loss": {}, "reverse": {}}
+    assert gc.float32_audit(prob.theta, prob.loss(rk4), reverse=False) == {"loss": {}}
     x32 = flat.x0.astype(jnp.float32)
     g32 = jax.jit(jax.grad(gc.flat_loss(prob.loss(rk4), flat)))(x32)
     assert g32.dtype == jnp.float32

@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .flatness import DroneReference
+from .flatness import DroneReference, FlatnessMap
+from .flatness import sample as flat_sample
 from .inputs import AbstractInputs, cubic_evaluate, hermite_coefficients
 from .params import SystemParams, _concrete
 from .rotations import hat, vee
@@ -135,10 +136,18 @@ class SampledReference(eqx.Module):
 _CHUNK = 256
 
 
-@eqx.filter_jit
 def sample_reference(reference, ts):
-    """`reference.drone_reference` at every time of `ts` (T,) s, in one compiled call
-    (one compile per reference type and grid size), with a leading T axis."""
+    """`reference.drone_reference` at every time of `ts` (T,) s, with a leading T axis,
+    in compiled calls: for a `FlatnessMap`, the two stages of `flatness.sample` (the
+    load's derivatives, then the rest, whose program every trajectory shares); for any
+    other reference, one vmapped call (one compile per reference type and grid size)."""
+    if isinstance(reference, FlatnessMap):
+        return flat_sample(reference, ts).drones
+    return _sample_vmapped(reference, ts)
+
+
+@eqx.filter_jit
+def _sample_vmapped(reference, ts):
     return jax.vmap(reference.drone_reference)(ts)
 
 

@@ -308,15 +308,20 @@ def float64_ops(fn: Callable, *args) -> list[str]:
     return out
 
 
-def float32_audit(theta, loss: Callable) -> dict:
-    """Float64 operations left in the float32 loss and its reverse-mode gradient at
-    `θ` cast to float32 (`float64_ops`): `{"loss": {primitive: count}, "reverse": …}`;
-    both empty when the float32 path computes in float32 end to end."""
+def float32_audit(theta, loss: Callable, *, reverse: bool = True) -> dict:
+    """Float64 operations left in the float32 loss and (`reverse`) its reverse-mode
+    gradient at `θ` cast to float32 (`float64_ops`): `{"loss": {primitive: count},
+    "reverse": …}`; empty when the float32 path computes in float32 end to end.
+    Tracing a reverse pass through the solver takes seconds: `reverse=False` audits
+    the loss alone (what float32 finite differences evaluate)."""
     flat = FlatParams(theta)
     f = flat_loss(loss, flat)
     x = flat.x0.astype(jnp.float32)
     count = lambda ops: dict(sorted(collections.Counter(ops).items()))
-    return {"loss": count(float64_ops(f, x)), "reverse": count(float64_ops(jax.grad(f), x))}
+    out = {"loss": count(float64_ops(f, x))}
+    if reverse:
+        out["reverse"] = count(float64_ops(jax.grad(f), x))
+    return out
 
 
 # ---------------------------------------------------------------- trajectory losses

@@ -254,7 +254,9 @@ def run(args) -> int:
                 progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
             if "float32" in case.dtypes and pname == next(iter(problems)):
-                rep["float32_audit"] = gc.float32_audit(prob.theta, loss(case.solver(hz)))
+                # the reverse pass only where float32 reverse mode is measured
+                rep["float32_audit"] = gc.float32_audit(prob.theta, loss(case.solver(hz)),
+                                                        reverse=bool(case.float32_adjoints))
             if chk["adjoint_timing"] and pname == next(iter(problems)):
                 sv = case.solver(hz)
                 opts = gc.adjoint_options(sv, base.num_steps(sv))
