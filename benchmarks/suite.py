@@ -1449,6 +1449,11 @@ NOTES = """
   interpolation, each a tiny XLA kernel costing about its launch on a CPU). That leaves about
   1 µs or less per vector-field evaluation for a 1 ms solve, against the 3–5 µs one costs, so
   on this CPU the target is out of reach of any right-hand side written in diffrax's terms.
+  The last section, *What bounds the forward solve*, counts why. One solve is about 30,600 XLA
+  kernel launches at
+  50–170 ns each, and one right-hand-side evaluation is 66 of them. Unrolling the
+  Runge–Kutta stages makes the loop body larger and every kernel dearer (*Stages written
+  out* there). No XLA option tried changed the count or the cost enough (*XLA options*).
   (An A/B of the network's two small matrix products written as elementwise sums, which halves
   the cost of an isolated vector-field loop, did not change the solve's time at all; it was not
   kept.)
@@ -1583,7 +1588,13 @@ def _targets(res: dict) -> list[str]:
         return []
     out = ["## Targets (issue 8)", "", "| target | wanted | measured | |", "|---|---|---|---|"]
     out += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
-    return out + ["", "What bounds the misses is discussed under each section and in *Notes* at the end.", ""]
+    return out + ["", "What bounds the misses is discussed under each section, in *Notes*, and for the "
+                  "forward solve in the last section (kernel launches counted and costed, the stage loop "
+                  "unrolled, XLA options).", ""]
+
+
+# measured by `benchmarks/kernels.py` and `benchmarks/stage_loop.py`, outside the suite
+BOUNDS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bounds.md")
 
 
 def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes: str = NOTES) -> str:
@@ -1860,4 +1871,7 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
         L.append("")
     if notes:
         L += ["## Notes", "", notes.strip(), ""]
+        if os.path.exists(BOUNDS):
+            with open(BOUNDS) as f:
+                L += [f.read().strip(), ""]
     return "\n".join(L) + "\n"

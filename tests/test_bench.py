@@ -162,3 +162,43 @@ def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
     )
     with pytest.raises(ValueError, match="substeps"):
         u.simulate_fixed(system, s0, ts, 0)
+
+
+def test_unrolled_stage_solvers_equal_diffrax():
+    # benchmarks/stage_loop.py times diffrax's stage loop against the same methods with
+    # their stages written out: on a damped oscillator under the PID controller they
+    # take the same steps to rounding (Tsit5) and equal the RK4 of udeslung.solvers
+    import diffrax
+
+    from benchmarks.stage_loop import UnrolledRK4, UnrolledTsit5
+    from udeslung.solvers import RK4
+
+    term = diffrax.ODETerm(lambda t, y, a: jnp.stack([y[1], -y[0] - 0.3 * y[1] + jnp.sin(2.0 * t)]))
+    y0, ts = jnp.array([1.0, 0.0]), jnp.linspace(0.0, 5.0, 11)
+    solve = lambda solver, **kw: diffrax.diffeqsolve(term, solver, 0.0, 5.0, 0.05, y0,
+                                                     saveat=diffrax.SaveAt(ts=ts), **kw)
+    pid = dict(stepsize_controller=diffrax.PIDController(rtol=1e-6, atol=1e-9))
+    a, b_ = solve(diffrax.Tsit5(), **pid), solve(UnrolledTsit5(), **pid)
+    assert int(a.stats["num_steps"]) == int(b_.stats["num_steps"]) > 20
+    np.testing.assert_allclose(b_.ys, a.ys, rtol=0, atol=1e-13)
+    c, d = solve(RK4()), solve(UnrolledRK4())
+    np.testing.assert_allclose(d.ys, c.ys, rtol=0, atol=1e-14)
+    g = jax.grad(lambda y: jnp.sum(diffrax.diffeqsolve(term, UnrolledTsit5(), 0.0, 5.0, 0.05, y,
+                                                       **pid).ys ** 2))(y0)
+    assert bool(jnp.all(jnp.isfinite(g)))
+
+
+def test_kernel_counts_sees_every_kernel_of_a_loop():
+    # benchmarks/kernels.py counts kernel launches from a profiler trace; in a child with
+    # the trace flag on, a chain of 16 reductions in a 50-step loop runs ≥ 32 kernels a step
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, jax, jax.numpy as jnp\n"
+            "from benchmarks.kernels import _chain, kernel_counts\n"
+            "print(json.dumps(sum(kernel_counts(_chain(16, 50), jnp.ones(9), calls=2).values())))\n")
+    env = dict(os.environ, XLA_FLAGS="--xla_cpu_enable_xprof_traceme=true")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    per_step = json.loads(out.stdout.strip().splitlines()[-1]) / 50
+    assert 32 <= per_step < 60
