@@ -6,23 +6,21 @@
    solved by `udeslung.simulate` with Tsit5 (rtol 1e-6), as in section 1 of the suite.
    In a child process with XLA's per-kernel trace events on
    (`--xla_cpu_enable_xprof_traceme`, which slows execution, so nothing is timed
-   there), ten solves run under `jax.profiler.trace` and the kernel events are
-   counted by how often each kernel ran. Kernels that run once per
-   right-hand-side evaluation (6 per Tsit5 step, plus the first) are the vector field
-   and diffrax's per-stage work; those that run once per step are the step control
-   and saving. The traced times are inflated by the tracing itself; only the counts
-   are used.
+   there), ten solves run under `jax.profiler.trace` and the kernel events are counted
+   by how often each kernel ran. Kernels that run once per right-hand-side evaluation
+   (6 per Tsit5 step, plus the first) are the vector field and diffrax's per-stage
+   work; those that run once per step are the step control and saving.
 2. The cost of one kernel on this CPU: a `lax.fori_loop` whose body is a chain of k
    dependent reductions of 9 numbers, next to no arithmetic (each a kernel: XLA does
-   not fuse a reduction into its consumer), timed in this process for several k,
-   divided by the kernel count per iteration (counted in the child as above). The
-   cost per kernel grows with the
-   number of kernels in the loop body, so the estimate for the solve takes the chain
-   closest in size to one right-hand-side evaluation. (Below about 1 kB of loop
-   state XLA compiles a whole loop as one kernel, so the chains start at k = 16.)
+   not fuse a reduction into its consumer), timed in this process for several k and
+   divided by the kernel count per iteration (counted in the child as above). The cost
+   per kernel grows with the number of kernels in the loop body, so the estimate for
+   the solve takes the chain closest in size to one right-hand-side evaluation. (Below
+   about 1 kB of loop state XLA compiles a whole loop as one kernel, so the chains
+   start at k = 16.)
 
-Their product is compared with the solve time measured in this process. The timing rule of
-the suite applies (warm-up, median of repeats, `block_until_ready`).
+Their product is compared with the solve time measured in this process. The timing
+rule of the suite applies (warm-up, median of repeats, `block_until_ready`).
 """
 
 import argparse

@@ -107,7 +107,6 @@ def test_closed_loop_circle_and_figure8_bounded_10s():
             assert np.all(e[:, -25:].max(axis=1) <= 1.25 * e[:, 50:75].max(axis=1) + 0.05), (preset, traj)
 
 
-
 def test_sample_reference_of_a_flatness_map_shares_its_second_stage(caplog):
     """`sample_reference` of a `FlatnessMap` runs the two stages of `flatness.sample`
     (which test_flatness checks against vmapping `drone_reference`): a second
