@@ -29,11 +29,9 @@ import glob
 import gzip
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
 
 import jax
 import jax.numpy as jnp
@@ -65,17 +63,6 @@ def kernel_counts(fn, *args, calls: int = 10) -> collections.Counter:
         if e.get("ph") == "X" and not name.startswith("$") and not name.startswith(_NOT_KERNELS):
             counts[name] += 1
     return collections.Counter({k: v / calls for k, v in counts.items()})
-
-
-def time_call(fn, *args, repeats: int = 50) -> float:
-    """Median wall seconds of `fn(*args)` after a warm-up."""
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def _solve():
@@ -125,11 +112,12 @@ def main(argv=None) -> dict:
                            capture_output=True, text=True, check=True)
     s = json.loads(child.stdout.strip().splitlines()[-1])
     solve, s0 = _solve()
-    s["solve_ms"] = 1e3 * time_call(lambda s: solve(s).states.load.pos, s0)
+    s["solve_ms"] = 1e3 * suite.time_call(lambda: solve(s0).states.load.pos, 50)[0].median
     n, x, rows = 1000, jnp.ones(9), []
     for k in _CHAINS:
+        timing, _ = suite.time_call(lambda f=_chain(k, n): f(x), 20)
         rows.append({"chain": k, "kernels_per_iteration": s["chain_kernels_per_iteration"][str(k)],
-                     "us_per_iteration": 1e6 * time_call(_chain(k, n), x, repeats=20) / n})
+                     "us_per_iteration": 1e6 * timing.median / n})
     for r in rows:
         r["ns_per_kernel"] = 1e3 * r["us_per_iteration"] / r["kernels_per_iteration"]
     # the cost of a kernel grows with the number in the loop body: take the chain
