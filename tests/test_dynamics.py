@@ -167,6 +167,31 @@ def test_quaternions_stay_unit_over_long_run():
     assert float(jnp.max(jnp.abs(err))) < 1e-9
 
 
+@pytest.mark.parametrize("cable", ["rigid", "elastic"])
+def test_one_evaluation_computes_each_rotation_once(monkeypatch, cable):
+    import udeslung.state as state_module
+
+    params = u.presets.seed()
+    state, inputs, _ = u.hover(params, elastic=cable == "elastic")
+    state = eqx.tree_at(lambda s: s.load.quat, state, u.rotations.rpy_to_quat(jnp.array([0.1, -0.2, 0.3])))
+    system = _system(params, u.ElasticCable() if cable == "elastic" else u.RigidCable(), inputs)
+    reference = u.vector_field(0.0, state, system)
+    calls = []
+    real = state_module.quat_to_rot
+
+    def counted(q):
+        calls.append(q.shape)
+        return real(q)
+
+    monkeypatch.setattr(state_module, "quat_to_rot", counted)
+    jax.make_jaxpr(u.vector_field)(0.0, state, system)
+    assert sorted(calls) == [(3, 4), (4,)]  # the drones' (stacked) and the load's, once each
+    out = u.vector_field(0.0, state, system)
+    # the derivative is an unposed state shaped like the state, and the same numbers
+    assert out.load.rotation is None and out.drones.rotation is None
+    assert eqx.tree_equal(out, reference)
+
+
 def test_vmap_equals_loop_and_compiles_once():
     params = u.presets.ring(3)
     state0, inputs, _ = u.hover(params)

@@ -26,6 +26,7 @@ from udeslung.ude import (
 )
 from udeslung.ude.config import apply_overrides
 from udeslung.ude.features import fit_normalisation
+from udeslung.ude.models import apply_mlp
 
 
 def _moving_state(p, key):
@@ -56,6 +57,37 @@ def test_paper_network_has_263_parameters(getkey):
     m = TensionNetwork(ModelSpec(), _norm(ModelSpec()), key=getkey())
     assert num_parameters(m) == 263
     assert ModelSpec(kind="massive").in_size == 11 and ModelSpec(kind="massive").out_size == 6
+
+
+@pytest.mark.parametrize("depth, activation, use_bias", [(0, jnp.tanh, True), (1, jnp.tanh, True),
+                                                       (2, jax.nn.softplus, True), (2, jnp.tanh, False)])
+def test_apply_mlp_is_the_vmapped_mlp(getkey, depth, activation, use_bias):
+    mlp = eqx.nn.MLP(9, 3, 20, depth, activation=activation, use_bias=use_bias, use_final_bias=use_bias,
+                     key=getkey())
+    x = jax.random.normal(getkey(), (2, 5, 9))
+    # the product-and-sum is the matrix product to float64 round-off
+    np.testing.assert_allclose(apply_mlp(mlp, x), jax.vmap(jax.vmap(mlp))(x), rtol=1e-13, atol=1e-14)
+    scanned = eqx.nn.MLP(9, 3, 20, 3, scan=True, key=getkey())  # applied as it is
+    assert eqx.tree_equal(apply_mlp(scanned, x[0]), jax.vmap(scanned)(x[0]))
+
+
+def test_the_paper_vector_field_has_no_matrix_product(getkey):
+    p = u.presets.seed()
+    state, ext = _moving_state(p, getkey())
+    net = TensionNetwork(ModelSpec(), _norm(ModelSpec()), key=getkey())
+    inputs = u.hover(p, elastic=True)[1]
+    system = u.SlungLoadSystem(params=p, cable=net, inputs=inputs)
+
+    def primitives(jaxpr):
+        for e in jaxpr.eqns:
+            yield e.primitive.name
+            for v in e.params.values():
+                inner = getattr(v, "jaxpr", None)
+                if inner is not None:
+                    yield from primitives(getattr(inner, "jaxpr", inner))
+
+    names = set(primitives(jax.make_jaxpr(lambda s: u.vector_field(0.0, s, system))(state).jaxpr))
+    assert "dot_general" not in names and "tanh" in names
 
 
 @pytest.mark.parametrize("output,physics", [("vector", "none"), ("structured", "none"),

@@ -50,6 +50,7 @@ def evaluate(t, state: SystemState, system: SlungLoadSystem):
     Returns `(thrust (n,), moment (n,3), CableForces, Accelerations)`.
     """
     params = system.params
+    state = state.posed()
     thrust, moment = system.inputs(t, state, params)
     ext = external_wrenches(params, state, thrust, moment)
     cf: CableForces = system.cable(t, state, params, ext)

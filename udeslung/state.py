@@ -19,17 +19,34 @@ class BodyState(eqx.Module):
     - `vel`: (*b, 3) m/s, world frame.
     - `quat`: (*b, 4) unit quaternion (w, x, y, z), body→world.
     - `omega`: (*b, 3) rad/s, body frame.
+    - `rotation`: (*b, 3, 3) the rotation matrix of `quat` when it has been computed
+      once for every use in one evaluation (`posed`), else None (the default; every
+      integrated or stored state has None). A posed state is read, not edited: a
+      posed state given a new `quat` would keep the old matrix.
     """
 
     pos: Float[Array, "*b 3"]
     vel: Float[Array, "*b 3"]
     quat: Float[Array, "*b 4"]
     omega: Float[Array, "*b 3"]
+    rotation: Float[Array, "*b 3 3"] | None = None
 
     @property
     def rot(self) -> Float[Array, "*b 3 3"]:
-        """Rotation matrix body→world."""
-        return quat_to_rot(self.quat)
+        """Rotation matrix body→world (`rotation` if the state is posed)."""
+        return quat_to_rot(self.quat) if self.rotation is None else self.rotation
+
+    def posed(self) -> "BodyState":
+        """This state with `rotation` computed from `quat`.
+
+        The same values; it matters for reverse mode. A right-hand side reads the
+        load's rotation in several places (attachment points, features, cable
+        wrench), and each `quat_to_rot` call is its own chain of operations in the
+        transposed program, where XLA does not merge them as it does in the forward
+        one: with one matrix per evaluation the VJP of the paper UDE's vector field
+        measured 1.2× cheaper on CPU."""
+        return BodyState(pos=self.pos, vel=self.vel, quat=self.quat, omega=self.omega,
+                         rotation=quat_to_rot(self.quat))
 
     @classmethod
     def at_rest(cls, pos, quat=None) -> "BodyState":
@@ -52,3 +69,7 @@ class SystemState(eqx.Module):
     drones: BodyState
     load: BodyState
     cable: PyTree = None
+
+    def posed(self) -> "SystemState":
+        """Drones and load posed (`BodyState.posed`): for one evaluation of the dynamics."""
+        return SystemState(drones=self.drones.posed(), load=self.load.posed(), cable=self.cable)

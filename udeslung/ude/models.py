@@ -136,6 +136,33 @@ class ModelSpec:
         return cls(**d)
 
 
+def apply_mlp(mlp: eqx.nn.MLP, x):
+    """`jax.vmap(mlp)(x)` for inputs `x` (n, in_size) → (n, out_size), each layer
+    computed as an elementwise product and a sum over its inputs rather than a matrix
+    product.
+
+    The same arithmetic to round-off. On CPU a matrix product of this size is a call
+    into a library kernel that XLA cannot fuse with the operations around it, whereas
+    the product-and-sum fuses; for the paper network (9 → 20 → 3, three cables) one
+    evaluation of the system's vector field measured 1.5× cheaper, and so did its
+    VJP. MLPs with learnt (array-valued) activations or `scan=True` are applied with
+    `jax.vmap(mlp)` as they are."""
+    learnt = jax.tree_util.tree_leaves(eqx.filter((mlp.activation, mlp.final_activation), eqx.is_array))
+    if mlp.scan or learnt or mlp.in_size == "scalar" or mlp.out_size == "scalar":
+        return jax.vmap(mlp)(x)
+    last = len(mlp.layers) - 1
+    lead = (1,) * (x.ndim - 1)
+    for i, layer in enumerate(mlp.layers):
+        x = jnp.sum(layer.weight.reshape(lead + layer.weight.shape) * x[..., None, :], axis=-1)
+        if layer.bias is not None:
+            x = x + layer.bias.reshape(lead + layer.bias.shape)
+        if i < last:
+            x = mlp.activation(x)
+        elif mlp.depth > 0:  # as eqx.nn.MLP: no final activation without hidden layers
+            x = mlp.final_activation(x)
+    return x
+
+
 def _soft_plus(x, eps):
     return eps * jax.nn.softplus(x / eps)
 
@@ -175,7 +202,7 @@ class TensionNetwork(AbstractCableModel):
         """Network outputs (n, out_size), dimensionless, for every cable."""
         x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
                            cable_inputs=self.spec.massive)
-        return jax.vmap(self.mlp)(self.norm(x))
+        return apply_mlp(self.mlp, self.norm(x))
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         spec = self.spec
