@@ -53,6 +53,7 @@ from udeslung.dynamics import SlungLoadSystem, vector_field
 from udeslung.simulate import simulate, simulate_fixed
 from udeslung.solvers import RK4, SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from udeslung.state import SystemState
+from udeslung.ude.models import with_dense
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
 
@@ -482,7 +483,10 @@ def _scipy():
 
 def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 1 (see the module docstring)."""
-    system, s0, ts = pp.system, pp.state0, pp.ts
+    s0, ts = pp.state0, pp.ts
+    # one trajectory: the network's layers elementwise (`TensionNetwork.dense`), the
+    # default matrix products timed beside it
+    system = dataclasses.replace(pp.system, cable=with_dense(pp.system.cable, "elementwise"))
     out: dict = {
         "problem": dict(pp.problem.info, direct_loss=pp.direct_loss, saved_times=int(ts.shape[0])),
         "cases": [],
@@ -513,6 +517,17 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         )
         progress(f"forward: {name}: {1e3 * tm.median:.3f} ms, {steps} steps, compile {tm.compile:.1f} s")
     jax_tsit5 = out["cases"][0]["median_ms"] / 1e3
+    tm_dot, sol_dot = time_call(lambda: simulate(pp.system, s0, ts, solvers[0][1]), cfg.repeats)
+    out["layers"] = {
+        "solver": solvers[0][0],
+        "elementwise_ms": out["cases"][0]["median_ms"],
+        "dot_ms": 1e3 * tm_dot.median,
+        "ratio_dot_over_elementwise": tm_dot.median / jax_tsit5,
+        "load_pos_diff_m": float(jnp.max(jnp.abs(sol_dot.states.load.pos
+                                         - sols[solvers[0][0]].states.load.pos))),
+    }
+    progress(f"forward: {solvers[0][0]} with the network's layers as matrix products: "
+             f"{1e3 * tm_dot.median:.3f} ms ({tm_dot.median / jax_tsit5:.2f}x the elementwise layers)")
     per = int(round(float(ts[1] - ts[0]) / 1e-3))
     tm, sol = time_call(lambda: simulate_fixed(system, s0, ts, per), cfg.repeats)
     dev = float(jnp.max(jnp.abs(sol.states.load.pos - ref.states.load.pos)))
@@ -699,13 +714,14 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         ("rk4 dt=0.01", rk4, "diffrax"),
         ("rk4 dt=0.01, lax.scan rollout", rk4, "scan"),
     ):
-        floss = gc.flat_loss(prob.loss(solver, rollout), flat)
+        loss = prob.loss(solver, rollout)
+        floss = gc.flat_loss(loss, flat)
         f = jax.jit(floss)
         g = jax.jit(jax.grad(floss))
         tf, val = time_call(lambda f=f: f(x), cfg.repeats)
         tg, grad = time_call(lambda g=g: g(x), cfg.repeats)
         chunk = min(64, 2 * p)
-        ev = gc._batched_eval(floss, chunk)
+        ev = gc._batched_eval(gc.flat_loss(loss.for_vmap, flat), chunk)  # as check_gradients vmaps it
         pts, hv = gc.fd_points(x, 1e-6, "central")
         tfd, fvals = time_call(lambda ev=ev, pts=pts: ev(pts), max(1, cfg.repeats // 2))
         g_fd = np.asarray(gc.fd_combine(fvals, hv, "central"))
@@ -1652,6 +1668,16 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
                 f"trajectories to {sp['load_pos_diff_vs_jax_tsit5_m']:.1e} m (load position, both "
                 "at rtol 1e-6; "
                 f"SciPy vs rtol 1e-11: {sp['load_pos_diff_vs_tight_m']:.1e} m)."
+            ]
+        ly = fw.get("layers")
+        if ly:
+            L += [
+                "",
+                f"**Network layers.** The solves above compute the network's layers elementwise "
+                f"(`TensionNetwork.dense = \"elementwise\"`, for one trajectory at a time). With matrix "
+                f"products, the default (best under `vmap` over many trajectories), the {ly['solver']} solve "
+                f"takes {_f(ly['dot_ms'])} ms in the same run, {ly['ratio_dot_over_elementwise']:.2f}× "
+                f"(trajectories agree to {ly['load_pos_diff_m']:.1e} m).",
             ]
         ps = fw["per_step"]
         L += [

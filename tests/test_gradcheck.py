@@ -215,6 +215,8 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     direct = float(training_loss(prob.theta, prob.loss_static(rk4), prob.windows))
     assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(direct, rel=1e-14)
     assert float(prob.loss(rk4, "scan")(prob.theta)) == pytest.approx(direct, rel=1e-12)
+    # one window: the network's layers elementwise; what finite differences vmap, matrix products
+    assert float(prob.loss(rk4).for_vmap(prob.theta)) == pytest.approx(direct, rel=1e-13)
 
     flat = gc.FlatParams(prob.theta)
     grad = lambda sv, rollout="diffrax": np.asarray(jax.jit(jax.grad(gc.flat_loss(prob.loss(sv, rollout),

@@ -26,7 +26,7 @@ from udeslung.ude import (
 )
 from udeslung.ude.config import apply_overrides
 from udeslung.ude.features import fit_normalisation
-from udeslung.ude.models import apply_mlp
+from udeslung.ude.models import ELEMENTWISE_MAX_WINDOWS, apply_mlp, with_dense
 
 
 def _moving_state(p, key):
@@ -71,23 +71,40 @@ def test_apply_mlp_is_the_vmapped_mlp(getkey, depth, activation, use_bias):
     assert eqx.tree_equal(apply_mlp(scanned, x[0]), jax.vmap(scanned)(x[0]))
 
 
-def test_the_paper_vector_field_has_no_matrix_product(getkey):
+def test_elementwise_layers_are_the_same_network_without_matrix_products(getkey):
     p = u.presets.seed()
     state, ext = _moving_state(p, getkey())
     net = TensionNetwork(ModelSpec(), _norm(ModelSpec()), key=getkey())
+    elementwise = with_dense(net, "elementwise")
+    assert net.dense == "dot" and elementwise.dense == "elementwise"
+    assert eqx.tree_equal(elementwise.mlp, net.mlp) and eqx.tree_equal(elementwise.norm, net.norm)
+    np.testing.assert_allclose(elementwise(0.0, state, p, ext).on_drone, net(0.0, state, p, ext).on_drone,
+                               rtol=1e-13, atol=1e-13)
     inputs = u.hover(p, elastic=True)[1]
-    system = u.SlungLoadSystem(params=p, cable=net, inputs=inputs)
 
-    def primitives(jaxpr):
-        for e in jaxpr.eqns:
-            yield e.primitive.name
-            for v in e.params.values():
-                inner = getattr(v, "jaxpr", None)
-                if inner is not None:
-                    yield from primitives(getattr(inner, "jaxpr", inner))
+    def primitives(model):
+        system = u.SlungLoadSystem(params=p, cable=model, inputs=inputs)
 
-    names = set(primitives(jax.make_jaxpr(lambda s: u.vector_field(0.0, s, system))(state).jaxpr))
+        def walk(jaxpr):
+            for e in jaxpr.eqns:
+                yield e.primitive.name
+                for v in e.params.values():
+                    inner = getattr(v, "jaxpr", None)
+                    if inner is not None:
+                        yield from walk(getattr(inner, "jaxpr", inner))
+
+        return set(walk(jax.make_jaxpr(lambda s: u.vector_field(0.0, s, system))(state).jaxpr))
+
+    assert "dot_general" in primitives(net)
+    names = primitives(elementwise)
     assert "dot_general" not in names and "tanh" in names
+    # "auto": elementwise for a few trajectories at once, matrix products for many
+    assert with_dense(net, "auto", windows=ELEMENTWISE_MAX_WINDOWS).dense == "elementwise"
+    assert with_dense(net, "auto", windows=ELEMENTWISE_MAX_WINDOWS + 1) is net
+    with pytest.raises(ValueError, match="dense"):
+        with_dense(net, "fast")
+    with pytest.raises(ValueError, match="model.dense"):
+        TensionNetwork(ModelSpec(), _norm(ModelSpec()), key=getkey(), dense="auto")
 
 
 @pytest.mark.parametrize("output,physics", [("vector", "none"), ("structured", "none"),

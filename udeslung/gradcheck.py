@@ -384,11 +384,12 @@ def scan_trajectory_loss(params, static, batch):
 
     from .dynamics import SlungLoadSystem
     from .ude.losses import window_errors
+    from .ude.models import with_dense
 
     if static.solver.method != "rk4":
         raise ValueError(f"solver.method: the scan rollout is fixed-step RK4 only, got "
                          f"{static.solver.method!r}")
-    model = eqx.combine(params, static.model)
+    model = with_dense(eqx.combine(params, static.model), static.dense, windows=batch.ts.shape[0])
     m = static.substeps
 
     def one(ts, target, inputs, p):
@@ -424,18 +425,27 @@ def ude_loss(static, batch, rollout: str = "diffrax") -> Callable:
     loss itself (`rollout="diffrax"`), or `scan_trajectory_loss` (`"scan"`),
     computing in the dtype of θ: `static` (`LossStatic`: network skeleton and input
     normalisation, channel scales) and `batch` (`Windows`: times, recorded states,
-    inputs, system parameters) are cast to it with `cast_floating`."""
+    inputs, system parameters) are cast to it with `cast_floating`.
+
+    The function has an attribute `for_vmap`: the same loss with the network's layers
+    as matrix products (`LossStatic.dense = "dot"`), which `check_gradients` vmaps
+    over points θ for finite differences."""
     from .ude.losses import trajectory_loss as training_loss
 
     if rollout not in ROLLOUTS:
         raise ValueError(f"rollout: expected one of {ROLLOUTS}, got {rollout!r}")
     fn = training_loss if rollout == "diffrax" else scan_trajectory_loss
 
-    def loss(theta):
-        dtype = jax.tree_util.tree_leaves(theta)[0].dtype
-        st, b = cast_floating((static, batch), dtype)
-        return fn(theta, st, b)
+    def make(static):
+        def loss(theta):
+            dtype = jax.tree_util.tree_leaves(theta)[0].dtype
+            st, b = cast_floating((static, batch), dtype)
+            return fn(theta, st, b)
+        return loss
 
+    loss = make(static)
+    # vmapped over many points θ (finite differences) the network's matrix products pay
+    loss.for_vmap = make(dataclasses.replace(static, dense="dot"))
     return loss
 
 
@@ -731,7 +741,9 @@ def _program(kind, loss, flat: FlatParams, dname: str):
         return (lambda: flat_loss(loss, flat)), x
     if kind in AD_MODES:
         return (lambda: _ad_grad(flat_loss(loss, flat), kind)), x
-    return (lambda: jax.vmap(flat_loss(loss, flat))), jnp.zeros((kind[1], flat.size), x.dtype)
+    # a loss may carry the same function written for evaluation under vmap (`ude_loss`)
+    batched = getattr(loss, "for_vmap", loss)
+    return (lambda: jax.vmap(flat_loss(batched, flat))), jnp.zeros((kind[1], flat.size), x.dtype)
 
 
 def compile_programs(cache: dict, flat: FlatParams, programs, *, workers: int = 1,

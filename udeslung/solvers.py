@@ -173,8 +173,11 @@ def fixed_step_checkpoints(num_steps: int) -> int:
     with jax 0.10.2 / equinox 0.13.8 on CPU, storing *every* step of a 20–1000-step
     RK4 solve made the backward pass of the paper network's loss 1.4–1.7× slower than
     storing half of them (which recomputes some forward steps); at 10 steps storing
-    every step is the cheaper. `udeslung bench` measures both side by side
-    (section 2) so a change of this behaviour shows there."""
+    every step is the cheaper. Since the vector field computes each rotation matrix
+    once (`SystemState.posed`) the two cost about the same: every step / half
+    measured 0.85–0.97× in medians and 0.92–1.10× in minimums (30–250 steps, 1–21
+    windows, a noisy hour), so half is kept. `udeslung bench` measures both side by
+    side (section 2) so a change of this behaviour shows there."""
     n = int(num_steps)
     if n < 1:
         raise ValueError(f"fixed_step_checkpoints.num_steps: must be >= 1, got {num_steps!r}")

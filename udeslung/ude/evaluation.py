@@ -26,12 +26,13 @@ from ..dynamics import SlungLoadSystem, evaluate
 from ..solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
-from .models import TensionNetwork
+from .models import TensionNetwork, with_dense
 
 
 @eqx.filter_jit
 def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfig, substeps: int = 1):
     """Predicted states (B, H+1, …) and success flags (B,) for every window."""
+    model = with_dense(model, "auto", windows=windows.ts.shape[0])
 
     def one(ts, target, inputs, p):
         s0 = jax.tree_util.tree_map(lambda x: x[0], target)

@@ -28,7 +28,7 @@ from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
 from ..solvers import SolverConfig, flat_term, saved_at
 from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
-from .models import TensionNetwork
+from .models import TensionNetwork, with_dense
 
 DEFAULT_CHANNELS = CHANNELS
 
@@ -71,7 +71,9 @@ def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
 class LossStatic(eqx.Module):
     """The non-trained part of the trajectory loss: model skeleton (from `split`),
     solver and channel scales; optionally the recorded samples (`Samples`, labels
-    dropped) and weight of the minimal-correction penalty (`correction_penalty`)."""
+    dropped) and weight of the minimal-correction penalty (`correction_penalty`).
+    `dense`: how the network's layers are computed in the rollouts
+    (`udeslung.ude.models.with_dense`; `"auto"` by the number of windows)."""
 
     model: TensionNetwork
     solver: SolverConfig
@@ -79,6 +81,7 @@ class LossStatic(eqx.Module):
     substeps: int = eqx.field(static=True, default=1)
     penalty_samples: Samples | None = None
     penalty_weight: float = 0.0
+    dense: str = eqx.field(static=True, default="auto")
 
 
 def substeps_for(solver: SolverConfig, sample_dt: float) -> int:
@@ -126,7 +129,7 @@ def window_errors(pred, target, scales: ChannelScales):
 
 def trajectory_loss_terms(params, static: LossStatic, batch: Windows):
     """Per-window loss (B,) and success flags (B,) (failed windows give NaN/inf loss)."""
-    model = eqx.combine(params, static.model)
+    model = with_dense(eqx.combine(params, static.model), static.dense, windows=batch.ts.shape[0])
 
     def one(ts, target, inputs, p):
         state0 = jax.tree_util.tree_map(lambda x: x[0], target)

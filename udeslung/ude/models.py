@@ -136,16 +136,23 @@ class ModelSpec:
         return cls(**d)
 
 
+DENSE = ("dot", "elementwise", "auto")
+ELEMENTWISE_MAX_WINDOWS = 8
+
+
 def apply_mlp(mlp: eqx.nn.MLP, x):
-    """`jax.vmap(mlp)(x)` for inputs `x` (n, in_size) → (n, out_size), each layer
+    """`jax.vmap(mlp)(x)` for inputs `x` (*b, in_size) → (*b, out_size), each layer
     computed as an elementwise product and a sum over its inputs rather than a matrix
-    product.
+    product (`TensionNetwork.dense = "elementwise"`).
 
     The same arithmetic to round-off. On CPU a matrix product of this size is a call
-    into a library kernel that XLA cannot fuse with the operations around it, whereas
-    the product-and-sum fuses; for the paper network (9 → 20 → 3, three cables) one
-    evaluation of the system's vector field measured 1.5× cheaper, and so did its
-    VJP. MLPs with learnt (array-valued) activations or `scan=True` are applied with
+    into a library kernel that XLA does not fuse with the operations around it,
+    whereas the product-and-sum fuses: for the paper network (9 → 20 → 3, three
+    cables) in one trajectory, an evaluation of the system's vector field measured
+    about 1.5× cheaper and its VJP about 1.5–2× cheaper. Under `vmap` over many
+    trajectories it is the other way round (at 25 windows the product-and-sum was
+    1.7× dearer: the matrix product then has rows enough to pay for its call).
+    MLPs with learnt (array-valued) activations or `scan=True` are applied with
     `jax.vmap(mlp)` as they are."""
     learnt = jax.tree_util.tree_leaves(eqx.filter((mlp.activation, mlp.final_activation), eqx.is_array))
     if mlp.scan or learnt or mlp.in_size == "scalar" or mlp.out_size == "scalar":
@@ -179,18 +186,32 @@ class TensionNetwork(AbstractCableModel):
     mlp: eqx.nn.MLP
     norm: Normalisation
     spec: ModelSpec = eqx.field(static=True)
+    dense: str = eqx.field(static=True, default="dot")
 
-    def __init__(self, spec: ModelSpec, norm: Normalisation, *, key):
+    def __init__(self, spec: ModelSpec, norm: Normalisation, *, key=None, mlp: eqx.nn.MLP | None = None,
+                 dense: str = "dot"):
+        """A new network from PRNG `key`, or the given `mlp` (then `key` is not used).
+
+        `dense`: how the layers are computed, the same numbers either way (to
+        round-off): `"dot"` (matrix products, the default; best under `vmap` over
+        many trajectories) or `"elementwise"` (`apply_mlp`; best on CPU for one
+        trajectory at a time). `with_dense` switches an existing network."""
         if norm.mean.shape != (spec.in_size,):
             raise ValueError(f"model.norm: expected {spec.in_size} features, got {norm.mean.shape}")
-        mlp = eqx.nn.MLP(spec.in_size, spec.out_size, spec.width, spec.depth,
-                         activation=ACTIVATIONS[spec.activation], key=key)
-        last = mlp.layers[-1]
-        mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
-                          (last.weight * spec.final_init, jnp.zeros_like(last.bias)))
+        if dense not in DENSE[:2]:
+            raise ValueError(f"model.dense: expected one of {DENSE[:2]}, got {dense!r}")
+        if mlp is None:
+            if key is None:
+                raise ValueError("TensionNetwork: needs a PRNG `key` (or an `mlp`)")
+            mlp = eqx.nn.MLP(spec.in_size, spec.out_size, spec.width, spec.depth,
+                             activation=ACTIVATIONS[spec.activation], key=key)
+            last = mlp.layers[-1]
+            mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
+                              (last.weight * spec.final_init, jnp.zeros_like(last.bias)))
         self.mlp = mlp
         self.norm = norm
         self.spec = spec
+        self.dense = dense
 
     def init_state(self, params, drones, load):
         """The chain prior's beads on the straight cable lines, or None (stateless)."""
@@ -202,7 +223,8 @@ class TensionNetwork(AbstractCableModel):
         """Network outputs (n, out_size), dimensionless, for every cable."""
         x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
                            cable_inputs=self.spec.massive)
-        return apply_mlp(self.mlp, self.norm(x))
+        x = self.norm(x)
+        return apply_mlp(self.mlp, x) if self.dense == "elementwise" else jax.vmap(self.mlp)(x)
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         spec = self.spec
@@ -246,6 +268,22 @@ class TensionNetwork(AbstractCableModel):
         on_drone = tension[:, None] * q + c_d
         on_load = -tension[:, None] * q + c_l
         return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
+
+
+def with_dense(model, dense: str, windows: int | None = None):
+    """`model` with its layers computed as `dense` says (`TensionNetwork.dense`);
+    other cable models are returned as they are. `dense="auto"`: `"elementwise"`
+    for at most `ELEMENTWISE_MAX_WINDOWS` trajectories evaluated together (`windows`,
+    the size of the batch the caller vmaps over), else `"dot"`."""
+    if dense not in DENSE:
+        raise ValueError(f"dense: expected one of {DENSE}, got {dense!r}")
+    if dense == "auto":
+        if windows is None:
+            raise ValueError("with_dense: dense='auto' needs the number of windows")
+        dense = "elementwise" if windows <= ELEMENTWISE_MAX_WINDOWS else "dot"
+    if not isinstance(model, TensionNetwork) or model.dense == dense:
+        return model
+    return dataclasses.replace(model, dense=dense)
 
 
 def trainable_filter(model: TensionNetwork):
