@@ -655,13 +655,17 @@ def pullback_costs(prob, loops: int = 400, repeats: int = 5) -> dict:
     evaluation, per evaluation plus its VJP (the pull-back of a state cotangent to
     the state and the network's arrays, as the reverse pass does), per RK4 step
     (dt 0.01 s) and per RK4 step plus its VJP; each in a compiled loop of `loops`
-    iterations feeding the next, at times 2.5 ms apart (`_feed_loop`)."""
+    iterations feeding the next, at times 2.5 ms apart (`_feed_loop`). One
+    trajectory, so the network's layers are elementwise, as the losses of section 2
+    compute them (`LossStatic.dense = "auto"`)."""
     term, y0, _ = flat_term(vector_field, prob.state0)
     th = prob.theta
     ts = 2.5e-3 * jnp.arange(loops, dtype=y0.dtype)
 
     def f(theta, t, y):
-        return term.vector_field(t, y, prob.make_system(theta))
+        system = prob.make_system(theta)
+        system = dataclasses.replace(system, cable=with_dense(system.cable, "elementwise"))
+        return term.vector_field(t, y, system)
 
     def step(theta, t, y):
         return rk4_step(lambda tt, yy: f(theta, tt, yy), t, y, 0.01)
