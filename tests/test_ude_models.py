@@ -105,6 +105,10 @@ def test_elementwise_layers_are_the_same_network_without_matrix_products(getkey)
         with_dense(net, "fast")
     with pytest.raises(ValueError, match="model.dense"):
         TensionNetwork(ModelSpec(), _norm(ModelSpec()), key=getkey(), dense="auto")
+    from udeslung.ude.losses import LossStatic
+
+    with pytest.raises(ValueError, match="LossStatic.dense"):
+        LossStatic(model=net, solver=u.SolverConfig(), scales=None, dense="fast")
 
 
 @pytest.mark.parametrize("output,physics", [("vector", "none"), ("structured", "none"),

@@ -28,7 +28,7 @@ from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
 from ..solvers import SolverConfig, flat_term, saved_at
 from ..state import SystemState
 from .data import CHANNELS, Samples, Windows
-from .models import TensionNetwork, with_dense
+from .models import DENSE, TensionNetwork, with_dense
 
 DEFAULT_CHANNELS = CHANNELS
 
@@ -82,6 +82,10 @@ class LossStatic(eqx.Module):
     penalty_samples: Samples | None = None
     penalty_weight: float = 0.0
     dense: str = eqx.field(static=True, default="auto")
+
+    def __check_init__(self):
+        if self.dense not in DENSE:
+            raise ValueError(f"LossStatic.dense: expected one of {DENSE}, got {self.dense!r}")
 
 
 def substeps_for(solver: SolverConfig, sample_dt: float) -> int:

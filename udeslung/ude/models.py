@@ -149,7 +149,7 @@ def apply_mlp(mlp: eqx.nn.MLP, x):
     into a library kernel that XLA does not fuse with the operations around it,
     whereas the product-and-sum fuses: for the paper network (9 → 20 → 3, three
     cables) in one trajectory, an evaluation of the system's vector field measured
-    about 1.5× cheaper and its VJP about 1.5–2× cheaper. Under `vmap` over many
+    about 1.5× cheaper, and so did its VJP. Under `vmap` over many
     trajectories it is the other way round (at 25 windows the product-and-sum was
     1.7× dearer: the matrix product then has rows enough to pay for its call).
     MLPs with learnt (array-valued) activations or `scan=True` are applied with
