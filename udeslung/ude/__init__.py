@@ -22,9 +22,11 @@ from .losses import trajectory_loss as trajectory_loss
 from .losses import trajectory_loss_terms as trajectory_loss_terms
 from .models import ModelSpec as ModelSpec
 from .models import TensionNetwork as TensionNetwork
+from .models import apply_mlp as apply_mlp
 from .models import num_parameters as num_parameters
 from .models import split as split
 from .models import trainable_filter as trainable_filter
+from .models import with_dense as with_dense
 from .models import zero_correction as zero_correction
 from .serialization import ModelFileError as ModelFileError
 from .serialization import load_model as load_model
