@@ -25,7 +25,6 @@ rule of the suite applies (warm-up, median of repeats, `block_until_ready`).
 
 import argparse
 import collections
-import dataclasses
 import glob
 import gzip
 import json
@@ -39,7 +38,6 @@ import jax.numpy as jnp
 
 import udeslung as u  # (enables float64)
 from benchmarks import suite
-from udeslung.ude.models import with_dense
 
 _TRACE_FLAG = "--xla_cpu_enable_xprof_traceme=true"
 _CHAINS = (16, 32, 64)
@@ -70,7 +68,7 @@ def kernel_counts(fn, *args, calls: int = 10) -> collections.Counter:
 def _solve():
     pp = suite.paper_problem()
     solver = u.SolverConfig(rtol=1e-6, atol=1e-8)
-    system = dataclasses.replace(pp.system, cable=with_dense(pp.system.cable, "elementwise"))  # as section 1
+    system = suite.elementwise_layers(pp.system)  # as section 1
     solve = jax.jit(lambda s0: u.simulate(system, s0, pp.ts, solver))
     return solve, pp.state0
 

@@ -293,6 +293,12 @@ class PaperProblem:
         return self.problem.state0
 
 
+def elementwise_layers(system: SlungLoadSystem) -> SlungLoadSystem:
+    """`system` with its tension network's layers elementwise (`TensionNetwork.dense`):
+    how the toolkit evaluates one trajectory at a time."""
+    return dataclasses.replace(system, cable=with_dense(system.cable, "elementwise"))
+
+
 def paper_problem(horizon: float = 2.5, direct_iterations: int = 300) -> PaperProblem:
     from udeslung import gradcheck as gc
 
@@ -486,7 +492,7 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     s0, ts = pp.state0, pp.ts
     # one trajectory: the network's layers elementwise (`TensionNetwork.dense`), the
     # default matrix products timed beside it
-    system = dataclasses.replace(pp.system, cable=with_dense(pp.system.cable, "elementwise"))
+    system = elementwise_layers(pp.system)
     out: dict = {
         "problem": dict(pp.problem.info, direct_loss=pp.direct_loss, saved_times=int(ts.shape[0])),
         "cases": [],
@@ -663,9 +669,7 @@ def pullback_costs(prob, loops: int = 400, repeats: int = 5) -> dict:
     ts = 2.5e-3 * jnp.arange(loops, dtype=y0.dtype)
 
     def f(theta, t, y):
-        system = prob.make_system(theta)
-        system = dataclasses.replace(system, cable=with_dense(system.cable, "elementwise"))
-        return term.vector_field(t, y, system)
+        return term.vector_field(t, y, elementwise_layers(prob.make_system(theta)))
 
     def step(theta, t, y):
         return rk4_step(lambda tt, yy: f(theta, tt, yy), t, y, 0.01)
@@ -1474,9 +1478,11 @@ NOTES = """
   50–170 ns each, and one right-hand-side evaluation is 66 of them. Unrolling the
   Runge–Kutta stages makes the loop body larger and every kernel dearer (*Stages written
   out* there). No XLA option tried changed the count or the cost enough (*XLA options*).
-  (An A/B of the network's two small matrix products written as elementwise sums, which halves
-  the cost of an isolated vector-field loop, did not change the solve's time at all; it was not
-  kept.)
+  (An earlier A/B of the network's two small matrix products written as elementwise sums did
+  not change the solve's time and was not kept. Measured again on 2026-12-17, with one rotation
+  matrix per body per evaluation, the elementwise layers made the Tsit5 solve 1.24× cheaper in
+  the same run, so single trajectories now use them: `TensionNetwork.dense`, *Network layers*
+  in section 1, and the last section.)
   On the flat state, diffrax's fixed-step RK4 costs no more per step than the hand-written
   `lax.scan` (`simulate_fixed`). Before the change the scan was 1.5× cheaper. So
   `simulate_fixed` is now a diffrax-free path with the same trajectory, and no longer a
