@@ -1270,6 +1270,7 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     out["reverse gradient: trace + lower_s"] = t1 - t0
     out["reverse gradient: XLA compile_s"] = t2 - t1
     out["nested_jit"] = _nested_jit_compile(pp)
+    out["cpu_emitters"] = _emitter_ab(lowered, flat.x0, repeats=max(3, cfg.repeats))
 
     # a UDE train step, as Trainer compiles it
     import optax
@@ -1366,6 +1367,41 @@ def _nested_jit_compile(pp: PaperProblem, horizon: float = 1.0, dt: float = 0.01
         out[key] = {"trace_lower_s": t1 - t0, "compile_s": t2 - t1}
     out["trace_lower_ratio"] = out["plain"]["trace_lower_s"] / out["nested_jit"]["trace_lower_s"]
     out["gradients_bit_identical"] = bool(np.array_equal(grads[False], grads[True]))
+    return out
+
+
+def _emitter_ab(lowered, x, repeats: int) -> dict | None:
+    """XLA:CPU's MLIR fusion emitters (XLA's default) against its elemental emitter
+    (what importing udeslung selects on jaxlib 0.10, `udeslung._xla`) for one lowered
+    program, in this process: XLA compile time of each (the fusion emitters first, so
+    they pay any first-use costs), run time round-robin (median of `repeats` after a
+    warm-up), and the largest difference of the results. None off CPU or where this
+    XLA has no such option."""
+    if jax.default_backend() != "cpu":
+        return None
+    out, fns = {}, {}
+    for key, fusion in (("fusion_emitters", True), ("elemental", False)):
+        t0 = time.perf_counter()
+        try:
+            fns[key] = lowered.compile(compiler_options={"xla_cpu_use_fusion_emitters": fusion})
+        except jax.errors.JaxRuntimeError as e:
+            if "No such compile option" not in str(e):
+                raise
+            return None
+        out[key] = {"compile_s": time.perf_counter() - t0}
+    results = {k: jax.block_until_ready(f(x)) for k, f in fns.items()}
+    times: dict = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(x))
+            times[k].append(time.perf_counter() - t0)
+    for k in fns:
+        out[k]["run_ms"] = 1e3 * float(np.median(times[k]))
+    out["compile_ratio"] = out["elemental"]["compile_s"] / out["fusion_emitters"]["compile_s"]
+    out["run_ratio"] = out["elemental"]["run_ms"] / out["fusion_emitters"]["run_ms"]
+    out["max_abs_diff"] = float(np.max(np.abs(np.asarray(results["elemental"])
+                                              - np.asarray(results["fusion_emitters"]))))
     return out
 
 
@@ -1524,10 +1560,19 @@ NOTES = """
   results are unchanged, but each JAX transformation of the solve handles one equation, with its
   transformed jaxprs cached, instead of the vector field's several hundred. That made tracing
   and lowering 2.5× faster (section 6's in-process A/B) and `paper_ude` in the quick study
-  train in 36 s instead of 57 s on the same VM. (No XLA option tried changed the compile time:
-  `jax_optimization_level` O0/O1, `jax_exec_time_optimization_effort=-1`,
-  `--xla_llvm_disable_expensive_passes`; `--xla_backend_optimization_level=0` made the gradient
-  2× slower to run and compiled only 12 % faster.) Two further changes keep this down. L-BFGS's
+  train in 36 s instead of 57 s on the same VM. Of the XLA options tried, one cuts the compile
+  time: XLA:CPU's elemental kernel emitter instead of its MLIR fusion emitters
+  (`--xla_cpu_use_fusion_emitters=false`), which importing udeslung selects on jaxlib 0.10
+  (`udeslung._xla`; `UDESLUNG_XLA_DEFAULTS=off` keeps XLA's default). Compiled both ways in one
+  process, the XLA compile of a reverse pass, a Tsit5 solve and the lumped truth simulator took
+  0.56–0.84× as long, and the programs ran as fast (loss, gradient, RK4 and Tsit5 solves within
+  ±3 % in the later round-robin slots) or faster (the lumped simulator vmapped over 8 and 64
+  members 0.93× and 0.82×); section 6 repeats that A/B for the reverse pass. The quick study
+  took 183 and 225 s with and without it, run one after the other (`docs/results.md`). No other
+  option changed the compile time: `jax_optimization_level` O0/O1,
+  `jax_exec_time_optimization_effort=-1`, `--xla_llvm_disable_expensive_passes`,
+  `--xla_cpu_use_thunk_runtime=false`; `--xla_backend_optimization_level=0` made the gradient
+  2× slower to run and compiled only 12 % faster. Two further changes keep this down. L-BFGS's
   line search runs on the host, so a stage compiles only the loss and its gradient (optax's
   in-graph zoom search made each stage's program 3× as costly to build). And the stages'
   programs compile ahead on worker threads. The iterations themselves are a small fraction of
@@ -1875,7 +1920,7 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
         cp = res["compile"]
         L += ["## 6. Compile times and recompilation", "", "| what | seconds |", "|---|---|"]
         for k, v in cp.items():
-            if k not in ("recompilation", "nested_jit") and v is not None:
+            if k not in ("recompilation", "nested_jit", "cpu_emitters") and v is not None:
                 L.append(f"| {k} | {_f(v)} |")
         nj = cp.get("nested_jit")
         if nj:
@@ -1894,6 +1939,25 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
                 "",
                 f"Trace + lower, plain / nested jit: {_f(nj['trace_lower_ratio'])}×; gradients "
                 f"bit-identical: {'yes' if nj['gradients_bit_identical'] else '**no**'}.",
+            ]
+        em = cp.get("cpu_emitters")
+        if em:
+            L += [
+                "",
+                "XLA:CPU's kernel emitters for that reverse gradient (2.5 s), one lowered program "
+                "compiled both ways in this process (the fusion emitters first): XLA's default, "
+                "the MLIR fusion emitters, against the elemental emitter that importing udeslung "
+                "selects on jaxlib 0.10 (`udeslung._xla`):",
+                "",
+                "| emitter | XLA compile (s) | run (ms, median) |",
+                "|---|---|---|",
+                f"| fusion emitters (XLA default) | {_f(em['fusion_emitters']['compile_s'])} "
+                f"| {_f(em['fusion_emitters']['run_ms'])} |",
+                f"| elemental (udeslung's setting) | {_f(em['elemental']['compile_s'])} "
+                f"| {_f(em['elemental']['run_ms'])} |",
+                "",
+                f"Elemental / fusion emitters: compile {_f(em['compile_ratio'], '.2f')}×, run "
+                f"{_f(em['run_ratio'], '.2f')}×; largest gradient difference {_f(em['max_abs_diff'])}.",
             ]
         L += [
             "",

@@ -202,3 +202,22 @@ def test_kernel_counts_sees_every_kernel_of_a_loop():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     per_step = json.loads(out.stdout.strip().splitlines()[-1]) / 50
     assert 32 <= per_step < 60
+
+
+def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
+    from udeslung import _xla
+
+    x = jnp.linspace(0.0, 1.0, 7)
+    lowered = jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(x) ** 2 * jnp.cos(x)))).lower(x)
+    em = b._emitter_ab(lowered, x, repeats=3)
+    if _xla._jaxlib_minor() not in _xla.MEASURED_JAXLIB and em is None:
+        pytest.skip("this jaxlib's XLA has no xla_cpu_use_fusion_emitters option")
+    assert em is not None
+    for k in ("fusion_emitters", "elemental"):
+        assert em[k]["compile_s"] > 0 and em[k]["run_ms"] > 0
+    fe, el = em["fusion_emitters"], em["elemental"]
+    assert em["compile_ratio"] == pytest.approx(el["compile_s"] / fe["compile_s"])
+    assert em["max_abs_diff"] <= 1e-15
+    md = b.markdown(b._jsonable({"machine": b.machine_info(), "compile": {
+        "simulate tsit5 compile_s": 1.0, "cpu_emitters": em, "recompilation": []}}))
+    assert "| elemental (udeslung's setting) |" in md and "cpu_emitters" not in md

@@ -17,6 +17,10 @@ def reference_markdown() -> str:
     out.write("Generated from the argument parsers by `python -m udeslung.cli._reference > docs/cli.md`.\n")
     out.write("Every command exits with status 2 and a one-line message on bad input "
               "(add `--debug` for the traceback).\n\n")
+    out.write("Environment: `UDESLUNG_CACHE`, the folder of JAX's persistent compilation cache "
+              "(default `~/.cache/udeslung/jax`; `off` disables it); `UDESLUNG_XLA_DEFAULTS=off` "
+              "keeps XLA:CPU's default kernel emitters instead of the elemental emitter that "
+              "importing udeslung selects on jaxlib 0.10 (`udeslung._xla`).\n\n")
     out.write("```text\n" + parser.format_help() + "```\n")
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, p in sub.choices.items():
