@@ -1567,8 +1567,9 @@ NOTES = """
   process, the XLA compile of a reverse pass, a Tsit5 solve and the lumped truth simulator took
   0.56–0.84× as long, and the programs ran as fast (loss, gradient, RK4 and Tsit5 solves within
   ±3 % in the later round-robin slots) or faster (the lumped simulator vmapped over 8 and 64
-  members 0.93× and 0.82×); section 6 repeats that A/B for the reverse pass. The quick study
-  took 183 and 225 s with and without it, run one after the other (`docs/results.md`). No other
+  members 0.93× and 0.82×); section 6 repeats that A/B for the reverse pass. Fresh-cache quick
+  studies took 169 and 178 s with it against 221 s twice without, alternating (summary wall
+  times, `docs/results.md`). No other
   option changed the compile time: `jax_optimization_level` O0/O1,
   `jax_exec_time_optimization_effort=-1`, `--xla_llvm_disable_expensive_passes`,
   `--xla_cpu_use_thunk_runtime=false`; `--xla_backend_optimization_level=0` made the gradient

@@ -6,8 +6,8 @@ map and the gradient checks need double precision. Arrays are float64 unless a
 function says otherwise.
 
 On jaxlib 0.10 it also selects XLA:CPU's elemental kernel emitter, which compiles
-udeslung's programs 25–35 % faster (`udeslung._xla`; `UDESLUNG_XLA_DEFAULTS=off` to
-keep XLA's default).
+udeslung's programs in about three quarters of the time (`udeslung._xla`;
+`UDESLUNG_XLA_DEFAULTS=off` keeps XLA's default).
 """
 
 from ._xla import apply_xla_defaults as _apply_xla_defaults

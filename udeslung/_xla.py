@@ -4,14 +4,15 @@ emitter instead of its MLIR fusion emitters.
 udeslung's programs are many small kernels on 3-vectors and 3×3 matrices (a vector
 field of a few hundred operations, its VJP, inside solver loops), and on CPU their
 compile time is most of the wall time of a short run. With jaxlib 0.10, XLA:CPU's
-older elemental emitter (`--xla_cpu_use_fusion_emitters=false`) compiles them 25–35 %
-faster and the compiled programs run as fast (`docs/benchmarks.md`, *Compile time*).
+older elemental emitter (`--xla_cpu_use_fusion_emitters=false`) compiled a reverse
+pass, a solve and the lumped truth simulator in 0.56–0.84× the time, and the programs
+ran as fast or faster (`docs/benchmarks.md`, section 6 and *Notes*).
 
 XLA reads `XLA_FLAGS` once, when JAX starts its first backend, and aborts on a flag it
 does not know. So the flag is added only
 
-- for the jaxlib versions it was measured on (`MEASURED_JAXLIB`; later versions drop
-  the elemental route),
+- for the jaxlib versions it was measured on (`MEASURED_JAXLIB`; XLA is retiring the
+  elemental route, so a later jaxlib may not know the flag),
 - when `XLA_FLAGS` does not set it already (the user's choice wins), and
 - unless `UDESLUNG_XLA_DEFAULTS` is `0`, `off`, `false` or `no`.
 
