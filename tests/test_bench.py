@@ -210,14 +210,18 @@ def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
     x = jnp.linspace(0.0, 1.0, 7)
     lowered = jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(x) ** 2 * jnp.cos(x)))).lower(x)
     em = b._emitter_ab(lowered, x, repeats=3)
-    if _xla._jaxlib_minor() not in _xla.MEASURED_JAXLIB and em is None:
-        pytest.skip("this jaxlib's XLA has no xla_cpu_use_fusion_emitters option")
-    assert em is not None
+    machine = b.machine_info()
+    if em is None:  # only where this XLA has no such option: then the section has no table
+        assert _xla._jaxlib_minor() not in _xla.MEASURED_JAXLIB
+        compile_section = {"cpu_emitters": None, "recompilation": []}
+        md = b.markdown(b._jsonable({"machine": machine, "compile": compile_section}))
+        assert "## 6. Compile times" in md and "| elemental (udeslung's setting) |" not in md
+        return
     for k in ("fusion_emitters", "elemental"):
         assert em[k]["compile_s"] > 0 and em[k]["run_ms"] > 0
     fe, el = em["fusion_emitters"], em["elemental"]
     assert em["compile_ratio"] == pytest.approx(el["compile_s"] / fe["compile_s"])
     assert em["max_abs_diff"] <= 1e-15
-    md = b.markdown(b._jsonable({"machine": b.machine_info(), "compile": {
+    md = b.markdown(b._jsonable({"machine": machine, "compile": {
         "simulate tsit5 compile_s": 1.0, "cpu_emitters": em, "recompilation": []}}))
     assert "| elemental (udeslung's setting) |" in md and "cpu_emitters" not in md
