@@ -125,12 +125,15 @@ def _sleep_step(name, seconds=0.6, code=0, **extra):
 
 
 def test_parallel_runner_overlaps_independent_steps_and_respects_needs_and_exclusive(tmp_path):
-    # a ∥ b; c needs a and is exclusive, so it waits for b too and holds back d;
-    # f fails, so e (needing it) is skipped; g is not run in smoke mode and h,
-    # which needs it, still runs.
+    # a ∥ b; c needs a and is exclusive, so it waits for b too and holds back d (which needs a
+    # as well, so that it is ready no sooner than c, whichever of a and b ends first: the
+    # workers start up at different speeds); f fails, so e (needing it) is skipped; g is not
+    # run in smoke mode and h, which needs it, still runs.
     plan = tmp_path / "plan.toml"
-    plan.write_text(_sleep_step("a") + _sleep_step("b", 1.0) + _sleep_step("c", needs=["a"], exclusive=True)
-                    + _sleep_step("d") + _sleep_step("f", 0.1, code=3) + _sleep_step("e", needs=["f"])
+    # (a and b sleep long enough to overlap although the second worker may start a second late)
+    plan.write_text(_sleep_step("a", 1.5) + _sleep_step("b", 2.5)
+                    + _sleep_step("c", needs=["a"], exclusive=True) + _sleep_step("d", needs=["a"])
+                    + _sleep_step("f", 0.1, code=3) + _sleep_step("e", needs=["f"])
                     + _sleep_step("g", skip_in=["smoke"]) + _sleep_step("h", 0.1, needs=["g"]))
     out = tmp_path / "out"
     out.mkdir()
@@ -148,7 +151,7 @@ def test_parallel_runner_overlaps_independent_steps_and_respects_needs_and_exclu
     assert t["c"]["start"] >= max(t["a"]["end"], t["b"]["end"])  # exclusive: alone
     assert t["d"]["start"] >= t["c"]["end"]
     assert not (out / "g.json").exists()
-    assert (out / "logs" / "b.log").read_text().strip() == "slept 1.0"
+    assert (out / "logs" / "b.log").read_text().strip() == "slept 2.5"
     assert "up to 2 steps at once" in (out / "report.md").read_text()
 
 
