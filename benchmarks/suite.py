@@ -1569,7 +1569,7 @@ NOTES = """
   ±3 % in the later round-robin slots) or faster (the lumped simulator vmapped over 8 and 64
   members 0.93× and 0.82×); section 6 repeats that A/B for the reverse pass. Fresh-cache quick
   studies took 169 and 178 s with it against 221 s twice without, alternating (summary wall
-  times, `docs/results.md`). No other
+  times, [`results.md`](results.md)). No other
   option changed the compile time: `jax_optimization_level` O0/O1,
   `jax_exec_time_optimization_effort=-1`, `--xla_llvm_disable_expensive_passes`,
   `--xla_cpu_use_thunk_runtime=false`; `--xla_backend_optimization_level=0` made the gradient
@@ -1581,7 +1581,7 @@ NOTES = """
   persistent compilation cache (`$UDESLUNG_CACHE`), so a rerun of the same configuration skips
   compiling (since the rollouts step with `udeslung.StepGrid`: diffrax's `StepTo` checks its
   grid with a host callback, and JAX does not store programs with host callbacks;
-  `docs/ude.md`).
+  [`ude.md`](ude.md)).
 - **Sweeps.** Throughput under `vmap` rises with the batch up to a few hundred members and then
   falls (working set out of cache); chunks of 64–256 are the sweet spot, which is how
   `cable_mass_sweep` runs. A vmapped adaptive solve steps every member until the slowest is done:

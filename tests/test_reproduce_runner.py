@@ -65,9 +65,10 @@ def test_runner_writes_summary_and_report(tmp_path):
     out.mkdir()
     (out / "m.json").write_text(json.dumps({"a": {"b": [0.0, 0.5]}}))
     _hover_dataset(out / "hover.npz")
-    assert main(["--quiet", "reproduce", "--smoke", "--plan", str(plan), "--out", str(out)]) == 0
+    args = ["--quiet", "reproduce", "--smoke", "--jobs", "1", "--plan", str(plan), "--out", str(out)]
+    assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["mode"] == "smoke"
+    assert summary["mode"] == "smoke" and summary["jobs"] == 1
     assert [s["status"] for s in summary["steps"]] == ["ok", "ok"]
     assert summary["steps"][0]["command"].endswith("--solver rk4 --step 0.05")
     missing, met, missed = summary["steps"][0]["targets"]
@@ -84,7 +85,7 @@ def test_runner_skips_dependents_of_a_failed_step(tmp_path):
     plan = tmp_path / "plan.toml"
     plan.write_text(PLAN.replace('"--out", "{out}/sim.npz"', '"--out", "{out}/sim.npz", "--rtol", "-1"'))
     out = tmp_path / "out"
-    assert main(["--quiet", "reproduce", "--plan", str(plan), "--out", str(out)]) == 1
+    assert main(["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out)]) == 1
     steps = json.loads((out / "summary.json").read_text())["steps"]
     assert steps[0]["status"].startswith("failed")
     assert steps[1]["status"] == "skipped"
@@ -162,7 +163,19 @@ def test_jobs_and_skip_in_are_validated(tmp_path, capsys):
     assert "skip_in: unknown mode(s) ['fast']" in capsys.readouterr().err
     plan.write_text("[[step]]\nname='a'\nrun=['simulate', '--help']\n")
     assert main(["reproduce", "--jobs", "0", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
-    assert "--jobs: must be >= 1" in capsys.readouterr().err
+    assert "--jobs: must be >= 1 or 'auto', got 0" in capsys.readouterr().err
+    assert main(["reproduce", "--jobs", "two", "--plan", str(plan), "--out", str(tmp_path / "o")]) == 2
+    assert "--jobs: expected a whole number >= 1 or 'auto', got 'two'" in capsys.readouterr().err
+
+
+def test_auto_jobs_is_the_usable_cpus_capped_and_never_below_one(monkeypatch):
+    from udeslung.cli import cmd_reproduce as r
+
+    assert [r.auto_jobs(n) for n in (1, 2, 3, 64)] == [1, 2, 3, r.MAX_AUTO_JOBS]
+    assert r.auto_jobs(0) == 1
+    monkeypatch.setattr(r.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    assert r.auto_jobs() == 2 and r.parse_jobs("auto") == 2 and r.parse_jobs(" AUTO ") == 2
+    assert r.parse_jobs("3") == 3
 
 
 def test_worker_runs_steps_in_process_and_survives_a_failing_one(tmp_path):
@@ -184,6 +197,39 @@ def test_worker_runs_steps_in_process_and_survives_a_failing_one(tmp_path):
     assert "invalid choice: 'no-such-command'" in (tmp_path / "bad.log").read_text()
     assert "usage: udeslung simulate" in (tmp_path / "help.log").read_text()
     assert (tmp_path / "pid.log").read_text().split() == ["parent", str(proc.pid)]
+
+
+TICKER = """
+import sys, time
+for k in range(1, 30):
+    print(f"tick {k}", flush=True)
+    time.sleep(0.1)
+print("half a line, not yet ended", end="", flush=True)
+time.sleep(1.0)
+"""
+
+
+def test_parallel_runner_echoes_the_newest_line_of_each_running_steps_log(tmp_path, capsys, monkeypatch):
+    from udeslung.cli import cmd_reproduce
+
+    monkeypatch.setattr(cmd_reproduce, "RELAY_EVERY_S", 0.5)
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "t"\nrun = ["python", "{out}/tick.py"]\n' + _sleep_step("a", 0.1))
+    for name, quiet in (("out", []), ("quiet", ["--quiet"])):
+        out = tmp_path / name
+        out.mkdir()
+        (out / "sleep.py").write_text(SLEEPER)
+        (out / "tick.py").write_text(TICKER)
+        assert main([*quiet, "reproduce", "--jobs", "2", "--plan", str(plan), "--out", str(out)]) == 0
+        err = capsys.readouterr().err
+        echoed = [ln for ln in err.splitlines() if ln.startswith("[1/2] t: tick ")]
+        if quiet:
+            assert "tick" not in err
+            continue
+        assert echoed, err
+        ticks = [int(ln.split()[-1]) for ln in echoed]
+        assert ticks == sorted(set(ticks))  # the newest line each time, never one twice
+        assert "half a line" not in err  # whole lines only
 
 
 KILLER = """

@@ -12,8 +12,9 @@ the steps wrote).
 finished, in N worker processes that each run one step at a time in-process as the
 one-job runner does (`udeslung.cli._worker`), with each step's output in
 `{out}/logs/STEP.log`. A step marked `exclusive` (one whose own wall time is a target)
-runs with nothing beside it. With one job (the default) the steps run one after
-another in this process.
+runs with nothing beside it. With one job the steps run one after another in this
+process. The default, `--jobs auto`, is `auto_jobs()`: the CPUs this process may use, at
+most `MAX_AUTO_JOBS`.
 """
 
 import json
@@ -34,6 +35,7 @@ HELP = ("reproduce the paper's study end to end (data, direct and UDE training, 
         "cable mass, gradcheck)")
 
 MODES = ("full", "quick", "smoke")
+MAX_AUTO_JOBS = 4  # the committed plan never has more than four steps ready at once
 _STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
               "needs", "exclusive", "skip_in"}
 _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
@@ -53,10 +55,33 @@ def add_arguments(p):
                       help="tiny settings for the test suite: checks the pipeline, not the figures")
     p.add_argument("--plan", default=None, help="study plan TOML (default experiments/reproduce.toml)")
     p.add_argument("--only", action="append", default=[], metavar="STEP", help="run only these steps")
-    p.add_argument("--jobs", type=int, default=1, metavar="N",
+    p.add_argument("--jobs", default="auto", metavar="N",
                    help="run up to N independent steps at once, in N worker processes, each step's log "
-                        "in OUT/logs (default 1: one after another, in this process); the steps' own "
-                        "wall times then include the wait for shared cores")
+                        "in OUT/logs; 1: one after another, in this process (default auto: the CPUs "
+                        f"this process may use, at most {MAX_AUTO_JOBS}); the steps' own wall times "
+                        "then include the wait for shared cores")
+
+
+def auto_jobs(cpus: int | None = None) -> int:
+    """`--jobs auto`: `cpus` (default: the CPUs this process may run on,
+    `os.sched_getaffinity` where the platform has it, else `os.cpu_count()`), at least 1
+    and at most `MAX_AUTO_JOBS`."""
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(int(cpus or 1), MAX_AUTO_JOBS))
+
+
+def parse_jobs(value) -> int:
+    """`--jobs`: a whole number >= 1, or `auto` (`auto_jobs()`)."""
+    if value is None or str(value).strip().lower() == "auto":
+        return auto_jobs()
+    try:
+        jobs = int(str(value).strip())
+    except ValueError:
+        raise UserError(f"--jobs: expected a whole number >= 1 or 'auto', got {value!r}") from None
+    if jobs < 1:
+        raise UserError(f"--jobs: must be >= 1 or 'auto', got {jobs}")
+    return jobs
 
 
 def load_plan(path: str) -> list[dict]:
@@ -207,9 +232,7 @@ def run(args) -> int:
     from .. import __version__
 
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
-    jobs = int(getattr(args, "jobs", 1))
-    if jobs < 1:
-        raise UserError(f"--jobs: must be >= 1, got {jobs}")
+    jobs = parse_jobs(getattr(args, "jobs", "auto"))
     plan_path = args.plan or default_plan()
     steps = load_plan(plan_path)
     if args.only:
@@ -231,6 +254,7 @@ def run(args) -> int:
     for name in not_run:
         progress(args, f"{name}: not run in {mode} mode")
     todo = [s for s in steps if s["name"] not in not_run]
+    jobs = min(jobs, max(1, len(todo)))  # no idle workers
     if jobs == 1:
         results, failed = _run_sequential(args, todo, mode, subs, quiet)
     else:
@@ -291,13 +315,55 @@ def _run_sequential(args, steps, mode, subs, quiet):
     return results, failed
 
 
+RELAY_EVERY_S = 15.0
+
+
+class _Relay:
+    """Echoes the newest line of each running step's log to the terminal, at most once
+    every `RELAY_EVERY_S` seconds per step, so that a parallel run (whose steps write
+    their progress to their logs) still shows how each step is getting on."""
+
+    def __init__(self):
+        self.logs: dict[str, list] = {}  # name -> [path, offset of the first unread line, last echo]
+
+    def start(self, name, path):
+        self.logs[name] = [path, 0, time.perf_counter()]
+
+    def stop(self, name):
+        self.logs.pop(name, None)
+
+    def poll(self, emit):
+        now = time.perf_counter()
+        for name, entry in self.logs.items():
+            path, offset, last = entry
+            if now - last < RELAY_EVERY_S:
+                continue
+            try:
+                with open(path, "rb") as f:
+                    f.seek(offset)
+                    chunk = f.read()
+            except OSError:
+                continue
+            end = max(chunk.rfind(b"\n"), chunk.rfind(b"\r"))
+            if end < 0:
+                continue
+            entry[1] = offset + end + 1
+            text = chunk[:end].decode(errors="replace").replace("\r", "\n")
+            lines = [ln.strip() for ln in text.split("\n") if ln.strip()]
+            if lines:
+                entry[2] = now
+                emit(name, lines[-1][:160])
+
+
 def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
     """Start each step once the steps it needs (among those selected) are done, in
     plan order, up to `jobs` at once; an exclusive step waits for the others to end
     and holds back every later step while it runs. The steps run in `jobs` worker
     processes (`udeslung.cli._worker`), each step in whichever worker is free; a
-    worker that dies fails its step and is replaced."""
+    worker that dies fails its step and is replaced. Unless `quiet`, the newest line
+    of each running step's log is echoed now and then (`_Relay`)."""
     selected = {s["name"] for s in steps}
+    relay = _Relay()
     recs = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"])} for s in steps}
     order = {s["name"]: k for k, s in enumerate(steps, 1)}
     logs = os.path.join(out, "logs")
@@ -335,6 +401,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 running[name] = {"t0": time.perf_counter(), "step": step,
                                  "exclusive": bool(step.get("exclusive", False))}
                 worker.submit(name, argv, log_path)
+                relay.start(name, log_path)
                 pending.remove(step)
                 progress(args, f"{tag(name)}: started ({command}; log {log_path})")
             if not running:
@@ -342,6 +409,8 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             try:
                 worker, code = answers.get(timeout=1.0)
             except queue.Empty:
+                if not quiet:
+                    relay.poll(lambda name, line: progress(args, f"{tag(name)}: {line}"))
                 continue
             name, worker.name = worker.name, None
             if code is None:  # the worker died: its step crashed the interpreter, or it was killed idle
@@ -356,6 +425,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             if name is None:
                 continue
             r = running.pop(name)
+            relay.stop(name)
             _finish(recs[name], r["step"], code, time.perf_counter() - r["t0"], subs)
             (done if code == 0 else failed).add(name)
             progress(args, f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s")

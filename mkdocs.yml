@@ -1,0 +1,41 @@
+# The documentation as a static site: `pip install -e '.[docs]' && mkdocs serve`
+# (or `mkdocs build --strict`, which the test suite runs: every page in the nav,
+# every link between pages resolving). The pages are plain Markdown in docs/ and read
+# the same on GitHub.
+site_name: udeslung
+site_description: Universal differential equations for the cable tensions of a multi-quadrotor slung load (JAX)
+docs_dir: docs
+site_dir: site
+theme:
+  name: readthedocs
+  navigation_depth: 3
+markdown_extensions:
+  - tables
+  - toc:
+      permalink: true
+not_in_nav: |
+  data/*.md
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+nav:
+  - Home: index.md
+  - Tutorial: tutorial.md
+  - Theory:
+      - Equations, frames and signs: theory.md
+      - Training data by flatness: flatness.md
+      - Cables with mass: cables.md
+      - Feedback control: control.md
+      - The UDE: ude.md
+  - Data:
+      - Dataset format: dataset.md
+      - Importing records: import.md
+  - The study:
+      - Reproducing it: reproduce.md
+      - Results: results.md
+      - The paper and this project: paper.md
+  - Gradient accuracy: gradcheck.md
+  - Benchmarks: benchmarks.md
+  - CLI reference: cli.md
