@@ -1,10 +1,12 @@
 """Figures: `udeslung sweep` and `udeslung train` write theirs; `udeslung plot`
 regenerates every figure of a folder holding a training run (with an evaluation), a
-sweep and a gradcheck report; bad input exits 2 with one line; the plotted rollout
-is the evaluated one and the plotted relative motion the network's own input."""
+sweep and a gradcheck report; every figure labels its axes with units and draws
+nothing outside itself; bad input exits 2 with one line; the plotted rollout is the
+evaluated one and the plotted relative motion the network's own input."""
 
 import json
 import os
+import re
 
 import jax.numpy as jnp
 import numpy as np
@@ -205,3 +207,58 @@ def test_bad_run_dir_exits_2_with_one_line(case, runs, tmp_path, capsys):
     assert err.startswith("udeslung plot: error: ")
     assert {"missing": "not found", "empty": "not a run folder", "file": "not a folder",
             "format": "--format"}[case] in err
+
+
+DIMENSIONLESS = {"iteration", "relative L2 error vs reference"}
+"""Axis labels without a unit in parentheses: counts and ratios."""
+
+
+def _figure_problems(fig) -> list[str]:
+    """Every axis labelled (a 2-D axes may leave its x label to an axes it shares x
+    with), every label with a unit in parentheses or in `DIMENSIONLESS`, and nothing
+    drawn outside the figure (measured after a draw, which runs the constrained layout)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    problems = []
+    for k, ax in enumerate(fig.axes):
+        if not ax.get_visible():
+            continue
+        three_d = ax.name == "3d"
+        if not three_d and not ax.axison:
+            continue
+        labels = {"y": ax.get_ylabel(), **({"x": ax.get_xlabel(), "z": ax.get_zlabel()} if three_d else {})}
+        if not three_d:
+            sharing = [ax, *ax.get_shared_x_axes().get_siblings(ax)]
+            labels["x"] = next((a.get_xlabel() for a in sharing if a.get_xlabel()), "")
+        for axis, label in labels.items():
+            if not label:
+                problems.append(f"axes {k}: no {axis} label")
+            elif not re.search(r"\(.+\)", label) and label not in DIMENSIONLESS:
+                problems.append(f"axes {k}: {axis} label {label!r} has no unit")
+    box = fig.get_tightbbox(renderer)  # inches
+    w, h = fig.get_size_inches()
+    tol = 1.0 / fig.dpi
+    if box.x0 < -tol or box.y0 < -tol or box.x1 > w + tol or box.y1 > h + tol:
+        problems.append(f"drawn outside the figure: {box.bounds} in a {w} x {h} in figure")
+    return problems
+
+
+def test_every_figure_labels_its_axes_with_units_and_draws_nothing_outside(runs, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    savefig = Figure.savefig
+    checked = {}
+
+    def checking_savefig(fig, path, *args, **kwargs):
+        checked[os.path.basename(os.fspath(path))] = _figure_problems(fig)
+        return savefig(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", checking_savefig)
+    out = tmp_path / "figs"
+    assert main(["--quiet", "plot", str(runs["study"]), "--out", str(out), "--format", "png"]) == 0
+    stems = {name.rsplit(".", 1)[0] for name in checked}
+    assert {"loss", *RECORD_FIGURES, "ends", "tension_vs_mass", "report"} <= stems, sorted(stems)
+    bad = {name: p for name, p in checked.items() if p}
+    assert not bad, bad
