@@ -35,7 +35,7 @@ HELP = ("reproduce the paper's study end to end (data, direct and UDE training, 
         "cable mass, gradcheck)")
 
 MODES = ("full", "quick", "smoke")
-MAX_AUTO_JOBS = 4  # the committed plan never has more than four steps ready at once
+MAX_AUTO_JOBS = 4  # each worker is a JAX process of its own; the plan is rarely wider (see docs/reproduce.md)
 _STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
               "needs", "exclusive", "skip_in"}
 _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
