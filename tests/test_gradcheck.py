@@ -146,6 +146,22 @@ def test_programs_compile_first_and_in_parallel_with_the_same_results(analytic_r
     assert cache == before  # nothing compiled twice
 
 
+def test_fd_threads_change_no_number(analytic_report):
+    # the untimed FD evaluations (Richardson, the step sweep) on two threads: the same values
+    flat = gc.FlatParams(THETA)
+    floss = gc.flat_loss(_loss, flat)
+    pts = np.asarray(flat.x0)[None] + 1e-3 * np.random.default_rng(1).standard_normal((23, flat.size))
+    one = gc._batched_eval(floss, 4)(pts)
+    assert one.shape == (23,) and np.array_equal(gc._batched_eval(floss, 4, threads=2)(pts), one)
+    methods = [gc.ADMethod("rev", _loss), gc.ADMethod("fwd", _loss, "forward")]
+    r = gc.check_gradients(THETA, methods=methods, fd_loss=_loss, reference_loss=_loss, repeats=1,
+                           fd_threads=2)
+    assert r["fd_sweep"] == analytic_report["fd_sweep"]
+    assert r["reference"]["richardson"] == analytic_report["reference"]["richardson"]
+    with pytest.raises(ValueError, match="fd_threads"):
+        gc.check_gradients(THETA, methods=[], fd_loss=_loss, reference_loss=_loss, fd_threads=0)
+
+
 def test_validation():
     with pytest.raises(ValueError, match="ADMethod.mode"):
         gc.ADMethod("x", _loss, mode="sideways")
@@ -387,6 +403,8 @@ def test_cli_config_resolves_defaults():
     ("[[case]]\nname = 'a'\nmethod = 'tsit5'\ndtypes = ['float32']\n", "float64"),
     ("[check]\nsteps = [1e-3, -1.0]\n", "steps"),
     ("[check]\ncompile_workers = 0\n", "compile_workers"),
+    ("[check]\nfd_threads = 0\n", "check.fd_threads: must be an integer >= 1 or 'auto'"),
+    ("[check]\nfd_threads = 'many'\n", "check.fd_threads"),
     ("[problem]\npoints = ['best']\n", "points"),
     ("not toml = = 1", "TOML"),
 ])

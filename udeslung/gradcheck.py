@@ -32,6 +32,7 @@ unresolved.
 """
 
 import collections
+import concurrent.futures
 import dataclasses
 import math
 import statistics
@@ -136,26 +137,35 @@ def _steps(x, h):
     return (x + np.asarray(h, x.dtype)) - x
 
 
-def _batched_eval(floss, batch: int, compiled: Callable | None = None):
+def _batched_eval(floss, batch: int, compiled: Callable | None = None, threads: int = 1):
     """`points (m, p) -> f (m,)` (NumPy), vmapped in chunks of `batch` rows (one
     compile per dtype: the last chunk is padded). Points, chunks and values stay on
     the host as NumPy arrays, so no small eager JAX operation is compiled besides.
     `compiled`: the vmapped loss already compiled for chunks of `batch` rows (every
-    chunk is then padded to `batch` rows)."""
+    chunk is then padded to `batch` rows). `threads` > 1: the chunks after the first
+    run on that many threads at once (XLA releases the GIL while it runs, so they use
+    that many cores; each chunk's values are the same as on one thread)."""
     f = compiled if compiled is not None else jax.jit(jax.vmap(floss))
 
     def run(points):
         points = np.asarray(points)
         m = points.shape[0]
         size = batch if compiled is not None else min(batch, m)
-        out = []
+        chunks = []
         for start in range(0, m, size):
             chunk = points[start:start + size]
             k = chunk.shape[0]
             if k < size:
                 chunk = np.concatenate([chunk, np.broadcast_to(chunk[:1], (size - k, chunk.shape[1]))])
-            out.append(f(chunk))
-        return np.concatenate([np.asarray(v) for v in out])[:m]
+            chunks.append(chunk)
+        one = lambda c: np.asarray(f(c))
+        out = [one(chunks[0])]  # compiles, if `f` is not compiled yet, before any thread starts
+        if threads > 1 and len(chunks) > 2:
+            with concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="udeslung-fd") as pool:
+                out += list(pool.map(one, chunks[1:]))
+        else:
+            out += [one(c) for c in chunks[1:]]
+        return np.concatenate(out)[:m]
 
     return run
 
@@ -191,19 +201,21 @@ def fd_combine(f, hv, scheme: str):
     return np.where(hv != 0, g, np.nan).astype(np.result_type(f, hv))
 
 
-def fd_gradient(floss: Callable, x, h: float, scheme: str = "central", *, batch: int = 64):
-    """Finite-difference gradient of the flat loss `floss` at `x` (dtype of `x`)."""
+def fd_gradient(floss: Callable, x, h: float, scheme: str = "central", *, batch: int = 64, threads: int = 1):
+    """Finite-difference gradient of the flat loss `floss` at `x` (dtype of `x`);
+    `batch` evaluations per vmapped call, `threads` calls at once (`_batched_eval`)."""
     pts, hv = fd_points(x, h, scheme)
-    return fd_combine(_batched_eval(floss, batch)(pts), hv, scheme)
+    return fd_combine(_batched_eval(floss, batch, threads=threads)(pts), hv, scheme)
 
 
-def fd_sweep(floss: Callable, x, steps: Sequence[float], *, batch: int = 64) -> dict:
+def fd_sweep(floss: Callable, x, steps: Sequence[float], *, batch: int = 64, threads: int = 1) -> dict:
     """All three FD schemes at every step, sharing loss evaluations: per step the
-    loss is evaluated at `x`, `x ± h e_i`, `x ± 2h e_i` (4p + 1 points).
+    loss is evaluated at `x`, `x ± h e_i`, `x ± 2h e_i` (4p + 1 points), `batch` per
+    vmapped call, `threads` calls at once.
 
     Returns `{scheme: array (len(steps), p)}` in the dtype of `x`.
     """
-    return _sweep(_batched_eval(floss, batch), jax.jit(floss)(x), x, steps)
+    return _sweep(_batched_eval(floss, batch, threads=threads), jax.jit(floss)(x), x, steps)
 
 
 def _sweep(ev, f0, x, steps):
@@ -218,13 +230,14 @@ def _sweep(ev, f0, x, steps):
     return {s: np.stack(v) for s, v in out.items()}
 
 
-def richardson_gradient(floss: Callable, x, h0: float = 1e-2, levels: int = 4, *, batch: int = 64):
+def richardson_gradient(floss: Callable, x, h0: float = 1e-2, levels: int = 4, *, batch: int = 64,
+                        threads: int = 1):
     """Richardson-extrapolated central differences: `D(h0/2^k)`, k < levels, combined
     in a Neville tableau (eliminating h², h⁴, …). Returns `(gradient, error_estimate)`
     where the error estimate is the difference of the last two diagonal entries."""
     if levels < 2:
         raise ValueError(f"levels: must be >= 2, got {levels}")
-    return _richardson(_batched_eval(floss, batch), x, h0, levels)
+    return _richardson(_batched_eval(floss, batch, threads=threads), x, h0, levels)
 
 
 def _richardson(ev, x, h0, levels):
@@ -832,6 +845,7 @@ def check_gradients(
     progress: Callable[[str], None] | None = None,
     cache: dict | None = None,
     compile_workers: int = 1,
+    fd_threads: int = 1,
 ) -> dict:
     """Measure every gradient method of a scalar loss at `θ` against the reference.
 
@@ -860,6 +874,9 @@ def check_gradients(
     - `compile_workers`: every program of the check (reference, AD methods, losses,
       vmapped finite-difference losses) is compiled first, this many at a time
       (`compile_programs`), then everything is measured.
+    - `fd_threads`: vmapped finite-difference calls run this many at a time
+      (threads) in the Richardson cross-check and the step sweep, which are not
+      timed; the timed FD gradients (their rows' `time_s`) run one call at a time.
 
     Returns a JSON-ready dict (NaN as None): `n_params`, `reference`, `methods` (one
     row per method and dtype; FD rows at their best step), `fd_sweep` (every step),
@@ -880,6 +897,8 @@ def check_gradients(
     if not h0s or any(not h > 0 for h in h0s) or richardson_levels < 2:
         raise ValueError(f"richardson_h0/levels: need steps h0 > 0 and levels >= 2, got {richardson_h0}, "
                          f"{richardson_levels}")
+    if not isinstance(fd_threads, int) or fd_threads < 1:
+        raise ValueError(f"fd_threads: must be an integer >= 1, got {fd_threads!r}")
     flat = FlatParams(theta)
     p = flat.size
     xs = {d: flat.x0.astype(DTYPES[d]) for d in ("float64", *dtypes)}
@@ -903,8 +922,8 @@ def check_gradients(
             results[key] = (np.asarray(fn(xs[dname])), c, t)
         return results[key]
 
-    def evaluator(loss, dname):
-        return _batched_eval(None, chunk, program(("vmap", chunk), loss, dname)[0])
+    def evaluator(loss, dname, threads=1):
+        return _batched_eval(None, chunk, program(("vmap", chunk), loss, dname)[0], threads=threads)
 
     plan = [("reverse", reference_loss, "float64"), ("loss", reference_loss, "float64"),
             (("vmap", chunk), reference_loss, "float64")]
@@ -922,7 +941,8 @@ def check_gradients(
     say(f"reference: Richardson central differences (h0 = {h0s}, {richardson_levels} levels)")
     tried = []
     for h0 in h0s:
-        g_r, e_r = _richardson(evaluator(reference_loss, "float64"), xs["float64"], h0, richardson_levels)
+        g_r, e_r = _richardson(evaluator(reference_loss, "float64", fd_threads), xs["float64"], h0,
+                               richardson_levels)
         est = float(np.linalg.norm(e_r) / np.linalg.norm(g_r)) if np.all(np.isfinite(g_r)) else math.inf
         tried.append((est, h0, g_r))
     rich_est, rich_h0, rich = min(tried, key=lambda z: z[0])
@@ -961,7 +981,7 @@ def check_gradients(
             say(f"finite differences, {dname}: {len(steps)} steps × {4 * p} evaluations")
             x = xs[dname]
             ev = evaluator(fd_loss, dname)
-            fd = _sweep(ev, loss_fns[dname](x), x, steps)
+            fd = _sweep(evaluator(fd_loss, dname, fd_threads), loss_fns[dname](x), x, steps)
             sweep[dname] = {}
             for scheme in FD_SCHEMES:
                 errs = [compare(g, ref) for g in fd[scheme]]

@@ -104,7 +104,13 @@ PROBLEM_KEYS = {"preset": "seed", "radius": 2.0, "speed": 5.0, "horizon": 1.0, "
 CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": [1e-2, 1e-3, 1e-4],
               "richardson_levels": 4,
               "repeats": 5, "fd_repeats": 1, "batch": 64, "sequential_fd": True,
-              "adjoint_timing": True, "timing_repeats": 9, "compile_workers": 2}
+              "adjoint_timing": True, "timing_repeats": 9, "compile_workers": 2, "fd_threads": "auto"}
+
+
+def auto_fd_threads() -> int:
+    """`check.fd_threads = "auto"`: the CPUs this process may run on, at most 4."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(int(cpus or 1), 4))
 
 
 def load_config(path: str | None) -> dict:
@@ -141,6 +147,11 @@ def load_config(path: str | None) -> dict:
                   ("timing_repeats", 1), ("compile_workers", 1)):
         if not isinstance(chk[k], int) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
+    if chk["fd_threads"] == "auto":
+        chk["fd_threads"] = auto_fd_threads()
+    elif not isinstance(chk["fd_threads"], int) or isinstance(chk["fd_threads"], bool) \
+            or chk["fd_threads"] < 1:
+        raise UserError(f"check.fd_threads: must be an integer >= 1 or 'auto', got {chk['fd_threads']!r}")
     for k in ("sequential_fd", "adjoint_timing"):
         if not isinstance(chk[k], bool):
             raise UserError(f"check.{k}: must be true or false, got {chk[k]!r}")
@@ -250,7 +261,7 @@ def run(args) -> int:
                 richardson_h0=chk["richardson_h0"], richardson_levels=chk["richardson_levels"],
                 repeats=chk["repeats"], fd_repeats=chk["fd_repeats"], batch=chk["batch"],
                 time_sequential_fd=chk["sequential_fd"] and case.fd, cache=cache,
-                compile_workers=chk["compile_workers"],
+                compile_workers=chk["compile_workers"], fd_threads=chk["fd_threads"],
                 progress=lambda m, p=pname, c=case.name: progress(args, f"  [{p} / {c}] {m}"))
             rep["case"] = dataclasses.asdict(case)
             if "float32" in case.dtypes and pname == next(iter(problems)):
