@@ -9,7 +9,7 @@ import numpy as np
 
 from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
-from ._common import progress, write_json
+from ._common import progress, usable_cpus, write_json
 
 HELP = ("gradient accuracy of the paper network's UDE trajectory loss: reverse mode, forward mode "
         "and finite differences against a reference (JSON + Markdown + PNG)")
@@ -107,12 +107,6 @@ CHECK_KEYS = {"steps": [10.0**-k for k in range(1, 13)], "richardson_h0": [1e-2,
               "adjoint_timing": True, "timing_repeats": 9, "compile_workers": 2, "fd_threads": "auto"}
 
 
-def auto_fd_threads() -> int:
-    """`check.fd_threads = "auto"`: the CPUs this process may run on, at most 4."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(int(cpus or 1), 4))
-
-
 def load_config(path: str | None) -> dict:
     """Read and validate the TOML config; returns the resolved config dict."""
     raw = {}
@@ -148,7 +142,7 @@ def load_config(path: str | None) -> dict:
         if not isinstance(chk[k], int) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
     if chk["fd_threads"] == "auto":
-        chk["fd_threads"] = auto_fd_threads()
+        chk["fd_threads"] = usable_cpus(4)
     elif not isinstance(chk["fd_threads"], int) or isinstance(chk["fd_threads"], bool) \
             or chk["fd_threads"] < 1:
         raise UserError(f"check.fd_threads: must be an integer >= 1 or 'auto', got {chk['fd_threads']!r}")

@@ -29,7 +29,7 @@ import time
 import tomllib
 
 from . import UserError
-from ._common import progress, write_json
+from ._common import progress, usable_cpus, write_json
 
 HELP = ("reproduce the paper's study end to end (data, direct and UDE training, generalisation, "
         "cable mass, gradcheck)")
@@ -64,11 +64,10 @@ def add_arguments(p):
 
 def auto_jobs(cpus: int | None = None) -> int:
     """`--jobs auto`: `cpus` (default: the CPUs this process may run on,
-    `os.sched_getaffinity` where the platform has it, else `os.cpu_count()`), at least 1
-    and at most `MAX_AUTO_JOBS`."""
+    `_common.usable_cpus`), at least 1 and at most `MAX_AUTO_JOBS`."""
     if cpus is None:
-        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(int(cpus or 1), MAX_AUTO_JOBS))
+        return usable_cpus(MAX_AUTO_JOBS)
+    return max(1, min(int(cpus), MAX_AUTO_JOBS))
 
 
 def parse_jobs(value) -> int:
