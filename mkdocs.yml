@@ -35,6 +35,7 @@ nav:
   - The study:
       - Reproducing it: reproduce.md
       - Results: results.md
+      - The latest full study (generated): study.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
   - Benchmarks: benchmarks.md

@@ -81,6 +81,44 @@ def test_runner_writes_summary_and_report(tmp_path):
     assert "| sim | missed | 0.5 | ≥ 0.9 | **no** |" in report
 
 
+FIGURE_STEP = """
+import json, sys
+from matplotlib.figure import Figure
+fig = Figure(figsize=(2, 2))
+fig.add_subplot().plot([0, 1])
+fig.savefig(sys.argv[1] + "/fig/a.png")
+json.dump({"x": 0.5}, open(sys.argv[1] + "/fig/m.json", "w"))
+"""
+
+
+def test_docs_gets_the_report_and_its_figures_and_only_its_own_page_is_replaced(tmp_path, capsys):
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
+                    'figures = ["{out}/fig/a.png", "{out}/fig/missing.png"]\n'
+                    '[[step.targets]]\nname = "x small"\nfile = "{out}/fig/m.json"\nkey = "x"\nmax = 1.0\n')
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "fig").mkdir(parents=True)
+    docs.mkdir()
+    (out / "fig.py").write_text(FIGURE_STEP)
+    (docs / "study").mkdir()
+    (docs / "study" / "stale.png").write_bytes(b"old")
+    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
+            "--docs", str(docs)]
+    assert main(args) == 0
+    page = (docs / "study.md").read_text()
+    assert page.splitlines()[1] == "# udeslung reproduce (full mode)"
+    assert "| f | x small | 0.5 | ≤ 1.0 | yes |" in page
+    assert "![a.png](study/fig/a.png)" in page and str(tmp_path) not in page
+    assert "`python OUT/fig.py OUT` — ok" in page
+    assert (docs / "study" / "fig" / "a.png").read_bytes() == (out / "fig" / "a.png").read_bytes()
+    assert sorted(p.name for p in (docs / "study").rglob("*") if p.is_file()) == ["a.png"]  # stale.png gone
+    assert main(args) == 0  # its own page: rewritten
+
+    (docs / "study.md").write_text("# my notes\n")
+    assert main(args) == 2
+    assert "--docs: " in capsys.readouterr().err and (docs / "study.md").read_text() == "# my notes\n"
+
+
 def test_runner_skips_dependents_of_a_failed_step(tmp_path):
     plan = tmp_path / "plan.toml"
     plan.write_text(PLAN.replace('"--out", "{out}/sim.npz"', '"--out", "{out}/sim.npz", "--rtol", "-1"'))
