@@ -333,7 +333,7 @@ def publish(summary: dict, out: str, docs: str) -> list[str]:
         text = re.sub(re.escape(path) + r"(?![\w.-])", shown, text)
     lines = text.split("\n")
     lines[1:1] = ["", "`OUT` is the run's output folder (`--out`). The figures are copies of the run's; "
-                  "`udeslung reproduce --docs DIR` rewrites this page and them.", ""]
+                  "`udeslung reproduce --docs DIR` rewrites this page and them."]
     page = os.path.join(docs, f"{STUDY}.md")
     with open(page, "w") as f:
         f.write(GENERATED + "\n" + "\n".join(lines) + "\n")
