@@ -100,11 +100,15 @@ def test_docs_gets_the_report_and_its_figures_and_only_its_own_page_is_replaced(
     (out / "fig").mkdir(parents=True)
     docs.mkdir()
     (out / "fig.py").write_text(FIGURE_STEP)
-    (docs / "study").mkdir()
-    (docs / "study" / "stale.png").write_bytes(b"old")
     args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
             "--docs", str(docs)]
+    (docs / "study").mkdir()  # a folder of the same name, not written by reproduce: refused
+    assert main(args) == 2
+    assert "--docs: " in capsys.readouterr().err
+    (docs / "study").rmdir()
     assert main(args) == 0
+    (docs / "study" / "stale.png").write_bytes(b"old")
+    assert main(args) == 0  # its own page and folder: rewritten
     page = (docs / "study.md").read_text()
     assert page.splitlines()[1] == "# udeslung reproduce (full mode)"
     assert "| f | x small | 0.5 | ≤ 1.0 | yes |" in page
@@ -112,7 +116,6 @@ def test_docs_gets_the_report_and_its_figures_and_only_its_own_page_is_replaced(
     assert "`python OUT/fig.py OUT` — ok" in page
     assert (docs / "study" / "fig" / "a.png").read_bytes() == (out / "fig" / "a.png").read_bytes()
     assert sorted(p.name for p in (docs / "study").rglob("*") if p.is_file()) == ["a.png"]  # stale.png gone
-    assert main(args) == 0  # its own page: rewritten
 
     (docs / "study.md").write_text("# my notes\n")
     assert main(args) == 2

@@ -307,6 +307,9 @@ def _check_publishable(docs: str) -> None:
             if f.readline().rstrip("\n") != GENERATED:
                 raise UserError(f"--docs: {page} exists and was not written by reproduce --docs; "
                                 "move it away or choose another folder")
+    elif os.path.exists(os.path.join(docs, STUDY)):
+        raise UserError(f"--docs: {os.path.join(docs, STUDY)} exists without the page reproduce --docs "
+                        f"writes beside it ({page}); move it away or choose another folder")
 
 
 def publish(summary: dict, out: str, docs: str) -> list[str]:
