@@ -631,6 +631,8 @@ BAD_CONFIGS = [
     ("[training]\niteratons = 5\n", ["training", "unknown key(s) ['iteratons']", "'iterations'"]),
     ("[training]\niterations = -5\n", ["training.iterations", ">= 1"]),
     ("[model]\nwidht = 5\n", ["unknown key(s) ['widht']", "'width'"]),
+    ("[model]\nwidth = true\n", ["model.width", "integer >= 1", "True"]),
+    ("[model]\ndepth = false\n", ["model.depth", "integer >= 0", "False"]),
     ("[optimizer]\nlearning_rate = -1.0\n", ["optimizer.learning_rate", "> 0"]),
     ("[data]\ntrain = 3\n", ["data.train", "list of dataset paths"]),
     ('[model]\nkind = "massive"\noutput = "structured"\nphysics = "chain"\n[training]\nmode = "direct"\n',

@@ -405,6 +405,9 @@ def test_cli_config_resolves_defaults():
     ("[check]\ncompile_workers = 0\n", "compile_workers"),
     ("[check]\nfd_threads = 0\n", "check.fd_threads: must be an integer >= 1 or 'auto'"),
     ("[check]\nfd_threads = 'many'\n", "check.fd_threads"),
+    ("[check]\nrepeats = true\n", "check.repeats: must be an integer >= 1, got True"),
+    ("[problem]\nwidth = true\n", "problem.width"),
+    ("[[case]]\nname = 'a'\nmethod = 'tsit5'\nmax_steps = true\n", "max_steps"),
     ("[problem]\npoints = ['best']\n", "points"),
     ("not toml = = 1", "TOML"),
 ])

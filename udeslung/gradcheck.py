@@ -897,7 +897,7 @@ def check_gradients(
     if not h0s or any(not h > 0 for h in h0s) or richardson_levels < 2:
         raise ValueError(f"richardson_h0/levels: need steps h0 > 0 and levels >= 2, got {richardson_h0}, "
                          f"{richardson_levels}")
-    if not isinstance(fd_threads, int) or fd_threads < 1:
+    if not isinstance(fd_threads, int) or isinstance(fd_threads, bool) or fd_threads < 1:
         raise ValueError(f"fd_threads: must be an integer >= 1, got {fd_threads!r}")
     flat = FlatParams(theta)
     p = flat.size

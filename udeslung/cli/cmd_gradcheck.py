@@ -70,7 +70,8 @@ class Case:
         for k in ("fd", "checkpoint_every_step"):
             if k in kw and not isinstance(kw[k], bool):
                 raise UserError(f"{where}.{k}: must be true or false, got {kw[k]!r}")
-        if "max_steps" in kw and (not isinstance(kw["max_steps"], int) or kw["max_steps"] < 1):
+        if "max_steps" in kw and (not isinstance(kw["max_steps"], int) or isinstance(kw["max_steps"], bool)
+                                  or kw["max_steps"] < 1):
             raise UserError(f"{where}.max_steps: must be an integer >= 1, got {kw['max_steps']!r}")
         if d["method"] == "rk4" and "dt" not in kw:
             raise UserError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
@@ -124,7 +125,7 @@ def load_config(path: str | None) -> dict:
     for k in ("radius", "speed", "horizon", "sample_dt", "learning_rate"):
         prob[k] = _pos(f"problem.{k}", prob[k])
     for k in ("width", "train_iterations"):
-        if not isinstance(prob[k], int) or prob[k] < (1 if k == "width" else 0):
+        if not isinstance(prob[k], int) or isinstance(prob[k], bool) or prob[k] < (1 if k == "width" else 0):
             raise UserError(f"problem.{k}: must be an integer >= {1 if k == 'width' else 0}, got {prob[k]!r}")
     if not isinstance(prob["points"], list) or not prob["points"] or \
             any(p not in ("random", "trained") for p in prob["points"]):
@@ -139,7 +140,7 @@ def load_config(path: str | None) -> dict:
     chk["richardson_h0"] = [_pos("check.richardson_h0[]", h) for h in (h0 if isinstance(h0, list) else [h0])]
     for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1),
                   ("timing_repeats", 1), ("compile_workers", 1)):
-        if not isinstance(chk[k], int) or chk[k] < lo:
+        if not isinstance(chk[k], int) or isinstance(chk[k], bool) or chk[k] < lo:
             raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
     if chk["fd_threads"] == "auto":
         chk["fd_threads"] = usable_cpus(4)

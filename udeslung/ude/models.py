@@ -84,9 +84,9 @@ class ModelSpec:
                 raise ValueError(f"model.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if self.physics != "none" and self.output != "structured":
             raise ValueError(f"model.output: physics={self.physics!r} needs output='structured'")
-        if not (isinstance(self.width, int) and self.width >= 1):
+        if not (isinstance(self.width, int) and not isinstance(self.width, bool) and self.width >= 1):
             raise ValueError(f"model.width: must be an integer >= 1, got {self.width!r}")
-        if not (isinstance(self.depth, int) and self.depth >= 0):
+        if not (isinstance(self.depth, int) and not isinstance(self.depth, bool) and self.depth >= 0):
             raise ValueError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
         if not self.final_init >= 0:
             raise ValueError(f"model.final_init: must be >= 0, got {self.final_init}")
