@@ -32,11 +32,12 @@ def figure_formats(args) -> tuple[str, ...]:
     return check_formats(args.format.split(","))
 
 
-def usable_cpus(at_most: int) -> int:
-    """The CPUs this process may run on (`os.sched_getaffinity` where the platform has
-    it, else `os.cpu_count()`), at least 1 and at most `at_most`: what `auto` means for
-    `reproduce --jobs` and gradcheck's `fd_threads`."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+def usable_cpus(at_most: int, cpus: int | None = None) -> int:
+    """`cpus` (default: the CPUs this process may run on, `os.sched_getaffinity` where
+    the platform has it, else `os.cpu_count()`), at least 1 and at most `at_most`: what
+    `auto` means for `reproduce --jobs` and gradcheck's `fd_threads`."""
+    if cpus is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, min(int(cpus or 1), at_most))
 
 

@@ -68,11 +68,9 @@ def add_arguments(p):
 
 
 def auto_jobs(cpus: int | None = None) -> int:
-    """`--jobs auto`: `cpus` (default: the CPUs this process may run on,
-    `_common.usable_cpus`), at least 1 and at most `MAX_AUTO_JOBS`."""
-    if cpus is None:
-        return usable_cpus(MAX_AUTO_JOBS)
-    return max(1, min(int(cpus), MAX_AUTO_JOBS))
+    """`--jobs auto`: `cpus` (default: the CPUs this process may run on), at least 1 and
+    at most `MAX_AUTO_JOBS` (`_common.usable_cpus`)."""
+    return usable_cpus(MAX_AUTO_JOBS, cpus)
 
 
 def parse_jobs(value) -> int:
