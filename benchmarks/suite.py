@@ -86,7 +86,7 @@ class BenchConfig:
     train_ude_iterations: int = -1
     sweep_batches: tuple = (1, 4, 16, 64, 256, 1024, 4096)
     sweep_members: int = 1024
-    sweep_chunk: int = 256
+    sweep_chunk: int = 64
     sweep_duration: float = 0.5
     shard_devices: int = 2
     shard_batch: int = 256
@@ -129,7 +129,7 @@ QUICK = BenchConfig(
     train_ude_iterations=60,
     sweep_batches=(1, 8, 64),
     sweep_members=128,
-    sweep_chunk=64,
+    sweep_chunk=32,
     sweep_duration=1.0,
     shard_batch=64,
     straggler_members=16,
@@ -975,7 +975,7 @@ def _ude_batch(system, states, ts, solver):
 
 def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 4 (see the module docstring)."""
-    from udeslung.sweep import cable_mass_sweep, fixed_substeps, run_members
+    from udeslung.sweep import fixed_substeps, run_members
 
     out: dict = {}
     dur = cfg.sweep_duration
@@ -1000,26 +1000,7 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     }
 
     if cfg.sweep_members:
-        from udeslung.trajectories import Circle
-
-        masses = np.linspace(0.0, 0.2, cfg.sweep_members)
-        t0 = time.perf_counter()
-        res = cable_mass_sweep(
-            params, Circle(radius=2.0, speed=5.0), masses, duration=2.5, batch=cfg.sweep_chunk
-        )
-        wall = time.perf_counter() - t0
-        out["cable_mass_sweep"] = {
-            "members": cfg.sweep_members,
-            "chunk": cfg.sweep_chunk,
-            "duration_s": 2.5,
-            "wall_s": wall,
-            "solve_wall_s": res.wall_s,
-            "succeeded": int(np.sum(res.success)),
-        }
-        progress(
-            f"sweep: cable_mass_sweep of {cfg.sweep_members} members: {wall:.1f} s "
-            f"({int(np.sum(res.success))} succeeded)"
-        )
+        out["cable_mass_sweep"] = bench_cable_mass_sweep(cfg, params, progress)
 
     # the UDE under vmap: perturbed initial states of the forward problem
     ude_rows = []
@@ -1045,6 +1026,65 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     if cfg.shard_devices >= 2:
         out["sharding"] = bench_sharding(cfg, progress)
     return out
+
+
+def bench_cable_mass_sweep(cfg: BenchConfig, params, progress=print, duration: float = 2.5) -> dict:
+    """The cable-mass sweep of section 4: `cfg.sweep_members` masses 0–0.2 kg on the
+    paper circle, `duration` s each, in chunks of `cfg.sweep_chunk`, on the threads
+    `udeslung sweep --threads auto` uses (compile included: the target figure); then,
+    compiled, one thread against those threads in this process, where there are at
+    least 3 chunks (with 2 the second has none to run beside)."""
+    from udeslung._threads import usable_cpus
+    from udeslung.sweep import cable_mass_sweep
+    from udeslung.trajectories import Circle
+
+    masses = np.linspace(0.0, 0.2, cfg.sweep_members)
+    threads = usable_cpus(4)  # what `udeslung sweep --threads auto` uses
+    run = lambda k: cable_mass_sweep(
+        params, Circle(radius=2.0, speed=5.0), masses, duration=duration, batch=cfg.sweep_chunk, threads=k
+    )
+    t0 = time.perf_counter()
+    res = run(threads)
+    wall = time.perf_counter() - t0
+    row = {
+        "members": cfg.sweep_members,
+        "chunk": cfg.sweep_chunk,
+        "duration_s": duration,
+        "threads": threads,
+        "wall_s": wall,
+        "solve_wall_s": res.wall_s,
+        "succeeded": int(np.sum(res.success)),
+    }
+    progress(
+        f"sweep: cable_mass_sweep of {cfg.sweep_members} members on {threads} threads: {wall:.1f} s "
+        f"({int(np.sum(res.success))} succeeded)"
+    )
+    if threads > 1 and -(-cfg.sweep_members // cfg.sweep_chunk) >= 3:
+        # compiled now: one thread against `threads`, alternating, in this process
+        # (with 2 chunks the second one has no other to run beside)
+        walls, rounds = {1: [], threads: []}, 2 if cfg.sweep_members <= 256 else 1
+        for _ in range(rounds):
+            for k in walls:
+                walls[k].append(run(k).wall_s)
+        one, many = min(walls[1]), min(walls[threads])
+        row["threads_ab"] = {
+            "runs_each": rounds, "one_thread_s": one, "threads_s": many,
+            "speedup": one / many,
+        }
+        progress(f"sweep: compiled, best of {rounds}: one thread {one:.1f} s, "
+                 f"{threads} threads {many:.1f} s ({one / many:.2f}x)")
+    return row
+
+
+def _threads_ab(c: dict) -> str:
+    """The sentence on the sweep's one-thread / several-threads A/B, if it ran."""
+    ab = c.get("threads_ab")
+    if not ab:
+        return ""
+    runs = "one run each" if ab["runs_each"] == 1 else f"best of {ab['runs_each']} alternating runs each"
+    return (f" Compiled, in the same process ({runs}): "
+            f"one thread {_f(ab['one_thread_s'])} s, {c['threads']} threads {_f(ab['threads_s'])} s, "
+            f"{ab['speedup']:.2f}× faster.")
 
 
 def bench_stragglers(cfg: BenchConfig, progress=print) -> dict:
@@ -1588,6 +1628,9 @@ NOTES = """
   with cable masses over two decades only about a fifth of the steps are useful in one batch;
   grouping members of similar stiffness into chunks recovers most of it, a fixed-step solver avoids
   it by construction (and with the explicit-stability bead floor it is the sweep's default).
+  XLA:CPU runs one vmapped chunk on about one core, so `cable_mass_sweep(..., threads=k)` (and
+  `udeslung sweep --threads`, default the CPUs, at most 4) solves the chunks after the first
+  `k` at a time on threads, with the same numbers; the cable-mass sweep above times both.
 - **Sharding.** With 2 forced host devices on 2 cores the gain is bounded by the cores (and a
   single XLA CPU device already uses some intra-op threads); the same code shards over GPUs.
 - **Scaling.** Costs per simulated second at these sizes include the per-call and per-step solver
@@ -1853,9 +1896,9 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
             c = sw["cable_mass_sweep"]
             L += [
                 f"**Cable-mass sweep** (`cable_mass_sweep`, {c['members']} masses 0–0.2 kg, "
-                f"{c['duration_s']} s "
-                f"each, chunks of {c['chunk']}): {_f(c['wall_s'])} s wall including compile "
-                f"({_f(c['solve_wall_s'])} s in the solves), {c['succeeded']}/{c['members']} succeeded.",
+                f"{c['duration_s']} s each, chunks of {c['chunk']}, {c.get('threads', 1)} at a time): "
+                f"{_f(c['wall_s'])} s wall including compile ({_f(c['solve_wall_s'])} s in the solves), "
+                f"{c['succeeded']}/{c['members']} succeeded." + _threads_ab(c),
                 "",
             ]
         if "stragglers" in sw:

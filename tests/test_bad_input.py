@@ -472,6 +472,17 @@ def test_console_script_exit_status_and_one_line(files):
     (["import"], ["required", "FORMAT, SOURCE"]),
     (["import", "csv", "r.csv", "--window"], ["--window", "expected one argument"]),
     (["import", "csv", "r.csv", "--no-such-option"], ["unrecognized arguments", "--no-such-option"]),
+    # the numeric option types name the allowed range, not argparse's "invalid parse value"
+    (["sweep", "--cable-mass", "0", "--out", "o", "--radius", "-1"],
+     ["argument --radius: must be > 0, got -1.0"]),
+    (["simulate", "--duration", "x"], ["argument --duration: expected a number, got 'x'"]),
+    (["sweep", "--cable-mass", "0", "--out", "o", "--batch", "0"], ["argument --batch: must be >= 1, got 0"]),
+    (["sweep", "--cable-mass", "0", "--out", "o", "--beads", "1.5"],
+     ["argument --beads: expected a whole number, got '1.5'"]),
+    (["sweep", "--cable-mass", "0", "--out", "o", "--threads", "0"],
+     ["argument --threads: must be >= 1 or 'auto', got 0"]),
+    (["sweep", "--cable-mass", "0", "--out", "o", "--threads", "two"],
+     ["argument --threads: expected a whole number >= 1 or 'auto', got 'two'"]),
 ])
 def test_argparse_usage_errors_are_one_line(capsys, argv, words):
     with pytest.raises(SystemExit) as e:

@@ -137,6 +137,23 @@ def test_training_stragglers_sharding_tiny(monkeypatch):
     assert sh.get("devices") == 2 and "batch" in sh["output_sharding"], sh
 
 
+@pytest.mark.slow
+def test_cable_mass_sweep_times_one_thread_against_several(monkeypatch):
+    import udeslung._threads
+
+    monkeypatch.setattr(udeslung._threads, "usable_cpus", lambda at_most, cpus=None: 2)
+    cfg = dataclasses.replace(b.TINY, sweep_members=6, sweep_chunk=2)  # 3 chunks: the A/B runs
+    row = b.bench_cable_mass_sweep(cfg, u.presets.seed(), lambda m: None, duration=0.05)
+    assert row["succeeded"] == 6 and row["threads"] == 2 and row["chunk"] == 2
+    ab = row["threads_ab"]
+    assert ab["runs_each"] == 2 and ab["speedup"] == pytest.approx(ab["one_thread_s"] / ab["threads_s"])
+    text = b._threads_ab(row)
+    assert "one thread" in text and "2 threads" in text and f"{ab['speedup']:.2f}×" in text
+    two = b.bench_cable_mass_sweep(dataclasses.replace(cfg, sweep_members=4), u.presets.seed(),
+                                   lambda m: None, duration=0.05)
+    assert "threads_ab" not in two and b._threads_ab(two) == ""  # 2 chunks: nothing to run beside
+
+
 def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
     params = u.presets.seed()
     s0, inputs, _ = u.hover(params, elastic=True)

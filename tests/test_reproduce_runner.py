@@ -217,6 +217,9 @@ def test_auto_jobs_is_the_usable_cpus_capped_and_never_below_one(monkeypatch):
     monkeypatch.setattr(r.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     assert r.auto_jobs() == 2 and r.parse_jobs("auto") == 2 and r.parse_jobs(" AUTO ") == 2
     assert r.parse_jobs("3") == 3
+    from udeslung.cli import cmd_sweep
+
+    assert cmd_sweep.parse_threads("auto") == 2 and cmd_sweep.parse_threads("3") == 3
 
 
 def test_worker_runs_steps_in_process_and_survives_a_failing_one(tmp_path):

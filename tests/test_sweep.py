@@ -115,6 +115,26 @@ def test_padded_sweeps_of_any_size_and_trajectory_share_one_program(small_sweep,
     assert not np.allclose(fig8.drone_pos[0], one.drone_pos[0])
 
 
+def test_threads_change_no_number_and_progress_stays_in_order(small_sweep):
+    # 5 members in chunks of 2 (the small sweep's program): the first chunk alone, the
+    # other two on two threads at once; every array equal to the one-thread sweep's
+    p, _ = small_sweep
+    masses = [0.0, 0.1, 0.3, 0.2, 0.05]
+    runs, said = {}, {}
+    for threads in (1, 2):
+        said[threads] = []
+        runs[threads] = cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, save_dt=0.05,
+                                         beads=2, batch=2, threads=threads, progress=said[threads].append)
+    one, two = runs[1], runs[2]
+    assert np.all(two.success) and set(one.arrays) == set(two.arrays)
+    for k in one.arrays:
+        np.testing.assert_array_equal(two.arrays[k], one.arrays[k], err_msg=k)
+    np.testing.assert_array_equal(two.num_steps, one.num_steps)
+    assert [m.split(" (")[0] for m in said[2]] == [f"sweep: {k}/5 members" for k in (2, 4, 5)]
+    with pytest.raises(ValueError, match=r"cable_mass_sweep.threads: must be an integer >= 1, got True"):
+        cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, threads=True)
+
+
 def test_end_forces_differ_by_cable_weight_and_momentum(small_sweep):
     # Newton for each whole cable, vertical, averaged over the run: the forces ON the
     # cable from its two ends (minus what it applies to them) and its weight change

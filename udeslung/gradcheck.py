@@ -32,7 +32,6 @@ unresolved.
 """
 
 import collections
-import concurrent.futures
 import dataclasses
 import math
 import statistics
@@ -44,6 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._threads import check_threads, map_in_order
 from .dynamics import vector_field
 from .solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from .state import SystemState
@@ -158,14 +158,9 @@ def _batched_eval(floss, batch: int, compiled: Callable | None = None, threads: 
             if k < size:
                 chunk = np.concatenate([chunk, np.broadcast_to(chunk[:1], (size - k, chunk.shape[1]))])
             chunks.append(chunk)
-        one = lambda c: np.asarray(f(c))
-        out = [one(chunks[0])]  # compiles, if `f` is not compiled yet, before any thread starts
-        if threads > 1 and len(chunks) > 2:
-            with concurrent.futures.ThreadPoolExecutor(threads, thread_name_prefix="udeslung-fd") as pool:
-                out += list(pool.map(one, chunks[1:]))
-        else:
-            out += [one(c) for c in chunks[1:]]
-        return np.concatenate(out)[:m]
+        # the first chunk alone compiles `f`, if it is not compiled yet, before any thread starts
+        out = map_in_order(lambda c: np.asarray(f(c)), chunks, threads, "udeslung-fd")
+        return np.concatenate(list(out))[:m]
 
     return run
 
@@ -897,8 +892,7 @@ def check_gradients(
     if not h0s or any(not h > 0 for h in h0s) or richardson_levels < 2:
         raise ValueError(f"richardson_h0/levels: need steps h0 > 0 and levels >= 2, got {richardson_h0}, "
                          f"{richardson_levels}")
-    if not isinstance(fd_threads, int) or isinstance(fd_threads, bool) or fd_threads < 1:
-        raise ValueError(f"fd_threads: must be an integer >= 1, got {fd_threads!r}")
+    fd_threads = check_threads("fd_threads", fd_threads)
     flat = FlatParams(theta)
     p = flat.size
     xs = {d: flat.x0.astype(DTYPES[d]) for d in ("float64", *dtypes)}

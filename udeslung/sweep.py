@@ -4,7 +4,8 @@ Every member flies the same load trajectory with the geometric controller
 (`udeslung.control`) following the massless flatness reference, with lumped-mass
 cables (`udeslung.cables.LumpedCable`) whose mass is the swept value. The grid is
 split into chunks of `batch` members (the last one padded, so one compiled program
-serves every chunk); each chunk is one `jax.jit(jax.vmap(simulate))` call.
+serves every chunk); each chunk is one `jax.jit(jax.vmap(simulate))` call, and
+chunks after the first can run several at a time on threads (`threads`).
 
 With a fixed-step explicit solver (the default: RK4, dt = 1 ms) the lightest cables
 set the stiffest axial mode, so each bead's inertia is floored at the smallest mass
@@ -22,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._threads import check_threads, map_in_order
 from .cables.chain import pretensioned_start
 from .cables.elastic import ElasticCable, prestretched_start
 from .cables.lumped import LumpedCable, segment_rest
@@ -109,7 +111,8 @@ class SweepResult:
       body; thrust N; moment N m body).
     - `gains`: `ControllerGains` given to the sweep, or None (the default gains of
       each member's parameters).
-    - `num_steps` (B,); `wall_s`: wall time of the solves, s; `settings`: dict.
+    - `num_steps` (B,); `wall_s`: wall time of the solves, s (the first chunk's compile
+      included); `settings`: dict.
     """
 
     masses: np.ndarray
@@ -257,7 +260,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                      save_dt: float = 0.01, beads: int = 2,
                      solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
                      batch: int = 64, min_bead_mass: float | None = None,
-                     gains: ControllerGains | None = None, pad: bool = False,
+                     gains: ControllerGains | None = None, pad: bool = False, threads: int = 1,
                      progress: Callable[[str], None] | None = None) -> SweepResult:
     """Closed-loop lumped-cable simulations for every cable mass in `masses` (kg,
     the same for every cable).
@@ -281,7 +284,13 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     - `min_bead_mass`: bead inertia floor, kg; default: `explicit_bead_mass_floor`
       for a fixed-step RK4 solver, 1e-3 kg otherwise.
     - `gains`: controller gains; default `ControllerGains.default` per member.
-    - `progress`: called with a one-line message after each chunk.
+    - `threads`: chunks solved at a time, on threads of this process (XLA releases
+      the GIL while a chunk runs, and XLA:CPU solves one chunk on about one core).
+      The first chunk runs alone, since it compiles the program; the rest run
+      `threads` at a time, with memory for that many chunks. Every number is the
+      same as with `threads=1`. On a CPU with idle cores a sweep of several chunks
+      is up to `threads`× faster; on a GPU the chunks share the device.
+    - `progress`: called with a one-line message after each chunk, in order.
 
     Failed members (solver failure or non-finite state) are flagged in `success`,
     never raised.
@@ -293,6 +302,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
         raise ValueError("cable_mass_sweep.masses: expected finite cable masses >= 0 kg")
     if not int(batch) >= 1:
         raise ValueError(f"cable_mass_sweep.batch: must be >= 1, got {batch}")
+    threads = check_threads("cable_mass_sweep.threads", threads)
     if not (duration > 0 and save_dt > 0):
         raise ValueError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
     if min_bead_mass is None:
@@ -306,13 +316,16 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     out = []
     t_wall = time.perf_counter()
     nchunks = -(-masses.size // batch)
-    for c in range(nchunks):
-        chunk = masses[c * batch:(c + 1) * batch]
+    chunks = [masses[c * batch:(c + 1) * batch] for c in range(nchunks)]
+
+    def solve(chunk):
         padded = np.concatenate([chunk, np.full(batch - chunk.size, chunk[-1])])
         sol = run_members(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains,
                           substeps)
-        sol = jax.block_until_ready(sol)
-        out.append(jax.tree_util.tree_map(lambda x, k=chunk.size: np.asarray(x)[:k], sol))
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[:chunk.size], jax.block_until_ready(sol))
+
+    for c, sol in enumerate(map_in_order(solve, chunks, threads, "udeslung-sweep")):
+        out.append(sol)
         if progress is not None:
             done = min((c + 1) * batch, masses.size)
             el = time.perf_counter() - t_wall

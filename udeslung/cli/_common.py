@@ -1,19 +1,24 @@
 """Helpers shared by the subcommands (argument types, progress, output folders, the
 compilation cache)."""
 
+import argparse
 import json
 import os
 import sys
 
 
 def positive_float(name):
+    """argparse `type` of `--name`: a number > 0. Its errors are `ArgumentTypeError`s,
+    whose text argparse prints after the option's name (a `ValueError` there would
+    become argparse's own "invalid parse value")."""
+
     def parse(s):
         try:
             v = float(s)
         except ValueError:
-            raise ValueError(f"--{name}: expected a number, got {s!r}") from None
+            raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
         if not v > 0:
-            raise ValueError(f"--{name}: must be > 0, got {v}")
+            raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
         return v
 
     return parse
@@ -30,15 +35,6 @@ def figure_formats(args) -> tuple[str, ...]:
     from ..plots._style import check_formats
 
     return check_formats(args.format.split(","))
-
-
-def usable_cpus(at_most: int, cpus: int | None = None) -> int:
-    """`cpus` (default: the CPUs this process may run on, `os.sched_getaffinity` where
-    the platform has it, else `os.cpu_count()`), at least 1 and at most `at_most`: what
-    `auto` means for `reproduce --jobs` and gradcheck's `fd_threads`."""
-    if cpus is None:
-        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(int(cpus or 1), at_most))
 
 
 def progress(args, msg: str) -> None:

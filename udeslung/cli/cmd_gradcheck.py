@@ -7,9 +7,10 @@ import tomllib
 
 import numpy as np
 
+from .._threads import usable_cpus
 from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
-from ._common import progress, usable_cpus, write_json
+from ._common import progress, write_json
 
 HELP = ("gradient accuracy of the paper network's UDE trajectory loss: reverse mode, forward mode "
         "and finite differences against a reference (JSON + Markdown + PNG)")

@@ -30,8 +30,9 @@ import threading
 import time
 import tomllib
 
+from .._threads import usable_cpus
 from . import UserError
-from ._common import progress, usable_cpus, write_json
+from ._common import progress, write_json
 
 HELP = ("reproduce the paper's study end to end (data, direct and UDE training, generalisation, "
         "cable mass, gradcheck)")
@@ -69,7 +70,7 @@ def add_arguments(p):
 
 def auto_jobs(cpus: int | None = None) -> int:
     """`--jobs auto`: `cpus` (default: the CPUs this process may run on), at least 1 and
-    at most `MAX_AUTO_JOBS` (`_common.usable_cpus`)."""
+    at most `MAX_AUTO_JOBS` (`udeslung._threads.usable_cpus`)."""
     return usable_cpus(MAX_AUTO_JOBS, cpus)
 
 

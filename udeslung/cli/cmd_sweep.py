@@ -1,10 +1,12 @@
 """`udeslung sweep --trajectory circle --cable-mass 0:0.3:64 --out DIR`: closed-loop
 truth simulations with lumped-mass cables over a grid of cable masses (docs/cables.md)."""
 
+import argparse
 import csv
 import math
 import os
 
+from .._threads import usable_cpus
 from ..presets import PRESETS, get_preset
 from ..solvers import SolverConfig
 from ..trajectories import TRAJECTORIES
@@ -19,16 +21,34 @@ COLUMNS = ("cable_mass", "success", "num_steps", "drone_end_max", "drone_end_mea
 
 
 def _positive_int(name):
+    """argparse `type` of `--name`: a whole number >= 1 (errors as `positive_float`'s)."""
+
     def parse(s):
         try:
             v = int(s)
         except ValueError:
-            raise ValueError(f"--{name}: expected an integer, got {s!r}") from None
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
         if v < 1:
-            raise ValueError(f"--{name}: must be >= 1, got {v}")
+            raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
         return v
 
     return parse
+
+
+MAX_AUTO_THREADS = 4  # as reproduce --jobs: each thread holds one chunk's states
+
+
+def parse_threads(s) -> int:
+    """`--threads`: a whole number >= 1, or `auto` (`usable_cpus(MAX_AUTO_THREADS)`)."""
+    if str(s).strip().lower() == "auto":
+        return usable_cpus(MAX_AUTO_THREADS)
+    try:
+        v = int(str(s).strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1 or 'auto', got {s!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1 or 'auto', got {v}")
+    return v
 
 
 def add_arguments(p):
@@ -55,6 +75,10 @@ def add_arguments(p):
                         "1e-3 for tsit5)")
     p.add_argument("--batch", type=_positive_int("batch"), default=64,
                    help="members per vmapped chunk (default 64)")
+    p.add_argument("--threads", type=parse_threads, default="auto",
+                   help=f"chunks solved at a time after the first, on threads: a whole number >= 1 or auto "
+                        f"(default: the CPUs this process may use, at most {MAX_AUTO_THREADS}); the same "
+                        "numbers, up to that many times faster on idle cores")
     p.add_argument("--no-datasets", action="store_true", help="write only the summary")
     p.add_argument("--out", required=True, help="output folder")
     add_format_argument(p)
@@ -93,10 +117,11 @@ def run(args) -> int:
     solver = sweep_solver(args)
     progress(args, f"sweep: {masses.size} cable masses {masses.min():.4g}–{masses.max():.4g} kg, "
                    f"{args.trajectory} on {args.preset}, {args.duration:g} s, {args.beads} beads, "
-                   f"{args.solver}, batches of {min(args.batch, masses.size)} (first chunk compiles) ...")
+                   f"{args.solver}, batches of {min(args.batch, masses.size)}, {args.threads} at a time "
+                   f"(the first chunk compiles) ...")
     res = cable_mass_sweep(params, traj, masses, duration=args.duration, save_dt=args.dt, beads=args.beads,
                            solver=solver, batch=args.batch, min_bead_mass=args.min_bead_mass,
-                           progress=lambda m: progress(args, m))
+                           threads=args.threads, progress=lambda m: progress(args, m))
     rows = res.summary()
     width = len(str(masses.size - 1))
     for b, row in enumerate(rows):
@@ -115,7 +140,7 @@ def run(args) -> int:
     sim_s = masses.size * args.duration
     write_json(os.path.join(args.out, "summary.json"), {
         "settings": res.settings, "preset": args.preset, "members": rows,
-        "failed": [r["cable_mass"] for r in failed], "wall_s": res.wall_s,
+        "failed": [r["cable_mass"] for r in failed], "wall_s": res.wall_s, "threads": args.threads,
         "throughput_sim_s_per_wall_s": sim_s / res.wall_s,
     })
     try:  # tension_vs_mass.png / .pdf (`udeslung plot DIR` redraws it)
