@@ -242,3 +242,40 @@ def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
     md = b.markdown(b._jsonable({"machine": machine, "compile": {
         "simulate tsit5 compile_s": 1.0, "cpu_emitters": em, "recompilation": []}}))
     assert "| elemental (udeslung's setting) |" in md and "cpu_emitters" not in md
+
+
+def test_speedup_compares_only_figures_of_the_same_size(tmp_path, capsys):
+    from benchmarks import speedup
+
+    def run(cpu, sweep_duration, lumped, members, iterations, scale):
+        return {"machine": {"cpu": cpu, "cores": 2, "devices": [cpu], "date": "d"},
+                "config": {"sweep_duration": sweep_duration},
+                "sweep": {"lumped": {"rows": [{"batch": b, "median_s": scale * b} for b in lumped]},
+                          "ude": {"rows": [{"batch": 4, "median_s": 2 * scale}]},
+                          "cable_mass_sweep": {"members": members, "duration_s": 2.5, "wall_s": 60 * scale,
+                                               "threads_ab": {"threads_s": 20 * scale}}},
+                "training": {"runs": [{"name": "paper_ude", "iterations": iterations,
+                                       "wall_incl_compile_s": 30 * scale, "wall_excl_compile_s": 10 * scale}]}}
+
+    base = run("cpu", 0.5, (1, 64, 256), 1024, 200, 1.0)
+    gpu = run("gpu", 0.5, (64, 256, 4096), 1024, 200, 0.25)
+    rows = speedup.compare(base, gpu)
+    assert [r["figure"] for r in rows] == [
+        "lumped-cable sweep, batch 64", "lumped-cable sweep, batch 256", "UDE under vmap, batch 4",
+        "cable-mass sweep of 1024, wall incl. compile", "cable-mass sweep of 1024, compiled",
+        "paper_ude (200 it), wall incl. compile", "paper_ude (200 it), wall excl. compile"]
+    assert all(r["speedup"] == pytest.approx(4.0) for r in rows)
+    # another simulated duration, member count or iteration count: not compared
+    other = run("gpu", 1.0, (64,), 128, 100, 0.25)
+    assert [r["figure"] for r in speedup.compare(base, other)] == ["UDE under vmap, batch 4"]
+    # one file per section, merged; the table names both machines
+    sweep = {k: v for k, v in gpu.items() if k != "training"}
+    training = {"machine": {"cpu": "later"}, "training": gpu["training"]}
+    paths = []
+    for i, r in enumerate((base, sweep, training)):
+        paths.append(tmp_path / f"{i}.json")
+        paths[-1].write_text(json.dumps(r))
+    assert speedup.main([str(p) for p in paths]) == 0
+    text = capsys.readouterr().out
+    assert "- other: gpu, 2 cores, devices gpu" in text and text.count("| 4.00× |") == 7
+    assert speedup.main([str(paths[0]), str(tmp_path / "missing.json")]) == 2

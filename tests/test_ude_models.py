@@ -140,7 +140,7 @@ def _zero_net(m):
 def test_zero_correction_hybrids_equal_the_physics_models(getkey):
     """Limit case: with the learned correction at zero the hybrids are exactly the
     known physics (rigid constraint tension; spring–damper law within the 1e-40 N
-    softplus smoothing)."""
+    softplus smoothing on taut cables, and ε·ln 2 on a slack one)."""
     p = u.presets.seed()
     state, ext = _moving_state(p, getkey())
     for physics, ref in (("rigid", u.RigidCable()), ("elastic", u.ElasticCable())):
@@ -151,6 +151,16 @@ def test_zero_correction_hybrids_equal_the_physics_models(getkey):
         np.testing.assert_allclose(np.asarray(got.on_drone), np.asarray(want.on_drone), rtol=1e-12,
                                    atol=1e-12)
         np.testing.assert_allclose(np.asarray(got.tension), np.asarray(want.tension), rtol=1e-12)
+    # cable 0 slack (drone 10 cm inside its cable length, at rest relative to the load):
+    # the spring–damper law gives 0, the smoothed hybrid ε·ln 2 with ε = 1 % of the force scale
+    p_att, pdot = u.attachment_points(p, state.load)
+    d = state.drones.pos[0] - p_att[0]
+    slack = eqx.tree_at(lambda s: (s.drones.pos, s.drones.vel), state,
+                        (state.drones.pos.at[0].set(p_att[0] + 0.9 * d),
+                         state.drones.vel.at[0].set(pdot[0])))
+    assert float(u.ElasticCable()(0.0, slack, p, ext).tension[0]) == 0.0
+    assert float(m(0.0, slack, p, ext).tension[0]) == pytest.approx(0.01 * float(m.norm.force_scale) * np.log(2),
+                                                                      rel=1e-12)
 
 
 def test_rigid_hybrid_keeps_the_constraint_with_a_correction(getkey):

@@ -33,7 +33,11 @@ class SlungLoadSystem(eqx.Module):
 
 
 def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) -> Wrenches:
-    """Every non-cable force: thrust along body z, gravity, linear drag."""
+    """Every non-cable force and moment on the bodies: thrust along body z, gravity,
+    linear drag (world frame, N), and the drones' moments.
+
+    `thrust` (n,) N along each drone's body z; `moment` (n, 3) N m, drone body frame
+    (passed through as `drone_moment`). The load's moment is zero."""
     rot = state.drones.rot
     e3 = E3.astype(state.load.pos.dtype)  # keep float32 states float32
     f_thrust = thrust[:, None] * rot[..., :, 2]
@@ -47,7 +51,8 @@ def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) 
 def evaluate(t, state: SystemState, system: SlungLoadSystem):
     """Inputs, cable forces and body accelerations at one state.
 
-    Returns `(thrust (n,), moment (n,3), CableForces, Accelerations)`.
+    Returns `(thrust (n,) N, moment (n, 3) N m in each drone's body frame,
+    CableForces (world), Accelerations)`.
     """
     params = system.params
     state = state.posed()

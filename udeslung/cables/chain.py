@@ -16,9 +16,10 @@ is solved exactly for all f_j together (the chains couple through the load), exa
 as `RigidCable` does for massless cables; the constraint accelerations are affine in
 f, so one `jacfwd` gives the matrix. Bead b then moves by
 
-    m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − c_lin v_b − c_quad |v_b| v_b
+    m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − (c_lin v_b + c_quad |v_b| v_b)/N
 
-(world frame, the same law as `LumpedCable` without the axial springs), the force on
+(world frame, the same law as `LumpedCable` without the axial springs; c_lin, c_quad the
+whole cable's drag split over the N beads), the force on
 the drone is `f_0 u_0` and the force on the load `−f_N u_N`; they differ by the
 cable's weight and the rate of change of its momentum.
 

@@ -8,10 +8,11 @@ spring–dampers, from drone i's centre of mass (node 0) to the load's attachmen
     segment j  joins x_j → x_{j+1},  rest length l_j = l_i / N inside, l_i / (2N) at the ends
     force      f_j = max(0, k_j s_j + c_j ṡ_j) while s_j = |x_{j+1} − x_j| − l_j > 0, else 0
                k_j = EA_i / l_j (N/m),  c_j = C_i / l_j (N s/m)   (axial force = EA ε + C ε̇)
-    bead b     m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − c_lin v_b − c_quad |v_b| v_b
+    bead b     m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − (c_lin v_b + c_quad |v_b| v_b)/N
 
-with u_j the unit vector along segment j and m_b = m_c,i / N (`SystemParams.cable_mass`
-split over the beads). Each bead sits at the middle of the cable element whose mass it
+with u_j the unit vector along segment j, m_b = m_c,i / N (`SystemParams.cable_mass`
+split over the beads) and c_lin, c_quad the whole cable's drag (`drag_linear`,
+`drag_quadratic`), also split over the beads. Each bead sits at the middle of the cable element whose mass it
 carries (unstretched arclength (b − ½) l_i / N from the drone, b = 1 … N): this
 midpoint rule makes static end forces converge as 1/N² to the continuous cable's
 (equal segments l_i/(N+1) would converge only as 1/N). The force on the drone is the

@@ -62,7 +62,8 @@ class RigidCable(AbstractCableModel):
 
 
 def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):
-    """Direct formula `T_i = m_i l_i |ω_i|² − q_iᵀ(u_i − m_i a_i)` (physics.md) on the
+    """Direct formula `T_i = m_i l_i |ω_i|² − q_iᵀ(u_i − m_i a_i)` (Lee, Sreenath & Kumar,
+    CDC 2013; `docs/theory.md`) on the
     constraint manifold, with `a_i = ẍ_L + g e₃ + R_L(Ω̇̂_L + Ω̂_L²)ρ_i`.
 
     `thrust_force` (n,3, world) is every non-cable, non-gravity force on drone i;

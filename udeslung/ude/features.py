@@ -3,7 +3,8 @@
 Per cable i, all three vectors are expressed in the **load body frame** (R_Lᵀ · world):
 
 - `r_i = R_Lᵀ (x_i − p_i)`: drone CoM relative to its attachment point p_i on the load
-  (m). For a taut massless cable `r_i = −l_i q_i` (the paper's `x_{i/L_i}`).
+  (m). For a taut massless cable `r_i = −l_i R_Lᵀ q_i` (q_i the world unit vector from
+  the drone to p_i; the paper's `x_{i/L_i}`).
 - `v_i = R_Lᵀ (ẋ_i − ṗ_i)`: relative velocity (world-frame derivative, then rotated), m/s.
 - `a_i = R_Lᵀ (ẍ_i^free − p̈_i^free)`: relative acceleration the drone and the
   attachment point **would have without any cable force** (m/s²), from the

@@ -8,7 +8,8 @@ One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
 - `kind="massive"`: the MLP has separate drone-end and load-end outputs, and the
   cable's mass and length as extra inputs, so one model covers a range of cables.
 - `output="vector"`: the network's output is the free force 3-vector (load frame,
-  in units of `force_scale`), as in the paper.
+  in units of `force_scale`), as in the paper: outputs 0–2 are the force on the drone
+  (rotated to world by `R_L`), and for `massive` outputs 3–5 the force on the load.
 - `output="structured"`: force on drone `T q_i + c_d`, force on load `−T q_i + c_l`
   with `q_i` the unit vector drone → attachment point, `T ≥ 0` a magnitude along the
   cable and `c_d`, `c_l` learned corrections (massless: `c_l = −c_d`).
@@ -26,8 +27,10 @@ One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
   line of every window (`init_state`); recorded data holds no cable state, so
   such a model trains on trajectories only (`training.mode = "ude"`).
 
-`soft₊(x) = ε·log(1 + eˣ/ε)` with ε = 1 % of `force_scale` keeps T ≥ 0 and is exact to
-within 1e-40 N for a taut cable.
+`soft₊(x) = ε·log(1 + e^{x/ε})` with ε = 1 % of `force_scale` keeps T ≥ 0 and differs
+from max(0, x) by ε·log(1 + e^{−|x|/ε}): below 1e-40 N for a cable taut at the force
+scale (x ≫ ε), but ε·ln 2 ≈ 0.69 % of `force_scale` at x = 0, so where the spring–damper
+law gives no tension (slack) the elastic hybrid keeps that much.
 """
 
 import dataclasses
@@ -306,7 +309,9 @@ def num_parameters(model: TensionNetwork) -> int:
 
 def zero_correction(model: TensionNetwork) -> TensionNetwork:
     """The model with every trainable array set to zero. For the hybrids
-    (`physics` ≠ "none") this is the physics prior alone: the corrections vanish
-    (`elastic` within the 1e-40 N softplus smoothing)."""
+    (`physics` ≠ "none") this is the physics prior alone: the corrections vanish.
+    `elastic` then equals `ElasticCable` to 1e-40 N on cables taut at the force scale;
+    where the spring–damper law gives zero, the softplus smoothing leaves
+    ε·ln 2 ≈ 0.69 % of `force_scale` (module docstring)."""
     params, static = split(model)
     return eqx.combine(jax.tree_util.tree_map(jnp.zeros_like, params), static)
