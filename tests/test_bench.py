@@ -255,7 +255,8 @@ def test_speedup_compares_only_figures_of_the_same_size(tmp_path, capsys):
                           "cable_mass_sweep": {"members": members, "duration_s": 2.5, "wall_s": 60 * scale,
                                                "threads_ab": {"threads_s": 20 * scale}}},
                 "training": {"runs": [{"name": "paper_ude", "iterations": iterations,
-                                       "wall_incl_compile_s": 30 * scale, "wall_excl_compile_s": 10 * scale}]}}
+                                       "wall_incl_compile_s": 30 * scale,
+                                       "wall_excl_compile_s": 10 * scale}]}}
 
     base = run("cpu", 0.5, (1, 64, 256), 1024, 200, 1.0)
     gpu = run("gpu", 0.5, (64, 256, 4096), 1024, 200, 0.25)

@@ -159,8 +159,8 @@ def test_zero_correction_hybrids_equal_the_physics_models(getkey):
                         (state.drones.pos.at[0].set(p_att[0] + 0.9 * d),
                          state.drones.vel.at[0].set(pdot[0])))
     assert float(u.ElasticCable()(0.0, slack, p, ext).tension[0]) == 0.0
-    assert float(m(0.0, slack, p, ext).tension[0]) == pytest.approx(0.01 * float(m.norm.force_scale) * np.log(2),
-                                                                      rel=1e-12)
+    eps = 0.01 * float(m.norm.force_scale)
+    assert float(m(0.0, slack, p, ext).tension[0]) == pytest.approx(eps * np.log(2), rel=1e-12)
 
 
 def test_rigid_hybrid_keeps_the_constraint_with_a_correction(getkey):
