@@ -1633,6 +1633,10 @@ NOTES = """
   `k` at a time on threads, with the same numbers; the cable-mass sweep above times both.
 - **Sharding.** With 2 forced host devices on 2 cores the gain is bounded by the cores (and a
   single XLA CPU device already uses some intra-op threads); the same code shards over GPUs.
+- **On a GPU.** `bash benchmarks/device_check.sh OUT` runs the sweep and training sections on
+  JAX's default backend with the same code (the checkout on `PYTHONPATH`, nothing installed),
+  each section's JSON written as it ends, and tabulates their speed-up over the CPU run merged in
+  `docs/data/bench.json`, figure by figure at equal sizes (`benchmarks/speedup.py`).
 - **Scaling.** Costs per simulated second at these sizes include the per-call and per-step solver
   overheads, which do not grow with n, so the fitted exponents are lower bounds of the asymptotic
   ones (the rigid model solves an n × n constraint system per evaluation).
