@@ -294,7 +294,7 @@ def test_non_unit_quaternions(files, capsys):
     arrays["load_quat"][1] = [0.5, 0.5, 0.0, 0.0]
     path = write_npz(files["dir"] / "ds.npz", arrays)
     check_both(capsys, ["simulate", "--data", path, "--out", files["out"]],
-               lambda: load_dataset(path), ["'load_quat'", "unit quaternions", "within 1e-6"])
+               lambda: load_dataset(path), ["'load_quat'", "unit quaternions", "within 1e-06"])
 
 
 # --- physical parameters -------------------------------------------------------------
@@ -474,7 +474,9 @@ def test_console_script_exit_status_and_one_line(files):
     (["import", "csv", "r.csv", "--no-such-option"], ["unrecognized arguments", "--no-such-option"]),
     # the numeric option types name the allowed range, not argparse's "invalid parse value"
     (["sweep", "--cable-mass", "0", "--out", "o", "--radius", "-1"],
-     ["argument --radius: must be > 0, got -1.0"]),
+     ["argument --radius: must be a finite number > 0, got -1.0"]),
+    (["simulate", "--duration", "inf"], ["argument --duration: must be a finite number > 0, got inf"]),
+    (["simulate", "--rtol", "nan"], ["argument --rtol: must be a finite number > 0, got nan"]),
     (["simulate", "--duration", "x"], ["argument --duration: expected a number, got 'x'"]),
     (["sweep", "--cable-mass", "0", "--out", "o", "--batch", "0"], ["argument --batch: must be >= 1, got 0"]),
     (["sweep", "--cable-mass", "0", "--out", "o", "--beads", "1.5"],
@@ -492,6 +494,49 @@ def test_argparse_usage_errors_are_one_line(capsys, argv, words):
     assert len(err.strip().splitlines()) == 1, err
     for w in words:
         assert w in err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["generate", "circle", "--cable-mass", "0.3"], ["--cable-mass applies to --cable-model lumped only"]),
+    (["generate", "circle", "--beads", "0"], ["--beads applies to --cable-model lumped only"]),
+    (["generate", "circle", "--pretension", "5"],
+     ["--pretension applies to --internal-force pretension only", "min-norm"]),
+    (["generate", "circle", "--duration", "1e15"], ["1e+16 samples", "more than a dataset holds (1e+06)"]),
+    (["generate", "circle", "--speed", "1e-300"], ["samples, more than a dataset holds", "--dt"]),
+    (["simulate", "--duration", "1e9", "--dt", "0.001"], ["1e+12 samples", "more than a dataset holds"]),
+])
+def test_options_that_would_be_ignored_and_grids_too_large_are_errors(capsys, tmp_path, argv, words):
+    line = cli_error(capsys, [*argv, "--out", str(tmp_path / "never.npz")])
+    for w in words:
+        assert w in line, (w, line)
+    assert not (tmp_path / "never.npz").exists()
+
+
+@pytest.mark.slow
+def test_a_solve_too_coarse_for_a_dataset_names_the_option(capsys, tmp_path):
+    # RK4 at 0.05 s lets the attitude quaternions drift ~1e-5 from unit norm in 0.5 s
+    line = cli_error(capsys, ["--quiet", "simulate", "--solver", "rk4", "--step", "0.05", "--duration", "0.5",
+                              "--out", str(tmp_path / "never.npz")])
+    assert "quaternions drifted" in line and "take a smaller --step (now 0.05 s)" in line
+    assert not (tmp_path / "never.npz").exists()
+
+
+def test_import_onto_a_grid_too_fine_is_an_error(files, capsys):
+    line = cli_error(capsys, import_argv(files, None, None, "--dt", "1e-9"))
+    assert "samples, more than a dataset holds (1e+06); choose a larger dt" in line
+
+
+def test_a_failed_solve_is_one_line_with_status_1_not_an_internal_error(capsys, monkeypatch):
+    from udeslung.cli import cmd_simulate
+
+    def fail(args):
+        raise u.SolverError("simulate failed: solver stopped: max steps reached")
+
+    monkeypatch.setattr(cmd_simulate, "run", fail)
+    assert main(["simulate", "--out", "never.npz"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["udeslung simulate: error: simulate failed: solver stopped: max steps reached"]
+    assert issubclass(u.SolverError, RuntimeError)
 
 
 def test_not_an_hdf5_file(files, capsys):
@@ -645,6 +690,16 @@ BAD_CONFIGS = [
     ("[model]\nwidth = true\n", ["model.width", "integer >= 1", "True"]),
     ("[model]\ndepth = false\n", ["model.depth", "integer >= 0", "False"]),
     ("[optimizer]\nlearning_rate = -1.0\n", ["optimizer.learning_rate", "> 0"]),
+    ("[optimizer]\nlearning_rate = inf\n", ["optimizer.learning_rate", "finite number > 0", "inf"]),
+    ("[optimizer]\nfinal_fraction = true\n", ["optimizer.final_fraction", "in (0, 1]", "True"]),
+    ("[training]\nhorizons = 0.5\n", ["training.horizons", "must be a list of horizons", "0.5"]),
+    ('[training]\nhorizons = "full"\n', ["training.horizons", "must be a list of horizons", "'full'"]),
+    ("[training]\nhorizons = [inf]\n", ["training.horizons", "finite number > 0 s", "inf"]),
+    ('[loss]\nchannels = "load_pos"\n', ["loss.channels", "must be a list of channels", "'load_pos'"]),
+    ('[solver]\ndt = "0.01"\n', ["solver.dt", "finite number > 0 s", "'0.01'"]),
+    ("[solver]\nmax_steps = 1.5\n", ["solver.max_steps", "integer >= 1", "1.5"]),
+    ('[model]\nuse_accel = "False"\n', ["model.use_accel", "true or false", "'False'"]),
+    ('[model]\nfinal_init = "x"\n', ["model.final_init", "finite number >= 0", "'x'"]),
     ("[data]\ntrain = 3\n", ["data.train", "list of dataset paths"]),
     ('[model]\nkind = "massive"\noutput = "structured"\nphysics = "chain"\n[training]\nmode = "direct"\n',
      ["training.mode", "must be 'ude' with model.physics = 'chain'"]),

@@ -227,3 +227,23 @@ def test_vmap_flags_failed_member_without_raising():
     assert bool(sol.success[0]) and not bool(sol.success[1])
     with pytest.raises(RuntimeError, match=r"member \(1,\).*max steps"):
         sol.raise_if_failed()
+
+
+@pytest.mark.parametrize("ts, words", [
+    ([0.0, 0.2, 0.1, 0.3], "must be strictly increasing, got ts[1] = 0.2 s and ts[2] = 0.1 s"),
+    ([0.3, 0.2, 0.1], "must be strictly increasing, got ts[0] = 0.3 s"),
+    ([0.0], "at least 2 finite times (s), got shape (1,)"),
+    ([0.0, np.nan], "with non-finite values"),
+])
+def test_simulate_checks_its_saved_times(ts, words):
+    params = u.presets.seed()
+    state0, inputs, _ = u.hover(params)
+    system = _system(params, u.RigidCable(), inputs)
+    for fn, name in ((u.simulate, "simulate"), (u.simulate_fixed, "simulate_fixed")):
+        with pytest.raises(ValueError) as e:
+            fn(system, state0, jnp.asarray(ts))
+        assert str(e.value).startswith(f"{name}.ts: ") and words in str(e.value)
+    with pytest.raises(ValueError, match=r"simulate_fixed.substeps: must be an integer >= 1, got 2.5"):
+        u.simulate_fixed(system, state0, jnp.linspace(0.0, 0.1, 3), substeps=2.5)
+    with pytest.raises(u.SolverError, match="max steps"):  # the failure type the CLI reports on one line
+        u.simulate(system, state0, jnp.linspace(0.0, 1.0, 3), u.SolverConfig(max_steps=2)).raise_if_failed()

@@ -410,16 +410,73 @@ def test_cli_config_resolves_defaults():
     ("[[case]]\nname = 'a'\nmethod = 'tsit5'\nmax_steps = true\n", "max_steps"),
     ("[problem]\npoints = ['best']\n", "points"),
     ("not toml = = 1", "TOML"),
+    # sections that are not tables
+    ("problem = 3\n", "problem: expected a table ([problem] section), got 3"),
+    ("[[problem]]\nseed = 1\n", "problem: expected a table"),
+    ("check = 3\n", "check: expected a table ([check] section), got 3"),
+    ("case = [1]\n", "case[0]: expected a [[case]] table, got 1"),
+    ("case = [[{name = 'a', method = 'rk4', dt = 0.01}]]\n", "case[0]: expected a [[case]] table"),
+    # [problem]: types, ranges, finiteness and the sample count
+    ("[problem]\nseed = 'x'\n", "problem.seed: must be an integer >= 0"),
+    ("[problem]\nseed = 1.5\n", "problem.seed: must be an integer >= 0"),
+    ("[problem]\nseed = -1\n", "problem.seed: must be an integer >= 0"),
+    ("[problem]\nseed = true\n", "problem.seed: must be an integer >= 0"),
+    ("[problem]\nseed = 18446744073709551616\n",
+     "problem.seed: must be an integer >= 0 and <= 9223372036854775807"),
+    ("[problem]\nhorizon = 0.3\nsample_dt = 0.2\n",
+     "problem.horizon / problem.sample_dt: must give 4 to 1000000 loss samples"),
+    ("[problem]\nhorizon = 1e300\n", "problem.horizon / problem.sample_dt: must give 4 to 1000000"),
+    ("[problem]\nhorizon = inf\n", "problem.horizon: must be a finite number > 0, got inf"),
+    ("[problem]\nradius = inf\n", "problem.radius: must be a finite number > 0, got inf"),
+    ("[problem]\nspeed = inf\n", "problem.speed: must be a finite number > 0, got inf"),
+    ("[problem]\nlearning_rate = inf\n", "problem.learning_rate: must be a finite number > 0, got inf"),
+    ("[problem]\npreset = 3\n", "problem.preset: expected one of"),
+    ("[problem]\npreset = ['seed']\n", "problem.preset: expected one of"),
+    ("[problem]\ndepth = 'x'\n", "problem.depth: must be an integer >= 0"),
+    ("[problem]\ndepth = true\n", "problem.depth: must be an integer >= 0"),
+    ("[problem]\nwidth = 100000000000000000000\n", "problem.width: must be an integer >= 1 and <= 10000"),
+    # [check]
+    ("[check]\nsteps = [1e-3, inf]\n", "check.steps[]: must be a finite number > 0, got inf"),
+    ("[check]\nrichardson_h0 = inf\n", "check.richardson_h0[]: must be a finite number > 0, got inf"),
+    ("[check]\nrichardson_h0 = []\n", "check.richardson_h0: expected a step > 0 or a non-empty list"),
+    # [[case]]
+    ("[[case]]\nname = 3\nmethod = 'rk4'\ndt = 0.01\n", "case[0].name: must be a non-empty string, got 3"),
+    ("[[case]]\nname = ['a']\nmethod = 'rk4'\ndt = 0.01\n", "case[0].name: must be a non-empty string"),
+    ("[[case]]\nname = 'a'\nmethod = 'rk4'\ndt = inf\n", "case[0].dt: must be a finite number > 0, got inf"),
+    ("[[case]]\nname = 'a'\nmethod = 'tsit5'\nrtol = inf\n", "case[0].rtol: must be a finite number > 0"),
+    ("[[case]]\nname = 'a'\nmethod = 'tsit5'\nreference_atol = inf\n",
+     "case[0].reference_atol: must be a finite"),
+    ("[[case]]\nname = 'a'\nmethod = 'rk4'\ndt = 1e-300\n",
+     "case[0].dt: rk4 over problem.horizon = 1 s needs"),
+    ("[[case]]\nname = 'a'\nmethod = 'tsit5'\nmax_steps = 100000000000000000000\n",
+     "case[0].max_steps: must be an integer >= 1 and <= 1000000"),
 ])
-def test_cli_config_errors(tmp_path, capsys, text, match):
+def test_cli_config_errors(tmp_path, capsys, monkeypatch, text, match):
     from udeslung.cli import main
 
+    def accepted(*a, **k):  # a config that passes validation must not start the (long) check
+        raise AssertionError("the bad config was accepted")
+
+    monkeypatch.setattr(gc, "check_gradients", accepted)
+    monkeypatch.setattr(gc, "train_direct", accepted)
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
     assert main(["gradcheck", str(cfg), "--out", str(tmp_path / "r.json")]) == 2
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err and err.count("\n") == 1
     assert not (tmp_path / "r.json").exists()
+
+
+def test_cli_config_limits_inclusive(tmp_path):
+    from udeslung.cli.cmd_gradcheck import MAX_SEED, MAX_STEPS, MAX_WIDTH, load_config
+
+    assert load_config("experiments/gradcheck_smoke.toml")["problem"]["horizon"] == 0.3  # 4 samples
+    cfg = tmp_path / "edge.toml"
+    cfg.write_text(f"[problem]\nhorizon = 0.3\nsample_dt = 0.1\nseed = {MAX_SEED}\nwidth = {MAX_WIDTH}\n"
+                   f"depth = 0\n[[case]]\nname = 'a'\nmethod = 'tsit5'\nmax_steps = {MAX_STEPS}\n"
+                   f"[[case]]\nname = 'b'\nmethod = 'rk4'\ndt = 1e-6\n")  # 300000 steps
+    c = load_config(str(cfg))
+    assert c["problem"]["seed"] == MAX_SEED and c["case"][0]["max_steps"] == MAX_STEPS
 
 
 def test_cli_missing_config(tmp_path, capsys):

@@ -32,7 +32,7 @@ def _assert_figures(folder, stems, formats=("png", "pdf")):
 
 
 def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver, batch, min_bead_mass,
-                 progress):
+                 threads, progress):
     """Stands in for `udeslung.sweep.cable_mass_sweep` (whose closed-loop flatness
     reference and controller take most of a minute to compile): every member hovers
     at the massless hover thrust with lumped cables of its mass, RK4 at 1 ms, for

@@ -271,7 +271,7 @@ def test_config_validation_and_overrides(tmp_path):
         config_from_dict({**base, "model": {"physics": "rigid"}})  # needs structured output
     with pytest.raises(ValueError, match="optimizer.learning_rate"):
         config_from_dict({**base, "optimizer": {"learning_rate": -1.0}})
-    with pytest.raises(ValueError, match="SolverConfig.dt"):
+    with pytest.raises(ValueError, match="config solver.dt: must be a finite number > 0 s"):
         config_from_dict({**base, "solver": {"method": "rk4", "dt": -0.1}})
     d = apply_overrides(base, ["training.iterations=7", "model.physics=elastic", "model.output=structured"])
     cfg = config_from_dict(d)

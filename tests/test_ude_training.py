@@ -154,6 +154,19 @@ def test_failed_solve_names_the_batch_member_and_skip_policy(records, tmp_path):
     assert any("skipping failed batch member(s) 5 (record 1" in m for m in msgs), msgs
 
 
+def test_an_update_to_non_finite_parameters_stops_training(records, tmp_path, monkeypatch):
+    # the last iteration's update is followed by no loss that would show it: the save
+    # before the checkpoint checks the parameters themselves
+    import optax
+
+    import udeslung.ude.training as training
+
+    monkeypatch.setattr(training, "_optimizer", lambda section, steps: optax.scale(float("nan")))
+    with pytest.raises(TrainingError, match=r"iteration 0: the update made the parameters non-finite"):
+        train(_cfg(mode="direct", iterations=1, checkpoint_every=1), records, run_dir=str(tmp_path / "r"))
+    assert not os.path.exists(tmp_path / "r" / "model.eqx")
+
+
 def test_nan_in_data_or_parameters_is_a_clear_error(records, tmp_path):
     with pytest.raises(DatasetError, match="array 'thrust' has a non-finite value"):
         dataclasses.replace(records[0], thrust=np.where(np.arange(7)[:, None] == 2, np.nan,

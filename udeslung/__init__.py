@@ -65,6 +65,7 @@ from .params import SystemParams as SystemParams  # noqa: E402
 from .params import wrench_map as wrench_map  # noqa: E402
 from .presets import get_preset as get_preset  # noqa: E402
 from .simulate import Solution as Solution  # noqa: E402
+from .simulate import SolverError as SolverError  # noqa: E402
 from .simulate import simulate as simulate  # noqa: E402
 from .simulate import simulate_fixed as simulate_fixed  # noqa: E402
 from .solvers import RK4 as RK4  # noqa: E402

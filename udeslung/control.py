@@ -18,6 +18,7 @@ rates are approximated by the reference's (Ω_c ≈ Ω_d, Ω̇_c ≈ Ω̇_d); on
 (R = R_c = R_d) the law returns exactly `f_d` and `M_d = J Ω̇_d + Ω_d × J Ω_d`.
 """
 
+import reprlib
 from collections.abc import Callable
 
 import diffrax
@@ -36,12 +37,22 @@ from .rotations import hat, vee
 _E3 = jnp.array([0.0, 0.0, 1.0])
 
 
+def _gain(name: str, x):
+    try:
+        return jnp.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"ControllerGains.{name}: expected a number or an array of numbers > 0, "
+                         f"got {reprlib.repr(x)}") from None
+
+
 class ControllerGains(eqx.Module):
     """Gains of the geometric controller, one set per drone (SI units).
 
     - `kx` (n,) N/m and `kv` (n,) N s/m: position and velocity gains, > 0.
     - `kr` (n, 3) N m/rad and `komega` (n, 3) N m s/rad: attitude and body-rate gains
       per body axis, > 0.
+    - `n`: the number of drones, an integer >= 1 (default: from the gains' shapes);
+      gains given as scalars or per-axis (3,) are broadcast to it.
 
     `ControllerGains.default(params)` derives them from the masses and inertias.
     """
@@ -52,8 +63,10 @@ class ControllerGains(eqx.Module):
     komega: Float[Array, "n 3"]
 
     def __init__(self, kx, kv, kr, komega, n: int | None = None):
-        kx, kv = jnp.asarray(kx, dtype=float), jnp.asarray(kv, dtype=float)
-        kr, komega = jnp.asarray(kr, dtype=float), jnp.asarray(komega, dtype=float)
+        kx, kv = _gain("kx", kx), _gain("kv", kv)
+        kr, komega = _gain("kr", kr), _gain("komega", komega)
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+            raise ValueError(f"ControllerGains.n: must be an integer >= 1 (drones), got {n!r}")
         if n is None:
             n = next((a.shape[0] for a in (kx, kv) if a.ndim == 1), None)
             n = n or next((a.shape[0] for a in (kr, komega) if a.ndim == 2), 1)
@@ -69,7 +82,8 @@ class ControllerGains(eqx.Module):
         for name in ("kx", "kv", "kr", "komega"):
             v = _concrete(getattr(self, name))
             if v is not None and not (np.all(np.isfinite(v)) and np.all(v > 0)):
-                raise ValueError(f"ControllerGains.{name}: every gain must be finite and > 0, got {v}")
+                msg = f"ControllerGains.{name}: every gain must be finite and > 0, got {v}"
+                raise ValueError(" ".join(msg.split()))  # one line (array reprs)
 
     @classmethod
     def default(cls, params: SystemParams, *, position_bandwidth: float = 3.0,
@@ -84,12 +98,17 @@ class ControllerGains(eqx.Module):
         """
         for name, v in (("position_bandwidth", position_bandwidth),
                         ("attitude_bandwidth", attitude_bandwidth), ("damping", damping)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"ControllerGains.default.{name}: must be finite and > 0, got {v}")
+            if not (_is_real(v) and np.isfinite(v) and v > 0):
+                raise ValueError(f"ControllerGains.default.{name}: must be finite and > 0, got {v!r}")
         m = params.drone_mass + params.load_mass / params.n + params.cable_mass
         j = jnp.diagonal(params.drone_inertia, axis1=-2, axis2=-1)
         wp, wa = position_bandwidth, attitude_bandwidth
         return cls(kx=m * wp**2, kv=2 * damping * m * wp, kr=j * wa**2, komega=2 * damping * j * wa)
+
+
+def _is_real(v) -> bool:
+    """A real scalar (a Python or NumPy number, a 0-d array), not a string or None."""
+    return np.ndim(v) == 0 and np.asarray(v).dtype.kind in "biuf"
 
 
 # A reference that does not change in time (hover): a `DroneReference` whose
@@ -115,7 +134,10 @@ class SampledReference(eqx.Module):
     @classmethod
     def tabulate(cls, reference, t0: float, t1: float, dt: float = 2e-3) -> "SampledReference":
         """Sample `reference.drone_reference` on `[t0, t1]` every ≈ `dt` s (> 0)."""
-        if not (np.isfinite(dt) and dt > 0):
+        for name, v in (("t0", t0), ("t1", t1), ("dt", dt)):
+            if not (_is_real(v) and np.isfinite(v)):
+                raise ValueError(f"SampledReference.{name}: must be a finite number (s), got {v!r}")
+        if not dt > 0:
             raise ValueError(f"SampledReference.dt: must be finite and > 0 s, got {dt}")
         if not t1 > t0:
             raise ValueError(f"SampledReference.t1: must be > t0 = {t0}, got {t1}")

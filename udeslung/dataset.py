@@ -39,6 +39,13 @@ REQUIRED = (
 )
 OPTIONAL = ("tension_drone", "tension_load")
 
+QUAT_NORM_TOL = 1e-6
+"""How far a dataset's attitude quaternions may be from unit norm."""
+
+MAX_SAMPLES = 10**6
+"""The most samples the commands that make a dataset on a time grid (`generate`,
+`simulate`, `import --dt`) accept: a million 3-drone states are about 0.3 GB."""
+
 
 class DatasetError(ValueError):
     """A dataset file or array that does not follow the format."""
@@ -134,8 +141,8 @@ def _validate(ds: Dataset) -> None:
         _err(src, f"array 't' must be strictly increasing; t[{i}]={t[i]} and t[{i + 1}]={t[i + 1]}")
     for name in ("drone_quat", "load_quat"):
         dev = np.abs(np.linalg.norm(getattr(ds, name), axis=-1) - 1.0)
-        if np.max(dev) > 1e-6:
-            _err(src, f"array '{name}' must hold unit quaternions (|q| = 1 within 1e-6), "
+        if np.max(dev) > QUAT_NORM_TOL:
+            _err(src, f"array '{name}' must hold unit quaternions (|q| = 1 within {QUAT_NORM_TOL:g}), "
                       f"worst |q| - 1 = {np.max(dev):.3g}")
     if not isinstance(ds.meta, dict) or not isinstance(ds.meta.get("params"), dict):
         _err(src, "'params' JSON must be an object with a 'params' entry (the SystemParams fields)")

@@ -3,6 +3,7 @@ moment M_i (N m, drone body frame), as functions of time (and, for controllers i
 the loop, of the state)."""
 
 import abc
+import reprlib
 from collections.abc import Callable
 
 import diffrax
@@ -11,6 +12,34 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
+
+from .params import _concrete
+
+
+def _fail(cls: str, field: str, msg: str) -> None:
+    raise ValueError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
+
+
+def _float_array(cls: str, name: str, x, what: str, keep_dtype: bool = False):
+    """`x` as a float array (with `keep_dtype`, a floating `x` keeps its precision,
+    e.g. float32), or a `ValueError` naming `cls.name` if it is not numbers."""
+    try:
+        a = jnp.asarray(x)
+        if keep_dtype and jnp.issubdtype(a.dtype, jnp.floating):
+            return a
+        return jnp.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        _fail(cls, name, f"expected {what}, got {reprlib.repr(x)}")
+
+
+def _check_finite(cls: str, name: str, x, what: str = "value") -> None:
+    """Every entry of `x` finite (skipped while traced)."""
+    v = _concrete(x)
+    if v is not None and not np.all(np.isfinite(v)):
+        bad = np.argwhere(~np.isfinite(v))
+        first = tuple(int(i) for i in bad[0]) if v.ndim else ()
+        _fail(cls, name, f"must be finite, got {len(bad)} non-finite {what}(s) (first at index {first}: "
+                         f"{v[first]})")
 
 
 class AbstractInputs(eqx.Module):
@@ -22,8 +51,25 @@ class AbstractInputs(eqx.Module):
 
 
 class ConstantInputs(AbstractInputs):
+    """Inputs constant in time: `thrust` (n,) N and body `moment` (n, 3) N m, finite
+    (any sign; n is checked against the system when it runs)."""
+
     thrust: Float[Array, " n"]
     moment: Float[Array, "n 3"]
+
+    def __init__(self, thrust, moment):
+        c = "ConstantInputs"
+        thrust = _float_array(c, "thrust", thrust, "an array (n,) of thrusts in N", keep_dtype=True)
+        moment = _float_array(c, "moment", moment, "an array (n, 3) of moments in N m", keep_dtype=True)
+        if thrust.ndim != 1:
+            _fail(c, "thrust", f"expected shape (n,), got {thrust.shape}")
+        if moment.shape != (*thrust.shape, 3):
+            _fail(c, "moment", f"expected shape (n, 3) = {(*thrust.shape, 3)} (n = {thrust.shape[0]} "
+                               f"drones from thrust), got {moment.shape}")
+        _check_finite(c, "thrust", thrust)
+        _check_finite(c, "moment", moment)
+        self.thrust = thrust
+        self.moment = moment
 
     def __call__(self, t, state, params):
         return self.thrust, self.moment
@@ -129,25 +175,45 @@ class SampledInputs(AbstractInputs):
     on the host; diffrax's `backward_hermite_coefficients` for traced samples);
     `"linear"`: piecewise linear. Outside
     [ts[0], ts[-1]] the end values are held (diffrax clips `t`).
+
+    `ts` (T,) s, T ≥ 2, strictly increasing; `thrust` (T, n) N; `moment` (T, n, 3)
+    N m (body frame); all finite (values are checked unless traced, shapes always).
     """
 
     interp: diffrax.AbstractPath
 
     def __init__(self, ts, thrust, moment, kind: str = "cubic"):
-        ts = jnp.asarray(ts, dtype=float)
-        values = jnp.concatenate(
-            [jnp.asarray(thrust, float)[..., None], jnp.asarray(moment, float)], axis=-1
-        )  # (T, n, 4)
+        c = "SampledInputs"
+        if not (isinstance(kind, str) and kind in ("cubic", "linear")):
+            _fail(c, "kind", f"expected 'cubic' or 'linear', got {kind!r}")
+        ts = _float_array(c, "ts", ts, "an array (T,) of times in s")
+        thrust = _float_array(c, "thrust", thrust, "an array (T, n) of thrusts in N")
+        moment = _float_array(c, "moment", moment, "an array (T, n, 3) of moments in N m")
+        if ts.ndim != 1 or ts.shape[0] < 2:
+            _fail(c, "ts", f"expected shape (T,) with T >= 2 times, got {ts.shape}")
+        k = ts.shape[0]
+        if thrust.ndim != 2 or thrust.shape[0] != k or thrust.shape[1] < 1:
+            _fail(c, "thrust", f"expected shape (T, n) with T = {k} (from ts), got {thrust.shape}")
+        n = thrust.shape[1]
+        if moment.shape != (k, n, 3):
+            _fail(c, "moment", f"expected shape (T, n, 3) = {(k, n, 3)} (T from ts, n = {n} drones "
+                               f"from thrust), got {moment.shape}")
+        _check_finite(c, "ts", ts, "time")
+        v = _concrete(ts)
+        if v is not None and not np.all(np.diff(v) > 0):
+            i = int(np.argmin(np.diff(v) > 0))
+            _fail(c, "ts", f"must be strictly increasing, got ts[{i}] = {v[i]} then ts[{i + 1}] = {v[i + 1]}")
+        _check_finite(c, "thrust", thrust, "sample")
+        _check_finite(c, "moment", moment, "sample")
+        values = jnp.concatenate([thrust[..., None], moment], axis=-1)  # (T, n, 4)
         if kind == "cubic":
             if isinstance(values, jax.core.Tracer) or isinstance(ts, jax.core.Tracer):
                 coeffs = diffrax.backward_hermite_coefficients(ts, values)
             else:
-                coeffs = tuple(jnp.asarray(c) for c in hermite_coefficients(ts, values))
+                coeffs = tuple(jnp.asarray(x) for x in hermite_coefficients(ts, values))
             self.interp = diffrax.CubicInterpolation(ts, coeffs)
-        elif kind == "linear":
-            self.interp = diffrax.LinearInterpolation(ts, values)
         else:
-            raise ValueError(f"SampledInputs.kind: expected 'cubic' or 'linear', got {kind!r}")
+            self.interp = diffrax.LinearInterpolation(ts, values)
 
     def __call__(self, t, state, params):
         if isinstance(self.interp, diffrax.CubicInterpolation):

@@ -75,7 +75,19 @@ def rotortm(**overrides) -> SystemParams:
 
 
 def ring(n: int, *, radius: float = 0.3, **overrides) -> SystemParams:
-    """n identical drones (0.5 kg) on a regular n-gon of attachment points."""
+    """n identical drones (0.5 kg) on a regular n-gon of attachment points.
+
+    `n`: an integer >= 2 (a Python or NumPy integer; not a bool or a float).
+    `radius`: m, finite and > 0, of the circle through the attachment points.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
+        raise ValueError(f"ring.n: must be an integer >= 2 (the number of drones, n ≥ 2), got {n!r}")
+    try:
+        r = np.asarray(radius)
+    except ValueError:  # ragged nested lists
+        r = np.asarray(None)
+    if r.dtype.kind not in "iuf" or r.shape != () or not (np.isfinite(r) and r > 0):
+        raise ValueError(f"ring.radius: must be a finite number > 0 m, got {radius!r}")
     kw = dict(
         drone_mass=0.5,
         drone_inertia=np.diag([0.01, 0.01, 0.02]),

@@ -14,6 +14,11 @@ from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step
 from .state import SystemState
 
 
+class SolverError(RuntimeError):
+    """A solve failed: the step budget ran out, the state became non-finite, or a
+    rigid cable went slack (`Solution.raise_if_failed`)."""
+
+
 class Solution(eqx.Module):
     """Result of `simulate` (arrays gain leading batch axes under `vmap`).
 
@@ -43,7 +48,7 @@ class Solution(eqx.Module):
     num_rejected_steps: Int[Array, ""]
 
     def raise_if_failed(self) -> "Solution":
-        """Raise `RuntimeError` describing every failed member (works batched)."""
+        """Raise `SolverError` describing every failed member (works batched)."""
         ok = np.asarray(self.success)
         slack = np.asarray(self.slack)
         if np.all(ok) and not np.any(slack):
@@ -56,7 +61,7 @@ class Solution(eqx.Module):
                 msgs.append(where + _result_message(int(codes[idx])))
             elif slack[idx]:
                 msgs.append(where + "a cable went slack (negative constraint tension)")
-        raise RuntimeError("simulate failed: " + "; ".join(msgs))
+        raise SolverError("simulate failed: " + "; ".join(msgs))
 
 
 def _result_message(code: int) -> str:
@@ -133,7 +138,37 @@ def _solution(system, ts, states, result, steps, accepted, rejected) -> Solution
     )
 
 
-simulate = eqx.filter_jit(_simulate)
+_simulate_jit = eqx.filter_jit(_simulate)
+
+
+def _check_times(name: str, ts) -> None:
+    """Concrete `ts` (T,) must be at least 2 finite, strictly increasing times (under
+    `jit`/`vmap`, tracers, nothing is checked here). A few µs on the host: the state is
+    not checked (a leaf-by-leaf host check costs more than a short solve); a
+    non-finite state shows as `Solution.success` False."""
+    if isinstance(ts, jax.core.Tracer):
+        return
+    t = np.asarray(ts, dtype=float)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
+        raise ValueError(f"{name}.ts: must be a 1-D array of at least 2 finite times (s), got shape "
+                         f"{t.shape}" + ("" if np.all(np.isfinite(t)) else " with non-finite values"))
+    bad = np.nonzero(np.diff(t) <= 0)[0]
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{name}.ts: must be strictly increasing, got ts[{i}] = {t[i]:g} s and "
+                         f"ts[{i + 1}] = {t[i + 1]:g} s")
+
+
+def simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
+             solver: SolverConfig = SolverConfig(), substeps: int | None = None) -> Solution:
+    _check_times("simulate", ts)
+    return _simulate_jit(system, state0, ts, solver, substeps)
+
+
+simulate.__doc__ = _simulate.__doc__ + """
+    Concrete `ts` are checked first (`ValueError` naming the field): at least 2
+    finite, strictly increasing times.
+    """
 
 
 def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
@@ -174,4 +209,17 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     return _solution(system, ts, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
 
 
-simulate_fixed = eqx.filter_jit(_simulate_fixed)
+_simulate_fixed_jit = eqx.filter_jit(_simulate_fixed)
+
+
+def simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
+                   substeps: int = 1) -> Solution:
+    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise ValueError(f"simulate_fixed.substeps: must be an integer >= 1, got {substeps!r}")
+    _check_times("simulate_fixed", ts)
+    return _simulate_fixed_jit(system, state0, ts, substeps)
+
+
+simulate_fixed.__doc__ = _simulate_fixed.__doc__ + """
+    Concrete `ts` are checked first, as in `simulate`.
+    """

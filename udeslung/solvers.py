@@ -18,6 +18,8 @@ from diffrax._local_interpolation import AbstractLocalInterpolation
 from diffrax._solver.runge_kutta import AbstractERK, ButcherTableau
 from jax.flatten_util import ravel_pytree
 
+from ._validate import integer, number
+
 _RK4_TABLEAU = ButcherTableau(
     a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
     b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
@@ -105,14 +107,13 @@ class SolverConfig(eqx.Module):
             raise ValueError(f"SolverConfig.method: expected one of {METHODS}, got {self.method!r}")
         if self.adjoint not in ADJOINTS:
             raise ValueError(f"SolverConfig.adjoint: expected one of {ADJOINTS}, got {self.adjoint!r}")
-        if not (self.rtol > 0 and self.atol > 0):
-            raise ValueError(f"SolverConfig.rtol/atol: must be > 0, got {self.rtol}, {self.atol}")
-        if self.method == "rk4" and (self.dt is None or not self.dt > 0):
-            raise ValueError(f"SolverConfig.dt: method 'rk4' needs a fixed step dt > 0 s, got {self.dt}")
-        if self.dt is not None and not self.dt > 0:
-            raise ValueError(f"SolverConfig.dt: must be > 0 s, got {self.dt}")
-        if int(self.max_steps) < 1:
-            raise ValueError(f"SolverConfig.max_steps: must be >= 1, got {self.max_steps}")
+        number("SolverConfig.rtol", self.rtol, above=0)
+        number("SolverConfig.atol", self.atol, above=0)
+        if self.method == "rk4" and self.dt is None:
+            raise ValueError("SolverConfig.dt: method 'rk4' needs a fixed step dt > 0 s, got None")
+        if self.dt is not None:
+            number("SolverConfig.dt", self.dt, above=0, unit=" s")
+        integer("SolverConfig.max_steps", self.max_steps, 1)
         c = self.adjoint_checkpoints
         if c is not None and (isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 1):
             raise ValueError(f"SolverConfig.adjoint_checkpoints: must be None or an integer >= 1, got {c!r}")

@@ -11,10 +11,15 @@ Every trajectory is smooth to the order the flatness map needs (x_L⁽⁶⁾, Ω
 sums of sines, or polynomial blends whose first 7 derivatives vanish at the blend
 points (C⁷). Derivatives are taken by forward-mode autodiff in `t`
 (`derivatives`, `angular_velocity`), never by finite differences.
+
+Constructors check concrete (not traced) values: a bad field raises a one-line
+`ValueError` naming `Class.field`, and so does a field that makes a derivative of
+order ≤ 7 overflow (e.g. a subnormal radius, period, ramp or duration).
 """
 
 import abc
 import math
+import reprlib
 
 import equinox as eqx
 import jax
@@ -30,11 +35,15 @@ BLEND_ORDER = 7
 
 
 def _fail(cls: str, field: str, msg: str) -> None:
-    raise ValueError(f"{cls}.{field}: {msg}")
+    raise ValueError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
 
 
 def _arr(cls, name, x, shape=()):
-    x = jnp.asarray(x, dtype=float)
+    try:
+        x = jnp.asarray(x, dtype=float)
+    except (TypeError, ValueError):  # None, strings, ragged lists, ...
+        what = "a number" if shape == () else f"an array of numbers of shape {shape}"
+        _fail(cls, name, f"expected {what}, got {reprlib.repr(x)}")
     if x.shape != shape:
         _fail(cls, name, f"expected shape {shape}, got {x.shape}")
     v = _concrete(x)
@@ -47,6 +56,31 @@ def _check(cls, name, x, cond, allowed):
     v = _concrete(x)
     if v is not None and not cond(v):
         _fail(cls, name, f"must be {allowed}, got {v}")
+
+
+def _attitude(cls, attitude) -> "LoadAttitude":
+    if attitude is None:
+        return LoadAttitude()
+    if not isinstance(attitude, LoadAttitude):
+        _fail(cls, "attitude", f"expected a LoadAttitude or None, got {reprlib.repr(attitude)}")
+    return attitude
+
+
+def _check_rate(cls, name, got, what, scale_rate, *fields):
+    """A motion of size `scale` at the rate `rate` (1/s) has derivatives of order
+    k ≤ BLEND_ORDER of size scale·rateᵏ; they must be finite (the flatness map takes
+    them to order 6). `scale_rate(*fields)` gives both from the fields' NumPy values;
+    skipped while any is traced. `got` is the value of the field `name`; `what` is
+    `(rate, size)` as the message writes them, e.g. `("ω = speed/radius", "radius·ω^7")`."""
+    vals = [_concrete(f) for f in fields]
+    if any(v is None for v in vals):
+        return
+    with np.errstate(all="ignore"):
+        scale, rate = scale_rate(*(np.asarray(v, dtype=float) for v in vals))
+        size = np.abs(scale) * np.maximum(np.abs(rate), 1.0) ** BLEND_ORDER
+    if not np.all(np.isfinite(size)):
+        _fail(cls, name, f"must keep the derivatives up to order {BLEND_ORDER} finite, got {_concrete(got)} "
+                         f"({what[0]} = {rate} 1/s: {what[1]} overflows)")
 
 
 def _smoothstep_coeffs(k: int = BLEND_ORDER):
@@ -110,6 +144,10 @@ class LoadAttitude(eqx.Module):
         self.tilt_freq = _arr(c, "tilt_freq", tilt_freq)
         _check(c, "tilt", self.tilt, lambda v: abs(v) <= math.pi / 6, "in [-π/6, π/6] rad")
         _check(c, "tilt_freq", self.tilt_freq, lambda v: v >= 0, ">= 0 rad/s")
+        _check_rate(c, "tilt_freq", self.tilt_freq, ("tilt_freq", "tilt·tilt_freq^7"), lambda a, w: (a, w),
+                    self.tilt, self.tilt_freq)
+        _check_rate(c, "yaw_rate", self.yaw_rate, ("yaw_rate", "yaw_rate^7"), lambda w: (1.0, w),
+                    self.yaw_rate)
 
     def __call__(self, t) -> Float[Array, " 3"]:
         ph = self.tilt_freq * t
@@ -225,7 +263,7 @@ class Hover(AbstractTrajectory):
 
     def __init__(self, pos=(0.0, 0.0, 0.0), attitude: LoadAttitude | None = None):
         self.pos = _arr("Hover", "pos", pos, (3,))
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude("Hover", attitude)
 
     def position(self, t):
         return self.pos + 0.0 * t
@@ -237,10 +275,17 @@ def _omega(cls, radius, speed, period, default_speed):
     if period is not None:
         period = _arr(cls, "period", period)
         _check(cls, "period", period, lambda v: v > 0, "> 0 s")
-        return 2 * jnp.pi / period
+        omega = 2 * jnp.pi / period
+        _check_rate(cls, "period", period, ("ω = 2π/period", "radius·ω^7"), lambda r, p: (r, 2 * np.pi / p),
+                    radius, period)
+        return omega
+    name = "radius" if speed is None else "speed"
     speed = _arr(cls, "speed", default_speed if speed is None else speed)
     _check(cls, "speed", speed, lambda v: v > 0, "> 0 m/s")
-    return speed / radius
+    omega = speed / radius
+    _check_rate(cls, name, radius if name == "radius" else speed, ("ω = speed/radius", "radius·ω^7"),
+                lambda r, v: (r, v / r), radius, speed)
+    return omega
 
 
 class Circle(AbstractTrajectory):
@@ -268,7 +313,7 @@ class Circle(AbstractTrajectory):
         self.height = _arr(c, "height", height)
         self.phase = _arr(c, "phase", phase)
         self.center = _arr(c, "center", center, (2,))
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude(c, attitude)
 
     @property
     def period(self):
@@ -307,10 +352,12 @@ class HoverThenCircle(AbstractTrajectory):
         self.omega = _omega(c, self.radius, speed, period, 5.0)
         self.ramp = _arr(c, "ramp", ramp)
         _check(c, "ramp", self.ramp, lambda v: v > 0, "> 0 s")
+        _check_rate(c, "ramp", self.ramp, ("1/ramp", "radius·ω·ramp/ramp^7"),
+                    lambda r, w, T: (r * w * T, 1 / T), self.radius, self.omega, self.ramp)
         self.height = _arr(c, "height", height)
         self.phase = _arr(c, "phase", phase)
         self.center = _arr(c, "center", center, (2,))
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude(c, attitude)
 
     def position(self, t):
         th = self.phase + self.omega * self.ramp * smoothstep_integral(t / self.ramp)
@@ -338,9 +385,11 @@ class Figure8(AbstractTrajectory):
         period = _arr(c, "period", period)
         _check(c, "period", period, lambda v: v > 0, "> 0 s")
         self.omega = 2 * jnp.pi / period
+        _check_rate(c, "period", period, ("2ω = 4π/period", "amplitude·(2ω)^7"),
+                    lambda a, p: (a, 4 * np.pi / p), self.amplitude, period)
         self.height = _arr(c, "height", height)
         self.center = _arr(c, "center", center, (2,))
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude(c, attitude)
 
     def position(self, t):
         s = self.omega * t
@@ -369,9 +418,11 @@ class Lissajous(AbstractTrajectory):
         _check(c, "amplitude", self.amplitude, lambda v: np.all(v >= 0), ">= 0 m")
         self.omega = _arr(c, "omega", omega, (3,))
         _check(c, "omega", self.omega, lambda v: np.all(v >= 0), ">= 0 rad/s")
+        _check_rate(c, "omega", self.omega, ("omega", "amplitude·omega^7"), lambda a, w: (a, w),
+                    self.amplitude, self.omega)
         self.phase = _arr(c, "phase", phase, (3,))
         self.center = _arr(c, "center", center, (3,))
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude(c, attitude)
 
     def position(self, t):
         return self.center + self.amplitude * jnp.sin(self.omega * t + self.phase)
@@ -395,8 +446,10 @@ class RestToRest(AbstractTrajectory):
         self.end = _arr(c, "end", end, (3,))
         self.duration = _arr(c, "duration", duration)
         _check(c, "duration", self.duration, lambda v: v > 0, "> 0 s")
+        _check_rate(c, "duration", self.duration, ("1/duration", "|end − start|/duration^7"),
+                    lambda a, b, T: (np.linalg.norm(b - a), 1 / T), self.start, self.end, self.duration)
         self.t0 = _arr(c, "t0", t0)
-        self.attitude = LoadAttitude() if attitude is None else attitude
+        self.attitude = _attitude(c, attitude)
 
     def position(self, t):
         return self.start + (self.end - self.start) * smoothstep((t - self.t0) / self.duration)

@@ -67,16 +67,23 @@ CHAIN_FIELDS = (("drag_linear", lambda v: v >= 0, ">= 0 N s/m"),
 
 
 def check_chain_fields(cable, extra=()) -> None:
-    """Validate a bead-chain cable model's fields: `beads` an integer ≥ 1, and each
-    `(name, ok, allowed)` of `CHAIN_FIELDS + extra` a finite scalar satisfying `ok`
-    (skipped while traced). Errors name `ClassName.field` and the allowed range."""
+    """Validate a bead-chain cable model's fields: `beads` an integer ≥ 1 (a bool is
+    not one), and each `(name, ok, allowed)` of `CHAIN_FIELDS + extra` a finite scalar
+    satisfying `ok` (skipped while traced). Errors name `ClassName.field` and the allowed range."""
     cls = type(cable).__name__
-    if not isinstance(cable.beads, int | np.integer) or cable.beads < 1:
-        raise ValueError(f"{cls}.beads: must be an integer >= 1, got {cable.beads!r}")
+    b = cable.beads
+    if isinstance(b, bool) or not isinstance(b, int | np.integer) or b < 1:
+        raise ValueError(f"{cls}.beads: must be an integer >= 1, got {b!r}")
     for name, ok, allowed in tuple(extra) + CHAIN_FIELDS:
-        v = _concrete(getattr(cable, name))
-        if v is not None and not (v.shape == () and np.isfinite(v) and ok(v)):
-            raise ValueError(f"{cls}.{name}: must be a finite scalar {allowed}, got {v}")
+        x = getattr(cable, name)
+        v = _concrete(x)
+        if v is None:
+            continue
+        numeric = v.dtype.kind in "biuf"  # not a string, None, ...
+        if not (numeric and v.shape == () and np.isfinite(v) and ok(v)):
+            got = v if numeric else repr(x)
+            msg = f"{cls}.{name}: must be a finite scalar {allowed}, got {got}"
+            raise ValueError(" ".join(msg.split()))  # one line (array reprs)
 
 
 def straight_chain(params: SystemParams, drones: BodyState, load: BodyState, beads: int) -> LumpedCableState:

@@ -1,5 +1,6 @@
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..kinematics import (
     Wrenches,
@@ -8,6 +9,7 @@ from ..kinematics import (
     body_accelerations,
     cable_wrench_on_load,
 )
+from ..params import _concrete
 from ._base import AbstractCableModel, CableForces
 
 
@@ -30,9 +32,22 @@ class RigidCable(AbstractCableModel):
     is solved exactly for the tensions T_i, so cable-length drift decays instead of
     growing. Negative T_i (the cable would have to push) is returned as such:
     `simulate` reports it as slack rather than integrating on silently.
+
+    **Fields:** `alpha`: Baumgarte rate, a finite scalar >= 0 1/s (0: no
+    stabilisation; checked where built unless traced).
     """
 
     alpha: float = 10.0
+
+    def __check_init__(self):
+        v = _concrete(self.alpha)
+        if v is None:  # traced
+            return
+        numeric = v.dtype.kind in "biuf"  # not a string, None, ...
+        if not (numeric and v.shape == () and np.isfinite(v) and v >= 0):
+            got = v if numeric else repr(self.alpha)
+            msg = f"RigidCable.alpha: must be a finite scalar >= 0 1/s, got {got}"
+            raise ValueError(" ".join(msg.split()))  # one line (array reprs)
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         d, ddot, length, q = _cable_geometry(params, state)

@@ -2,7 +2,8 @@
 this package defining `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 
 Bad input (missing file, bad value, invalid dataset or config) exits with status 2
-and one line naming the problem; `--debug` shows the traceback instead.
+and one line naming the problem; a failed solve (`SolverError`) with status 1 and one
+line; `--debug` shows the traceback instead.
 """
 
 import argparse
@@ -63,10 +64,15 @@ def main(argv=None) -> int:
             raise
         # an OSError naming a file (exists, is a directory, permission) is about the user's paths
         path_error = isinstance(e, OSError) and getattr(e, "filename", None) is not None
+        from ..simulate import SolverError
+
+        one_line = " ".join(str(e).split())
         if path_error or isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
-            one_line = " ".join(str(e).split())
             print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
             return 2
+        if isinstance(e, SolverError):  # the run failed, reported as such: not a bug, not bad input
+            print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
+            return 1
         print(f"udeslung {args.command}: internal error: {type(e).__name__}: {e} "
               "(rerun with --debug for the traceback)", file=sys.stderr)
         return 1

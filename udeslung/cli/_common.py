@@ -3,12 +3,13 @@ compilation cache)."""
 
 import argparse
 import json
+import math
 import os
 import sys
 
 
 def positive_float(name):
-    """argparse `type` of `--name`: a number > 0. Its errors are `ArgumentTypeError`s,
+    """argparse `type` of `--name`: a finite number > 0. Its errors are `ArgumentTypeError`s,
     whose text argparse prints after the option's name (a `ValueError` there would
     become argparse's own "invalid parse value")."""
 
@@ -17,8 +18,8 @@ def positive_float(name):
             v = float(s)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a number, got {s!r}") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"must be > 0, got {v}")
+        if not 0 < v < math.inf:
+            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {v}")
         return v
 
     return parse

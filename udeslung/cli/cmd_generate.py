@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 
+from ..dataset import MAX_SAMPLES
 from ..presets import PRESETS, get_preset
 from ..trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
 from . import UserError
@@ -46,7 +47,7 @@ def add_arguments(p):
     p.add_argument("--dt", type=positive_float("dt"), default=0.1, help="sample interval, s (default 0.1)")
     p.add_argument("--internal-force", choices=POLICY_CHOICES, default="min-norm",
                    help="internal-force policy (default min-norm, the paper's)")
-    p.add_argument("--pretension", type=float, default=0.0, help="N, for --internal-force pretension")
+    p.add_argument("--pretension", type=float, help="N, for --internal-force pretension (default 0)")
     p.add_argument("--min-tension", type=positive_float("min-tension"), default=1e-3,
                    help="N: every cable must stay above it (default 1e-3); the target of min-tension")
     p.add_argument("--drone-yaw", type=float, default=0.0, help="drone heading, rad (all drones)")
@@ -54,7 +55,7 @@ def add_arguments(p):
                    help="rigid: exact flatness data (default); lumped: closed-loop truth simulation "
                         "with cables that have mass (docs/cables.md)")
     p.add_argument("--cable-mass", type=float, help="kg per cable, --cable-model lumped (default: preset's)")
-    p.add_argument("--beads", type=int, default=2, help="beads per cable, --cable-model lumped (default 2)")
+    p.add_argument("--beads", type=int, help="beads per cable, --cable-model lumped (default 2)")
     p.add_argument("--out", required=True, help="output dataset (.npz)")
 
 
@@ -94,10 +95,26 @@ def default_duration(traj) -> float:
 
 def sample_times(duration: float, dt: float) -> np.ndarray:
     """`0, dt, 2dt, …` up to `duration` (the paper: 0:0.1:2.513, 26 samples)."""
-    count = int(math.floor(duration / dt + 1e-9)) + 1
+    count = math.floor(duration / dt + 1e-9) + 1
     if count < 2:
         raise UserError(f"--duration {duration} s is shorter than one --dt {dt} s: need at least 2 samples")
+    if count > MAX_SAMPLES:
+        raise UserError(f"--duration {duration:g} s (default: the trajectory's own) at --dt {dt:g} s is "
+                        f"{count:.3g} samples, more than a dataset holds ({MAX_SAMPLES:g}); choose a shorter "
+                        "--duration or a larger --dt")
     return dt * np.arange(count)
+
+
+def _check_applicable(args, lumped: bool) -> None:
+    """Options that the chosen data generator would ignore are errors, not silently dropped."""
+    if not lumped:
+        for opt, value in (("--cable-mass", args.cable_mass), ("--beads", args.beads)):
+            if value is not None:
+                raise UserError(f"{opt} applies to --cable-model lumped only (the rigid flatness data has "
+                                "massless cables)")
+    if args.pretension is not None and args.internal_force != "pretension":
+        raise UserError(f"--pretension applies to --internal-force pretension only, got --internal-force "
+                        f"{args.internal_force}")
 
 
 def run(args) -> int:
@@ -106,23 +123,29 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
+    lumped = getattr(args, "cable_model", "rigid") == "lumped"
+    _check_applicable(args, lumped)
     params = get_preset(args.preset)
     traj = trajectory_from_args(args)
     ts = sample_times(args.duration or default_duration(traj), args.dt)
     progress(args, f"generating {args.trajectory} on preset {args.preset}: {ts.size} samples, "
                    f"t = 0 … {ts[-1]:.6g} s ...")
     settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
-    if getattr(args, "cable_model", "rigid") == "lumped":
+    if lumped:
         from ..sweep import closed_loop_dataset
 
-        if args.beads < 1:
-            raise UserError(f"--beads: must be >= 1, got {args.beads}")
+        beads = 2 if args.beads is None else args.beads
+        if beads < 1:
+            raise UserError(f"--beads: must be >= 1, got {beads}")
         mass = float(params.cable_mass[0]) if args.cable_mass is None else args.cable_mass
-        ds = closed_loop_dataset(params, traj, ts, cable_mass=mass, beads=args.beads, settings=settings)
+        if not 0 <= mass < math.inf:
+            raise UserError(f"--cable-mass: must be a finite number >= 0 kg, got {mass}")
+        ds = closed_loop_dataset(params, traj, ts, cable_mass=mass, beads=beads, settings=settings)
         save_dataset(args.out, ds)
         progress(args, f"wrote {args.out} ({ts.size} samples, closed loop, {mass:g} kg lumped cables)")
         return 0
-    ds = generate_dataset(params, traj, ts, internal_force=args.internal_force, pretension=args.pretension,
+    pretension = 0.0 if args.pretension is None else args.pretension
+    ds = generate_dataset(params, traj, ts, internal_force=args.internal_force, pretension=pretension,
                           min_tension=args.min_tension, drone_yaw=args.drone_yaw, settings=settings)
     save_dataset(args.out, ds)
     tension = ds.extras["tension"]

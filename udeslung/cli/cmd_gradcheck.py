@@ -1,6 +1,7 @@
 """`udeslung gradcheck [CONFIG] --out REPORT.json` (+ REPORT.md, REPORT.png)."""
 
 import dataclasses
+import math
 import os
 import time
 import tomllib
@@ -24,10 +25,37 @@ def _keys(where: str, table: dict, allowed: set):
         raise UserError(f"{where}: unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
 
 
+def _table(where: str, v) -> dict:
+    """`v` (the value of `where`) as a TOML table, or a `UserError` naming `where`."""
+    if not isinstance(v, dict):
+        raise UserError(f"{where}: expected a table ([{where}] section), got {v!r}")
+    return v
+
+
 def _pos(where, v):
-    if not isinstance(v, int | float) or isinstance(v, bool) or not v > 0:
-        raise UserError(f"{where}: must be a number > 0, got {v!r}")
+    """`v` as a finite float > 0, or a `UserError` naming `where`."""
+    if not isinstance(v, int | float) or isinstance(v, bool) or not v > 0 or not math.isfinite(v):
+        raise UserError(f"{where}: must be a finite number > 0, got {v!r}")
     return float(v)
+
+
+def _int(where, v, lo: int, hi: int | None = None) -> int:
+    """`v` as an integer in [lo, hi] (`true`/`false` are not integers), or a `UserError`
+    naming `where` and the range."""
+    if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
+        bound = f">= {lo}" + (f" and <= {hi}" if hi is not None else "")
+        raise UserError(f"{where}: must be an integer {bound}, got {v!r}")
+    return v
+
+
+# Upper bounds of the config's sizes: beyond them the check cannot run (memory, integer
+# overflow in JAX), so they are reported as bad input instead of failing deep inside.
+MAX_WIDTH = 10_000        # problem.width (hidden units per layer)
+MAX_DEPTH = 100           # problem.depth (hidden layers)
+MAX_SEED = 2**63 - 1      # problem.seed (a JAX PRNG seed is a 64-bit integer)
+MIN_SAMPLES = 4           # loss samples: the recorded-input spline needs T >= 4
+MAX_SAMPLES = 1_000_000   # loss samples over the horizon
+MAX_STEPS = 1_000_000     # solver steps of a case (max_steps, or horizon/dt of rk4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,9 +87,13 @@ class Case:
     @classmethod
     def from_dict(cls, d: dict, i: int) -> "Case":
         where = f"case[{i}]"
+        if not isinstance(d, dict):
+            raise UserError(f"{where}: expected a [[case]] table, got {d!r}")
         _keys(where, d, {f.name for f in dataclasses.fields(cls)})
         if "name" not in d or "method" not in d:
             raise UserError(f"{where}: needs 'name' and 'method'")
+        if not isinstance(d["name"], str) or not d["name"]:
+            raise UserError(f"{where}.name: must be a non-empty string, got {d['name']!r}")
         if d["method"] not in METHODS:
             raise UserError(f"{where}.method: expected one of {METHODS}, got {d['method']!r}")
         kw = dict(d)
@@ -71,9 +103,8 @@ class Case:
         for k in ("fd", "checkpoint_every_step"):
             if k in kw and not isinstance(kw[k], bool):
                 raise UserError(f"{where}.{k}: must be true or false, got {kw[k]!r}")
-        if "max_steps" in kw and (not isinstance(kw["max_steps"], int) or isinstance(kw["max_steps"], bool)
-                                  or kw["max_steps"] < 1):
-            raise UserError(f"{where}.max_steps: must be an integer >= 1, got {kw['max_steps']!r}")
+        if "max_steps" in kw:
+            _int(f"{where}.max_steps", kw["max_steps"], 1, MAX_STEPS)
         if d["method"] == "rk4" and "dt" not in kw:
             raise UserError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
         for k, allowed in (("dtypes", ("float64", "float32")), ("adjoints", tuple(ADJOINT_NAMES)),
@@ -121,28 +152,41 @@ def load_config(path: str | None) -> dict:
         except tomllib.TOMLDecodeError as e:
             raise UserError(f"{path}: not valid TOML: {e}") from None
     _keys("config", raw, {"problem", "check", "case"})
-    prob = {**PROBLEM_KEYS, **raw.get("problem", {})}
+    prob = {**PROBLEM_KEYS, **_table("problem", raw.get("problem", {}))}
     _keys("problem", prob, set(PROBLEM_KEYS))
+    from ..presets import PRESETS
+
+    if not isinstance(prob["preset"], str) or prob["preset"] not in PRESETS:
+        raise UserError(f"problem.preset: expected one of {sorted(PRESETS)}, got {prob['preset']!r}")
     for k in ("radius", "speed", "horizon", "sample_dt", "learning_rate"):
         prob[k] = _pos(f"problem.{k}", prob[k])
-    for k in ("width", "train_iterations"):
-        if not isinstance(prob[k], int) or isinstance(prob[k], bool) or prob[k] < (1 if k == "width" else 0):
-            raise UserError(f"problem.{k}: must be an integer >= {1 if k == 'width' else 0}, got {prob[k]!r}")
+    for k, lo, hi in (("width", 1, MAX_WIDTH), ("depth", 0, MAX_DEPTH), ("seed", 0, MAX_SEED),
+                      ("train_iterations", 0, None)):
+        _int(f"problem.{k}", prob[k], lo, hi)
+    # the samples every sample_dt s over the horizon, as `gradcheck.paper_ude_problem` takes them
+    ratio = prob["horizon"] / prob["sample_dt"]
+    samples = int(round(ratio)) + 1 if ratio < MAX_SAMPLES else math.inf
+    if not MIN_SAMPLES <= samples <= MAX_SAMPLES:
+        raise UserError(f"problem.horizon / problem.sample_dt: must give {MIN_SAMPLES} to {MAX_SAMPLES} "
+                        f"loss samples (horizon >= {MIN_SAMPLES - 1} × sample_dt), got horizon = "
+                        f"{prob['horizon']:g} s, sample_dt = {prob['sample_dt']:g} s: "
+                        + (f"{samples} samples" if samples < math.inf else f"{ratio:.3g} samples"))
     if not isinstance(prob["points"], list) or not prob["points"] or \
             any(p not in ("random", "trained") for p in prob["points"]):
         raise UserError(f"problem.points: expected a non-empty list from ['random', 'trained'], "
                         f"got {prob['points']!r}")
-    chk = {**CHECK_KEYS, **raw.get("check", {})}
+    chk = {**CHECK_KEYS, **_table("check", raw.get("check", {}))}
     _keys("check", chk, set(CHECK_KEYS))
     if not isinstance(chk["steps"], list) or not chk["steps"]:
         raise UserError(f"check.steps: expected a non-empty list of steps > 0, got {chk['steps']!r}")
     chk["steps"] = [_pos("check.steps[]", h) for h in chk["steps"]]
     h0 = chk["richardson_h0"]
+    if isinstance(h0, list) and not h0:
+        raise UserError("check.richardson_h0: expected a step > 0 or a non-empty list of steps > 0, got []")
     chk["richardson_h0"] = [_pos("check.richardson_h0[]", h) for h in (h0 if isinstance(h0, list) else [h0])]
     for k, lo in (("richardson_levels", 2), ("repeats", 1), ("fd_repeats", 1), ("batch", 1),
                   ("timing_repeats", 1), ("compile_workers", 1)):
-        if not isinstance(chk[k], int) or isinstance(chk[k], bool) or chk[k] < lo:
-            raise UserError(f"check.{k}: must be an integer >= {lo}, got {chk[k]!r}")
+        _int(f"check.{k}", chk[k], lo)
     if chk["fd_threads"] == "auto":
         chk["fd_threads"] = usable_cpus(4)
     elif not isinstance(chk["fd_threads"], int) or isinstance(chk["fd_threads"], bool) \
@@ -155,6 +199,11 @@ def load_config(path: str | None) -> dict:
     if not isinstance(cases_raw, list) or not cases_raw:
         raise UserError("case: expected one or more [[case]] tables")
     cases = [Case.from_dict(c, i) for i, c in enumerate(cases_raw)]
+    for i, c in enumerate(cases):
+        if c.method == "rk4" and c.max_steps is None and not prob["horizon"] / c.dt <= MAX_STEPS - 1:
+            raise UserError(f"case[{i}].dt: rk4 over problem.horizon = {prob['horizon']:g} s needs "
+                            f"horizon / dt <= {MAX_STEPS - 1} steps, got dt = {c.dt:g} s "
+                            f"({prob['horizon'] / c.dt:.3g} steps)")
     if len({c.name for c in cases}) != len(cases):
         raise UserError("case: names must be unique")
     return {"problem": prob, "check": chk, "case": [dataclasses.asdict(c) for c in cases]}

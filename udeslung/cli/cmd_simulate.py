@@ -5,7 +5,14 @@ rest, rigid cables), or replay a dataset's inputs (`--data`) from its first stat
 import numpy as np
 
 from ..cables import ElasticCable, RigidCable
-from ..dataset import dataset_from_solution, initial_state, load_dataset, save_dataset
+from ..dataset import (
+    MAX_SAMPLES,
+    QUAT_NORM_TOL,
+    dataset_from_solution,
+    initial_state,
+    load_dataset,
+    save_dataset,
+)
 from ..equilibrium import hover
 from ..inputs import SampledInputs
 from ..presets import PRESETS, get_preset
@@ -43,6 +50,9 @@ def _times(duration, dt):
     count = int(np.floor(duration / dt + 1e-9)) + 1
     if count < 2:
         raise UserError(f"--duration {duration} s is shorter than one --dt {dt} s")
+    if count > MAX_SAMPLES:
+        raise UserError(f"--duration {duration:g} s at --dt {dt:g} s is {count:.3g} samples, more than a "
+                        f"dataset holds ({MAX_SAMPLES:g}); choose a shorter --duration or a larger --dt")
     return dt * np.arange(count)
 
 
@@ -104,6 +114,13 @@ def run(args) -> int:
         settings["load_position_error_m"] = {"max": float(err.max()), "final": float(err[-1])}
         progress(args, f"replay load position error vs the dataset: final {err[-1]:.3g} m, "
                        f"max {err.max():.3g} m")
+    drift = max(float(np.max(np.abs(np.linalg.norm(np.asarray(q), axis=-1) - 1.0)))
+                for q in (sol.states.drones.quat, sol.states.load.quat))
+    if drift > QUAT_NORM_TOL:
+        how = (f"take a smaller --step (now {args.step:g} s)" if args.solver == "rk4"
+               else f"tighten --rtol/--atol (now {args.rtol:g}/{args.atol:g})")
+        raise UserError(f"the solution's attitude quaternions drifted {drift:.3g} from unit norm, more than "
+                        f"a dataset allows ({QUAT_NORM_TOL:g}): the solve is too coarse; {how}")
     settings.update(cable_model=args.cable_model, solver=args.solver)
     save_dataset(args.out, dataset_from_solution(sol, params, "udeslung simulate", settings))
     progress(args, f"wrote {args.out} ({len(ts)} samples, {int(sol.num_steps)} solver steps)")

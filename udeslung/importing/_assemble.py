@@ -5,7 +5,7 @@ import dataclasses
 
 import numpy as np
 
-from ..dataset import OPTIONAL, REQUIRED, Dataset, DatasetError, make_meta
+from ..dataset import MAX_SAMPLES, OPTIONAL, REQUIRED, Dataset, DatasetError, make_meta
 from ..params import SystemParams
 from ..rotations import quat_to_rot
 from ._conventions import convert_frames
@@ -129,6 +129,10 @@ def _time_base(parts: dict[Key, Channel], first: Channel, opts: ImportOptions) -
         raise DatasetError(f"import: the arrays share no common time span ({spans})")
     if opts.dt is not None:
         count = int(np.floor((t1 - t0) / opts.dt * (1 + 1e-12))) + 1
+        if count > MAX_SAMPLES:
+            raise DatasetError(f"import: dt = {opts.dt:g} s over the common time span [{t0:.9g}, {t1:.9g}] s "
+                               f"is {count:.3g} samples, more than a dataset holds ({MAX_SAMPLES:g}); "
+                               "choose a larger dt")
         base = t0 + opts.dt * np.arange(count)
     else:
         tol = 1e-9 * max(abs(t1), 1.0)

@@ -44,6 +44,7 @@ import os
 import tomllib
 from typing import Any
 
+from .._validate import number
 from ..solvers import ADJOINTS, METHODS, SolverConfig
 from .data import CHANNELS, INPUTS
 from .models import ModelSpec
@@ -83,12 +84,17 @@ class TrainingSection:
             lo = 1 if k in ("iterations", "patience", "checkpoint_every") else 0
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 _bad(f"training.{k}", f"must be an integer >= {lo}, got {v!r}")
+        if not isinstance(self.horizons, tuple | list):
+            _bad("training.horizons", f"must be a list of horizons (s, or \"full\"), got {self.horizons!r}")
         if not self.horizons:
             _bad("training.horizons", "must list at least one horizon")
         for h in self.horizons:
-            if not (h == "full" or (isinstance(h, int | float) and not isinstance(h, bool) and h > 0)):
-                _bad("training.horizons", f"each horizon must be > 0 s or \"full\", got {h!r}")
-        if not (isinstance(self.stride, int | float) and 0 < self.stride <= 1):
+            if not (h == "full" or (isinstance(h, int | float) and not isinstance(h, bool)
+                                    and 0 < h < float("inf"))):
+                _bad("training.horizons",
+                     f"each horizon must be a finite number > 0 s or \"full\", got {h!r}")
+        if (isinstance(self.stride, bool) or not isinstance(self.stride, int | float)
+                or not 0 < self.stride <= 1):
             _bad("training.stride", f"must be in (0, 1] (fraction of the horizon), got {self.stride!r}")
 
 
@@ -105,12 +111,12 @@ class OptimizerSection:
             _bad("optimizer.name", f"expected one of {OPTIMIZERS}, got {self.name!r}")
         if self.schedule not in SCHEDULES:
             _bad("optimizer.schedule", f"expected one of {SCHEDULES}, got {self.schedule!r}")
-        if not (isinstance(self.learning_rate, int | float) and self.learning_rate > 0):
-            _bad("optimizer.learning_rate", f"must be > 0, got {self.learning_rate!r}")
-        if not (isinstance(self.final_fraction, int | float) and 0 < self.final_fraction <= 1):
-            _bad("optimizer.final_fraction", f"must be in (0, 1], got {self.final_fraction!r}")
-        if not (isinstance(self.clip_norm, int | float) and self.clip_norm >= 0):
-            _bad("optimizer.clip_norm", f"must be >= 0, got {self.clip_norm!r}")
+        for key, kw in (("learning_rate", dict(above=0)), ("final_fraction", dict(above=0, at_most=1)),
+                        ("clip_norm", dict(at_least=0))):
+            try:
+                number(f"optimizer.{key}", getattr(self, key), **kw)
+            except ValueError as e:
+                _bad(f"optimizer.{key}", str(e).split(": ", 1)[1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,6 +128,8 @@ class LossSection:
         w = self.correction_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
             _bad("loss.correction_weight", f"must be a finite number >= 0, got {w!r}")
+        if not isinstance(self.channels, tuple | list):
+            _bad("loss.channels", f"must be a list of channels from {CHANNELS}, got {self.channels!r}")
         for c in self.channels:
             if c not in CHANNELS:
                 _bad("loss.channels", f"unknown channel {c!r}; allowed {CHANNELS}")
@@ -175,7 +183,11 @@ class TrainConfig:
         if self.solver.get("adjoint", "recursive") not in ADJOINTS:
             _bad("solver.adjoint", f"expected one of {ADJOINTS}, got {self.solver.get('adjoint')!r}")
         kw = {"method": "rk4", "dt": 0.01, **self.solver}
-        return SolverConfig(**kw)
+        try:
+            return SolverConfig(**kw)
+        except ValueError as e:  # "SolverConfig.dt: …" → "config solver.dt: …"
+            field, _, msg = str(e).partition(": ")
+            _bad(field.replace("SolverConfig.", "solver.", 1), msg)
 
     def to_dict(self) -> dict:
         return {

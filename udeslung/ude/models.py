@@ -39,6 +39,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .._validate import flag, number
 from ..cables._base import AbstractCableModel, CableForces
 from ..cables.chain import RigidChainCable
 from ..cables.lumped import LumpedCableState
@@ -91,10 +92,9 @@ class ModelSpec:
             raise ValueError(f"model.width: must be an integer >= 1, got {self.width!r}")
         if not (isinstance(self.depth, int) and not isinstance(self.depth, bool) and self.depth >= 0):
             raise ValueError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
-        if not self.final_init >= 0:
-            raise ValueError(f"model.final_init: must be >= 0, got {self.final_init}")
-        if not self.rigid_alpha > 0:
-            raise ValueError(f"model.rigid_alpha: must be > 0 1/s, got {self.rigid_alpha}")
+        number("model.final_init", self.final_init, at_least=0)
+        number("model.rigid_alpha", self.rigid_alpha, above=0, unit=" 1/s")
+        flag("model.use_accel", self.use_accel)
         if self.physics == "chain" and self.kind != "massive":
             raise ValueError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")

@@ -368,6 +368,8 @@ class Trainer:
                 t_iter = now
             stop = self.should_stop()
             if it % tr.checkpoint_every == 0 or it == self.total or stop:
+                if not _is_finite(params):  # the last update is checked by no later loss
+                    self._fail(it - 1, "the update made the parameters non-finite (NaN or inf)")
                 self._save(model, opt_state, key, counters, history,
                            wall_before + time.perf_counter() - t_start)
             if stop and it < self.total:
@@ -497,11 +499,15 @@ class Trainer:
         raise TrainingError(f"training stopped at iteration {it}: {why}; {note}")
 
 
+def _is_finite(tree) -> bool:
+    return all(bool(np.all(np.isfinite(np.asarray(leaf))))
+               for leaf in jax.tree_util.tree_leaves(eqx.filter(tree, eqx.is_array)))
+
+
 def _check_finite_model(model):
-    for leaf in jax.tree_util.tree_leaves(eqx.filter(model, eqx.is_array)):
-        if not np.all(np.isfinite(np.asarray(leaf))):
-            raise ValueError("model parameters: contain NaN or inf (a corrupted or diverged model); "
-                             "all parameters must be finite")
+    if not _is_finite(model):
+        raise ValueError("model parameters: contain NaN or inf (a corrupted or diverged model); "
+                         "all parameters must be finite")
 
 
 def train(cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None, resume: bool = False,
