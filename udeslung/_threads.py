@@ -11,8 +11,6 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
-import numpy as np
-
 
 def usable_cpus(at_most: int, cpus: int | None = None) -> int:
     """`cpus` (default: the CPUs this process may run on, `os.sched_getaffinity` where
@@ -21,13 +19,6 @@ def usable_cpus(at_most: int, cpus: int | None = None) -> int:
     if cpus is None:
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, min(int(cpus or 1), at_most))
-
-
-def check_threads(name: str, threads) -> int:
-    """`threads` as an int >= 1, or `ValueError` naming the field `name`."""
-    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
-        raise ValueError(f"{name}: must be an integer >= 1, got {threads!r}")
-    return int(threads)
 
 
 def map_in_order(fn: Callable, items: Iterable, threads: int = 1, name: str = "udeslung") -> Iterator:

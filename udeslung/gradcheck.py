@@ -43,7 +43,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._threads import check_threads, map_in_order
+from ._threads import map_in_order
+from ._validate import integer
 from .dynamics import vector_field
 from .solvers import SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
 from .state import SystemState
@@ -892,7 +893,7 @@ def check_gradients(
     if not h0s or any(not h > 0 for h in h0s) or richardson_levels < 2:
         raise ValueError(f"richardson_h0/levels: need steps h0 > 0 and levels >= 2, got {richardson_h0}, "
                          f"{richardson_levels}")
-    fd_threads = check_threads("fd_threads", fd_threads)
+    fd_threads = integer("fd_threads", fd_threads, 1)
     flat = FlatParams(theta)
     p = flat.size
     xs = {d: flat.x0.astype(DTYPES[d]) for d in ("float64", *dtypes)}

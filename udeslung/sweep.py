@@ -23,7 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._threads import check_threads, map_in_order
+from ._threads import map_in_order
+from ._validate import integer
 from .cables.chain import pretensioned_start
 from .cables.elastic import ElasticCable, prestretched_start
 from .cables.lumped import LumpedCable, segment_rest
@@ -302,7 +303,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
         raise ValueError("cable_mass_sweep.masses: expected finite cable masses >= 0 kg")
     if not int(batch) >= 1:
         raise ValueError(f"cable_mass_sweep.batch: must be >= 1, got {batch}")
-    threads = check_threads("cable_mass_sweep.threads", threads)
+    threads = integer("cable_mass_sweep.threads", threads, 1)
     if not (duration > 0 and save_dt > 0):
         raise ValueError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
     if min_bead_mass is None:
