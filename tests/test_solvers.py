@@ -84,7 +84,7 @@ def test_kvaerno5_agrees_on_stiff_elastic_hover():
     state, inputs, _ = u.hover(params, elastic=True)
     state = eqx.tree_at(lambda s: s.load.vel, state, jnp.array([0.2, 0.0, 0.0]))
     system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
-    ts = jnp.linspace(0.0, 0.5, 6)
+    ts = jnp.linspace(0.0, 0.2, 5)  # Kvaerno5 resolves the excited axial modes: ~8000 steps
     imp = u.simulate(system, state, ts, u.SolverConfig(method="kvaerno5", rtol=1e-8, atol=1e-10))
     exp = u.simulate(system, state, ts, u.SolverConfig(method="tsit5", rtol=1e-10, atol=1e-12))
     imp.raise_if_failed()

@@ -252,7 +252,7 @@ learning_rate = 0.01
 """)
     env = {**os.environ, "UDESLUNG_CACHE": str(tmp_path / "cache"), "JAX_PLATFORMS": "cpu"}
     a, b = tmp_path / "a", tmp_path / "b"
-    pa = _cli("--quiet", "train", str(cfg), "--out", str(a), env=env)
+    pa = _cli("--quiet", "train", str(cfg), "--out", str(a), "--format", "png", env=env)
     rc, _, err = _finish(pa, 400)
     assert rc == 0, err
     ck = str(b / "checkpoint.ckpt")
@@ -269,7 +269,7 @@ learning_rate = 0.01
     pb.send_signal(signal.SIGKILL)
     _finish(pb, 60)
     assert read_header(ck)[0]["next_iteration"] < 600
-    pb = _cli("--quiet", "train", str(cfg), "--out", str(b), "--resume", env=env)
+    pb = _cli("--quiet", "train", str(cfg), "--out", str(b), "--resume", "--format", "png", env=env)
     rc, _, err = _finish(pb, 400)
     assert rc == 0, err
     ha, xa = read_header(str(a / "checkpoint.ckpt"))
