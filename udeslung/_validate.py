@@ -25,10 +25,13 @@ def number(name: str, value, *, above=None, at_least=None, at_most=None, unit: s
     return float(value)
 
 
-def integer(name: str, value, at_least: int) -> int:
-    """`value` as an int: a whole number (not a bool, not a float) >= `at_least`."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < at_least:
-        raise ValueError(f"{name}: must be an integer >= {at_least}, got {value!r}")
+def integer(name: str, value, at_least: int, at_most: int | None = None) -> int:
+    """`value` as an int: a whole number (not a bool, not a float) >= `at_least` and,
+    where given, <= `at_most`."""
+    if (isinstance(value, bool) or not isinstance(value, int | np.integer) or value < at_least
+            or (at_most is not None and value > at_most)):
+        bound = f">= {at_least}" + (f" and <= {at_most}" if at_most is not None else "")
+        raise ValueError(f"{name}: must be an integer {bound}, got {value!r}")
     return int(value)
 
 

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ._validate import integer
 from .cables._base import CableForces
 from .dynamics import SlungLoadSystem, evaluate, vector_field
 from .kinematics import Accelerations
@@ -185,9 +186,7 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     is always `successful`; `success` flags non-finite states.
     """
     ts = jnp.asarray(ts, dtype=float)
-    m = int(substeps)
-    if m < 1:
-        raise ValueError(f"simulate_fixed.substeps: must be an integer >= 1, got {substeps}")
+    m = int(substeps)  # checked by `simulate_fixed`
 
     term, y0, unravel = flat_term(vector_field, state0)
     f = lambda t, y: term.vector_field(t, y, system)
@@ -214,8 +213,7 @@ _simulate_fixed_jit = eqx.filter_jit(_simulate_fixed)
 
 def simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
                    substeps: int = 1) -> Solution:
-    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-        raise ValueError(f"simulate_fixed.substeps: must be an integer >= 1, got {substeps!r}")
+    substeps = integer("simulate_fixed.substeps", substeps, 1)
     _check_times("simulate_fixed", ts)
     return _simulate_fixed_jit(system, state0, ts, substeps)
 

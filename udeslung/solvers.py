@@ -199,8 +199,7 @@ def check_substeps(solver: SolverConfig, substeps) -> None:
     if solver.method != "rk4":
         raise ValueError(f"substeps: equal steps per saved interval are for method 'rk4', got "
                          f"{solver.method!r} (use substeps=None)")
-    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-        raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+    integer("substeps", substeps, 1)
 
 
 def saved_at(solver: SolverConfig, ts, substeps: int | None = None) -> tuple[dict, int | None]:

@@ -25,6 +25,20 @@ def positive_float(name):
     return parse
 
 
+def count_or_auto(value, auto) -> int:
+    """A count option (`--jobs`, `--threads`): a whole number >= 1, or `auto` (any case,
+    spaces ignored), which returns `auto()`. Raises `ValueError` with a one-line reason."""
+    if str(value).strip().lower() == "auto":
+        return auto()
+    try:
+        v = int(str(value).strip())
+    except ValueError:
+        raise ValueError(f"expected a whole number >= 1 or 'auto', got {value!r}") from None
+    if v < 1:
+        raise ValueError(f"must be >= 1 or 'auto', got {v}")
+    return v
+
+
 def add_format_argument(p) -> None:
     """`--format` of the commands that draw figures (read with `figure_formats`)."""
     p.add_argument("--format", default="png,pdf", metavar="FORMATS",

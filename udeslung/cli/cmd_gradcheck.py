@@ -9,6 +9,7 @@ import tomllib
 import numpy as np
 
 from .._threads import usable_cpus
+from .._validate import integer, number
 from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
 from ._common import progress, write_json
@@ -32,20 +33,21 @@ def _table(where: str, v) -> dict:
     return v
 
 
-def _pos(where, v):
+def _pos(where, v) -> float:
     """`v` as a finite float > 0, or a `UserError` naming `where`."""
-    if not isinstance(v, int | float) or isinstance(v, bool) or not v > 0 or not math.isfinite(v):
-        raise UserError(f"{where}: must be a finite number > 0, got {v!r}")
-    return float(v)
+    try:
+        return number(where, v, above=0)
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _int(where, v, lo: int, hi: int | None = None) -> int:
     """`v` as an integer in [lo, hi] (`true`/`false` are not integers), or a `UserError`
     naming `where` and the range."""
-    if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
-        bound = f">= {lo}" + (f" and <= {hi}" if hi is not None else "")
-        raise UserError(f"{where}: must be an integer {bound}, got {v!r}")
-    return v
+    try:
+        return integer(where, v, lo, hi)
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 # Upper bounds of the config's sizes: beyond them the check cannot run (memory, integer

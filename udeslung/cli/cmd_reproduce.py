@@ -32,7 +32,7 @@ import tomllib
 
 from .._threads import usable_cpus
 from . import UserError
-from ._common import progress, write_json
+from ._common import count_or_auto, progress, write_json
 
 HELP = ("reproduce the paper's study end to end (data, direct and UDE training, generalisation, "
         "cable mass, gradcheck)")
@@ -76,15 +76,10 @@ def auto_jobs(cpus: int | None = None) -> int:
 
 def parse_jobs(value) -> int:
     """`--jobs`: a whole number >= 1, or `auto` (`auto_jobs()`)."""
-    if value is None or str(value).strip().lower() == "auto":
-        return auto_jobs()
     try:
-        jobs = int(str(value).strip())
-    except ValueError:
-        raise UserError(f"--jobs: expected a whole number >= 1 or 'auto', got {value!r}") from None
-    if jobs < 1:
-        raise UserError(f"--jobs: must be >= 1 or 'auto', got {jobs}")
-    return jobs
+        return count_or_auto("auto" if value is None else value, auto_jobs)
+    except ValueError as e:
+        raise UserError(f"--jobs: {e}") from None
 
 
 def load_plan(path: str) -> list[dict]:

@@ -11,7 +11,7 @@ from ..presets import PRESETS, get_preset
 from ..solvers import SolverConfig
 from ..trajectories import TRAJECTORIES
 from . import UserError
-from ._common import add_format_argument, figure_formats, positive_float, progress, write_json
+from ._common import add_format_argument, count_or_auto, figure_formats, positive_float, progress, write_json
 
 HELP = "sweep cable mass: closed-loop lumped-cable simulations as one jitted vmap, one dataset each"
 
@@ -40,15 +40,10 @@ MAX_AUTO_THREADS = 4  # as reproduce --jobs: each thread holds one chunk's state
 
 def parse_threads(s) -> int:
     """`--threads`: a whole number >= 1, or `auto` (`usable_cpus(MAX_AUTO_THREADS)`)."""
-    if str(s).strip().lower() == "auto":
-        return usable_cpus(MAX_AUTO_THREADS)
     try:
-        v = int(str(s).strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1 or 'auto', got {s!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1 or 'auto', got {v}")
-    return v
+        return count_or_auto(s, lambda: usable_cpus(MAX_AUTO_THREADS))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def add_arguments(p):
