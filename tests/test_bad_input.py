@@ -723,4 +723,7 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
     blocker = files["dir"] / "taken"
     blocker.write_text("")
     line = cli_error(capsys, ["train", str(files["dir"] / "train.toml"), "--out", str(blocker)])
-    assert "File exists" in line and "taken" in line
+    assert "File exists" in line and "taken" in line and "a file is where the output needs a folder" in line
+    # a file among the folders of an output path (`--out /etc/passwd/x.npz`)
+    line = cli_error(capsys, ["--quiet", "generate", "hover", "--duration", "0.1", "--out", str(blocker / "x.npz")])
+    assert "taken" in line and "a file is where the output needs a folder" in line

@@ -7,6 +7,7 @@ line; `--debug` shows the traceback instead.
 """
 
 import argparse
+import errno
 import importlib
 import pkgutil
 import sys
@@ -49,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_PATH_REASONS = {errno.EEXIST: "a file is where the output needs a folder",
+                 errno.ENOTDIR: "a part of the path is a file, not a folder"}
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -67,6 +72,8 @@ def main(argv=None) -> int:
         from ..simulate import SolverError
 
         one_line = " ".join(str(e).split())
+        if path_error and e.errno in _PATH_REASONS:
+            one_line += f" ({_PATH_REASONS[e.errno]})"
         if path_error or isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
             print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
             return 2
