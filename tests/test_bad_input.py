@@ -724,6 +724,20 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
     blocker.write_text("")
     line = cli_error(capsys, ["train", str(files["dir"] / "train.toml"), "--out", str(blocker)])
     assert "File exists" in line and "taken" in line and "a file is where the output needs a folder" in line
-    # a file among the folders of an output path (`--out /etc/passwd/x.npz`)
-    line = cli_error(capsys, ["--quiet", "generate", "hover", "--duration", "0.1", "--out", str(blocker / "x.npz")])
-    assert "taken" in line and "a file is where the output needs a folder" in line
+
+
+
+@pytest.mark.parametrize("command", [
+    ["generate", "hover", "--duration", "0.1"], ["simulate"], ["evaluate", "no-such-run", "--data", "x.npz"],
+    ["bench", "--tiny", "--sections", "forward"], ["gradcheck"],
+])
+def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, monkeypatch, command):
+    # `--out /etc/passwd/x.npz`: refused at once, naming the file, not after the solve
+    from udeslung.cli import _common
+
+    blocker = files["dir"] / "taken"
+    blocker.write_text("")
+    out = str(blocker / "sub" / ("x.json" if command[0] in ("evaluate", "bench", "gradcheck") else "x.npz"))
+    monkeypatch.setattr(_common, "compile_cache", lambda enabled: pytest.fail("the work started"))
+    line = cli_error(capsys, ["--quiet", *command, "--out", out])
+    assert line.endswith(f"--out: cannot make the folder {blocker / 'sub'}: {blocker} is a file"), line

@@ -71,9 +71,9 @@ from .simulate import simulate_fixed as simulate_fixed  # noqa: E402
 from .solvers import RK4 as RK4  # noqa: E402
 from .solvers import SolverConfig as SolverConfig  # noqa: E402
 from .solvers import StepGrid as StepGrid  # noqa: E402
-from .solvers import rk4_step as rk4_step  # noqa: E402
-from .solvers import flat_term as flat_term  # noqa: E402
 from .solvers import fixed_step_checkpoints as fixed_step_checkpoints  # noqa: E402
+from .solvers import flat_term as flat_term  # noqa: E402
+from .solvers import rk4_step as rk4_step  # noqa: E402
 from .state import BodyState as BodyState  # noqa: E402
 from .state import SystemState as SystemState  # noqa: E402
 

@@ -39,6 +39,21 @@ def count_or_auto(value, auto) -> int:
     return v
 
 
+def make_parent(flag: str, path: str) -> None:
+    """Make the folder that will hold the output file `path` now, before the work, so
+    that an output path that cannot be written fails at once: a `UserError` naming
+    `flag` when a file is where a folder must go."""
+    from . import UserError
+
+    parent = os.path.dirname(os.path.abspath(path))
+    there = parent
+    while not os.path.exists(there):
+        there = os.path.dirname(there)
+    if not os.path.isdir(there):
+        raise UserError(f"{flag}: cannot make the folder {parent}: {there} is a file")
+    os.makedirs(parent, exist_ok=True)
+
+
 def add_format_argument(p) -> None:
     """`--format` of the commands that draw figures (read with `figure_formats`)."""
     p.add_argument("--format", default="png,pdf", metavar="FORMATS",

@@ -12,7 +12,7 @@ import shlex
 import sys
 
 from . import UserError
-from ._common import progress, write_json
+from ._common import make_parent, progress, write_json
 
 HELP = (
     "measure performance (forward solve vs SciPy, gradients, training, vmapped sweeps, "
@@ -72,12 +72,12 @@ def _sections(spec: str):
 def run(args) -> int:
     from ._common import compile_cache
 
-    compile_cache(False)  # it reports compile times
-    b = suite()
-
     sections = _sections(args.sections)
     if not args.out.endswith(".json"):
         raise UserError(f"--out: expected a .json file, got {args.out!r}")
+    make_parent("--out", args.out)
+    compile_cache(False)  # it reports compile times
+    b = suite()
     cfg = b.TINY if args.tiny else b.QUICK if args.quick else b.FULL
     parts = ["udeslung", "bench"] + (["--quick"] if args.quick else ["--tiny"] if args.tiny else [])
     if args.sections.strip() != "all":

@@ -40,8 +40,9 @@ def run(args) -> int:
     from ..ude.evaluation import evaluate_model
     from ..ude.models import zero_correction
     from ..ude.serialization import load_model
-    from ._common import compile_cache
+    from ._common import compile_cache, make_parent
 
+    make_parent("--out", args.out)
     model, header = load_model(args.run_dir)
     if args.prior:
         if model.spec.physics == "none":

@@ -9,7 +9,7 @@ from ..dataset import MAX_SAMPLES
 from ..presets import PRESETS, get_preset
 from ..trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
 from . import UserError
-from ._common import positive_float, progress
+from ._common import make_parent, positive_float, progress
 
 HELP = "generate an exact dataset for a load trajectory by differential flatness"
 
@@ -123,6 +123,7 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
+    make_parent("--out", args.out)
     lumped = getattr(args, "cable_model", "rigid") == "lumped"
     _check_applicable(args, lumped)
     params = get_preset(args.preset)

@@ -12,7 +12,7 @@ from .._threads import usable_cpus
 from .._validate import integer, number
 from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
-from ._common import progress, write_json
+from ._common import make_parent, progress, write_json
 
 HELP = ("gradient accuracy of the paper network's UDE trajectory loss: reverse mode, forward mode "
         "and finite differences against a reference (JSON + Markdown + PNG)")
@@ -251,6 +251,7 @@ def run(args) -> int:
     out = args.out
     if not out.endswith(".json"):
         raise UserError(f"--out: expected a .json path, got {out!r}")
+    make_parent("--out", out)
     from .. import gradcheck as gc
     from ..plots.gradcheck import plot_fd_sweeps
     from ._common import compile_cache

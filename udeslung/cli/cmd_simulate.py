@@ -57,8 +57,9 @@ def _times(duration, dt):
 
 
 def run(args) -> int:
-    from ._common import compile_cache
+    from ._common import compile_cache, make_parent
 
+    make_parent("--out", args.out)
     compile_cache(True)
     cable = CABLE_MODELS[args.cable_model]()
     solver = SolverConfig(method=args.solver, rtol=args.rtol, atol=args.atol,

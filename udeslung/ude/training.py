@@ -41,6 +41,7 @@ from .checkpoint import load_checkpoint, read_header, save_checkpoint
 from .config import TrainConfig
 from .data import Samples, Windows, check_compatible, make_samples, make_windows
 from .features import cable_features, fit_normalisation
+from .lbfgs import Evaluation, lbfgs_optimizer, lbfgs_step, strong_state
 from .losses import (
     LossStatic,
     fit_channel_scales,
@@ -50,7 +51,6 @@ from .losses import (
     tension_static,
     trajectory_loss_terms,
 )
-from .lbfgs import Evaluation, lbfgs_optimizer, lbfgs_step, strong_state
 from .models import TensionNetwork, split
 
 CHECKPOINT = "checkpoint.ckpt"
@@ -445,7 +445,8 @@ class Trainer:
             if lbfgs:
                 lower = functools.partial(_ude_value_grad_jit.lower, params, ctx["static"], batch, weights)
             else:
-                lower = functools.partial(_ude_step.lower, params, opt_state, ctx["static"], batch, weights, opt)
+                lower = functools.partial(_ude_step.lower, params, opt_state, ctx["static"], batch,
+                                          weights, opt)
             ctx["program"] = pool.submit(lambda lower=lower: lower().compile())
         pool.shutdown(wait=False)
 
