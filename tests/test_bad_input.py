@@ -726,7 +726,6 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
     assert "File exists" in line and "taken" in line and "a file is where the output needs a folder" in line
 
 
-
 @pytest.mark.parametrize("command", [
     ["generate", "hover", "--duration", "0.1"], ["simulate"], ["evaluate", "no-such-run", "--data", "x.npz"],
     ["bench", "--tiny", "--sections", "forward"], ["gradcheck"],

@@ -123,12 +123,12 @@ def run(args) -> int:
 
     if not args.out.endswith(".npz"):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
-    make_parent("--out", args.out)
     lumped = getattr(args, "cable_model", "rigid") == "lumped"
     _check_applicable(args, lumped)
     params = get_preset(args.preset)
     traj = trajectory_from_args(args)
     ts = sample_times(args.duration or default_duration(traj), args.dt)
+    make_parent("--out", args.out)
     progress(args, f"generating {args.trajectory} on preset {args.preset}: {ts.size} samples, "
                    f"t = 0 … {ts[-1]:.6g} s ...")
     settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
