@@ -194,6 +194,24 @@ def time_call(fn: Callable[[], object], repeats: int) -> tuple[Timing, object]:
     return Timing(first, statistics.median(times), min(times)), out
 
 
+def time_interleaved(fns: list[Callable[[], object]], repeats: int) -> tuple[list[Timing], list]:
+    """`time_call` for several functions whose costs are compared, round-robin: each
+    warmed up once, then `repeats` rounds of one call of each, so a slow spell of the
+    machine lands on all of them rather than on a few."""
+    firsts, outs = [], []
+    for fn in fns:
+        t0 = time.perf_counter()
+        outs.append(jax.block_until_ready(fn()))
+        firsts.append(time.perf_counter() - t0)
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(max(1, repeats)):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            times[i].append(time.perf_counter() - t0)
+    return [Timing(f, statistics.median(t), min(t)) for f, t in zip(firsts, times, strict=True)], outs
+
+
 class CompileCounter:
     """Counts XLA backend compiles (via `jax.monitoring`) while active:
     `with CompileCounter() as c: ...; c.count`."""
@@ -1213,16 +1231,21 @@ def bench_sharding(cfg: BenchConfig, progress=print) -> dict:
 # ------------------------------------------------------------------ scaling
 
 
-def _scaling_point(system, state0, duration, repeats):
+def _scaling_points(cases, duration, repeats) -> list[dict]:
+    """RK4 (dt 1 ms) over `duration` s for every `(system, state0)`, timed round-robin."""
     ts = jnp.asarray([0.0, duration])
     solver = SolverConfig(method="rk4", dt=1e-3)
-    tm, sol = time_call(lambda: simulate(system, state0, ts, solver), repeats)
-    return {
-        **tm.as_dict("ms"),
-        "cost_per_simulated_s": tm.median / duration,
-        "us_per_step": 1e6 * tm.median / int(sol.num_steps),
-        "success": bool(sol.success),
-    }
+    fns = [lambda system=system, s0=s0: simulate(system, s0, ts, solver) for system, s0 in cases]
+    timings, sols = time_interleaved(fns, repeats)
+    return [
+        {
+            **tm.as_dict("ms"),
+            "cost_per_simulated_s": tm.median / duration,
+            "us_per_step": 1e6 * tm.median / int(sol.num_steps),
+            "success": bool(sol.success),
+        }
+        for tm, sol in zip(timings, sols, strict=True)
+    ]
 
 
 def _ude_scaling_model(n_features: int = 9, seed: int = 0):
@@ -1239,7 +1262,9 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     of drones (`ring(n)` with elastic, rigid and UDE cables) and the beads per cable
     (seed preset, `LumpedCable`; 0 beads = `ElasticCable`). Exponents are the
     log-log least-squares slopes over the points with n ≥ 4 (or N ≥ 4 beads), where
-    per-call overheads no longer dominate."""
+    per-call overheads no longer dominate. All points are compiled first, then timed
+    round-robin over `3 × cfg.repeats` rounds (`time_interleaved`), so the machine's
+    slow spells do not bend the fitted slopes."""
     from udeslung.cables import ElasticCable, RigidCable
     from udeslung.cables.lumped import LumpedCable, lumped_hover
     from udeslung.equilibrium import hover
@@ -1249,30 +1274,14 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     dur = cfg.scaling_duration
     out: dict = {"duration_s": dur, "drones": [], "beads": []}
     ude = _ude_scaling_model()
+    models = (("elastic", ElasticCable(), True), ("rigid", RigidCable(), False), ("ude", ude, True))
+    keys, cases = [], []
     for n in cfg.drones:
         params = ring(int(n))
-        row = {"n": int(n)}
-        for name, cable, elastic in (
-            ("elastic", ElasticCable(), True),
-            ("rigid", RigidCable(), False),
-            ("ude", ude, True),
-        ):
+        for name, cable, elastic in models:
             s0, inputs, _ = hover(params, elastic=elastic)
-            system = SlungLoadSystem(params=params, cable=cable, inputs=inputs)
-            row[name] = _scaling_point(system, s0, dur, cfg.repeats)
-        out["drones"].append(row)
-        progress(
-            f"scaling: n = {n}: "
-            + ", ".join(f"{k} {row[k]['us_per_step']:.1f} us/step" for k in ("elastic", "rigid", "ude"))
-        )
-    fits = {}
-    for name in ("elastic", "rigid", "ude"):
-        pts = [(r["n"], r[name]["cost_per_simulated_s"]) for r in out["drones"]]
-        big = [p for p in pts if p[0] >= 4]
-        use = big if len(big) >= 2 else pts
-        if len(use) >= 2:
-            fits[name] = fit_exponent(*zip(*use, strict=True))
-    out["drone_exponents"] = fits
+            keys.append(("drones", int(n), name))
+            cases.append((SlungLoadSystem(params=params, cable=cable, inputs=inputs), s0))
     params = seed()
     for nb in cfg.beads:
         nb = int(nb)
@@ -1282,10 +1291,31 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
         else:
             cable = LumpedCable(beads=nb, min_bead_mass=explicit_bead_mass_floor(params, nb, 1e-3))
             s0, inputs, _, _ = lumped_hover(params, cable)
-        system = SlungLoadSystem(params=params, cable=cable, inputs=inputs)
-        row = {"beads": nb, **_scaling_point(system, s0, dur, cfg.repeats)}
+        keys.append(("beads", nb, None))
+        cases.append((SlungLoadSystem(params=params, cable=cable, inputs=inputs), s0))
+    rounds = 3 * cfg.repeats
+    progress(f"scaling: {len(cases)} systems, timed round-robin ({rounds} rounds)")
+    points = dict(zip(keys, _scaling_points(cases, dur, rounds), strict=True))
+    out["rounds"] = rounds
+    for n in cfg.drones:
+        row = {"n": int(n), **{name: points["drones", int(n), name] for name, _, _ in models}}
+        out["drones"].append(row)
+        progress(
+            f"scaling: n = {n}: "
+            + ", ".join(f"{k} {row[k]['us_per_step']:.1f} us/step" for k in ("elastic", "rigid", "ude"))
+        )
+    fits = {}
+    for name, _, _ in models:
+        pts = [(r["n"], r[name]["cost_per_simulated_s"]) for r in out["drones"]]
+        big = [p for p in pts if p[0] >= 4]
+        use = big if len(big) >= 2 else pts
+        if len(use) >= 2:
+            fits[name] = fit_exponent(*zip(*use, strict=True))
+    out["drone_exponents"] = fits
+    for nb in cfg.beads:
+        row = {"beads": int(nb), **points["beads", int(nb), None]}
         out["beads"].append(row)
-        progress(f"scaling: {nb} beads: {row['us_per_step']:.1f} us/step")
+        progress(f"scaling: {int(nb)} beads: {row['us_per_step']:.1f} us/step")
     pts = [(r["beads"], r["cost_per_simulated_s"]) for r in out["beads"] if r["beads"] >= 4]
     if len(pts) < 2:
         pts = [(r["beads"], r["cost_per_simulated_s"]) for r in out["beads"] if r["beads"] >= 1]
@@ -1656,14 +1686,15 @@ NOTES = """
   `docs/data/bench.json`, figure by figure at equal sizes (`benchmarks/speedup.py`).
 - **Scaling.** Costs per simulated second at these sizes include the per-call and per-step solver
   overheads, which do not grow with n, so the fitted exponents are lower bounds of the asymptotic
-  ones (the rigid model solves an n × n constraint system per evaluation). With the loops compiled
-  as one function those overheads are smaller, so the exponents rise towards the asymptotic ones:
-  on 2026-12-20 the rigid model's cost grew 5× from 16 to 32 drones (exponent 1.30, against 0.84
-  on 2026-12-13). The jump is between 16 and 24 drones, and it is there under both loop
-  thresholds: 7.4 → 48 ms per 250 steps at XLA's 1 kB, 7.5 → 36 ms at udeslung's 1 MB (a
-  scratch script, the same hover; the rigid model's step loop, with its LAPACK solve, is not
-  hoisted at any size). So it is the rigid model's constraint solve, not the loop setting; what
-  in it changes at that size was not investigated.
+  ones. Every model's work per evaluation is O(n): the rigid model solves its n × n constraint
+  system through its structure (the drones' masses plus a rank-6 term through the load, one 6 × 6
+  solve, `docs/theory.md`). Until 2026-12-20 it assembled the matrix by `jacfwd` and solved it by
+  LAPACK LU; its cost then jumped between 16 and 24 drones (exponent 1.30). In one process,
+  round-robin (`python -m benchmarks.rigid_solve --out docs/data/rigid_solve.json`), the dense
+  solve costs 2.7–3.0× the structured one up to 16 drones and 10.6× / 12.8× at 24 / 32, with
+  tensions equal to 4e-15 N; the structured solve's step loop has no LAPACK call left and is
+  compiled as one function. The points are timed round-robin, so a slow spell of the VM lands
+  on all of them.
 - **Recompilation.** `simulate` is compiled once per shape and per static solver setting; new
   parameter values, initial states and saved-time values reuse it (the table counts backend
   compiles with `jax.monitoring`). Sweeps pad their last chunk and training compiles one step per
@@ -1696,6 +1727,10 @@ def _targets(res: dict) -> list[str]:
             rows.append(("… faster than SciPy RK45 in the same run", "≥ 50×", f"{r:.0f}×", yes(r >= 50)))
     for c in res.get("gradient", {}).get("cases", []):
         r = c["ratio_reverse_over_forward"]
+        if "lax.scan" in c["solver"]:  # gradcheck's second implementation, not what trains
+            rows.append(("… the same RK4 loss as a hand-written `lax.scan` (gradcheck's second "
+                         "implementation, not the training path)", "no target", f"{r:.2f}×", "reference"))
+            continue
         rows.append(
             (f"Reverse-mode gradient / forward solve ({c['solver']})", "≤ 5×", f"{r:.2f}×", yes(r <= 5))
         )

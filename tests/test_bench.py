@@ -72,6 +72,15 @@ def test_compile_counter_counts_only_new_shapes():
     assert c.count >= 1
 
 
+def test_time_interleaved_warms_each_then_goes_round_robin():
+    calls = []
+    fns = [lambda k=k: calls.append(k) or jnp.zeros(()) for k in "abc"]
+    timings, outs = b.time_interleaved(fns, 2)
+    assert calls == list("abc") + list("abc") * 2
+    assert len(timings) == len(outs) == 3
+    assert all(t.first >= 0 and t.min <= t.median for t in timings)
+
+
 def test_forward_and_scaling_sections_tiny(paper):
     cfg = b.TINY  # the CLI test below then hits the compile cache
     fw = b.bench_forward(cfg, paper, progress=lambda m: None)

@@ -12,9 +12,9 @@ linear system
 
     φ̈_j + 2α φ̇_j + α² φ_j = 0          (Baumgarte stabilisation, rate α in 1/s)
 
-is solved exactly for all f_j together (the chains couple through the load), exactly
-as `RigidCable` does for massless cables; the constraint accelerations are affine in
-f, so one `jacfwd` gives the matrix. Bead b then moves by
+is solved exactly for all f_j together (the chains couple through the load), as
+`RigidCable` does for massless cables; the constraint accelerations are affine in
+f, so one `jacfwd` gives the matrix, solved densely. Bead b then moves by
 
     m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − (c_lin v_b + c_quad |v_b| v_b)/N
 

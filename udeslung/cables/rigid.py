@@ -1,4 +1,3 @@
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -8,8 +7,10 @@ from ..kinematics import (
     attachment_points,
     body_accelerations,
     cable_wrench_on_load,
+    solve_spd3,
 )
 from ..params import _concrete
+from ..rotations import matvec, rmatvec
 from ._base import AbstractCableModel, CableForces
 
 
@@ -22,6 +23,27 @@ def _cable_geometry(params, state):
     return d, ddot, length, q
 
 
+def constraint_residual(params, state, ext: Wrenches, alpha, tension):
+    """Stabilised constraint acceleration `φ̈_i + 2α φ̇_i + α² φ_i` (n,) m²/s² of the
+    rigid cables, for trial tensions `tension` (n,) N and non-cable wrenches `ext`.
+    Affine in `tension`; `RigidCable` solves it for zero."""
+    d, ddot, length, q = _cable_geometry(params, state)
+    phi = 0.5 * (length**2 - params.cable_length**2)
+    phid = jnp.sum(d * ddot, axis=-1)
+    on_drone = tension[:, None] * q
+    f_l, m_l = cable_wrench_on_load(params, state.load, -on_drone)
+    w = Wrenches(
+        drone_force=ext.drone_force + on_drone,
+        drone_moment=ext.drone_moment,
+        load_force=ext.load_force + f_l,
+        load_moment=ext.load_moment + m_l,
+    )
+    acc = body_accelerations(params, state.drones, state.load, w)
+    pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
+    phidd = jnp.sum(d * (acc.drone_acc - pdd), axis=-1) + jnp.sum(ddot * ddot, axis=-1)
+    return phidd + 2 * alpha * phid + alpha**2 * phi
+
+
 class RigidCable(AbstractCableModel):
     """Massless, inextensible, taut cables (Sreenath & Kumar 2013).
 
@@ -30,7 +52,10 @@ class RigidCable(AbstractCableModel):
     At every evaluation the n×n linear system
     `φ̈_i + 2α φ̇_i + α² φ_i = 0` (Baumgarte stabilisation, rate `alpha` in 1/s)
     is solved exactly for the tensions T_i, so cable-length drift decays instead of
-    growing. Negative T_i (the cable would have to push) is returned as such:
+    growing. Its matrix is `−diag(l_i) (diag(1/m_i) + Gᵀ M_L⁻¹ G)`: each drone's own
+    mass plus a rank-6 term through the load's six degrees of freedom (`docs/theory.md`),
+    so it is solved in O(n) by the Woodbury identity with one 6×6 solve, never
+    assembled. Negative T_i (the cable would have to push) is returned as such:
     `simulate` reports it as slack rather than integrating on silently.
 
     **Fields:** `alpha`: Baumgarte rate, a finite scalar >= 0 1/s (0: no
@@ -50,30 +75,33 @@ class RigidCable(AbstractCableModel):
             raise ValueError(" ".join(msg.split()))  # one line (array reprs)
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
-        d, ddot, length, q = _cable_geometry(params, state)
-        phi = 0.5 * (length**2 - params.cable_length**2)
-        phid = jnp.sum(d * ddot, axis=-1)
-
-        def residual(tension):
-            on_drone = tension[:, None] * q
-            f_l, m_l = cable_wrench_on_load(params, state.load, -on_drone)
-            w = Wrenches(
-                drone_force=ext.drone_force + on_drone,
-                drone_moment=ext.drone_moment,
-                load_force=ext.load_force + f_l,
-                load_moment=ext.load_moment + m_l,
-            )
-            acc = body_accelerations(params, state.drones, state.load, w)
-            pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
-            phidd = jnp.sum(d * (acc.drone_acc - pdd), axis=-1) + jnp.sum(ddot * ddot, axis=-1)
-            return phidd + 2 * self.alpha * phid + self.alpha**2 * phi
-
-        zero = jnp.zeros_like(length)
-        r0 = residual(zero)
-        a = jax.jacfwd(residual)(zero)  # exact: the residual is affine in the tensions
-        tension = jnp.linalg.solve(a, -r0)
+        _, _, length, q = _cable_geometry(params, state)
+        r0 = constraint_residual(params, state, ext, self.alpha, jnp.zeros_like(length))
+        tension = _solve_tensions(params, state.load, q, r0 / length)
         on_drone = tension[:, None] * q
         return CableForces(on_drone=on_drone, on_load=-on_drone, tension=tension)
+
+
+def _solve_tensions(params, load, q, b):
+    """T (n,) from `(diag(1/m) + Gᵀ M⁻¹ G) T = b`, with `g_i = (q_i, ρ_i × R_Lᵀ q_i)` the
+    load wrench (force world, moment body) of a unit tension and `M = diag(m_L I, J_L)`.
+
+    Woodbury: `T = m∘b − m∘(Gᵀ z)`, `K z = G (m∘b)`, `K = M + G diag(m) Gᵀ` (6×6, SPD),
+    solved by its 3×3 blocks with `solve_spd3`: elementwise arithmetic, no LAPACK call.
+    """
+    m = params.drone_mass
+    h = jnp.cross(params.attach, rmatvec(load.rot, q))  # body
+    outer = lambda a, c: jnp.sum(m[:, None, None] * a[:, :, None] * c[:, None, :], axis=0)
+    k11 = params.load_mass * jnp.eye(3, dtype=q.dtype) + outer(q, q)
+    k12 = outer(q, h)
+    k22 = params.load_inertia + outer(h, h)
+    u = m * b
+    c1, c2 = jnp.sum(u[:, None] * q, axis=0), jnp.sum(u[:, None] * h, axis=0)
+    k11_inv_k12 = solve_spd3(jnp.broadcast_to(k11, (3, 3, 3)), k12.T).T
+    schur = k22 - jnp.sum(k12[:, :, None] * k11_inv_k12[:, None, :], axis=0)  # k12ᵀ k11⁻¹ k12
+    z2 = solve_spd3(schur, c2 - rmatvec(k12, solve_spd3(k11, c1)))
+    z1 = solve_spd3(k11, c1 - matvec(k12, z2))
+    return u - m * (jnp.sum(q * z1[None], axis=-1) + jnp.sum(h * z2[None], axis=-1))
 
 
 def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):

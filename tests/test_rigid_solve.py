@@ -1,0 +1,58 @@
+"""The rigid cables' O(n) tension solve against the assembled n×n constraint system."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import udeslung as u
+from udeslung.cables.rigid import constraint_residual
+from udeslung.kinematics import Wrenches
+from udeslung.rotations import quat_normalize
+
+
+def _random_case(n, seed):
+    """Off the constraint manifold, tumbling, unequal masses, a full load inertia."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(3, 3))
+    params = u.presets.ring(
+        n,
+        drone_mass=rng.uniform(0.1, 3.0, n),
+        load_mass=rng.uniform(0.05, 5.0),
+        load_inertia=a @ a.T + 0.05 * np.eye(3),
+    )
+    load = u.BodyState(pos=jnp.asarray(rng.normal(size=3)), vel=jnp.asarray(rng.normal(size=3)),
+                       quat=quat_normalize(jnp.asarray(rng.normal(size=4))),
+                       omega=jnp.asarray(rng.normal(size=3)))
+    p, _ = u.attachment_points(params, load)
+    up = np.array([0.0, 0.0, 1.0]) + 0.3 * rng.normal(size=(n, 3))
+    drones = u.BodyState(pos=p + up * rng.uniform(0.8, 1.2, (n, 1)), vel=jnp.asarray(rng.normal(size=(n, 3))),
+                         quat=quat_normalize(jnp.asarray(rng.normal(size=(n, 4)))),
+                         omega=jnp.asarray(rng.normal(size=(n, 3))))
+    ext = Wrenches(drone_force=jnp.asarray(rng.normal(size=(n, 3)) * 10),
+                   drone_moment=jnp.asarray(rng.normal(size=(n, 3))),
+                   load_force=jnp.asarray(rng.normal(size=3) * 5),
+                   load_moment=jnp.asarray(rng.normal(size=3)))
+    return params, u.SystemState(drones=drones, load=load).posed(), ext
+
+
+@jax.jit
+def _both(params, state, ext):
+    """(O(n) tensions, dense-solve tensions, residual at zero, residual at the O(n) tensions)."""
+    cable = u.RigidCable(alpha=7.0)
+    tension = cable(0.0, state, params, ext).tension
+    residual = lambda t: constraint_residual(params, state, ext, cable.alpha, t)
+    zero = jnp.zeros_like(tension)
+    dense = jnp.linalg.solve(jax.jacfwd(residual)(zero), -residual(zero))
+    return tension, dense, residual(zero), residual(tension)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.sampled_from([2, 3, 5, 8, 17, 40]), seed=st.integers(0, 2**31))
+def test_woodbury_solve_equals_dense_solve(n, seed):
+    tension, dense, r0, r = _both(*_random_case(n, seed))
+    scale = float(jnp.max(jnp.abs(dense)))  # N
+    np.testing.assert_allclose(tension, dense, rtol=0, atol=1e-10 * scale)
+    # and it makes the stabilised constraint acceleration (m²/s²) vanish
+    assert float(jnp.max(jnp.abs(r))) < 1e-10 * max(1.0, float(jnp.max(jnp.abs(r0))))
