@@ -304,3 +304,12 @@ def test_loops_children_differ_only_in_the_loop_threshold(monkeypatch):
                      f"--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold={n}")
     monkeypatch.delenv("XLA_FLAGS")
     assert loops._flags(1024) == "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1024"
+
+
+def test_constraint_solves_benchmark_tiny():
+    from benchmarks import constraint_solves as cs
+
+    res = cs.run(drones=(2,), beads=(1,), rounds=1, duration=0.01)
+    assert [r["n"] for r in res["rigid"]] == [2] and [r["beads"] for r in res["chain"]] == [1]
+    for r in res["rigid"] + res["chain"]:
+        assert r["success"] and r["max_force_diff_N"] <= 1e-12 * r["max_force_N"]

@@ -1,4 +1,5 @@
-"""The rigid cables' O(n) tension solve against the assembled n×n constraint system."""
+"""The structured constraint solves of the rigid cables (O(n)) and the link chains (O(n N))
+against the assembled constraint systems, solved densely."""
 
 import jax
 import jax.numpy as jnp
@@ -7,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import udeslung as u
+from udeslung.cables import LumpedCableState, RigidChainCable
 from udeslung.cables.rigid import constraint_residual
 from udeslung.kinematics import Wrenches
 from udeslung.rotations import quat_normalize
@@ -56,3 +58,32 @@ def test_woodbury_solve_equals_dense_solve(n, seed):
     np.testing.assert_allclose(tension, dense, rtol=0, atol=1e-10 * scale)
     # and it makes the stabilised constraint acceleration (m²/s²) vanish
     assert float(jnp.max(jnp.abs(r))) < 1e-10 * max(1.0, float(jnp.max(jnp.abs(r0))))
+
+
+@jax.jit
+def _both_chain(cable, params, state, ext):
+    """(structured link forces, dense-solve link forces, residual at zero, at the structured)."""
+    f = cable.solve(state, params, ext).segment
+    shape = f.shape
+    residual = lambda x: cable.link_residual(state, params, ext, x.reshape(shape)).reshape(-1)
+    zero = jnp.zeros(f.size)
+    dense = jnp.linalg.solve(jax.jacfwd(residual)(zero), -residual(zero)).reshape(shape)
+    return f, dense, residual(zero), residual(f.reshape(-1))
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.sampled_from([2, 3, 7]), beads=st.sampled_from([1, 2, 5, 12]), seed=st.integers(0, 2**31))
+def test_chain_solve_equals_dense_solve(n, beads, seed):
+    params, state, ext = _random_case(n, seed)
+    rng = np.random.default_rng(seed + 1)
+    cable = RigidChainCable(beads=beads, alpha=7.0, drag_linear=0.3, drag_quadratic=0.1,
+                            min_bead_mass=float(rng.uniform(1e-3, 0.05)))
+    # beads scattered around the straight chains, moving: off the link constraints
+    straight = cable.init_state(params, state.drones, state.load)
+    state = u.SystemState(drones=state.drones, load=state.load, cable=LumpedCableState(
+        pos=straight.pos + 0.05 * rng.normal(size=straight.pos.shape),
+        vel=jnp.asarray(rng.normal(size=straight.vel.shape))))
+    f, dense, r0, r = _both_chain(cable, params, state, ext)
+    scale = float(jnp.max(jnp.abs(dense)))  # N
+    np.testing.assert_allclose(f, dense, rtol=0, atol=1e-9 * scale)
+    assert float(jnp.max(jnp.abs(r))) < 1e-9 * max(1.0, float(jnp.max(jnp.abs(r0))))

@@ -13,8 +13,11 @@ linear system
     φ̈_j + 2α φ̇_j + α² φ_j = 0          (Baumgarte stabilisation, rate α in 1/s)
 
 is solved exactly for all f_j together (the chains couple through the load), as
-`RigidCable` does for massless cables; the constraint accelerations are affine in
-f, so one `jacfwd` gives the matrix, solved densely. Bead b then moves by
+`RigidCable` does for massless cables, and through the same structure: each chain's
+links couple only to their neighbours (a tridiagonal block) and the chains' last links
+to each other through the load's six degrees of freedom (rank 6), so the solve is
+O(n N), two tridiagonal solves per chain and one 6×6 solve (`docs/cables.md`). Bead b
+then moves by
 
     m_b ẍ_b = f_b u_b − f_{b−1} u_{b−1} − m_b g e₃ − (c_lin v_b + c_quad |v_b| v_b)/N
 
@@ -34,6 +37,8 @@ as by `RigidCable`.
 Frames: bead positions and velocities are in the **world** frame (m, m/s); the state
 is a `LumpedCableState`.
 """
+
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -57,6 +62,7 @@ from .lumped import (
     segment_rest,
     straight_chain,
 )
+from .rigid import through_load
 
 
 class ChainSolution(eqx.Module):
@@ -110,52 +116,21 @@ class RigidChainCable(AbstractCableModel):
         """Beads on the straight line drone → attachment point (`straight_chain`)."""
         return straight_chain(params, drones, load, self.beads)
 
+    def link_residual(self, state: SystemState, params: SystemParams, ext: Wrenches, f):
+        """Stabilised link-constraint accelerations `φ̈_j + 2α φ̇_j + α² φ_j` (n, N + 1)
+        m²/s² for trial link forces `f` (n, N + 1) N under the non-cable wrenches `ext`.
+        Affine in `f`; `solve` solves it for zero."""
+        ch = _chain(self, state, params)
+        return _residual(ch, self.alpha, params, state, ext, f)
+
     def solve(self, state: SystemState, params: SystemParams, ext: Wrenches) -> ChainSolution:
-        """Link forces of every chain under the non-cable wrenches `ext`."""
-        drones, load, beads = state.drones, state.load, state.cable
-        p, pdot = attachment_points(params, load)
-        x = jnp.concatenate([drones.pos[:, None], beads.pos, p[:, None]], axis=1)  # (n, N+2, 3)
-        v = jnp.concatenate([drones.vel[:, None], beads.vel, pdot[:, None]], axis=1)
-        d = x[:, 1:] - x[:, :-1]  # (n, N+1, 3)
-        dv = v[:, 1:] - v[:, :-1]
-        length = jnp.sqrt(jnp.sum(d * d, axis=-1))
-        u = d / length[..., None]
-        rest = self.segment_rest(params)
-        phi = 0.5 * (length**2 - rest**2)
-        phid = jnp.sum(d * dv, axis=-1)
-        m_g, m_i = self.bead_mass(params)
-        loads = bead_loads(params, beads, m_g, self.drag_linear / self.beads,
-                           self.drag_quadratic / self.beads)
-
-        def forces(f):
-            seg = f[..., None] * u  # on node j from link j, towards node j + 1
-            zero = jnp.zeros_like(seg[:, :1])
-            node = jnp.concatenate([seg, zero], axis=1) - jnp.concatenate([zero, seg], axis=1)
-            return node[:, 0], node[:, 1:-1], node[:, -1]
-
-        def accelerations(f):
-            on_drone, on_beads, on_load = forces(f)
-            f_l, m_l = cable_wrench_on_load(params, load, on_load)
-            w = Wrenches(drone_force=ext.drone_force + on_drone, drone_moment=ext.drone_moment,
-                         load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
-            acc = body_accelerations(params, drones, load, w)
-            pdd = attachment_acceleration(params, load, acc.load_acc, acc.load_alpha)
-            bead_acc = (on_beads + loads) / m_i[:, None, None]
-            return acc.drone_acc, bead_acc, pdd
-
-        def residual(f):
-            a_d, a_b, a_p = accelerations(f)
-            a = jnp.concatenate([a_d[:, None], a_b, a_p[:, None]], axis=1)
-            phidd = jnp.sum(d * (a[:, 1:] - a[:, :-1]), axis=-1) + jnp.sum(dv * dv, axis=-1)
-            return phidd + 2 * self.alpha * phid + self.alpha**2 * phi
-
-        k = rest.size
-        zero = jnp.zeros_like(rest)
-        r0 = residual(zero)
-        a = jax.jacfwd(residual)(zero).reshape(k, k)  # exact: the residual is affine in f
-        f = jnp.linalg.solve(a, -r0.reshape(k)).reshape(rest.shape)
-        on_drone, _, on_load = forces(f)
-        _, bead_acc, _ = accelerations(f)
+        """Link forces of every chain under the non-cable wrenches `ext`, in O(n N)
+        (`_solve_links`)."""
+        ch = _chain(self, state, params)
+        r0 = _residual(ch, self.alpha, params, state, ext, jnp.zeros_like(ch.rest))
+        f = _solve_links(params, state.load, ch, r0 / ch.length)
+        on_drone, _, on_load = _forces(ch, f)
+        _, bead_acc, _ = _accelerations(ch, params, state, ext, f)
         return ChainSolution(segment=f, on_drone=on_drone, on_load=on_load, bead_acc=bead_acc)
 
     def __call__(self, t, state, params, ext) -> CableForces:
@@ -172,6 +147,105 @@ class RigidChainCable(AbstractCableModel):
         """Gravity energy of the beads, J (the links store none)."""
         m_g, _ = self.bead_mass(params)
         return params.g * jnp.sum(m_g[:, None] * state.cable.pos[..., 2])
+
+
+class _Chain(NamedTuple):
+    """Geometry of every chain at one state (world frame; node 0 the drone, node N + 1
+    the attachment point): link vectors `d` and their rates `dv` (n, N+1, 3), lengths
+    (n, N+1), unit vectors `u`, rest lengths, `phi`, `phid`, node masses `mu` (n, N+1:
+    drone, then the beads' inertial masses) and the beads' non-link forces (n, N, 3)."""
+
+    d: jax.Array
+    dv: jax.Array
+    length: jax.Array
+    u: jax.Array
+    rest: jax.Array
+    phi: jax.Array
+    phid: jax.Array
+    mu: jax.Array
+    loads: jax.Array
+
+
+def _chain(cable: RigidChainCable, state: SystemState, params: SystemParams) -> _Chain:
+    drones, load, beads = state.drones, state.load, state.cable
+    p, pdot = attachment_points(params, load)
+    x = jnp.concatenate([drones.pos[:, None], beads.pos, p[:, None]], axis=1)  # (n, N+2, 3)
+    v = jnp.concatenate([drones.vel[:, None], beads.vel, pdot[:, None]], axis=1)
+    d = x[:, 1:] - x[:, :-1]  # (n, N+1, 3)
+    dv = v[:, 1:] - v[:, :-1]
+    length = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    rest = cable.segment_rest(params)
+    m_g, m_i = cable.bead_mass(params)
+    loads = bead_loads(params, beads, m_g, cable.drag_linear / cable.beads,
+                       cable.drag_quadratic / cable.beads)
+    mu = jnp.concatenate([params.drone_mass[:, None],
+                          jnp.broadcast_to(m_i[:, None], (m_i.shape[0], cable.beads))], axis=1)
+    return _Chain(d=d, dv=dv, length=length, u=d / length[..., None], rest=rest,
+                  phi=0.5 * (length**2 - rest**2), phid=jnp.sum(d * dv, axis=-1), mu=mu, loads=loads)
+
+
+def _forces(ch: _Chain, f):
+    """(on drone (n,3), on beads (n,N,3), on load at ρ_i (n,3)) of link forces f (n, N+1)."""
+    seg = f[..., None] * ch.u  # on node j from link j, towards node j + 1
+    zero = jnp.zeros_like(seg[:, :1])
+    node = jnp.concatenate([seg, zero], axis=1) - jnp.concatenate([zero, seg], axis=1)
+    return node[:, 0], node[:, 1:-1], node[:, -1]
+
+
+def _accelerations(ch: _Chain, params, state, ext, f):
+    """(drone (n,3), beads (n,N,3), attachment points (n,3)) accelerations, world."""
+    on_drone, on_beads, on_load = _forces(ch, f)
+    f_l, m_l = cable_wrench_on_load(params, state.load, on_load)
+    w = Wrenches(drone_force=ext.drone_force + on_drone, drone_moment=ext.drone_moment,
+                 load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+    acc = body_accelerations(params, state.drones, state.load, w)
+    pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
+    bead_acc = (on_beads + ch.loads) / ch.mu[:, 1:, None]
+    return acc.drone_acc, bead_acc, pdd
+
+
+def _residual(ch: _Chain, alpha, params, state, ext, f):
+    a_d, a_b, a_p = _accelerations(ch, params, state, ext, f)
+    a = jnp.concatenate([a_d[:, None], a_b, a_p[:, None]], axis=1)
+    phidd = jnp.sum(ch.d * (a[:, 1:] - a[:, :-1]), axis=-1) + jnp.sum(ch.dv * ch.dv, axis=-1)
+    return phidd + 2 * alpha * ch.phid + alpha**2 * ch.phi
+
+
+def _solve_links(params, load, ch: _Chain, b):
+    """f (n, N+1) from `(P + E Gᵀ M⁻¹ G Eᵀ) f = b` (`docs/cables.md`).
+
+    `P` is block diagonal, one symmetric positive definite tridiagonal block per chain
+    (its nodes' masses: diagonal `1/μ_j + 1/μ_{j+1}`, `1/μ_N` for the last link;
+    off-diagonal `−u_j·u_{j+1}/μ_{j+1}`); the last links couple through the load
+    (`G`, `M` as in `rigid.through_load`). Woodbury: two tridiagonal solves per chain
+    (`b_i` and the last unit vector), then one 6×6 solve.
+    """
+    inv = 1.0 / ch.mu
+    diag = inv + jnp.concatenate([inv[:, 1:], jnp.zeros_like(inv[:, :1])], axis=1)
+    off = -jnp.sum(ch.u[:, :-1] * ch.u[:, 1:], axis=-1) * inv[:, 1:]
+    last = jnp.zeros_like(b).at[:, -1].set(1.0)
+    x = _tridiagonal_spd(diag, off, jnp.stack([b, last], axis=-1))  # (n, N+1, 2)
+    base, w = x[..., 0], x[..., 1]
+    gz = through_load(params, load, ch.u[:, -1], w[:, -1], base[:, -1])
+    return base - w * gz[:, None]
+
+
+def _tridiagonal_spd(diag, off, rhs):
+    """x (b, K, r) from symmetric positive definite tridiagonal systems, `diag` (b, K),
+    `off` (b, K − 1), `rhs` (b, K, r): the Thomas algorithm (stable without pivoting for
+    SPD matrices), unrolled over the K links, elementwise over the rest."""
+    k = diag.shape[1]
+    cp, dp = [], []
+    for j in range(k):
+        denom = diag[:, j] if j == 0 else diag[:, j] - off[:, j - 1] * cp[j - 1]
+        if j < k - 1:
+            cp.append(off[:, j] / denom)
+        prev = 0.0 if j == 0 else off[:, j - 1, None] * dp[j - 1]
+        dp.append((rhs[:, j] - prev) / denom[:, None])
+    x = [dp[-1]]
+    for j in range(k - 2, -1, -1):
+        x.append(dp[j] - cp[j][:, None] * x[-1])
+    return jnp.stack(x[::-1], axis=1)
 
 
 def pretensioned_start(params: SystemParams, cable, state: SystemState, ext: Wrenches) -> SystemState:

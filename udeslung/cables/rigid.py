@@ -85,23 +85,32 @@ class RigidCable(AbstractCableModel):
 def _solve_tensions(params, load, q, b):
     """T (n,) from `(diag(1/m) + Gᵀ M⁻¹ G) T = b`, with `g_i = (q_i, ρ_i × R_Lᵀ q_i)` the
     load wrench (force world, moment body) of a unit tension and `M = diag(m_L I, J_L)`.
-
-    Woodbury: `T = m∘b − m∘(Gᵀ z)`, `K z = G (m∘b)`, `K = M + G diag(m) Gᵀ` (6×6, SPD),
-    solved by its 3×3 blocks with `solve_spd3`: elementwise arithmetic, no LAPACK call.
-    """
+    Woodbury: `T = m∘b − m∘(Gᵀ z)` with `z` from `through_load`."""
     m = params.drone_mass
-    h = jnp.cross(params.attach, rmatvec(load.rot, q))  # body
-    outer = lambda a, c: jnp.sum(m[:, None, None] * a[:, :, None] * c[:, None, :], axis=0)
-    k11 = params.load_mass * jnp.eye(3, dtype=q.dtype) + outer(q, q)
-    k12 = outer(q, h)
-    k22 = params.load_inertia + outer(h, h)
     u = m * b
-    c1, c2 = jnp.sum(u[:, None] * q, axis=0), jnp.sum(u[:, None] * h, axis=0)
+    return u - m * through_load(params, load, q, m, u)
+
+
+def through_load(params, load, e, s, c):
+    """`g_iᵀ z` (n,) for `K z = Σ_i c_i g_i`, `K = M + Σ_i s_i g_i g_iᵀ` (6×6, SPD for s ≥ 0).
+
+    `g_i = (e_i, ρ_i × R_Lᵀ e_i)` is the load wrench (force world, moment load frame) of
+    a unit pull along the unit vector `e_i` (n,3, world) at attachment point i, and
+    `M = diag(m_L I₃, J_L)`: the Woodbury step that couples the cables through the
+    load's six degrees of freedom. Solved by its 3×3 blocks (Schur complement, `solve_spd3`):
+    elementwise arithmetic, no LAPACK call.
+    """
+    h = jnp.cross(params.attach, rmatvec(load.rot, e))  # body
+    outer = lambda a, b: jnp.sum(s[:, None, None] * a[:, :, None] * b[:, None, :], axis=0)
+    k11 = params.load_mass * jnp.eye(3, dtype=e.dtype) + outer(e, e)
+    k12 = outer(e, h)
+    k22 = params.load_inertia + outer(h, h)
+    c1, c2 = jnp.sum(c[:, None] * e, axis=0), jnp.sum(c[:, None] * h, axis=0)
     k11_inv_k12 = solve_spd3(jnp.broadcast_to(k11, (3, 3, 3)), k12.T).T
     schur = k22 - jnp.sum(k12[:, :, None] * k11_inv_k12[:, None, :], axis=0)  # k12ᵀ k11⁻¹ k12
     z2 = solve_spd3(schur, c2 - rmatvec(k12, solve_spd3(k11, c1)))
     z1 = solve_spd3(k11, c1 - matvec(k12, z2))
-    return u - m * (jnp.sum(q * z1[None], axis=-1) + jnp.sum(h * z2[None], axis=-1))
+    return jnp.sum(e * z1[None], axis=-1) + jnp.sum(h * z2[None], axis=-1)
 
 
 def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):
