@@ -1,7 +1,7 @@
 """The inextensible cables' constraint solves: structured (O(n), O(n N)) against dense.
 
     python -m benchmarks.constraint_solves [--drones 2,4,8,16,24,32] [--beads 1,2,4,8,16]
-                                           [--rounds 21] [--out FILE.json]
+                                           [--rounds 7] [--out FILE.json]
 
 `RigidCable` and `RigidChainCable` solve their constraint systems through the matrices'
 structure (`docs/theory.md`, `docs/cables.md`): the drones' and beads' masses (diagonal,
@@ -10,8 +10,9 @@ blocks, no LAPACK call. The `Dense*` models below are the form that replaced: th
 assembled by `jax.jacfwd` of the (affine) constraint residual and solved by
 `jnp.linalg.solve` (LAPACK LU, O(k³) for k unknowns).
 
-Both run in this process, compiled first, then timed round-robin
-(`benchmarks.suite.time_interleaved`), RK4 dt 1 ms over 0.25 s:
+Both run in this process, each `simulate` inside a compiled program (the drone-end
+forces and the success flag its only outputs), compiled first, then timed round-robin,
+`--rounds` rounds of 5 calls (`benchmarks.suite.time_interleaved`), RK4 dt 1 ms over 0.25 s:
 
 - rigid cables: the suite's scaling problem, `ring(n)` at hover;
 - link chains: the seed preset (3 drones, cable mass 0.1 kg) with N beads per cable,
@@ -24,6 +25,7 @@ solved forces at the two saved times (0 and 0.25 s).
 import argparse
 import json
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -81,7 +83,7 @@ def hanging_chains(params, beads):
     return state, ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((params.n, 3)))
 
 
-def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 21,
+def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 7,
         duration: float = 0.25) -> dict:
     ts = jnp.asarray([0.0, duration])
     solver = SolverConfig(method="rk4", dt=1e-3)
@@ -99,22 +101,27 @@ def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 21,
                             ("dense", DenseRigidChainCable(beads=int(nb)))):
             keys.append(("chain", int(nb), name))
             fns.append((SlungLoadSystem(params=params, cable=cable, inputs=inputs), s0))
-    calls = [lambda system=system, s0=s0: simulate(system, s0, ts, solver) for system, s0 in fns]
-    timings, sols = suite.time_interleaved(calls, rounds)
-    by = {k: (tm, sol) for k, tm, sol in zip(keys, timings, sols, strict=True)}
+    @eqx.filter_jit
+    def run(system, s0):
+        sol = simulate(system, s0, ts, solver)
+        return sol.cable.on_drone, sol.success
+
+    calls = [lambda system=system, s0=s0: run(system, s0) for system, s0 in fns]
+    timings, outs = suite.time_interleaved(calls, rounds, burst=5)
+    by = {k: (tm, out) for k, tm, out in zip(keys, timings, outs, strict=True)}
     out = {"machine": suite.machine_info(), "duration_s": duration, "rounds": rounds,
            "solver": "rk4 dt=1e-3", "rigid": [], "chain": [], "exponents_n_ge_4": {}}
     for model, sizes, size_key in (("rigid", drones, "n"), ("chain", beads, "beads")):
         for k in sizes:
-            (ts_, ss), (td, sd) = by[model, int(k), "structured"], by[model, int(k), "dense"]
+            (ts_, (fs, oks)), (td, (fd, okd)) = by[model, int(k), "structured"], by[model, int(k), "dense"]
             out[model].append({
                 size_key: int(k),
                 "structured": ts_.as_dict("ms"),
                 "dense": td.as_dict("ms"),
                 "dense_over_structured": td.median / ts_.median,
-                "max_force_diff_N": float(jnp.max(jnp.abs(ss.cable.on_drone - sd.cable.on_drone))),
-                "max_force_N": float(jnp.max(jnp.abs(sd.cable.on_drone))),
-                "success": bool(ss.success) and bool(sd.success),
+                "max_force_diff_N": float(jnp.max(jnp.abs(fs - fd))),
+                "max_force_N": float(jnp.max(jnp.abs(fd))),
+                "success": bool(oks) and bool(okd),
             })
     rows = [r for r in out["rigid"] if r["n"] >= 4]
     if len(rows) >= 2:
@@ -138,7 +145,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--drones", default="2,4,8,16,24,32", help="rigid cables: drone counts >= 2")
     ap.add_argument("--beads", default="1,2,4,8,16", help="link chains: beads per cable >= 1")
-    ap.add_argument("--rounds", type=int, default=21)
+    ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--out", help="JSON results file")
     a = ap.parse_args(argv)
     if a.rounds < 1:

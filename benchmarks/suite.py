@@ -194,10 +194,16 @@ def time_call(fn: Callable[[], object], repeats: int) -> tuple[Timing, object]:
     return Timing(first, statistics.median(times), min(times)), out
 
 
-def time_interleaved(fns: list[Callable[[], object]], repeats: int) -> tuple[list[Timing], list]:
+def time_interleaved(fns: list[Callable[[], object]], repeats: int,
+                     burst: int = 1) -> tuple[list[Timing], list]:
     """`time_call` for several functions whose costs are compared, round-robin: each
-    warmed up once, then `repeats` rounds of one call of each, so a slow spell of the
-    machine lands on all of them rather than on a few."""
+    warmed up once, then `repeats` rounds of `burst` calls of each in a row, so a slow
+    spell of the machine lands on all of them rather than on a few. The median and min
+    are over all `repeats × burst` calls. With `burst` ≥ 3 the median is a call that
+    follows a call of the same function, as in `time_call`: the first call of a burst
+    finds the processor's caches filled by the other functions. (With section 5's 23
+    solves, one call per round, the 2-drone elastic solve's median was 1.4–2.0× its
+    median alone; with 5 calls per round 1.0–1.5×, in two scratch repeats.)"""
     firsts, outs = [], []
     for fn in fns:
         t0 = time.perf_counter()
@@ -206,9 +212,10 @@ def time_interleaved(fns: list[Callable[[], object]], repeats: int) -> tuple[lis
     times: list[list[float]] = [[] for _ in fns]
     for _ in range(max(1, repeats)):
         for i, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            times[i].append(time.perf_counter() - t0)
+            for _ in range(max(1, burst)):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn())
+                times[i].append(time.perf_counter() - t0)
     return [Timing(f, statistics.median(t), min(t)) for f, t in zip(firsts, times, strict=True)], outs
 
 
@@ -1231,20 +1238,29 @@ def bench_sharding(cfg: BenchConfig, progress=print) -> dict:
 # ------------------------------------------------------------------ scaling
 
 
-def _scaling_points(cases, duration, repeats) -> list[dict]:
-    """RK4 (dt 1 ms) over `duration` s for every `(system, state0)`, timed round-robin."""
+def _scaling_points(cases, duration, repeats, burst) -> list[dict]:
+    """RK4 (dt 1 ms) over `duration` s for every `(system, state0)`, timed round-robin
+    inside a compiled program (`simulate` jitted with the final load position, step
+    count and success flag as its only outputs), so that the per-call dispatch of a
+    whole `Solution`, the same at every size, does not flatten the fitted slopes."""
     ts = jnp.asarray([0.0, duration])
     solver = SolverConfig(method="rk4", dt=1e-3)
-    fns = [lambda system=system, s0=s0: simulate(system, s0, ts, solver) for system, s0 in cases]
-    timings, sols = time_interleaved(fns, repeats)
+
+    @eqx.filter_jit
+    def run(system, s0):
+        sol = simulate(system, s0, ts, solver)
+        return sol.states.load.pos[-1], sol.num_steps, sol.success
+
+    fns = [lambda system=system, s0=s0: run(system, s0) for system, s0 in cases]
+    timings, outs = time_interleaved(fns, repeats, burst)
     return [
         {
             **tm.as_dict("ms"),
             "cost_per_simulated_s": tm.median / duration,
-            "us_per_step": 1e6 * tm.median / int(sol.num_steps),
-            "success": bool(sol.success),
+            "us_per_step": 1e6 * tm.median / int(steps),
+            "success": bool(ok),
         }
-        for tm, sol in zip(timings, sols, strict=True)
+        for tm, (_, steps, ok) in zip(timings, outs, strict=True)
     ]
 
 
@@ -1263,8 +1279,9 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     (seed preset, `LumpedCable`; 0 beads = `ElasticCable`). Exponents are the
     log-log least-squares slopes over the points with n ≥ 4 (or N ≥ 4 beads), where
     per-call overheads no longer dominate. All points are compiled first, then timed
-    round-robin over `3 × cfg.repeats` rounds (`time_interleaved`), so the machine's
-    slow spells do not bend the fitted slopes."""
+    round-robin, `cfg.repeats` rounds of 5 calls each (`time_interleaved`), so the machine's
+    slow spells do not bend the fitted slopes, each inside a compiled program
+    (`_scaling_points`)."""
     from udeslung.cables import ElasticCable, RigidCable
     from udeslung.cables.lumped import LumpedCable, lumped_hover
     from udeslung.equilibrium import hover
@@ -1293,10 +1310,10 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
             s0, inputs, _, _ = lumped_hover(params, cable)
         keys.append(("beads", nb, None))
         cases.append((SlungLoadSystem(params=params, cable=cable, inputs=inputs), s0))
-    rounds = 3 * cfg.repeats
-    progress(f"scaling: {len(cases)} systems, timed round-robin ({rounds} rounds)")
-    points = dict(zip(keys, _scaling_points(cases, dur, rounds), strict=True))
-    out["rounds"] = rounds
+    rounds, burst = cfg.repeats, 5
+    progress(f"scaling: {len(cases)} systems, timed round-robin ({rounds} rounds of {burst} calls)")
+    points = dict(zip(keys, _scaling_points(cases, dur, rounds, burst), strict=True))
+    out["rounds"], out["burst"] = rounds, burst
     for n in cfg.drones:
         row = {"n": int(n), **{name: points["drones", int(n), name] for name, _, _ in models}}
         out["drones"].append(row)
@@ -1686,15 +1703,22 @@ NOTES = """
   `docs/data/bench.json`, figure by figure at equal sizes (`benchmarks/speedup.py`).
 - **Scaling.** Costs per simulated second at these sizes include the per-call and per-step solver
   overheads, which do not grow with n, so the fitted exponents are lower bounds of the asymptotic
-  ones. Every model's work per evaluation is O(n): the rigid model solves its n × n constraint
-  system through its structure (the drones' masses plus a rank-6 term through the load, one 6 × 6
-  solve, `docs/theory.md`). Until 2026-12-20 it assembled the matrix by `jacfwd` and solved it by
-  LAPACK LU; its cost then jumped between 16 and 24 drones (exponent 1.30). In one process,
-  round-robin (`python -m benchmarks.rigid_solve --out docs/data/rigid_solve.json`), the dense
-  solve costs 2.7–3.0× the structured one up to 16 drones and 10.6× / 12.8× at 24 / 32, with
-  tensions equal to 4e-15 N; the structured solve's step loop has no LAPACK call left and is
-  compiled as one function. The points are timed round-robin, so a slow spell of the VM lands
-  on all of them.
+  ones. Every model's work per evaluation is O(n): the inextensible models solve their constraint
+  systems through the matrices' structure, the bodies' masses plus a rank-6 term through the load
+  (`RigidCable`: one 6 × 6 solve, `docs/theory.md`; `RigidChainCable`: a tridiagonal block per
+  chain as well, `docs/cables.md`). Until 2026-12-20 both assembled the matrix by `jacfwd` and
+  solved it by LAPACK LU; the rigid model's cost then jumped between 16 and 24 drones (exponent
+  1.30). In one process, round-robin, inside compiled programs (`python -m
+  benchmarks.constraint_solves --out docs/data/constraint_solves.json`, RK4 dt 1 ms over 0.25 s),
+  the dense solve took 5.0 / 4.6 / 3.7 / 3.3× the structured one for 2 / 4 / 8 / 16 rigid cables
+  and 12.3× / 15.3× at 24 / 32 (exponents 1.26 against 0.67), and 6.4 / 8.0 / 9.1 / 10.5 / 15.9×
+  for link chains of 1 / 2 / 4 / 8 / 16 beads (seed preset), with the same forces to 1e-14 N.
+  Without a LAPACK call the step loops are compiled as one function each. Since 2026-12-20 this
+  section times its points inside a compiled program (no per-call dispatch of a whole
+  `Solution`, which is the same at every size and flattened the slopes) and round-robin, 5 calls
+  in a row per point and round (`time_interleaved`), so that a slow spell of the VM lands on all
+  the points. Its exponents rose with that (elastic 0.48 → 0.62, rigid 0.51 → 0.67 on the same
+  code, 17:52 and 18:29 that day).
 - **Recompilation.** `simulate` is compiled once per shape and per static solver setting; new
   parameter values, initial states and saved-time values reuse it (the table counts backend
   compiles with `jax.monitoring`). Sweeps pad their last chunk and training compiles one step per
@@ -2021,7 +2045,9 @@ def markdown(res: dict, command: str = "udeslung bench --out bench.json", notes:
         L += [
             "## 5. Scaling",
             "",
-            f"Hover, RK4 dt = 1 ms over {sc['duration_s']} s; cost = wall s per simulated s.",
+            f"Hover, RK4 dt = 1 ms over {sc['duration_s']} s; cost = wall s per simulated s"
+            + (f", timed inside a compiled program, all points round-robin ({sc['rounds']} rounds of "
+               f"{sc.get('burst', 1)} calls)." if "rounds" in sc else "."),
             "",
             "| drones n | elastic | rigid | UDE |",
             "|---|---|---|---|",

@@ -79,6 +79,9 @@ def test_time_interleaved_warms_each_then_goes_round_robin():
     assert calls == list("abc") + list("abc") * 2
     assert len(timings) == len(outs) == 3
     assert all(t.first >= 0 and t.min <= t.median for t in timings)
+    calls.clear()
+    b.time_interleaved(fns, 2, burst=2)
+    assert calls == list("abc") + list("aabbcc") * 2
 
 
 def test_forward_and_scaling_sections_tiny(paper):
