@@ -1278,10 +1278,10 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     of drones (`ring(n)` with elastic, rigid and UDE cables) and the beads per cable
     (seed preset, `LumpedCable`; 0 beads = `ElasticCable`). Exponents are the
     log-log least-squares slopes over the points with n ≥ 4 (or N ≥ 4 beads), where
-    per-call overheads no longer dominate. All points are compiled first, then timed
-    round-robin, `cfg.repeats` rounds of 5 calls each (`time_interleaved`), so the machine's
-    slow spells do not bend the fitted slopes, each inside a compiled program
-    (`_scaling_points`)."""
+    per-call overheads no longer dominate. All points are compiled first, each inside a
+    compiled program (`_scaling_points`), then timed round-robin: `cfg.repeats` rounds of
+    5 calls each (`time_interleaved`), so the machine's slow spells do not bend the
+    fitted slopes."""
     from udeslung.cables import ElasticCable, RigidCable
     from udeslung.cables.lumped import LumpedCable, lumped_hover
     from udeslung.equilibrium import hover

@@ -247,3 +247,23 @@ def test_simulate_checks_its_saved_times(ts, words):
         u.simulate_fixed(system, state0, jnp.linspace(0.0, 0.1, 3), substeps=2.5)
     with pytest.raises(u.SolverError, match="max steps"):  # the failure type the CLI reports on one line
         u.simulate(system, state0, jnp.linspace(0.0, 1.0, 3), u.SolverConfig(max_steps=2)).raise_if_failed()
+
+
+def test_nonfinite_initial_state_is_named_in_the_failure():
+    params = u.presets.seed()
+    state0, inputs, _ = u.hover(params)
+    system = _system(params, u.RigidCable(), inputs)
+    ts = jnp.linspace(0.0, 0.5, 3)
+    bad = eqx.tree_at(lambda s: s.load.vel, state0, jnp.array([np.nan, 0.0, 0.0]))
+    solver = u.SolverConfig(max_steps=50)
+    sol = jax.vmap(lambda s: u.simulate(system, s, ts, solver))(
+        jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), state0, bad))
+    assert np.asarray(sol.start_finite).tolist() == [True, False]
+    assert bool(sol.success[0]) and not bool(sol.success[1])
+    with pytest.raises(u.SolverError, match=r"member \(1,\): non-finite initial state \(NaN or inf in "
+                                            r"state0\), so solver stopped: max steps reached$"):
+        sol.raise_if_failed()
+    fixed = u.simulate_fixed(system, bad, ts, substeps=2)
+    assert not bool(fixed.start_finite) and not bool(fixed.success)
+    with pytest.raises(u.SolverError, match=r"failed: non-finite initial state \(NaN or inf in state0\)$"):
+        fixed.raise_if_failed()

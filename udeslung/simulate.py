@@ -28,6 +28,8 @@ class Solution(eqx.Module):
     - `cable`: `CableForces` at each saved time (world frame).
     - `acc`: `Accelerations` at each saved time.
     - `success`: the solver finished and every saved state is finite.
+    - `start_finite`: every number of the initial state is finite. A NaN or inf start
+      makes every step fail: an adaptive solve then spends its whole step budget.
     - `slack`: some cable would have had to push (tension below −1e-9 of the system's
       weight) at a saved time; for the rigid model the trajectory past that point is
       not physical.
@@ -42,6 +44,7 @@ class Solution(eqx.Module):
     cable: CableForces
     acc: Accelerations
     success: Bool[Array, ""]
+    start_finite: Bool[Array, ""]
     slack: Bool[Array, ""]
     result: diffrax.RESULTS
     num_steps: Int[Array, ""]
@@ -55,11 +58,16 @@ class Solution(eqx.Module):
         if np.all(ok) and not np.any(slack):
             return self
         codes = np.asarray(self.result._value)
+        start = np.asarray(self.start_finite)
         msgs = []
         for idx in np.ndindex(ok.shape):
             where = f"member {idx}: " if idx else ""
             if not ok[idx]:
-                msgs.append(where + _result_message(int(codes[idx])))
+                msg = _result_message(int(codes[idx]))
+                if not start[idx]:
+                    ended = int(codes[idx]) != int(diffrax.RESULTS.successful._value)
+                    msg = "non-finite initial state (NaN or inf in state0)" + (f", so {msg}" if ended else "")
+                msgs.append(where + msg)
             elif slack[idx]:
                 msgs.append(where + "a cable went slack (negative constraint tension)")
         raise SolverError("simulate failed: " + "; ".join(msgs))
@@ -96,10 +104,10 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
     term, y0, unravel = flat_term(vector_field, state0)
     if substeps is not None:
         ys, result, steps = _step_onto(term, y0, system, ts, solver, substeps)
-        return _solution(system, ts, jax.vmap(unravel)(ys), result, steps, steps, jnp.asarray(0))
+        return _solution(system, ts, y0, jax.vmap(unravel)(ys), result, steps, steps, jnp.asarray(0))
     kw, _ = saved_at(solver, ts)
     sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
-    return _solution(system, ts, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
+    return _solution(system, ts, y0, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
                      sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
 
 
@@ -125,15 +133,16 @@ def _step_onto(term, y0, args, ts, solver: SolverConfig, substeps: int):
     return jnp.concatenate([y0[None], ys]), result, steps
 
 
-def _solution(system, ts, states, result, steps, accepted, rejected) -> Solution:
-    """Forces and flags at the saved states (shared by both integrators)."""
+def _solution(system, ts, y0, states, result, steps, accepted, rejected) -> Solution:
+    """Forces and flags at the saved states (shared by both integrators); `y0` the
+    flat initial state."""
     thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
     # Round-off tolerance: 1e-9 of the system's weight (or of its mass, with g = 0).
     scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
     return Solution(
         ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
-        success=(result == diffrax.RESULTS.successful) & finite,
+        success=(result == diffrax.RESULTS.successful) & finite, start_finite=jnp.all(jnp.isfinite(y0)),
         slack=jnp.any(cf.tension < -1e-9 * scale), result=result,
         num_steps=steps, num_accepted_steps=accepted, num_rejected_steps=rejected,
     )
@@ -205,7 +214,7 @@ def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Arra
     _, ys = jax.lax.scan(interval, y0, pairs)
     states = jax.vmap(unravel)(jnp.concatenate([y0[None], ys]))
     steps = jnp.asarray(m * (ts.shape[0] - 1))
-    return _solution(system, ts, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
+    return _solution(system, ts, y0, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
 
 
 _simulate_fixed_jit = eqx.filter_jit(_simulate_fixed)
