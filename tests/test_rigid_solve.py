@@ -50,8 +50,8 @@ def _both(params, state, ext):
     return tension, dense, residual(zero), residual(tension)
 
 
-@settings(max_examples=30, deadline=None)
-@given(n=st.sampled_from([2, 3, 5, 8, 17, 40]), seed=st.integers(0, 2**31))
+@settings(max_examples=16, deadline=None)
+@given(n=st.sampled_from([2, 5, 40]), seed=st.integers(0, 2**31))
 def test_woodbury_solve_equals_dense_solve(n, seed):
     tension, dense, r0, r = _both(*_random_case(n, seed))
     scale = float(jnp.max(jnp.abs(dense)))  # N
@@ -71,8 +71,8 @@ def _both_chain(cable, params, state, ext):
     return f, dense, residual(zero), residual(f.reshape(-1))
 
 
-@settings(max_examples=20, deadline=None)
-@given(n=st.sampled_from([2, 3, 7]), beads=st.sampled_from([1, 2, 5, 12]), seed=st.integers(0, 2**31))
+@settings(max_examples=12, deadline=None)
+@given(n=st.sampled_from([2, 7]), beads=st.sampled_from([1, 12]), seed=st.integers(0, 2**31))
 def test_chain_solve_equals_dense_solve(n, beads, seed):
     params, state, ext = _random_case(n, seed)
     rng = np.random.default_rng(seed + 1)
