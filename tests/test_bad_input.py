@@ -390,8 +390,6 @@ def test_cli_argument_errors_are_one_line(files, capsys):
         (["import", "csv", files["csv"], "--out", files["out"]], ["--params is required"]),
         (["import", "csv", files["csv"], "--params", files["params"]], ["--out is required"]),
         (["import", "csv", files["csv"], "--params", files["params"], "--out", "x.csv"], ["--out", ".npz"]),
-        (["import", "csv", files["csv"], "--params", files["params"], "--out",
-          str(files["dir"] / "no" / "x.npz")], ["--out", "does not exist"]),
         (["import", "npz", files["csv"], "--params", files["params"], "--out", files["out"]],
          ["needs a key mapping", "--map"]),
     ]:
@@ -729,6 +727,7 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
 @pytest.mark.parametrize("command", [
     ["generate", "hover", "--duration", "0.1"], ["simulate"], ["evaluate", "no-such-run", "--data", "x.npz"],
     ["bench", "--tiny", "--sections", "forward"], ["gradcheck"],
+    ["import", "csv", "CSV", "--params", "PARAMS"],
 ])
 def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, monkeypatch, command):
     # `--out /etc/passwd/x.npz`: refused at once, naming the file, not after the solve
@@ -738,5 +737,9 @@ def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, mo
     blocker.write_text("")
     out = str(blocker / "sub" / ("x.json" if command[0] in ("evaluate", "bench", "gradcheck") else "x.npz"))
     monkeypatch.setattr(_common, "compile_cache", lambda enabled: pytest.fail("the work started"))
+    from udeslung.cli import cmd_import
+
+    monkeypatch.setattr(cmd_import, "import_record", lambda *a, **k: pytest.fail("the import started"))
+    command = [{"CSV": str(files["csv"]), "PARAMS": str(files["params"])}.get(a, a) for a in command]
     line = cli_error(capsys, ["--quiet", *command, "--out", out])
     assert line.endswith(f"--out: cannot make the folder {blocker / 'sub'}: {blocker} is a file"), line

@@ -372,7 +372,7 @@ def test_cli_import_writes_a_loadable_dataset(tmp_path, capsys):
     d = record(n)
     write_csv(tmp_path / "r.csv", d, column_names(n), n)
     (tmp_path / "p.toml").write_text('preset = "seed"\n')
-    out = tmp_path / "r.npz"
+    out = tmp_path / "new" / "folder" / "r.npz"  # made, as by every command that writes
     rc = main(["import", "csv", str(tmp_path / "r.csv"), "--params", str(tmp_path / "p.toml"),
                "--out", str(out), "--dt", "0.01", "--interp", "linear"])
     assert rc == 0

@@ -5,7 +5,7 @@ import os
 from ..dataset import save_dataset
 from ..importing import FORMATS, ImportOptions, import_record
 from . import UserError
-from ._common import progress
+from ._common import make_parent, progress
 
 HELP = "convert external records (CSV, or NPZ/HDF5 with a key mapping) into the dataset format"
 
@@ -61,9 +61,7 @@ def run(args) -> int:
         raise UserError("--out is required: the output dataset file (.npz)")
     if not args.out.endswith(".npz") or os.path.isdir(args.out):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
-    parent = os.path.dirname(os.path.abspath(args.out))
-    if not os.path.isdir(parent):
-        raise UserError(f"--out: the folder {parent} does not exist")
+    make_parent("--out", args.out)
     options = ImportOptions(
         dt=args.dt, interp=args.interp, derive_velocities=args.derive_velocities, window=args.window,
         order=args.order, world_frame=args.world_frame, body_frame=args.body_frame,
