@@ -16,7 +16,8 @@ forces and the success flag its only outputs), compiled first, then timed round-
 
 - rigid cables: the suite's scaling problem, `ring(n)` at hover;
 - link chains: the seed preset (3 drones, cable mass 0.1 kg) with N beads per cable,
-  every chain hanging straight up at rest at hover thrust.
+  every chain hanging straight up at rest at hover thrust
+  (`udeslung.cables.chain.hanging_chains`).
 
 Reported per size: the median ms of both, their ratio, and the largest difference of the
 solved forces at the two saved times (0 and 0.25 s).
@@ -31,11 +32,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import suite
-from udeslung import BodyState, ConstantInputs, SlungLoadSystem, SolverConfig, SystemState, hover, simulate
-from udeslung.cables import CableForces, LumpedCableState, RigidCable, RigidChainCable
-from udeslung.cables.chain import ChainSolution, _accelerations, _chain, _forces
+from udeslung import SlungLoadSystem, SolverConfig, hover, simulate
+from udeslung.cables import CableForces, RigidCable, RigidChainCable
+from udeslung.cables.chain import ChainSolution, _accelerations, _chain, _forces, hanging_chains
 from udeslung.cables.rigid import _cable_geometry, constraint_residual
-from udeslung.equilibrium import hover_tensions
 from udeslung.presets import ring, seed
 
 
@@ -65,22 +65,6 @@ class DenseRigidChainCable(RigidChainCable):
         on_drone, _, on_load = _forces(ch, f)
         _, bead_acc, _ = _accelerations(ch, params, state, ext, f)
         return ChainSolution(segment=f, on_drone=on_drone, on_load=on_load, bead_acc=bead_acc)
-
-
-def hanging_chains(params, beads):
-    """Level load at the origin, every chain straight up at its link lengths, at rest,
-    and the thrust that holds it (hover tensions plus each cable's weight)."""
-    rest = np.asarray(RigidChainCable(beads=beads).segment_rest(params))
-    attach = np.asarray(params.attach)
-    heights = np.cumsum(rest[:, ::-1], axis=1)[:, ::-1]  # node j above its attachment point
-    up = np.array([0.0, 0.0, 1.0])
-    bead_pos = attach[:, None, :] + heights[:, 1:, None] * up
-    state = SystemState(drones=BodyState.at_rest(attach + heights[:, :1] * up[None]),
-                        load=BodyState.at_rest(np.zeros(3)),
-                        cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros_like(bead_pos)))
-    g = float(params.g)
-    thrust = (np.asarray(params.drone_mass) + np.asarray(params.cable_mass)) * g + hover_tensions(params)
-    return state, ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((params.n, 3)))
 
 
 def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 7,

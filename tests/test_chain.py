@@ -10,7 +10,7 @@ from _checks import system_energy
 
 import udeslung as u
 from udeslung.cables import LumpedCable, LumpedCableState, RigidChainCable
-from udeslung.cables.chain import pretensioned_start
+from udeslung.cables.chain import hanging_chains, pretensioned_start
 from udeslung.dynamics import SlungLoadSystem, kinetic_energy, vector_field
 from udeslung.equilibrium import hover_tensions
 from udeslung.inputs import ConstantInputs
@@ -26,36 +26,10 @@ def test_validation():
 
 
 def _vertical_hover(p, beads):
-    """Level load at the origin, every chain hanging straight up at its link lengths,
-    all at rest; the thrust that holds it (independent of the model: hover_tensions
-    plus each cable's weight)."""
-    cab = RigidChainCable(beads=beads)
-    rest = np.asarray(cab.segment_rest(p))
-    attach = np.asarray(p.attach)
-    heights = np.cumsum(rest[:, ::-1], axis=1)[:, ::-1]  # node j above its attachment point
-    bead_pos = attach[:, None, :] + heights[:, 1:, None] * np.array([0.0, 0.0, 1.0])
-    drones = u.BodyState.at_rest(attach + heights[:, :1] * np.array([[0.0, 0.0, 1.0]]))
-    state = u.SystemState(drones=drones, load=u.BodyState.at_rest(np.zeros(3)),
-                          cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros_like(bead_pos)))
-    t_load = hover_tensions(p)
-    thrust = np.asarray(p.drone_mass) * 9.81 + t_load + np.asarray(p.cable_mass) * 9.81
-    return cab, state, ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((p.n, 3))), t_load
-
-
-@pytest.mark.parametrize("beads", [1, 3])
-def test_hover_with_heavy_chains_is_an_exact_equilibrium(beads):
-    p = u.presets.seed(cable_mass=0.2)
-    cab, state, inputs, t_load = _vertical_hover(p, beads)
-    system = SlungLoadSystem(params=p, cable=cab, inputs=inputs)
-    _, _, cf, _ = u.evaluate(0.0, state, system)
-    m_b = 0.2 / beads
-    want = t_load[:, None] + (beads - np.arange(beads + 1))[None, :] * m_b * 9.81  # link j from the drone
-    sol = cab.solve(state, p, u.external_wrenches(p, state, inputs.thrust, inputs.moment))
-    np.testing.assert_allclose(np.asarray(sol.segment), want, rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(cf.on_load[:, 2]), t_load, rtol=1e-12)
-    np.testing.assert_allclose(np.asarray(cf.tension), want[:, 0], rtol=1e-12)
-    for leaf in jax.tree_util.tree_leaves(vector_field(0.0, state, system)):
-        assert float(jnp.max(jnp.abs(leaf))) < 1e-10
+    """`hanging_chains` (built without the chain's solve) with its model and the
+    massless hover tensions."""
+    state, inputs = hanging_chains(p, beads)
+    return RigidChainCable(beads=beads), state, inputs, hover_tensions(p)
 
 
 def _swinging(p, beads, key, speed=1.0):

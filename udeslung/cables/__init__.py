@@ -3,6 +3,7 @@
 from ._base import AbstractCableModel as AbstractCableModel
 from ._base import CableForces as CableForces
 from .chain import RigidChainCable as RigidChainCable
+from .chain import hanging_chains as hanging_chains
 from .chain import pretensioned_start as pretensioned_start
 from .elastic import ElasticCable as ElasticCable
 from .elastic import prestretched_start as prestretched_start

@@ -43,7 +43,10 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ..equilibrium import hover_tensions
+from ..inputs import ConstantInputs
 from ..kinematics import (
     Wrenches,
     attachment_acceleration,
@@ -246,6 +249,25 @@ def _tridiagonal_spd(diag, off, rhs):
     for j in range(k - 2, -1, -1):
         x.append(dp[j] - cp[j][:, None] * x[-1])
     return jnp.stack(x[::-1], axis=1)
+
+
+def hanging_chains(params: SystemParams, beads: int) -> tuple[SystemState, ConstantInputs]:
+    """A level load at rest at the origin, every chain of `beads` beads hanging straight
+    up from its attachment point at its link lengths (world frame, z up), and the
+    constant inputs that hold it: thrust `(m_i + cable mass_i) g + T_i` with `T_i` the
+    massless hover tensions (`equilibrium.hover_tensions`), no moments. An exact
+    equilibrium of `RigidChainCable(beads=beads)`, built without its solve."""
+    rest = np.asarray(segment_rest(params.cable_length, beads))
+    attach = np.asarray(params.attach)
+    heights = np.cumsum(rest[:, ::-1], axis=1)[:, ::-1]  # node j above its attachment point
+    up = np.array([0.0, 0.0, 1.0])
+    bead_pos = attach[:, None, :] + heights[:, 1:, None] * up
+    state = SystemState(drones=BodyState.at_rest(attach + heights[:, :1] * up[None]),
+                        load=BodyState.at_rest(np.zeros(3)),
+                        cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros_like(bead_pos)))
+    g = float(params.g)
+    thrust = (np.asarray(params.drone_mass) + np.asarray(params.cable_mass)) * g + hover_tensions(params)
+    return state, ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((params.n, 3)))
 
 
 def pretensioned_start(params: SystemParams, cable, state: SystemState, ext: Wrenches) -> SystemState:
