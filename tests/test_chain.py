@@ -32,6 +32,22 @@ def _vertical_hover(p, beads):
     return RigidChainCable(beads=beads), state, inputs, hover_tensions(p)
 
 
+@pytest.mark.parametrize("beads", [1, 3])
+def test_hover_with_heavy_chains_is_an_exact_equilibrium(beads):
+    p = u.presets.seed(cable_mass=0.2)
+    cab, state, inputs, t_load = _vertical_hover(p, beads)
+    system = SlungLoadSystem(params=p, cable=cab, inputs=inputs)
+    _, _, cf, _ = u.evaluate(0.0, state, system)
+    m_b = 0.2 / beads
+    want = t_load[:, None] + (beads - np.arange(beads + 1))[None, :] * m_b * 9.81  # link j from the drone
+    sol = cab.solve(state, p, u.external_wrenches(p, state, inputs.thrust, inputs.moment))
+    np.testing.assert_allclose(np.asarray(sol.segment), want, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(cf.on_load[:, 2]), t_load, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(cf.tension), want[:, 0], rtol=1e-12)
+    for leaf in jax.tree_util.tree_leaves(vector_field(0.0, state, system)):
+        assert float(jnp.max(jnp.abs(leaf))) < 1e-10
+
+
 def _swinging(p, beads, key, speed=1.0):
     """The vertical hover with random body velocities and random sideways bead
     velocities (scaled by `speed`), all consistent with the links (φ = φ̇ = 0)."""
