@@ -70,7 +70,7 @@ def _cfg(path="x.npz", **training):
         "seed": 3, "data": {"train": [path]},
         "model": {"width": 6, "final_init": 0.1},
         "training": tr,
-        "optimizer": {"learning_rate": 0.02, "schedule": "constant"},
+        "optimizer": {"learning_rate": 0.01, "schedule": "cosine"},
         "solver": {"method": "rk4", "dt": 0.025},
     })
 
@@ -91,9 +91,12 @@ def test_trajectory_loss_gradient_matches_finite_differences(records, getkey):
 
 
 def test_training_lowers_the_loss_and_resume_is_bit_identical(records, tmp_path):
-    """A tiny 6-wide network from a random start: 12 Adam iterations lower the UDE
-    loss by at least 5×. A run stopped after 6 iterations (as SIGINT does) and
-    resumed from its checkpoint ends with bit-identical parameters and history."""
+    """A tiny 6-wide network from a random start: 12 Adam iterations on a decaying
+    learning rate lower the UDE loss by at least 5× (the descent is smooth, about 26×
+    whatever the CPU or XLA's optimisation level; a constant rate of twice the size
+    overshoots into a chaotic regime where the final loss depends on round-off). A run
+    stopped after 6 iterations (as SIGINT does) and resumed from its checkpoint ends
+    with bit-identical parameters and history."""
     cfg = _cfg()
     full = train(cfg, records, run_dir=str(tmp_path / "a"))
     losses = [h["loss"] for h in full.history]
