@@ -34,9 +34,10 @@ import numpy as np
 from benchmarks import suite
 from udeslung import SlungLoadSystem, SolverConfig, hover, simulate
 from udeslung.cables import CableForces, RigidCable, RigidChainCable
-from udeslung.cables.chain import ChainSolution, _accelerations, _chain, _forces, hanging_chains
-from udeslung.cables.rigid import _cable_geometry, constraint_residual
-from udeslung.presets import ring, seed
+from udeslung.cables.chain import ChainSolution, _accelerations, _chain, _forces
+from udeslung.cables.rigid import cable_geometry, constraint_residual
+from udeslung.scenarios import hanging_chains
+from udeslung.system.presets import ring, seed
 
 
 def _dense(residual, shape):
@@ -50,7 +51,7 @@ class DenseRigidCable(RigidCable):
     """`RigidCable` with its n×n system assembled and solved densely."""
 
     def __call__(self, t, state, params, ext):
-        _, _, length, q = _cable_geometry(params, state)
+        _, _, length, q = cable_geometry(params, state)
         tension = _dense(lambda x: constraint_residual(params, state, ext, self.alpha, x), length.shape)
         on_drone = tension[:, None] * q
         return CableForces(on_drone=on_drone, on_load=-on_drone, tension=tension)

@@ -3,7 +3,7 @@
     python -m benchmarks.kernels [--out FILE.json]
 
 1. The paper's 2.5 s circle with its tension network (`benchmarks.suite.paper_problem`),
-   solved by `udeslung.simulate` with Tsit5 (rtol 1e-6), as in section 1 of the suite.
+   solved by `udeslung.solve.simulate` with Tsit5 (rtol 1e-6), as in section 1 of the suite.
    In a child process with XLA's per-kernel trace events on
    (`--xla_cpu_enable_xprof_traceme`, which slows execution, so nothing is timed
    there), ten solves run under `jax.profiler.trace` and the kernel events are counted

@@ -61,8 +61,8 @@ def measure(repeats: int = 100) -> dict:
     import udeslung as u
     from benchmarks import suite
     from udeslung import gradcheck as gc
-    from udeslung.solvers import SolverConfig, fixed_step_checkpoints
-    from udeslung.sweep import fixed_substeps, run_members
+    from udeslung.solve.solvers import SolverConfig, fixed_step_checkpoints
+    from udeslung.studies.sweep import fixed_substeps, run_members
 
     out: dict = {"xla_flags": os.environ.get("XLA_FLAGS", ""), "timings": {}, "results": {}}
     tm, res = out["timings"], out["results"]

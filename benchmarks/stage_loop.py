@@ -9,7 +9,7 @@ same method with its stages written out one after another (a Butcher tableau, as
 `udeslung.RK4` is), so XLA sees one straight-line step. This script times both on the
 suite's problems, in the same process, alternating calls:
 
-- the paper's 2.5 s circle with its tension network, `udeslung.simulate`, Tsit5 (rtol
+- the paper's 2.5 s circle with its tension network, `udeslung.solve.simulate`, Tsit5 (rtol
   1e-6) and RK4 (dt 1e-3);
 - the UDE trajectory loss of `udeslung.gradcheck.paper_ude_problem` (2.5 s) and its
   reverse-mode gradient, RK4 (dt 0.01) and Tsit5 (rtol 1e-6).
@@ -38,7 +38,7 @@ from diffrax._solver.tsit5 import _tsit5_tableau, _Tsit5Interpolation
 import udeslung as u
 from benchmarks import suite
 
-solvers = sys.modules["udeslung.solvers"]
+solvers = sys.modules["udeslung.solve.solvers"]
 gc = sys.modules["udeslung.gradcheck"]
 
 

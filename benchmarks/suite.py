@@ -50,9 +50,9 @@ import jax.tree_util as jtu
 import numpy as np
 
 from udeslung.dynamics import SlungLoadSystem, vector_field
-from udeslung.simulate import simulate, simulate_fixed
-from udeslung.solvers import RK4, SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
-from udeslung.state import SystemState
+from udeslung.solve.simulate import simulate, simulate_fixed
+from udeslung.solve.solvers import RK4, SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
+from udeslung.system.state import SystemState
 from udeslung.ude.models import with_dense
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -375,7 +375,7 @@ class NumpyPaperModel:
     drones), as a Python user would write it for `scipy.integrate.solve_ivp`.
 
     State vector (13 (n + 1),): drones' pos, vel, quat, omega (each (n, k) row-major),
-    then the load's pos, vel, quat, omega. Frames as in `udeslung.state`.
+    then the load's pos, vel, quat, omega. Frames as in `udeslung.system.state`.
     """
 
     def __init__(self, system: SlungLoadSystem):
@@ -820,9 +820,9 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 def paper_training_data(sample_dt: float = 0.01, duration: float = 2.5):
     """The paper's circle as an exact flatness `Dataset` (seed preset), sampled every
     `sample_dt` s."""
-    from udeslung.flatness import generate_dataset
-    from udeslung.presets import seed
-    from udeslung.trajectories import Circle
+    from udeslung.control.flatness import generate_dataset
+    from udeslung.control.trajectories import Circle
+    from udeslung.system.presets import seed
 
     ts = np.arange(0.0, duration + 0.5 * sample_dt, sample_dt)
     return generate_dataset(seed(), Circle(radius=2.0, speed=5.0), ts)
@@ -964,9 +964,9 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
 def _lumped_setup(duration: float, beads: int = 2, dt: float = 1e-3):
     """The sweep's closed-loop pieces for the paper circle: `(params, ref, cable,
     state0, solver)` with RK4 at `dt` and the explicit-stability bead floor."""
-    from udeslung.presets import seed
-    from udeslung.sweep import closed_loop_setup, explicit_bead_mass_floor
-    from udeslung.trajectories import Circle
+    from udeslung.control.trajectories import Circle
+    from udeslung.studies.sweep import closed_loop_setup, explicit_bead_mass_floor
+    from udeslung.system.presets import seed
 
     params = seed()
     solver = SolverConfig(method="rk4", dt=dt)
@@ -1014,7 +1014,7 @@ def _ude_batch(system, states, ts, solver):
 
 def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """Section 4 (see the module docstring)."""
-    from udeslung.sweep import fixed_substeps, run_members
+    from udeslung.studies.sweep import fixed_substeps, run_members
 
     out: dict = {}
     dur = cfg.sweep_duration
@@ -1074,8 +1074,8 @@ def bench_cable_mass_sweep(cfg: BenchConfig, params, progress=print, duration: f
     compiled, one thread against those threads in this process, where there are at
     least 3 chunks (with 2 the second has none to run beside)."""
     from udeslung._threads import usable_cpus
-    from udeslung.sweep import cable_mass_sweep
-    from udeslung.trajectories import Circle
+    from udeslung.control.trajectories import Circle
+    from udeslung.studies.sweep import cable_mass_sweep
 
     masses = np.linspace(0.0, 0.2, cfg.sweep_members)
     threads = usable_cpus(4)  # what `udeslung sweep --threads auto` uses
@@ -1131,7 +1131,7 @@ def bench_stragglers(cfg: BenchConfig, progress=print) -> dict:
     0.002 … 0.2 kg (lighter = stiffer = more steps) with Tsit5, a batch of
     `straggler_members` members in random order and in 4 chunks, shuffled against
     sorted by mass (grouping similar members); against fixed-step RK4."""
-    from udeslung.sweep import run_members
+    from udeslung.studies.sweep import run_members
 
     dur = cfg.straggler_duration
     params, ref, cable, state0, _ = _lumped_setup(dur, dt=1e-3)
@@ -1190,7 +1190,7 @@ def sharding_child(devices: int, batch: int, duration: float, repeats: int) -> d
     from jax.sharding import NamedSharding
     from jax.sharding import PartitionSpec as P
 
-    from udeslung.sweep import run_members
+    from udeslung.studies.sweep import run_members
 
     devs = jax.devices()
     params, ref, cable, state0, solver = _lumped_setup(duration)
@@ -1283,10 +1283,10 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     5 calls each (`time_interleaved`), so the machine's slow spells do not bend the
     fitted slopes."""
     from udeslung.cables import ElasticCable, RigidCable
-    from udeslung.cables.lumped import LumpedCable, lumped_hover
-    from udeslung.equilibrium import hover
-    from udeslung.presets import ring, seed
-    from udeslung.sweep import explicit_bead_mass_floor
+    from udeslung.cables.lumped import LumpedCable
+    from udeslung.scenarios import hover, lumped_hover
+    from udeslung.studies.sweep import explicit_bead_mass_floor
+    from udeslung.system.presets import ring, seed
 
     dur = cfg.scaling_duration
     out: dict = {"duration_s": dur, "drones": [], "beads": []}
@@ -1353,7 +1353,7 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     out: dict = {}
     system, s0, ts = pp.system, pp.state0, pp.ts
     solver = SolverConfig(rtol=1e-6, atol=1e-8)
-    from udeslung.simulate import _simulate
+    from udeslung.solve.simulate import _simulate
 
     for name, sv in (("simulate tsit5", solver), ("simulate rk4", SolverConfig(method="rk4", dt=1e-3))):
         f = eqx.filter_jit(lambda s, y, t, sv=sv: _simulate(s, y, t, sv))
@@ -1647,8 +1647,8 @@ NOTES = """
   default checkpoints.
   Two changes to the right-hand side made both passes about 10–15 % cheaper (medians of an
   in-process A/B of the training loss and its gradient): the inputs' cubic spline is evaluated
-  without `jnp.searchsorted`'s while-loop (`udeslung.inputs.cubic_evaluate`), and the 3 × 3
-  products are elementwise sums (`udeslung.rotations.matvec`) rather than tiny dots.
+  without `jnp.searchsorted`'s while-loop (`udeslung.system.inputs.cubic_evaluate`), and the 3 × 3
+  products are elementwise sums (`udeslung.system.rotations.matvec`) rather than tiny dots.
 - **SciPy ratio.** The NumPy right-hand side costs a few hundred µs per call (Python and NumPy
   dispatch on 3 × 3 arrays). The ratio is therefore roughly (SciPy calls × NumPy call cost) /
   (JAX steps × JAX step cost).

@@ -42,11 +42,11 @@ import optax
 
 import udeslung as u
 from udeslung.cables import AbstractCableModel, CableForces
+from udeslung.control.flatness import generate_dataset
+from udeslung.control.trajectories import Circle
 from udeslung.dynamics import evaluate, external_wrenches, vector_field
-from udeslung.flatness import generate_dataset
 from udeslung.gradcheck import state_error
-from udeslung.kinematics import attachment_acceleration
-from udeslung.trajectories import Circle
+from udeslung.system.kinematics import attachment_acceleration
 from udeslung.ude import ModelSpec, TensionNetwork, relative_motion, split
 from udeslung.ude.features import fit_normalisation
 

@@ -35,14 +35,14 @@ import numpy as np
 import udeslung  # noqa: F401  (float64)
 from udeslung import presets
 from udeslung.cables import RigidCable
+from udeslung.control.flatness import FlatnessMap, sample
+from udeslung.control.trajectories import Circle
 from udeslung.dynamics import SlungLoadSystem
-from udeslung.flatness import FlatnessMap, sample
-from udeslung.inputs import SampledInputs
-from udeslung.rotations import quat_mul, quat_to_rot
-from udeslung.simulate import simulate
-from udeslung.solvers import SolverConfig
-from udeslung.state import BodyState, SystemState
-from udeslung.trajectories import Circle
+from udeslung.solve.simulate import simulate
+from udeslung.solve.solvers import SolverConfig
+from udeslung.system.inputs import SampledInputs
+from udeslung.system.rotations import quat_mul, quat_to_rot
+from udeslung.system.state import BodyState, SystemState
 
 
 def perturb(state: SystemState, params, z):

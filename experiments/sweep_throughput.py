@@ -23,10 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import udeslung as u
-from udeslung.control import ControllerGains, GeometricController
+from udeslung.control.geometric import ControllerGains, GeometricController
+from udeslung.control.trajectories import Circle
 from udeslung.dynamics import SlungLoadSystem
-from udeslung.sweep import cable_mass_sweep, closed_loop_setup, explicit_bead_mass_floor, run_members
-from udeslung.trajectories import Circle
+from udeslung.studies.sweep import cable_mass_sweep, closed_loop_setup, explicit_bead_mass_floor, run_members
 
 
 def best(fn, repeat):

@@ -32,9 +32,9 @@ import sys
 import numpy as np
 
 import udeslung as u
-from udeslung.dataset import save_dataset
-from udeslung.flatness import generate_dataset
-from udeslung.trajectories import Circle, Figure8, Lissajous
+from udeslung.control.flatness import generate_dataset
+from udeslung.control.trajectories import Circle, Figure8, Lissajous
+from udeslung.data.dataset import save_dataset
 
 DT = 0.02
 DURATION = 2.5
@@ -53,8 +53,8 @@ def closed_loop(traj, masses, beads=2, duration=DURATION, step=1e-3):
     """Closed-loop truth-simulator records, every call one chunk of `SWEEP_BATCH`
     members (padded), saved every `DT`: the circle, the figure-8 and the reproduce
     study's sweep step (`--dt 0.02 --batch 16`) share one compiled program."""
-    from udeslung.solvers import SolverConfig
-    from udeslung.sweep import cable_mass_sweep
+    from udeslung.solve.solvers import SolverConfig
+    from udeslung.studies.sweep import cable_mass_sweep
 
     res = cable_mass_sweep(u.presets.seed(), traj, np.asarray(masses, float), duration=duration,
                            save_dt=DT, beads=beads, batch=SWEEP_BATCH, pad=True,
@@ -114,7 +114,7 @@ def main(argv=None) -> int:
             print("wrote", name, file=sys.stderr)
     if want("paper_circle_closed_loop"):
         from udeslung.cables import ElasticCable
-        from udeslung.sweep import closed_loop_record
+        from udeslung.studies.sweep import closed_loop_record
 
         ds = closed_loop_record(u.presets.seed(), Circle(radius=2.0, speed=5.0), ts(), ElasticCable())
         save_dataset(os.path.join(a.out, "paper_circle_closed_loop.npz"), ds)

@@ -16,8 +16,14 @@ from hypothesis import strategies as st
 
 import udeslung as u
 from udeslung.cli import main
-from udeslung.dataset import FORMAT_VERSION, DatasetError, load_dataset
-from udeslung.importing import ImportOptions, column_names, import_record, load_params_file, parse_mapping
+from udeslung.data.dataset import FORMAT_VERSION, DatasetError, load_dataset
+from udeslung.data.importing import (
+    ImportOptions,
+    column_names,
+    import_record,
+    load_params_file,
+    parse_mapping,
+)
 
 SEED = u.get_preset("seed")
 N = SEED.n
@@ -556,8 +562,8 @@ def test_hdf5_without_h5py_says_how_to_install(files, monkeypatch, capsys):
 def test_trajectory_needing_a_slack_cable(files, capsys):
     """A load decelerated downward faster than g would need pushing cables: refused,
     naming the cable and the time (CLI `udeslung generate` and `generate_dataset`)."""
-    from udeslung.flatness import generate_dataset
-    from udeslung.trajectories import RestToRest
+    from udeslung.control.flatness import generate_dataset
+    from udeslung.control.trajectories import RestToRest
 
     argv = ["generate", "rest-to-rest", "--duration", "0.3", "--dt", "0.05", "--quiet",
             "--out", files["out"]]

@@ -196,11 +196,11 @@ def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
 def test_unrolled_stage_solvers_equal_diffrax():
     # benchmarks/stage_loop.py times diffrax's stage loop against the same methods with
     # their stages written out: on a damped oscillator under the PID controller they
-    # take the same steps to rounding (Tsit5) and equal the RK4 of udeslung.solvers
+    # take the same steps to rounding (Tsit5) and equal the RK4 of udeslung.solve.solvers
     import diffrax
 
     from benchmarks.stage_loop import UnrolledRK4, UnrolledTsit5
-    from udeslung.solvers import RK4
+    from udeslung.solve.solvers import RK4
 
     term = diffrax.ODETerm(lambda t, y, a: jnp.stack([y[1], -y[0] - 0.3 * y[1] + jnp.sin(2.0 * t)]))
     y0, ts = jnp.array([1.0, 0.0]), jnp.linspace(0.0, 5.0, 11)

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from udeslung.cables.catenary import solve_catenary
 from udeslung.cables.lumped import LumpedCable, LumpedCableState, chain_forces, static_chain
-from udeslung.catenary import solve_catenary
 
 G = 9.81
 A = np.array([0.0, 0.0, 0.0])
@@ -106,7 +106,7 @@ def test_damped_chain_settles_to_static_equilibrium():
     # line, with damping: the end forces settle to the Newton static solution.
     import diffrax
 
-    from udeslung.presets import seed
+    from udeslung.system.presets import seed
 
     n = 4
     cable = LumpedCable(beads=n, drag_linear=0.5)  # drag damps the pendulum modes

@@ -10,10 +10,9 @@ from _checks import system_energy
 
 import udeslung as u
 from udeslung.cables import LumpedCable, LumpedCableState, RigidChainCable
-from udeslung.cables.chain import hanging_chains, pretensioned_start
 from udeslung.dynamics import SlungLoadSystem, kinetic_energy, vector_field
-from udeslung.equilibrium import hover_tensions
-from udeslung.inputs import ConstantInputs
+from udeslung.scenarios import hanging_chains, hover_tensions, pretensioned_start
+from udeslung.system.inputs import ConstantInputs
 
 
 def test_validation():
@@ -157,7 +156,7 @@ def test_stiff_spring_chains_converge_to_the_links():
 def test_prestretched_elastic_start_is_the_elastic_hover():
     # Independent: `hover(elastic=True)` stretches each cable by T l / EA in closed form;
     # prestretched_start must reach the same state from the unstretched hover.
-    from udeslung.cables import prestretched_start
+    from udeslung.scenarios import prestretched_start
 
     p = u.presets.seed()
     rigid, inputs, t = u.hover(p)

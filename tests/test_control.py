@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung.cables import LumpedCable, lumped_hover
-from udeslung.control import ConstantReference, ControllerGains, GeometricController, hover_reference
+from udeslung.cables import LumpedCable
+from udeslung.control.geometric import (
+    ConstantReference,
+    ControllerGains,
+    GeometricController,
+    hover_reference,
+)
 from udeslung.dynamics import SlungLoadSystem
-from udeslung.rotations import quat_to_rot, rot_to_quat
+from udeslung.scenarios import lumped_hover
+from udeslung.system.rotations import quat_to_rot, rot_to_quat
 
 
 def _random_reference(key, n=3):
@@ -88,8 +94,8 @@ def test_hover_recovery_with_heavy_cables(preset):
 
 @pytest.mark.slow
 def test_closed_loop_circle_and_figure8_bounded_10s():
-    from udeslung.sweep import cable_mass_sweep
-    from udeslung.trajectories import Circle, Figure8
+    from udeslung.control.trajectories import Circle, Figure8
+    from udeslung.studies.sweep import cable_mass_sweep
 
     for preset in ("seed", "x500"):
         p = u.get_preset(preset)
@@ -113,9 +119,9 @@ def test_sample_reference_of_a_flatness_map_shares_its_second_stage(caplog):
     trajectory compiles only its load derivatives, not the stage every trajectory shares."""
     import logging
 
-    from udeslung.control import sample_reference
-    from udeslung.flatness import FlatnessMap, sample
-    from udeslung.trajectories import Circle, Lissajous
+    from udeslung.control.flatness import FlatnessMap, sample
+    from udeslung.control.geometric import sample_reference
+    from udeslung.control.trajectories import Circle, Lissajous
 
     p = u.presets.seed()
     ts = jnp.linspace(0.0, 1.0, 600)  # bucket 1024: a size no other test samples at

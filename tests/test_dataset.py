@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from udeslung import presets
-from udeslung.dataset import REQUIRED, Dataset, DatasetError, load_dataset, save_dataset
-from udeslung.flatness import generate_dataset
-from udeslung.trajectories import Circle
+from udeslung.control.flatness import generate_dataset
+from udeslung.control.trajectories import Circle
+from udeslung.data.dataset import REQUIRED, Dataset, DatasetError, load_dataset, save_dataset
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_round_trip_is_exact(generated, tmp_path):
     assert sorted(back.extras) == sorted(generated.extras)
     for k, v in generated.extras.items():
         assert np.array_equal(v, back.extras[k]), k
-    assert back.meta["generator"] == "udeslung.flatness.generate_dataset"
+    assert back.meta["generator"] == "udeslung.control.flatness.generate_dataset"
     assert back.meta["settings"]["trajectory"]["type"] == "Circle"
     assert back.system_params().n == 3
     np.testing.assert_array_equal(np.asarray(back.system_params().attach), np.asarray(presets.seed().attach))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung.simulate import _simulate
+from udeslung.solve.simulate import _simulate
 
 TIGHT = u.SolverConfig(method="tsit5", rtol=1e-12, atol=1e-12)
 E3 = np.array([0.0, 0.0, 1.0])
@@ -169,7 +169,7 @@ def test_quaternions_stay_unit_over_long_run():
 
 @pytest.mark.parametrize("cable", ["rigid", "elastic"])
 def test_one_evaluation_computes_each_rotation_once(monkeypatch, cable):
-    import udeslung.state as state_module
+    import udeslung.system.state as state_module
 
     params = u.presets.seed()
     state, inputs, _ = u.hover(params, elastic=cable == "elastic")

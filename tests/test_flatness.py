@@ -11,21 +11,21 @@ from hypothesis import strategies as st
 
 from udeslung import presets
 from udeslung.cables import RigidCable
-from udeslung.dynamics import SlungLoadSystem, evaluate
-from udeslung.equilibrium import hover_tensions
-from udeslung.flatness import (
+from udeslung.control.flatness import (
     DroneReference,
     FlatnessMap,
     generate_dataset,
     internal_force_pattern,
     sample,
 )
-from udeslung.inputs import ConstantInputs
-from udeslung.params import wrench_map
-from udeslung.simulate import simulate
-from udeslung.solvers import SolverConfig
-from udeslung.state import BodyState, SystemState
-from udeslung.trajectories import Circle, Figure8, Hover, Lissajous, LoadAttitude
+from udeslung.control.trajectories import Circle, Figure8, Hover, Lissajous, LoadAttitude
+from udeslung.dynamics import SlungLoadSystem, evaluate
+from udeslung.scenarios import hover_tensions
+from udeslung.solve.simulate import simulate
+from udeslung.solve.solvers import SolverConfig
+from udeslung.system.inputs import ConstantInputs
+from udeslung.system.params import wrench_map
+from udeslung.system.state import BodyState, SystemState
 
 E3 = np.array([0.0, 0.0, 1.0])
 TS = np.linspace(0.0, 2.0, 9)
@@ -129,7 +129,7 @@ def test_rigid_forward_model_agrees(name, n):
 
 
 def _quat(r):
-    from udeslung.rotations import rot_to_quat
+    from udeslung.system.rotations import rot_to_quat
 
     return rot_to_quat(r)
 

@@ -260,8 +260,8 @@ def test_paper_ude_problem_from_a_record(small_ude):
     --data` does), the problem is the one built from the flatness samples every 0.1 s:
     the same times and loss (1e-10 relative: different rounding of the sample times);
     a record whose interval does not divide `sample_dt`, or too short, is refused."""
-    from udeslung.flatness import generate_dataset
-    from udeslung.trajectories import Circle
+    from udeslung.control.flatness import generate_dataset
+    from udeslung.control.trajectories import Circle
 
     rec = generate_dataset(u.get_preset("seed"), Circle(radius=2.0, speed=5.0), np.arange(0.0, 0.425, 0.05))
     prob = gc.paper_ude_problem(horizon=0.3, sample_dt=0.1, record=rec)

@@ -16,8 +16,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 import udeslung as u
 from udeslung.cli import main
-from udeslung.dataset import load_dataset
-from udeslung.importing import (
+from udeslung.data.dataset import load_dataset
+from udeslung.data.importing import (
     ImportOptions,
     column_names,
     convert_frames,
@@ -30,7 +30,7 @@ from udeslung.importing import (
     slerp,
     smooth_derivative,
 )
-from udeslung.rotations import quat_to_rot, rot_to_quat, rpy_to_rot
+from udeslung.system.rotations import quat_to_rot, rot_to_quat, rpy_to_rot
 
 DOC = os.path.join(os.path.dirname(__file__), "..", "docs", "import.md")
 M = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])

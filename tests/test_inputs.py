@@ -1,5 +1,5 @@
 """Input interpolation: the not-a-knot spline used for recorded thrusts, moments and
-controller references (`udeslung.inputs.spline_coefficients`), checked against exact
+controller references (`udeslung.system.inputs.spline_coefficients`), checked against exact
 polynomials, its convergence order, and scipy's CubicSpline; the host-side
 backward-Hermite coefficients (`hermite_coefficients`) against diffrax's."""
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from udeslung.inputs import SampledInputs, cubic_evaluate, hermite_coefficients, spline_coefficients
+from udeslung.system.inputs import SampledInputs, cubic_evaluate, hermite_coefficients, spline_coefficients
 
 
 def _interp(t, coeffs, tq):

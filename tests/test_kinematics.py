@@ -2,7 +2,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import udeslung as u
-from udeslung.kinematics import attachment_acceleration, solve_spd3
+from udeslung.system.kinematics import attachment_acceleration, solve_spd3
 
 
 def test_solve_spd3_matches_lapack():

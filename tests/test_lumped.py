@@ -8,10 +8,11 @@ import pytest
 from _checks import system_energy
 
 import udeslung as u
-from udeslung.cables import LumpedCable, LumpedCableState, RigidCable, lumped_hover
+from udeslung.cables import LumpedCable, LumpedCableState, RigidCable
 from udeslung.cables.lumped import chain_forces
 from udeslung.dynamics import SlungLoadSystem, kinetic_energy, vector_field
-from udeslung.inputs import ConstantInputs, FunctionInputs
+from udeslung.scenarios import lumped_hover
+from udeslung.system.inputs import ConstantInputs, FunctionInputs
 
 
 def test_validation():

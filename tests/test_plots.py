@@ -14,7 +14,7 @@ import pytest
 
 import udeslung as u
 from udeslung.cli import main
-from udeslung.dataset import load_dataset
+from udeslung.data.dataset import load_dataset
 
 RECORD_FIGURES = ("rollout", "error", "relative", "scene")
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -33,14 +33,14 @@ def _assert_figures(folder, stems, formats=("png", "pdf")):
 
 def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver, batch, min_bead_mass,
                  threads, progress):
-    """Stands in for `udeslung.sweep.cable_mass_sweep` (whose closed-loop flatness
+    """Stands in for `udeslung.studies.sweep.cable_mass_sweep` (whose closed-loop flatness
     reference and controller take most of a minute to compile): every member hovers
     at the massless hover thrust with lumped cables of its mass, RK4 at 1 ms, for
     `duration` s. Returns a real `SweepResult`; `udeslung sweep` does the rest."""
     import equinox as eqx
 
     from udeslung.cables.lumped import LumpedCable
-    from udeslung.sweep import SweepResult, explicit_bead_mass_floor
+    from udeslung.studies.sweep import SweepResult, explicit_bead_mass_floor
 
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
     cable = LumpedCable(beads=beads, min_bead_mass=explicit_bead_mass_floor(params, beads, 1e-3))
@@ -75,7 +75,7 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("UDESLUNG_CACHE", "off")  # no persistent compilation cache outside tmp
-        mp.setattr("udeslung.sweep.cable_mass_sweep", _hover_sweep)
+        mp.setattr("udeslung.studies.sweep.cable_mass_sweep", _hover_sweep)
         return _make_runs(root)
 
 
@@ -148,7 +148,7 @@ def test_plotted_rollout_is_the_evaluated_one(runs):
     np.testing.assert_array_equal(d.pred_drone_pos[0, 0], ds.drone_pos[0])
     p = ds.system_params()
     for k in (0, 5, 10):
-        state = u.dataset.initial_state(ds, k)
+        state = u.data.dataset.initial_state(ds, k)
         ext = u.external_wrenches(p, state, jnp.asarray(ds.thrust[k]), jnp.asarray(ds.moment[k]))
         r, _, _ = relative_motion(p, state, ext)
         np.testing.assert_allclose(d.rel[k], np.asarray(r), rtol=0, atol=1e-12)

@@ -8,7 +8,7 @@ import pytest
 
 import udeslung as u
 from udeslung.cli import main
-from udeslung.dataset import Dataset, make_meta, save_dataset
+from udeslung.data.dataset import Dataset, make_meta, save_dataset
 
 
 def _hover_dataset(path, samples=3):

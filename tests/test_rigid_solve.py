@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 import udeslung as u
 from udeslung.cables import LumpedCableState, RigidChainCable
 from udeslung.cables.rigid import constraint_residual
-from udeslung.kinematics import Wrenches
-from udeslung.rotations import quat_normalize
+from udeslung.system.kinematics import Wrenches
+from udeslung.system.rotations import quat_normalize
 
 
 def _random_case(n, seed):

@@ -12,8 +12,9 @@ import pytest
 import udeslung as u
 from udeslung.cables.lumped import LumpedCableState, chain_forces
 from udeslung.cli import main
-from udeslung.dataset import load_dataset
-from udeslung.sweep import (
+from udeslung.control.trajectories import Circle
+from udeslung.data.dataset import load_dataset
+from udeslung.studies.sweep import (
     _member,
     cable_mass_sweep,
     closed_loop_setup,
@@ -21,7 +22,6 @@ from udeslung.sweep import (
     fixed_substeps,
     parse_grid,
 )
-from udeslung.trajectories import Circle
 
 
 def test_parse_grid():

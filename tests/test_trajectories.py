@@ -9,9 +9,7 @@ import numpy as np
 import pytest
 
 from udeslung.cli import main
-from udeslung.dataset import load_dataset
-from udeslung.rotations import hat
-from udeslung.trajectories import (
+from udeslung.control.trajectories import (
     _S_COEFFS,
     BLEND_ORDER,
     Circle,
@@ -27,6 +25,8 @@ from udeslung.trajectories import (
     smoothstep,
     taylor,
 )
+from udeslung.data.dataset import load_dataset
+from udeslung.system.rotations import hat
 
 
 def test_circle_derivatives_are_analytic():

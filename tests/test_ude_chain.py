@@ -12,8 +12,8 @@ from _checks import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.cables import RigidChainCable
-from udeslung.solvers import SolverConfig
-from udeslung.sweep import closed_loop_dataset
+from udeslung.solve.solvers import SolverConfig
+from udeslung.studies.sweep import closed_loop_dataset
 from udeslung.ude import (
     ModelSpec,
     Normalisation,
@@ -39,7 +39,7 @@ def _net(spec, key, zero=False):
 @pytest.fixture(scope="module")
 def record():
     """A 0.6 s closed-loop spring-bead (LumpedCable, 2 beads) record with 0.1 kg cables."""
-    from udeslung.trajectories import Circle
+    from udeslung.control.trajectories import Circle
 
     return closed_loop_dataset(u.presets.seed(), Circle(radius=1.5, speed=3.0), np.arange(0.0, 0.61, 0.02),
                                cable_mass=0.1)

@@ -10,10 +10,10 @@ import pytest
 
 import udeslung as u
 from udeslung.cables import ElasticCable
-from udeslung.dataset import load_dataset, save_dataset
-from udeslung.solvers import SolverConfig
-from udeslung.sweep import closed_loop_record
-from udeslung.trajectories import Circle
+from udeslung.control.trajectories import Circle
+from udeslung.data.dataset import load_dataset, save_dataset
+from udeslung.solve.solvers import SolverConfig
+from udeslung.studies.sweep import closed_loop_record
 from udeslung.ude import config_from_dict
 from udeslung.ude.data import has_controller, make_windows
 from udeslung.ude.evaluation import evaluate_model, rollout_windows
@@ -63,7 +63,7 @@ def test_controller_windows_batch_under_vmap(record):
 
 
 def test_records_without_a_controller_are_rejected_by_name(tmp_path):
-    from udeslung.flatness import generate_dataset
+    from udeslung.control.flatness import generate_dataset
 
     ds = generate_dataset(u.presets.seed(), Circle(radius=2.0, speed=5.0), np.arange(0.0, 0.2, DT))
     assert not has_controller(ds)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung.dataset import dataset_from_solution
+from udeslung.data.dataset import dataset_from_solution
 from udeslung.ude import (
     ModelFileError,
     ModelSpec,
@@ -174,7 +174,7 @@ def test_rigid_hybrid_keeps_the_constraint_with_a_correction(getkey):
         thrust=jnp.full(3, 7.0), moment=jnp.zeros((3, 3))))
     _, _, cf, acc = u.evaluate(0.0, state, system)
     p_att, pdot = u.attachment_points(p, state.load)
-    from udeslung.kinematics import attachment_acceleration
+    from udeslung.system.kinematics import attachment_acceleration
 
     pdd = attachment_acceleration(p, state.load, acc.load_acc, acc.load_alpha)
     d, dd = state.drones.pos - p_att, state.drones.vel - pdot
@@ -193,8 +193,8 @@ def test_free_relative_acceleration_is_independent_of_the_cables(getkey):
     p = u.presets.seed()
     state, ext = _moving_state(p, getkey())
     r, v, a = relative_motion(p, state, ext)
-    acc = u.kinematics.body_accelerations(p, state.drones, state.load, ext)
-    from udeslung.kinematics import attachment_acceleration
+    acc = u.system.kinematics.body_accelerations(p, state.drones, state.load, ext)
+    from udeslung.system.kinematics import attachment_acceleration
 
     pdd = attachment_acceleration(p, state.load, acc.load_acc, acc.load_alpha)
     rot = state.load.rot

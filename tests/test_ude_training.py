@@ -18,7 +18,7 @@ import pytest
 from _checks import assert_matches_central_differences
 
 import udeslung as u
-from udeslung.dataset import DatasetError, dataset_from_solution, make_meta, save_dataset
+from udeslung.data.dataset import DatasetError, dataset_from_solution, make_meta, save_dataset
 from udeslung.ude import (
     LossStatic,
     config_from_dict,
@@ -196,7 +196,7 @@ def test_dataset_with_other_n_is_rejected():
     s, inp, _ = u.hover(p4)
     T = 3
     rep = lambda x: np.repeat(np.asarray(x)[None], T, 0)
-    ds = u.dataset.Dataset(
+    ds = u.data.dataset.Dataset(
         t=np.arange(T, dtype=float), **{f"drone_{k}": rep(getattr(s.drones, k)) for k in
                                          ("pos", "vel", "quat", "omega")},
         **{f"load_{k}": rep(getattr(s.load, k)) for k in ("pos", "vel", "quat", "omega")},

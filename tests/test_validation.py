@@ -15,9 +15,8 @@ import pytest
 
 from udeslung import presets
 from udeslung.cables import LumpedCable, RigidCable, RigidChainCable
-from udeslung.control import ControllerGains, SampledReference
-from udeslung.inputs import ConstantInputs, SampledInputs
-from udeslung.trajectories import (
+from udeslung.control.geometric import ControllerGains, SampledReference
+from udeslung.control.trajectories import (
     Circle,
     Figure8,
     Hover,
@@ -26,6 +25,7 @@ from udeslung.trajectories import (
     LoadAttitude,
     RestToRest,
 )
+from udeslung.system.inputs import ConstantInputs, SampledInputs
 
 NAN = float("nan")
 INF = float("inf")
@@ -164,7 +164,7 @@ def test_trajectories(build, where):
 
 def test_trajectory_derivatives_stay_finite_at_the_limit():
     """A fast but accepted circle has finite 6th derivatives (the flatness map's)."""
-    from udeslung.trajectories import derivatives
+    from udeslung.control.trajectories import derivatives
 
     c = Circle(radius=1e-6, speed=1e30)  # ω = 1e36 rad/s: ω⁷ r = 1e246
     assert np.all(np.isfinite(np.asarray(derivatives(c, 0.3, 6))))
@@ -243,7 +243,7 @@ def test_constructors_accept_tracers():
 def test_rigid_alpha_vmapped_in_a_simulation():
     """A vmapped alpha goes through `RigidCable` inside a compiled right-hand side."""
     from udeslung.dynamics import SlungLoadSystem, evaluate
-    from udeslung.equilibrium import hover
+    from udeslung.scenarios import hover
 
     p = presets.seed()
     state, inputs = hover(p)[:2]

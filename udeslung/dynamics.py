@@ -14,11 +14,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .cables._base import AbstractCableModel, CableForces
-from .inputs import AbstractInputs
-from .kinematics import Wrenches, body_accelerations, cable_wrench_on_load
-from .params import SystemParams
-from .rotations import quat_derivative
-from .state import BodyState, SystemState
+from .system.inputs import AbstractInputs
+from .system.kinematics import Wrenches, body_accelerations, cable_wrench_on_load
+from .system.params import SystemParams
+from .system.rotations import quat_derivative
+from .system.state import BodyState, SystemState
 
 E3 = jnp.array([0.0, 0.0, 1.0])
 

@@ -46,8 +46,8 @@ import numpy as np
 from ._threads import map_in_order
 from ._validate import integer
 from .dynamics import vector_field
-from .solvers import SolverConfig, flat_term, rk4_step
-from .state import SystemState
+from .solve.solvers import SolverConfig, flat_term, rk4_step
+from .system.state import SystemState
 
 FD_SCHEMES = ("forward", "central", "five_point")
 AD_MODES = ("reverse", "forward")
@@ -529,11 +529,11 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
     them again; `preset`, `radius` and `speed` are then not used."""
     import equinox as eqx
 
-    from .dataset import initial_state
+    from .control.flatness import generate_dataset
+    from .control.trajectories import Circle
+    from .data.dataset import initial_state
     from .dynamics import SlungLoadSystem, external_wrenches
-    from .flatness import generate_dataset
-    from .presets import get_preset
-    from .trajectories import Circle
+    from .system.presets import get_preset
     from .ude import ModelSpec, TensionNetwork, cable_features, fit_channel_scales, make_windows, split
     from .ude.data import record_states
     from .ude.features import fit_normalisation

@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import udeslung as u
-from udeslung.flatness import FlatnessMap
-from udeslung.trajectories import Circle
+from udeslung.control.flatness import FlatnessMap
+from udeslung.control.trajectories import Circle
 
 
 def cases():

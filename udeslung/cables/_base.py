@@ -3,9 +3,9 @@ import abc
 import equinox as eqx
 from jaxtyping import Array, Float, PyTree
 
-from ..kinematics import Wrenches
-from ..params import SystemParams
-from ..state import BodyState, SystemState
+from ..system.kinematics import Wrenches
+from ..system.params import SystemParams
+from ..system.state import BodyState, SystemState
 
 
 class CableForces(eqx.Module):

@@ -43,19 +43,16 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ..equilibrium import hover_tensions
-from ..inputs import ConstantInputs
-from ..kinematics import (
+from ..system.kinematics import (
     Wrenches,
     attachment_acceleration,
     attachment_points,
     body_accelerations,
     cable_wrench_on_load,
 )
-from ..params import SystemParams
-from ..state import BodyState, SystemState
+from ..system.params import SystemParams
+from ..system.state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
 from .lumped import (
     LumpedCableState,
@@ -249,51 +246,3 @@ def _tridiagonal_spd(diag, off, rhs):
     for j in range(k - 2, -1, -1):
         x.append(dp[j] - cp[j][:, None] * x[-1])
     return jnp.stack(x[::-1], axis=1)
-
-
-def hanging_chains(params: SystemParams, beads: int) -> tuple[SystemState, ConstantInputs]:
-    """A level load at rest at the origin, every chain of `beads` beads hanging straight
-    up from its attachment point at its link lengths (world frame, z up), and the
-    constant inputs that hold it: thrust `(m_i + cable mass_i) g + T_i` with `T_i` the
-    massless hover tensions (`equilibrium.hover_tensions`), no moments. An exact
-    equilibrium of `RigidChainCable(beads=beads)`, built without its solve."""
-    rest = np.asarray(segment_rest(params.cable_length, beads))
-    attach = np.asarray(params.attach)
-    heights = np.cumsum(rest[:, ::-1], axis=1)[:, ::-1]  # node j above its attachment point
-    up = np.array([0.0, 0.0, 1.0])
-    bead_pos = attach[:, None, :] + heights[:, 1:, None] * up
-    state = SystemState(drones=BodyState.at_rest(attach + heights[:, :1] * up[None]),
-                        load=BodyState.at_rest(np.zeros(3)),
-                        cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros_like(bead_pos)))
-    g = float(params.g)
-    thrust = (np.asarray(params.drone_mass) + np.asarray(params.cable_mass)) * g + hover_tensions(params)
-    return state, ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((params.n, 3)))
-
-
-def pretensioned_start(params: SystemParams, cable, state: SystemState, ext: Wrenches) -> SystemState:
-    """A spring-bead (`LumpedCable`) state whose segments already carry the forces
-    that inextensible links would carry, instead of starting unstretched.
-
-    Beads on the straight line at their rest lengths carry no force at all, so a
-    simulation started there has the load in free fall at t = 0 and rings the
-    cables' axial modes for the first ~0.2 s. Here the link forces f_j of the
-    `RigidChainCable` with the same beads, masses and drag are solved at `state`
-    under the non-cable wrenches `ext` (thrust at t = 0), each segment is stretched
-    by `max(f_j, 0) / k_j`, and the chain is laid out again along the same straight
-    line from the attachment point; the drone moves outwards by the total stretch
-    (≈ 1 mm for the seed preset). Velocities are kept. Traceable (use under `vmap`).
-    """
-    link = RigidChainCable(beads=cable.beads, drag_linear=cable.drag_linear,
-                           drag_quadratic=cable.drag_quadratic, min_bead_mass=cable.min_bead_mass)
-    f = link.solve(state, params, ext).segment
-    k, _ = cable.segment_stiffness(params)
-    lengths = cable.segment_rest(params) + jnp.maximum(f, 0.0) / k  # (n, N+1), drone end first
-    p, _ = attachment_points(params, state.load)
-    d = state.drones.pos - p
-    e = d / jnp.linalg.norm(d, axis=-1, keepdims=True)  # attachment → drone
-    from_attach = jnp.cumsum(lengths[:, ::-1], axis=1)[:, ::-1]  # node j's distance from p, j = 0 … N
-    drone_pos = p + from_attach[:, 0:1] * e
-    bead_pos = p[:, None, :] + from_attach[:, 1:, None] * e[:, None, :]
-    drones = BodyState(pos=drone_pos, vel=state.drones.vel, quat=state.drones.quat, omega=state.drones.omega)
-    return SystemState(drones=drones, load=state.load,
-                       cable=LumpedCableState(pos=bead_pos, vel=state.cable.vel))

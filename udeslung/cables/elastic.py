@@ -1,8 +1,7 @@
 import jax.numpy as jnp
 
-from ..state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
-from .rigid import RigidCable, _cable_geometry
+from .rigid import cable_geometry
 
 
 class ElasticCable(AbstractCableModel):
@@ -15,7 +14,7 @@ class ElasticCable(AbstractCableModel):
     """
 
     def __call__(self, t, state, params, ext) -> CableForces:
-        d, ddot, length, q = _cable_geometry(params, state)
+        d, ddot, length, q = cable_geometry(params, state)
         l0 = params.cable_length
         stretch = length - l0
         rate = jnp.sum(d * ddot, axis=-1) / length
@@ -26,25 +25,6 @@ class ElasticCable(AbstractCableModel):
 
     def potential_energy(self, state, params):
         """Elastic energy Σ ½ (EA/l) s₊² in J."""
-        _, _, length, _ = _cable_geometry(params, state)
+        _, _, length, _ = cable_geometry(params, state)
         s = jnp.maximum(length - params.cable_length, 0.0)
         return jnp.sum(0.5 * params.cable_ea / params.cable_length * s**2)
-
-
-def prestretched_start(params, state: SystemState, ext) -> SystemState:
-    """`state` with every elastic cable already stretched to carry the tension a rigid
-    cable would carry (`RigidCable` at `state` under the non-cable wrenches `ext`).
-
-    A cable at exactly its rest length carries nothing, so a simulation started there
-    drops the load at t = 0 and rings the axial mode. Here drone i moves outwards
-    along its cable by `max(T_i, 0) l_i / EA_i` (≈ 1 mm for the seed preset);
-    velocities are kept. Traceable.
-    """
-    tension = RigidCable()(0.0, state, params, ext).tension
-    d, _, length, _ = _cable_geometry(params, state)
-    e = d / length[:, None]  # attachment point → drone, world
-    p = state.drones.pos - d
-    target = params.cable_length * (1.0 + jnp.maximum(tension, 0.0) / params.cable_ea)
-    drones = BodyState(pos=p + target[:, None] * e, vel=state.drones.vel, quat=state.drones.quat,
-                       omega=state.drones.omega)
-    return SystemState(drones=drones, load=state.load, cable=state.cable)

@@ -35,11 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..equilibrium import hover_tensions
-from ..inputs import ConstantInputs
-from ..kinematics import attachment_points
-from ..params import SystemParams, _concrete
-from ..state import BodyState, SystemState
+from ..system.kinematics import attachment_points
+from ..system.params import SystemParams, _concrete
+from ..system.state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
 
 _E3 = jnp.array([0.0, 0.0, 1.0])
@@ -237,43 +235,6 @@ class LumpedCable(AbstractCableModel):
         s = jnp.maximum(self.chain(params, state).stretch, 0.0)
         return grav + jnp.sum(0.5 * k * s**2)
 
-
-def lumped_hover(params: SystemParams, cable: LumpedCable, *, load_pos=(0.0, 0.0, 0.0)):
-    """Exact static hover with vertical cables that have mass.
-
-    The load-end segment of cable i carries the massless hover tension T_i
-    (`hover_tensions`); each bead above adds its weight, so segment j (counted from
-    the drone) carries `T_i + (N − j) m_b g` and is stretched by that over k. The
-    drone carries `m_i g + T_i + m_c,i g`. Returns `(SystemState, ConstantInputs,
-    load_end_tension (n,), drone_end_tension (n,))`, NumPy tensions in N.
-    """
-    t_load = hover_tensions(params)
-    n, nb = params.n, cable.beads
-    m_b = np.asarray(params.cable_mass) / nb
-    g = float(params.g)
-    rest = np.asarray(cable.segment_rest(params))
-    k = np.asarray(params.cable_ea)[:, None] / rest
-    # segment j from the drone (j = 0 … N) carries T + (N − j) m_b g
-    seg = t_load[:, None] + (nb - np.arange(nb + 1))[None, :] * (m_b * g)[:, None]
-    lengths = rest + seg / k  # (n, N+1)
-    load_pos = np.asarray(load_pos, dtype=float)
-    attach_w = load_pos[None, :] + np.asarray(params.attach)  # level load, identity attitude
-    heights = np.cumsum(lengths[:, ::-1], axis=1)[:, ::-1]  # height of node j above the attachment
-    bead_z = attach_w[:, 2:3] + heights[:, 1:]
-    bead_pos = np.concatenate([np.broadcast_to(attach_w[:, None, :2], (n, nb, 2)), bead_z[..., None]],
-                              axis=-1)
-    drone_pos = attach_w + heights[:, 0:1] * np.array([[0.0, 0.0, 1.0]])
-    state = SystemState(
-        drones=BodyState.at_rest(drone_pos),
-        load=BodyState.at_rest(load_pos),
-        cable=LumpedCableState(pos=jnp.asarray(bead_pos), vel=jnp.zeros((n, nb, 3))),
-    )
-    t_drone = seg[:, 0]
-    thrust = np.asarray(params.drone_mass) * g + t_drone
-    inputs = ConstantInputs(thrust=jnp.asarray(thrust), moment=jnp.zeros((n, 3)))
-    return state, inputs, t_load, t_drone
-
-
 def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterations: int = 50):
     """Static equilibrium of one bead chain hung between fixed points `a`, `b` (3,) m.
 
@@ -295,7 +256,7 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
     if guess is None:
         s = (jnp.arange(beads, dtype=float) + 0.5) / beads
         if float(jnp.linalg.norm((b - a)[:2])) > 1e-9:
-            from ..catenary import solve_catenary
+            from .catenary import solve_catenary
 
             guess = solve_catenary(a, b, length, mass, ea, g).points(s * length)
         else:  # one vertical: the straight line (taut only if |b - a| > length)

@@ -1,7 +1,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from ..kinematics import (
+from ..system.kinematics import (
     Wrenches,
     attachment_acceleration,
     attachment_points,
@@ -9,12 +9,12 @@ from ..kinematics import (
     cable_wrench_on_load,
     solve_spd3,
 )
-from ..params import _concrete
-from ..rotations import matvec, rmatvec
+from ..system.params import _concrete
+from ..system.rotations import matvec, rmatvec
 from ._base import AbstractCableModel, CableForces
 
 
-def _cable_geometry(params, state):
+def cable_geometry(params, state):
     p, pdot = attachment_points(params, state.load)
     d = state.drones.pos - p  # attachment → drone, world
     ddot = state.drones.vel - pdot
@@ -27,7 +27,7 @@ def constraint_residual(params, state, ext: Wrenches, alpha, tension):
     """Stabilised constraint acceleration `φ̈_i + 2α φ̇_i + α² φ_i` (n,) m²/s² of the
     rigid cables, for trial tensions `tension` (n,) N and non-cable wrenches `ext`.
     Affine in `tension`; `RigidCable` solves it for zero."""
-    d, ddot, length, q = _cable_geometry(params, state)
+    d, ddot, length, q = cable_geometry(params, state)
     phi = 0.5 * (length**2 - params.cable_length**2)
     phid = jnp.sum(d * ddot, axis=-1)
     on_drone = tension[:, None] * q
@@ -75,7 +75,7 @@ class RigidCable(AbstractCableModel):
             raise ValueError(" ".join(msg.split()))  # one line (array reprs)
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
-        _, _, length, q = _cable_geometry(params, state)
+        _, _, length, q = cable_geometry(params, state)
         r0 = constraint_residual(params, state, ext, self.alpha, jnp.zeros_like(length))
         tension = _solve_tensions(params, state.load, q, r0 / length)
         on_drone = tension[:, None] * q
@@ -122,7 +122,7 @@ def rigid_tension_formula(params, state, thrust_force, load_acc, load_alpha):
     `load_acc` (world) and `load_alpha` (body) the load's accelerations. An
     independent check of `RigidCable`.
     """
-    d, ddot, length, q = _cable_geometry(params, state)
+    d, ddot, length, q = cable_geometry(params, state)
     omega_sq = jnp.sum(ddot**2, axis=-1) / length**2  # |q̇|² = |ω_i|²
     pdd = attachment_acceleration(params, state.load, load_acc, load_alpha)
     e3 = jnp.array([0.0, 0.0, 1.0], dtype=d.dtype)

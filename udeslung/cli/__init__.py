@@ -63,13 +63,13 @@ def main(argv=None) -> int:
         print("udeslung: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - translated to a one-line message below
-        from ..dataset import DatasetError
+        from ..data.dataset import DatasetError
 
         if args.debug:
             raise
         # an OSError naming a file (exists, is a directory, permission) is about the user's paths
         path_error = isinstance(e, OSError) and getattr(e, "filename", None) is not None
-        from ..simulate import SolverError
+        from ..solve.simulate import SolverError
 
         one_line = " ".join(str(e).split())
         if path_error and e.errno in _PATH_REASONS:

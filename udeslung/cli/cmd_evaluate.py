@@ -3,8 +3,8 @@
 import json
 import os
 
-from ..dataset import load_dataset
-from ..solvers import METHODS
+from ..data.dataset import load_dataset
+from ..solve.solvers import METHODS
 from . import UserError
 from ._common import positive_float, progress, write_json
 
@@ -35,7 +35,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..cables import ElasticCable, RigidCable
-    from ..solvers import SolverConfig
+    from ..solve.solvers import SolverConfig
     from ..ude.data import check_compatible
     from ..ude.evaluation import evaluate_model
     from ..ude.models import zero_correction

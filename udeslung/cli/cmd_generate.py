@@ -5,9 +5,9 @@ import math
 
 import numpy as np
 
-from ..dataset import MAX_SAMPLES
-from ..presets import PRESETS, get_preset
-from ..trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
+from ..control.trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
+from ..data.dataset import MAX_SAMPLES
+from ..system.presets import PRESETS, get_preset
 from . import UserError
 from ._common import make_parent, positive_float, progress
 
@@ -118,8 +118,8 @@ def _check_applicable(args, lumped: bool) -> None:
 
 
 def run(args) -> int:
-    from ..dataset import save_dataset
-    from ..flatness import generate_dataset
+    from ..control.flatness import generate_dataset
+    from ..data.dataset import save_dataset
 
     if not args.out.endswith(".npz"):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
@@ -133,7 +133,7 @@ def run(args) -> int:
                    f"t = 0 … {ts[-1]:.6g} s ...")
     settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
     if lumped:
-        from ..sweep import closed_loop_dataset
+        from ..studies.sweep import closed_loop_dataset
 
         beads = 2 if args.beads is None else args.beads
         if beads < 1:

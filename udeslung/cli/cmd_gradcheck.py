@@ -10,7 +10,7 @@ import numpy as np
 
 from .._threads import usable_cpus
 from .._validate import integer, number
-from ..solvers import METHODS, SolverConfig, fixed_step_checkpoints
+from ..solve.solvers import METHODS, SolverConfig, fixed_step_checkpoints
 from . import UserError
 from ._common import make_parent, progress, write_json
 
@@ -157,7 +157,7 @@ def load_config(path: str | None) -> dict:
     _keys("config", raw, {"problem", "check", "case"})
     prob = {**PROBLEM_KEYS, **_table("problem", raw.get("problem", {}))}
     _keys("problem", prob, set(PROBLEM_KEYS))
-    from ..presets import PRESETS
+    from ..system.presets import PRESETS
 
     if not isinstance(prob["preset"], str) or prob["preset"] not in PRESETS:
         raise UserError(f"problem.preset: expected one of {sorted(PRESETS)}, got {prob['preset']!r}")
@@ -265,7 +265,7 @@ def run(args) -> int:
     t_start = time.perf_counter()
     record = None
     if getattr(args, "data", None):
-        from ..dataset import load_dataset
+        from ..data.dataset import load_dataset
 
         record = load_dataset(args.data)
     progress(args, "building the paper-network UDE problem ("

@@ -2,8 +2,8 @@
 
 import os
 
-from ..dataset import save_dataset
-from ..importing import FORMATS, ImportOptions, import_record
+from ..data.dataset import save_dataset
+from ..data.importing import FORMATS, ImportOptions, import_record
 from . import UserError
 from ._common import make_parent, progress
 

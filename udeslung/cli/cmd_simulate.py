@@ -5,7 +5,8 @@ rest, rigid cables), or replay a dataset's inputs (`--data`) from its first stat
 import numpy as np
 
 from ..cables import ElasticCable, RigidCable
-from ..dataset import (
+from ..control.trajectories import TRAJECTORIES, make_trajectory
+from ..data.dataset import (
     MAX_SAMPLES,
     QUAT_NORM_TOL,
     dataset_from_solution,
@@ -13,12 +14,11 @@ from ..dataset import (
     load_dataset,
     save_dataset,
 )
-from ..equilibrium import hover
-from ..inputs import SampledInputs
-from ..presets import PRESETS, get_preset
-from ..simulate import simulate
-from ..solvers import METHODS, SolverConfig
-from ..trajectories import TRAJECTORIES, make_trajectory
+from ..scenarios import hover
+from ..solve.simulate import simulate
+from ..solve.solvers import METHODS, SolverConfig
+from ..system.inputs import SampledInputs
+from ..system.presets import PRESETS, get_preset
 from . import UserError
 from ._common import positive_float, progress
 
@@ -83,7 +83,7 @@ def run(args) -> int:
     else:
         import equinox as eqx
 
-        from ..flatness import FlatnessMap, sample
+        from ..control.flatness import FlatnessMap, sample
 
         params = get_preset(args.preset)
         traj = make_trajectory(args.trajectory)

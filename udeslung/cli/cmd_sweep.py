@@ -7,9 +7,9 @@ import math
 import os
 
 from .._threads import usable_cpus
-from ..presets import PRESETS, get_preset
-from ..solvers import SolverConfig
-from ..trajectories import TRAJECTORIES
+from ..control.trajectories import TRAJECTORIES
+from ..solve.solvers import SolverConfig
+from ..system.presets import PRESETS, get_preset
 from . import UserError
 from ._common import add_format_argument, count_or_auto, figure_formats, positive_float, progress, write_json
 
@@ -93,7 +93,7 @@ def sweep_solver(args) -> SolverConfig:
 
 
 def run(args) -> int:
-    from ..sweep import cable_mass_sweep, parse_grid
+    from ..studies.sweep import cable_mass_sweep, parse_grid
     from ._common import compile_cache
     from .cmd_generate import trajectory_from_args
 
@@ -123,7 +123,7 @@ def run(args) -> int:
         row["dataset"] = ""
         if row["success"] and not args.no_datasets:
             name = f"member_{b:0{width}d}.npz"
-            from ..dataset import save_dataset
+            from ..data.dataset import save_dataset
 
             save_dataset(os.path.join(args.out, name), res.dataset(b))
             row["dataset"] = name

@@ -11,7 +11,7 @@ import json
 import os
 import signal
 
-from ..dataset import load_dataset
+from ..data.dataset import load_dataset
 from . import UserError
 from ._common import add_format_argument, compile_cache, figure_formats, progress, write_json
 

@@ -113,7 +113,7 @@ def _attach_and_rel(attach_body, load_pos, load_quat, drone_pos):
     (…, 4) and `drone_pos` (…, n, 3)."""
     import jax
 
-    from ..rotations import quat_to_rot
+    from ..system.rotations import quat_to_rot
 
     rot = np.asarray(jax.jit(quat_to_rot)(np.asarray(load_quat)))  # (…, 3, 3), load body → world
     attach = load_pos[..., None, :] + np.einsum("...ij,nj->...ni", rot, attach_body)
@@ -282,8 +282,8 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     """All figures of a `udeslung train` run folder (see `train_figures`). Training
     and evaluation records that no longer exist are reported through `progress` and
     skipped."""
-    from ..dataset import load_dataset
-    from ..solvers import SolverConfig
+    from ..data.dataset import load_dataset
+    from ..solve.solvers import SolverConfig
     from ..ude.config import config_from_dict
     from ..ude.serialization import load_model
 
@@ -322,7 +322,7 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
 def plot_sweep(run_dir: str, out_dir: str | None = None, formats=FORMATS,
                progress: Callable[[str], None] | None = None) -> list[str]:
     """Figures of a `udeslung sweep` folder (see the module docstring)."""
-    from ..dataset import load_dataset
+    from ..data.dataset import load_dataset
 
     out_dir = out_dir or run_dir
     summary = _read_json(os.path.join(run_dir, "summary.json"))

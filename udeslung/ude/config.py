@@ -45,7 +45,7 @@ import tomllib
 from typing import Any
 
 from .._validate import number
-from ..solvers import ADJOINTS, METHODS, SolverConfig
+from ..solve.solvers import ADJOINTS, METHODS, SolverConfig
 from .data import CHANNELS, INPUTS
 from .models import ModelSpec
 

@@ -18,12 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..control import ControllerGains, GeometricController
-from ..dataset import Dataset
-from ..flatness import DroneReference
-from ..inputs import AbstractInputs, cubic_evaluate, spline_coefficients
-from ..params import SystemParams
-from ..state import BodyState, SystemState
+from ..control.flatness import DroneReference
+from ..control.geometric import ControllerGains, GeometricController
+from ..data.dataset import Dataset
+from ..system.inputs import AbstractInputs, cubic_evaluate, spline_coefficients
+from ..system.params import SystemParams
+from ..system.state import BodyState, SystemState
 
 _BODY = ("pos", "vel", "quat", "omega")
 CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
@@ -32,7 +32,7 @@ CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
 
 class WindowInputs(AbstractInputs):
     """Thrust and moment on one window: the record's not-a-knot cubic spline
-    (`udeslung.inputs.spline_coefficients` of the **whole** record, sliced), so a
+    (`udeslung.system.inputs.spline_coefficients` of the **whole** record, sliced), so a
     window sees exactly the inputs a whole-record rollout sees."""
 
     ts: Float[Array, " H1"]

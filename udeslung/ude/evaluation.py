@@ -21,9 +21,9 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ..dataset import Dataset
+from ..data.dataset import Dataset
 from ..dynamics import SlungLoadSystem, evaluate
-from ..solvers import SolverConfig
+from ..solve.solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
 from .models import TensionNetwork, with_dense

@@ -20,10 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..kinematics import Wrenches, attachment_acceleration, attachment_points, solve_spd3
-from ..params import SystemParams
-from ..rotations import matvec, rmatvec
-from ..state import SystemState
+from ..system.kinematics import Wrenches, attachment_acceleration, attachment_points, solve_spd3
+from ..system.params import SystemParams
+from ..system.rotations import matvec, rmatvec
+from ..system.state import SystemState
 
 GROUPS = ("r", "v", "a")
 

@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solvers import SolverConfig, flat_term, saved_at
-from ..state import SystemState
+from ..solve.solvers import SolverConfig, flat_term, saved_at
+from ..system.state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import DENSE, TensionNetwork, with_dense
 
@@ -102,7 +102,7 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     state), and the returned states carry that cable state.
 
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
-    sample interval (`udeslung.solvers.saved_at`), so every window of a batch takes
+    sample interval (`udeslung.solve.solvers.saved_at`), so every window of a batch takes
     the same steps and the saved times are step ends. Other methods use their
     adaptive controller.
     """

@@ -43,9 +43,9 @@ from .._validate import flag, number
 from ..cables._base import AbstractCableModel, CableForces
 from ..cables.chain import RigidChainCable
 from ..cables.lumped import LumpedCableState
-from ..cables.rigid import RigidCable, _cable_geometry
-from ..kinematics import Wrenches, cable_wrench_on_load
-from ..rotations import matvec
+from ..cables.rigid import RigidCable, cable_geometry
+from ..system.kinematics import Wrenches, cable_wrench_on_load
+from ..system.rotations import matvec
 from .features import Normalisation, cable_features
 
 KINDS = ("massless", "massive")
@@ -251,7 +251,7 @@ class TensionNetwork(AbstractCableModel):
             return CableForces(on_drone=sol.on_drone + c_d, on_load=sol.on_load + c_l,
                                tension=sol.segment[:, 0],
                                state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
-        d, ddot, length, q = _cable_geometry(params, state)
+        d, ddot, length, q = cable_geometry(params, state)
         if spec.physics == "rigid":
             f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
             ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..dataset import Dataset
+from ..data.dataset import Dataset
 from ..dynamics import external_wrenches
 from .checkpoint import load_checkpoint, read_header, save_checkpoint
 from .config import TrainConfig

@@ -5,9 +5,9 @@ import dataclasses
 
 import numpy as np
 
+from ...system.params import SystemParams
+from ...system.rotations import quat_to_rot
 from ..dataset import MAX_SAMPLES, OPTIONAL, REQUIRED, Dataset, DatasetError, make_meta
-from ..params import SystemParams
-from ..rotations import quat_to_rot
 from ._conventions import convert_frames
 from ._options import ImportOptions
 from ._signal import omega_from_quats, resample_cubic, resample_linear, slerp, smooth_derivative

@@ -8,9 +8,9 @@ import tomllib
 
 import numpy as np
 
+from ...system.params import _FIELDS, SystemParams
+from ...system.presets import get_preset
 from ..dataset import DatasetError
-from ..params import _FIELDS, SystemParams
-from ..presets import get_preset
 from ._conventions import BODY_FRAMES, OMEGA_FRAMES, QUAT_ORDERS, WORLD_FRAMES
 
 INTERPOLATIONS = ("cubic", "linear")

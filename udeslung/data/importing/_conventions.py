@@ -16,7 +16,7 @@ Thrust magnitudes are unchanged (thrust along body +z in flu, along body −z in
 
 import numpy as np
 
-from ..rotations import quat_mul, rpy_to_quat
+from ...system.rotations import quat_mul, rpy_to_quat
 
 UNITS = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6},

@@ -1,7 +1,7 @@
 """Sweeps over cable mass: many closed-loop truth simulations as one jitted `vmap`.
 
 Every member flies the same load trajectory with the geometric controller
-(`udeslung.control`) following the massless flatness reference, with lumped-mass
+(`udeslung.control.geometric`) following the massless flatness reference, with lumped-mass
 cables (`udeslung.cables.LumpedCable`) whose mass is the swept value. The grid is
 split into chunks of `batch` members (the last one padded, so one compiled program
 serves every chunk); each chunk is one `jax.jit(jax.vmap(simulate))` call, and
@@ -23,20 +23,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._threads import map_in_order
-from ._validate import integer
-from .cables.chain import pretensioned_start
-from .cables.elastic import ElasticCable, prestretched_start
-from .cables.lumped import LumpedCable, segment_rest
-from .control import ControllerGains, GeometricController, SampledReference, sample_reference
-from .dataset import Dataset, dataset_from_solution, make_meta
-from .dynamics import SlungLoadSystem, external_wrenches
-from .flatness import FlatnessMap, _settings_of
-from .params import SystemParams
-from .rotations import rot_to_quat, vee
-from .simulate import simulate
-from .solvers import SolverConfig
-from .state import BodyState, SystemState
+from .._threads import map_in_order
+from .._validate import integer
+from ..cables.elastic import ElasticCable
+from ..cables.lumped import LumpedCable, segment_rest
+from ..control.flatness import FlatnessMap, _settings_of
+from ..control.geometric import ControllerGains, GeometricController, SampledReference, sample_reference
+from ..data.dataset import Dataset, dataset_from_solution, make_meta
+from ..dynamics import SlungLoadSystem, external_wrenches
+from ..scenarios import prestretched_start, pretensioned_start
+from ..solve.simulate import simulate
+from ..solve.solvers import SolverConfig
+from ..system.params import SystemParams
+from ..system.rotations import rot_to_quat, vee
+from ..system.state import BodyState, SystemState
 
 RK4_STABILITY = 2.5
 """|λ| dt allowed for RK4 (its stability region reaches 2.78 on the negative real
@@ -269,7 +269,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     **Arguments:**
 
     - `params`: base `SystemParams` (its `cable_mass` is replaced per member).
-    - `trajectory`: a `udeslung.trajectories` load trajectory (massless flatness
+    - `trajectory`: a `udeslung.control.trajectories` load trajectory (massless flatness
       reference for the controller).
     - `duration` s, `save_dt` s: saved times `0, save_dt, …, duration`.
     - `beads`: N per cable. `solver`: `SolverConfig` (default RK4 at 1 ms). A

@@ -28,11 +28,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..system.inputs import AbstractInputs, cubic_evaluate, hermite_coefficients
+from ..system.params import SystemParams, _concrete
+from ..system.rotations import hat, vee
 from .flatness import DroneReference, FlatnessMap
 from .flatness import sample as flat_sample
-from .inputs import AbstractInputs, cubic_evaluate, hermite_coefficients
-from .params import SystemParams, _concrete
-from .rotations import hat, vee
 
 _E3 = jnp.array([0.0, 0.0, 1.0])
 
@@ -118,7 +118,7 @@ ConstantReference = DroneReference
 
 class SampledReference(eqx.Module):
     """A reference tabulated on a time grid and interpolated (C¹ cubic Hermite,
-    `udeslung.inputs.hermite_coefficients`, diffrax's backward-Hermite interpolant),
+    `udeslung.system.inputs.hermite_coefficients`, diffrax's backward-Hermite interpolant),
     field by field.
 
     The flatness map differentiates the load trajectory to sixth order at every call;
@@ -176,7 +176,7 @@ def _sample_vmapped(reference, ts):
 def hover_reference(params: SystemParams, *, load_pos=(0.0, 0.0, 0.0)) -> ConstantReference:
     """Hover of the massless-cable system: drones straight above the attachment points
     (level load at `load_pos`, world), thrust `m_i g + T_i` with the hover tensions."""
-    from .equilibrium import hover_tensions
+    from ..scenarios import hover_tensions
 
     t = hover_tensions(params)
     n = params.n
@@ -195,7 +195,7 @@ class GeometricController(AbstractInputs):
     **Fields:**
 
     - `reference`: an object with `drone_reference(t)` returning the drone references
-      (`udeslung.flatness.FlatnessMap`, `ConstantReference`, …).
+      (`udeslung.control.flatness.FlatnessMap`, `ConstantReference`, …).
     - `gains`: `ControllerGains` (n drones).
     - `cable_weight_feedforward`: add each cable's weight `m_c,i g e₃` to the thrust
       vector (static; default True).

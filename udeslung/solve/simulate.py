@@ -7,12 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._validate import integer
-from .cables._base import CableForces
-from .dynamics import SlungLoadSystem, evaluate, vector_field
-from .kinematics import Accelerations
+from .._validate import integer
+from ..cables._base import CableForces
+from ..dynamics import SlungLoadSystem, evaluate, vector_field
+from ..system.kinematics import Accelerations
+from ..system.state import SystemState
 from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step, saved_at, substep_grid
-from .state import SystemState
 
 
 class SolverError(RuntimeError):

@@ -27,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .params import _concrete
-from .rotations import rpy_to_rot, vee
+from ..system.params import _concrete
+from ..system.rotations import rpy_to_rot, vee
 
 BLEND_ORDER = 7
 """Polynomial blends have vanishing derivatives of orders 1…BLEND_ORDER at both ends."""

@@ -18,7 +18,7 @@ from diffrax._local_interpolation import AbstractLocalInterpolation
 from diffrax._solver.runge_kutta import AbstractERK, ButcherTableau
 from jax.flatten_util import ravel_pytree
 
-from ._validate import integer, number
+from .._validate import integer, number
 
 _RK4_TABLEAU = ButcherTableau(
     a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),

@@ -84,6 +84,31 @@ class FunctionInputs(AbstractInputs):
         return self.fn(t)
 
 
+def not_a_knot_slopes(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Knot slopes (T, m) of the not-a-knot cubic spline through `y` (T, m), T ≥ 4
+    (the tridiagonal slope system of `scipy.interpolate.CubicSpline`)."""
+    T = t.shape[0]
+    dx = np.diff(t)
+    slope = np.diff(y, axis=0) / dx[:, None]
+    lower = np.zeros(T)
+    diag = np.zeros(T)
+    upper = np.zeros(T)
+    rhs = np.zeros_like(y)
+    diag[1:-1] = 2.0 * (dx[:-1] + dx[1:])
+    upper[1:-1] = dx[:-1]
+    lower[1:-1] = dx[1:]
+    rhs[1:-1] = 3.0 * (dx[1:, None] * slope[:-1] + dx[:-1, None] * slope[1:])
+    d0 = t[2] - t[0]
+    diag[0], upper[0] = dx[1], d0
+    rhs[0] = ((dx[0] + 2.0 * d0) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d0
+    d1 = t[-1] - t[-3]
+    diag[-1], lower[-1] = dx[-2], d1
+    rhs[-1] = (dx[-1] ** 2 * slope[-2] + (2.0 * d1 + dx[-1]) * dx[-2] * slope[-1]) / d1
+    s = jax.lax.linalg.tridiagonal_solve(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper),
+                                         jnp.asarray(rhs))
+    return np.asarray(s)
+
+
 def spline_coefficients(ts, ys):
     """Not-a-knot cubic-spline coefficients of samples `ys` (T, …) at times `ts` (T,)
     (T ≥ 4), in diffrax's `CubicInterpolation` convention `(d, c, b, a)`, each
@@ -95,15 +120,13 @@ def spline_coefficients(ts, ys):
     system, is what limits how long a sampled record can be reproduced). Host-side
     NumPy (slopes by the tridiagonal solve of `scipy.interpolate.CubicSpline`).
     """
-    from .importing._signal import _not_a_knot_slopes
-
     t = np.asarray(ts, dtype=float)
     y = np.asarray(ys, dtype=float)
     if t.ndim != 1 or t.shape[0] < 4 or y.shape[0] != t.shape[0]:
         raise ValueError(f"spline_coefficients: need T >= 4 times and samples with a leading T axis, "
                          f"got ts {t.shape}, ys {y.shape}")
     flat = y.reshape(t.shape[0], -1)
-    slopes = _not_a_knot_slopes(t, flat)
+    slopes = not_a_knot_slopes(t, flat)
     h = np.diff(t)[:, None]
     y0, y1, s0, s1 = flat[:-1], flat[1:], slopes[:-1], slopes[1:]
     secant = (y1 - y0) / h

@@ -1,5 +1,5 @@
 """Import external records (other simulators, motion-capture flights) into the dataset
-format (`udeslung.dataset`). See `docs/import.md`.
+format (`udeslung.data.dataset`). See `docs/import.md`.
 
 Pipeline: read the sources into arrays on their own timestamps (SI units), check them
 (finite, strictly increasing timestamps, unit quaternions, shapes for n drones),
@@ -10,8 +10,8 @@ or linear for vectors, SLERP for quaternions), and validate the resulting `Datas
 
 import os
 
+from ...system.params import SystemParams
 from ..dataset import Dataset
-from ..params import SystemParams
 from ._assemble import Channel as Channel
 from ._assemble import assemble as assemble
 from ._conventions import UNITS as UNITS

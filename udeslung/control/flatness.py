@@ -1,7 +1,7 @@
 """Differential flatness of the n-drone slung load with massless rigid cables (n ≥ 3).
 
 Flat outputs: the load pose `(x_L(t), R_L(t))` (a trajectory of
-`udeslung.trajectories`) and each drone's yaw. Everything else follows exactly
+`udeslung.control.trajectories`) and each drone's yaw. Everything else follows exactly
 (see `docs/flatness.md`), with time derivatives by nested forward-mode autodiff:
 
 1. Load wrench, **load frame**:
@@ -28,10 +28,10 @@ import numpy as np
 from jax.experimental import jet
 from jaxtyping import Array, Float
 
-from .inputs import FunctionInputs
-from .params import SystemParams, _concrete, wrench_map
-from .rotations import rot_to_quat, vee
-from .state import BodyState, SystemState
+from ..system.inputs import FunctionInputs
+from ..system.params import SystemParams, _concrete, wrench_map
+from ..system.rotations import rot_to_quat, vee
+from ..system.state import BodyState, SystemState
 from .trajectories import AbstractTrajectory
 
 POLICIES = ("min-norm", "pretension", "min-tension")
@@ -119,7 +119,7 @@ class FlatnessMap(eqx.Module):
     **Arguments:**
 
     - `params`: `SystemParams` with n ≥ 3 drones.
-    - `trajectory`: the load pose reference (`udeslung.trajectories`).
+    - `trajectory`: the load pose reference (`udeslung.control.trajectories`).
     - `internal_force`: `"min-norm"` (default) or `"pretension"`.
     - `pretension`: N, ≥ 0: strength of the pairwise outward squeeze (used by
       `"pretension"` only).
@@ -131,7 +131,7 @@ class FlatnessMap(eqx.Module):
     of the exact thrusts and moments. All jittable and vmappable over `t`; they do
     not check for slack cables: use `check(ts)` (or `generate`, which does).
 
-    Example: `fm = FlatnessMap(udeslung.presets.seed(), Circle(radius=2, speed=5))`,
+    Example: `fm = FlatnessMap(udeslung.system.presets.seed(), Circle(radius=2, speed=5))`,
     `fm.drone_reference(0.3).thrust`.
     """
 
@@ -146,7 +146,7 @@ class FlatnessMap(eqx.Module):
         if not isinstance(params, SystemParams):
             raise ValueError(f"FlatnessMap.params: expected SystemParams, got {type(params).__name__}")
         if not isinstance(trajectory, AbstractTrajectory):
-            raise ValueError("FlatnessMap.trajectory: expected a udeslung.trajectories trajectory, "
+            raise ValueError("FlatnessMap.trajectory: expected a udeslung.control.trajectories trajectory, "
                              f"got {type(trajectory).__name__}")
         if params.n < 3:
             raise ValueError(f"FlatnessMap.params: the flatness map needs n >= 3 drones, got n = {params.n}")
@@ -433,7 +433,7 @@ def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *
     (T, n, 3) world, `drone_alpha` (T, n, 3) body, `load_acc` (T, 3) world and
     `load_alpha` (T, 3) load body frame.
     """
-    from .dataset import Dataset, make_meta
+    from ..data.dataset import Dataset, make_meta
 
     ts_np = np.asarray(ts, dtype=float)
     if ts_np.ndim != 1 or ts_np.shape[0] < 2 or np.any(np.diff(ts_np) <= 0):
@@ -476,5 +476,5 @@ def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *
         load_pos=f(s.load.pos), load_vel=f(s.load.vel), load_quat=f(s.load.quat),
         load_omega=f(s.load.omega), thrust=f(d.thrust), moment=f(d.moment),
         tension_drone=f(s.on_drone), tension_load=f(s.on_load),
-        meta=make_meta(params, "udeslung.flatness.generate_dataset", info), extras=extras,
+        meta=make_meta(params, "udeslung.control.flatness.generate_dataset", info), extras=extras,
     )

@@ -27,8 +27,8 @@ import re
 
 import numpy as np
 
+from ...system.rotations import rpy_to_quat
 from ..dataset import DatasetError
-from ..rotations import rpy_to_quat
 from ._assemble import Channel
 from ._conventions import ARRAY_KINDS, UNITS, unit_factor
 

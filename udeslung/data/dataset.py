@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import SystemParams
+from ..system.params import SystemParams
 
 FORMAT_VERSION = 1
 
@@ -236,7 +236,7 @@ def initial_state(ds: Dataset, index: int = 0):
     """The `SystemState` (massless cables: no cable state) at sample `index`."""
     import jax.numpy as jnp
 
-    from .state import BodyState, SystemState
+    from ..system.state import BodyState, SystemState
 
     body = lambda pre: BodyState(**{k: jnp.asarray(getattr(ds, f"{pre}_{k}")[index]) for k in _BODY})
     return SystemState(drones=body("drone"), load=body("load"))

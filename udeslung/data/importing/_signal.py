@@ -15,11 +15,10 @@ values `x` (T, ...) with any trailing shape.
 None of them extrapolates: query times must lie in `[t[0], t[-1]]`.
 """
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..rotations import quat_mul
+from ...system.inputs import not_a_knot_slopes
+from ...system.rotations import quat_mul
 
 _TIME_SLACK = 1e-9  # s; query times this far outside the samples count as inside
 
@@ -49,38 +48,13 @@ def resample_linear(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
     return (1.0 - u) * x[k] + u * x[k + 1]
 
 
-def _not_a_knot_slopes(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Knot slopes (T, m) of the not-a-knot cubic spline through `y` (T, m), T ≥ 4
-    (the tridiagonal slope system of `scipy.interpolate.CubicSpline`)."""
-    T = t.shape[0]
-    dx = np.diff(t)
-    slope = np.diff(y, axis=0) / dx[:, None]
-    lower = np.zeros(T)
-    diag = np.zeros(T)
-    upper = np.zeros(T)
-    rhs = np.zeros_like(y)
-    diag[1:-1] = 2.0 * (dx[:-1] + dx[1:])
-    upper[1:-1] = dx[:-1]
-    lower[1:-1] = dx[1:]
-    rhs[1:-1] = 3.0 * (dx[1:, None] * slope[:-1] + dx[:-1, None] * slope[1:])
-    d0 = t[2] - t[0]
-    diag[0], upper[0] = dx[1], d0
-    rhs[0] = ((dx[0] + 2.0 * d0) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d0
-    d1 = t[-1] - t[-3]
-    diag[-1], lower[-1] = dx[-2], d1
-    rhs[-1] = (dx[-1] ** 2 * slope[-2] + (2.0 * d1 + dx[-1]) * dx[-2] * slope[-1]) / d1
-    s = jax.lax.linalg.tridiagonal_solve(jnp.asarray(lower), jnp.asarray(diag), jnp.asarray(upper),
-                                         jnp.asarray(rhs))
-    return np.asarray(s)
-
-
 def resample_cubic(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
     """Not-a-knot cubic-spline interpolation of `x` (T, ...) at `t` (T ≥ 4) onto `tq`."""
     if t.shape[0] < 4:
         raise ValueError(f"cubic interpolation needs at least 4 samples, got {t.shape[0]}")
     tq = _check_queries(t, tq)
     y = x.reshape(t.shape[0], -1)
-    s = _not_a_knot_slopes(t, y)
+    s = not_a_knot_slopes(t, y)
     k, u = _segments(t, tq)
     h = (t[k + 1] - t[k])[:, None]
     u = u[:, None]

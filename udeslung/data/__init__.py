@@ -1,0 +1,1 @@
+"""Data: the dataset format and the importers of outside records."""

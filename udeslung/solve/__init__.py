@@ -1,0 +1,1 @@
+"""Integration: the solvers, the one integration kernel and `simulate`."""

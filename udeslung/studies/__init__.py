@@ -1,0 +1,1 @@
+"""Studies built on the library: cable-mass sweeps of the truth simulator."""
