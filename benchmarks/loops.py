@@ -61,7 +61,7 @@ def measure(repeats: int = 100) -> dict:
     import udeslung as u
     from benchmarks import suite
     from udeslung import gradcheck as gc
-    from udeslung.solve.solvers import SolverConfig, fixed_step_checkpoints
+    from udeslung.solve.solvers import SolverConfig
     from udeslung.studies.sweep import fixed_substeps, run_members
 
     out: dict = {"xla_flags": os.environ.get("XLA_FLAGS", ""), "timings": {}, "results": {}}
@@ -82,7 +82,7 @@ def measure(repeats: int = 100) -> dict:
     steps = prob.num_steps(SolverConfig(method="rk4", dt=0.01))
     for name, solver in (("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8)),
                          ("rk4 dt=0.01", SolverConfig(method="rk4", dt=0.01,
-                                                      adjoint_checkpoints=fixed_step_checkpoints(steps)))):
+                                                      adjoint_checkpoints=steps))):
         floss = gc.flat_loss(prob.loss(solver, "diffrax"), flat)
         loss, grad = jax.jit(floss), jax.jit(jax.grad(floss))
         fl, _ = _median_call(lambda loss=loss: loss(x), 1)
@@ -136,7 +136,7 @@ def _max_abs_diff(a, b) -> float:
 def main(argv=None) -> dict:
     import numpy as np
 
-    from udeslung import _xla
+    from udeslung import _setup as _xla
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3, help="children of each setting (default 3)")

@@ -132,7 +132,7 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
     pp = suite.paper_problem()
-    prob = gc.paper_ude_problem(horizon=2.5)
+    prob = u.ude.paper_ude_problem(horizon=2.5)
     progs = {"diffrax": _programs(pp, prob)}
     original = solvers.SolverConfig.solver
     unrolled = {"tsit5": UnrolledTsit5, "rk4": UnrolledRK4}

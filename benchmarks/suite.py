@@ -50,9 +50,10 @@ import jax.tree_util as jtu
 import numpy as np
 
 from udeslung.dynamics import SlungLoadSystem, vector_field
-from udeslung.solve.simulate import simulate, simulate_fixed
-from udeslung.solve.solvers import RK4, SolverConfig, fixed_step_checkpoints, flat_term, rk4_step
+from udeslung.gradcheck._fd import _batched_eval
+from udeslung.solve import SolverConfig, flat_term, integrate, rk4_step, simulate
 from udeslung.system.state import SystemState
+from udeslung.ude import paper_ude_problem, train_direct
 from udeslung.ude.models import with_dense
 
 SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
@@ -245,7 +246,6 @@ class CompileCounter:
 
 def machine_info() -> dict:
     """Processor, cores, load average, Python/JAX/diffrax/equinox/NumPy/SciPy versions, devices."""
-    import diffrax
 
     try:
         import scipy
@@ -325,30 +325,20 @@ def elementwise_layers(system: SlungLoadSystem) -> SlungLoadSystem:
 
 
 def paper_problem(horizon: float = 2.5, direct_iterations: int = 300) -> PaperProblem:
-    from udeslung import gradcheck as gc
 
-    prob = gc.paper_ude_problem(horizon=horizon)
-    prob, dl = gc.train_direct(prob, direct_iterations)
+    prob = paper_ude_problem(horizon=horizon)
+    prob, dl = train_direct(prob, direct_iterations)
     return PaperProblem(problem=prob, system=prob.make_system(prob.theta), direct_loss=dl)
 
 
 def scan_rk4(system: SlungLoadSystem, state0: SystemState, t0, dt: float, intervals: int, per: int):
-    """Classical RK4 by two nested `jax.lax.scan`s on the flat state vector (as
-    `simulate` and `simulate_fixed` integrate): `intervals` saves of `per` steps of
-    `dt` s each. Returns the states at `t0 + k·per·dt`, k = 1 … intervals."""
-    term, y0, unravel = flat_term(vector_field, state0)
-    f = lambda t, y: term.vector_field(t, y, system)
-
-    def step(carry, _):
-        t, y = carry
-        return (t + dt, rk4_step(f, t, y, dt)), None
-
-    def outer(carry, _):
-        carry, _ = jax.lax.scan(step, carry, None, length=per)
-        return carry, carry[1]
-
-    _, ys = jax.lax.scan(outer, (jnp.asarray(t0, float), y0), None, length=intervals)
-    return jax.vmap(unravel)(ys)
+    """Classical RK4 by the kernel's scan RK4 (`SolverConfig(loop="scan")`), without
+    `simulate`'s force evaluation at the saved times: `intervals` saves of `per`
+    steps of `dt` s each. Returns the states at `t0 + k·per·dt`, k = 1 … intervals."""
+    ts = t0 + dt * per * jnp.arange(intervals + 1, dtype=float)
+    out = integrate(vector_field, state0, ts, SolverConfig(method="rk4", dt=dt, loop="scan"), system,
+                    substeps=per)
+    return jax.tree_util.tree_map(lambda x: x[1:], out.ys)
 
 
 _scan_rk4 = eqx.filter_jit(scan_rk4)
@@ -573,18 +563,19 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     progress(f"forward: {solvers[0][0]} with the network's layers as matrix products: "
              f"{1e3 * tm_dot.median:.3f} ms ({tm_dot.median / jax_tsit5:.2f}x the elementwise layers)")
     per = int(round(float(ts[1] - ts[0]) / 1e-3))
-    tm, sol = time_call(lambda: simulate_fixed(system, s0, ts, per), cfg.repeats)
+    scan = SolverConfig(method="rk4", dt=1e-3, loop="scan")
+    tm, sol = time_call(lambda: simulate(system, s0, ts, scan, per), cfg.repeats)
     dev = float(jnp.max(jnp.abs(sol.states.load.pos - ref.states.load.pos)))
     out["cases"].append(
         {
-            "solver": "rk4 dt=1e-3, simulate_fixed (lax.scan)",
+            "solver": "rk4 dt=1e-3, scan RK4 (lax.scan)",
             **tm.as_dict("ms"),
             "steps": int(sol.num_steps),
             "us_per_step": 1e6 * tm.median / int(sol.num_steps),
             "load_pos_error_vs_tight_m": dev,
         }
     )
-    progress(f"forward: simulate_fixed rk4 dt=1e-3: {1e3 * tm.median:.3f} ms")
+    progress(f"forward: scan RK4 dt=1e-3: {1e3 * tm.median:.3f} ms")
 
     # SciPy baseline
     solve_ivp = _scipy()
@@ -657,7 +648,8 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     )
     ts5 = out["cases"][0]
     n_state = _state_size(s0)
-    tm_floor, floor_steps = time_call(lambda: _tsit5_floor(n_state, ts, ts5["steps"]), cfg.repeats)
+    h_floor = float(ts[-1] - ts[0]) / ts5["steps"]
+    tm_floor, floor_steps = time_call(lambda: _tsit5_floor(n_state, ts, ts5["steps"], h_floor), cfg.repeats)
     out["solver_floor"] = {
         "what": "diffrax Tsit5 + PIDController(rtol 1e-6, atol 1e-8, dtmax = T/steps) + SaveAt(ts) "
                 "on dy/dt = -0.3 y of the same state size",
@@ -677,17 +669,12 @@ def _state_size(state) -> int:
 
 
 @eqx.filter_jit
-def _tsit5_floor(n: int, ts, steps: int):
+def _tsit5_floor(n: int, ts, steps: int, h: float):
     """What diffrax's adaptive Tsit5 costs without the model: the same state size `n`,
     saved times `ts` and (at least) `steps` steps, on the trivial `ẏ = −0.3 y` (the
     step-size cap `dtmax` forces the step count). Returns the steps taken."""
-    t0, t1 = ts[0], ts[-1]
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(lambda t, y, a: -0.3 * y), diffrax.Tsit5(), t0, t1, (t1 - t0) / steps,
-        jnp.ones(n, dtype=ts.dtype), saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=diffrax.PIDController(rtol=1e-6, atol=1e-8, dtmax=(t1 - t0) / steps),
-        max_steps=4 * steps + 16, throw=False)
-    return sol.stats["num_steps"]
+    solver = SolverConfig(method="tsit5", rtol=1e-6, atol=1e-8, dt=h, dtmax=h, max_steps=4 * steps + 16)
+    return integrate(lambda t, y, a: -0.3 * y, jnp.ones(n, dtype=ts.dtype), ts, solver).num_steps
 
 
 # ------------------------------------------------------------------ gradient
@@ -753,21 +740,21 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     p = flat.size
     out: dict = {"parameters": p, "cases": []}
     steps = prob.num_steps(SolverConfig(method="rk4", dt=0.01))
-    rk4 = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=fixed_step_checkpoints(steps))
+    rk4 = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=steps)
     half = SolverConfig(method="rk4", dt=0.01, adjoint_checkpoints=(steps + 1) // 2)
-    for name, solver, rollout in (
-        ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8), "diffrax"),
-        ("rk4 dt=0.01", rk4, "diffrax"),
-        ("rk4 dt=0.01, lax.scan rollout", rk4, "scan"),
+    for name, solver in (
+        ("tsit5 rtol=1e-6", SolverConfig(rtol=1e-6, atol=1e-8)),
+        ("rk4 dt=0.01", rk4),
+        ("rk4 dt=0.01, lax.scan rollout", SolverConfig(method="rk4", dt=0.01, loop="scan")),
     ):
-        loss = prob.loss(solver, rollout)
+        loss = prob.loss(solver)
         floss = gc.flat_loss(loss, flat)
         f = jax.jit(floss)
         g = jax.jit(jax.grad(floss))
         tf, val = time_call(lambda f=f: f(x), cfg.repeats)
         tg, grad = time_call(lambda g=g: g(x), cfg.repeats)
         chunk = min(64, 2 * p)
-        ev = gc._batched_eval(gc.flat_loss(loss.for_vmap, flat), chunk)  # as check_gradients vmaps it
+        ev = _batched_eval(gc.flat_loss(loss.for_vmap, flat), chunk)  # as check_gradients vmaps it
         pts, hv = gc.fd_points(x, 1e-6, "central")
         tfd, fvals = time_call(lambda ev=ev, pts=pts: ev(pts), max(1, cfg.repeats // 2))
         g_fd = np.asarray(gc.fd_combine(fvals, hv, "central"))
@@ -782,9 +769,9 @@ def bench_gradient(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
             "ratio_fd_sequential_estimate_over_reverse": 2 * p * tf.median / tg.median,
             "fd_vs_reverse": gc.compare(g_fd, np.asarray(grad)),
         }
-        if solver is rk4 and rollout == "diffrax":
+        if solver is rk4:
             # the same gradient storing half the steps (the others recomputed backwards)
-            g_all = jax.jit(jax.grad(gc.flat_loss(prob.loss(half, rollout), flat)))
+            g_all = jax.jit(jax.grad(gc.flat_loss(prob.loss(half), flat)))
             tga, grad_all = time_call(lambda g=g_all: g(x), cfg.repeats)
             row["other_checkpoints"] = {
                 "steps": steps,
@@ -931,7 +918,7 @@ def bench_training(cfg: BenchConfig, progress=print) -> dict:
             rest = durs[a + 1 : b]
             if rest.size:
                 excl += float(np.median(rest)) - float(durs[a])
-        metrics = evaluate_model(res.model, [ds], tc.solver_config())
+        metrics = evaluate_model(res.model, [ds], tc.solver)
         got = {k: metrics.get(k) for k in targets}
         met = all(v is not None and v < targets[k] for k, v in got.items())
         out["runs"].append(
@@ -1380,7 +1367,7 @@ def bench_compile(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
 
     out.update(_train_step_compile(optax, _ude_step))
 
-    small = gc.paper_ude_problem(horizon=0.3)
+    small = paper_ude_problem(horizon=0.3)
     loss = small.loss(SolverConfig(method="rk4", dt=0.01))
     t0 = time.perf_counter()
     res = gc.check_gradients(
@@ -1451,12 +1438,10 @@ def _nested_jit_compile(pp: PaperProblem, horizon: float = 1.0, dt: float = 0.01
     for jit in (True, False):
 
         def loss(x, jit=jit):
-            term, y0, unravel = flat_term(vector_field, pp.state0, jit=jit)
-            sol = diffrax.diffeqsolve(
-                term, RK4(), 0.0, horizon, dt, y0, args=prob.make_system(flat.unravel(x)),
-                saveat=diffrax.SaveAt(t0=True, steps=True), max_steps=n,
-                adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=fixed_step_checkpoints(n)))
-            return jnp.mean((jax.vmap(unravel)(sol.ys).load.pos - ref) ** 2)
+            out = integrate(vector_field, pp.state0, jnp.linspace(0.0, horizon, n + 1),
+                            SolverConfig(method="rk4", dt=dt), prob.make_system(flat.unravel(x)),
+                            substeps=1, save_steps=True, nested_jit=jit)
+            return jnp.mean((out.ys.load.pos - ref) ** 2)
 
         t0 = time.perf_counter()
         lowered = jax.jit(jax.grad(loss)).lower(flat.x0)

@@ -44,10 +44,9 @@ import udeslung as u
 from udeslung.cables import AbstractCableModel, CableForces
 from udeslung.control.flatness import generate_dataset
 from udeslung.control.trajectories import Circle
-from udeslung.dynamics import evaluate, external_wrenches, vector_field
-from udeslung.gradcheck import state_error
+from udeslung.dynamics import external_wrenches, forces_and_accelerations, vector_field
 from udeslung.system.kinematics import attachment_acceleration
-from udeslung.ude import ModelSpec, TensionNetwork, relative_motion, split
+from udeslung.ude import ModelSpec, TensionNetwork, relative_motion, split, state_error
 from udeslung.ude.features import fit_normalisation
 
 
@@ -169,7 +168,7 @@ def main(argv=None) -> int:
     def rhs_cached_jit(t, y, x, acc_in):
         cable = GivenAccelerationCable(net=eqx.combine(unravel_c(x), static_c), acc=acc_in)
         system = u.SlungLoadSystem(params=params, cable=cable, inputs=inputs)
-        _, _, _, acc = evaluate(t, y, system)
+        _, _, _, acc = forces_and_accelerations(t, y, system)
         return vector_field(t, y, system), actual_relative_acceleration(params, y, acc)
 
     @jax.jit

@@ -35,7 +35,7 @@ def host_callbacks(fn, *args) -> list[str]:
     """Names of the host-callback primitives (`pure_callback`, `io_callback`, …) in
     the jaxpr of `fn(*args)`, sub-jaxprs included. JAX's persistent compilation
     cache does not store a program that has any."""
-    from udeslung.gradcheck import _equations
+    from udeslung.gradcheck._audit import _equations
 
     return [e.primitive.name for e in _equations(jax.make_jaxpr(fn)(*args).jaxpr)
             if "callback" in e.primitive.name]

@@ -13,9 +13,9 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-import udeslung  # noqa: E402,F401  (enables float64)
+import udeslung  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
+udeslung.configure()  # float64 and the XLA:CPU settings, as the CLI has them
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # The longest files (their wall seconds under the suite's two workers on the 2-core VM,

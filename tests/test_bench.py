@@ -88,7 +88,7 @@ def test_forward_and_scaling_sections_tiny(paper):
     cfg = b.TINY  # the CLI test below then hits the compile cache
     fw = b.bench_forward(cfg, paper, progress=lambda m: None)
     assert [c["solver"] for c in fw["cases"]][:3] == ["tsit5 rtol=1e-6", "rk4 dt=1e-3", "rk4 dt=0.1"]
-    assert fw["cases"][1]["steps"] == fw["cases"][3]["steps"]  # simulate_fixed takes the same steps
+    assert fw["cases"][1]["steps"] == fw["cases"][3]["steps"]  # the scan RK4 takes the same steps
     assert (
         abs(fw["cases"][1]["load_pos_error_vs_tight_m"] - fw["cases"][3]["load_pos_error_vs_tight_m"]) < 1e-12
     )
@@ -166,7 +166,10 @@ def test_cable_mass_sweep_times_one_thread_against_several(monkeypatch):
     assert "threads_ab" not in two and b._threads_ab(two) == ""  # 2 chunks: nothing to run beside
 
 
-def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
+SCAN = u.SolverConfig(method="rk4", dt=0.005, loop="scan")
+
+
+def test_scan_rk4_equals_diffrax_rk4_and_vmaps():
     params = u.presets.seed()
     s0, inputs, _ = u.hover(params, elastic=True)
     kick = u.BodyState(
@@ -176,7 +179,7 @@ def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
     system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
     ts = jnp.linspace(0.0, 0.2, 5)
     ref = u.simulate(system, s0, ts, u.SolverConfig(method="rk4", dt=0.005))
-    got = u.simulate_fixed(system, s0, ts, 10)
+    got = u.simulate(system, s0, ts, SCAN, 10)
     assert bool(got.success) and int(got.num_steps) == int(ref.num_steps) == 40
     for a, c in zip(
         jax.tree_util.tree_leaves(got.states), jax.tree_util.tree_leaves(ref.states), strict=True
@@ -184,13 +187,15 @@ def test_simulate_fixed_equals_diffrax_rk4_and_vmaps():
         np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=0, atol=1e-13)
     np.testing.assert_allclose(np.asarray(got.cable.tension), np.asarray(ref.cable.tension), rtol=1e-11)
     batch = jax.vmap(
-        lambda dz: u.simulate_fixed(system, eqx.tree_at(lambda s: s.load.pos, s0, s0.load.pos + dz), ts, 10)
+        lambda dz: u.simulate(system, eqx.tree_at(lambda s: s.load.pos, s0, s0.load.pos + dz), ts, SCAN, 10)
     )(jnp.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]]))
     np.testing.assert_allclose(
         np.asarray(batch.states.load.pos[0]), np.asarray(got.states.load.pos), atol=1e-13
     )
     with pytest.raises(ValueError, match="substeps"):
-        u.simulate_fixed(system, s0, ts, 0)
+        u.simulate(system, s0, ts, SCAN, 0)
+    with pytest.raises(ValueError, match="substeps"):  # the scan steps onto the saved times
+        u.simulate(system, s0, ts, SCAN)
 
 
 def test_unrolled_stage_solvers_equal_diffrax():
@@ -234,7 +239,7 @@ def test_kernel_counts_sees_every_kernel_of_a_loop():
 
 
 def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
-    from udeslung import _xla
+    from udeslung import _setup as _xla
 
     x = jnp.linspace(0.0, 1.0, 7)
     lowered = jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(x) ** 2 * jnp.cos(x)))).lower(x)

@@ -36,7 +36,7 @@ def test_hover_with_heavy_chains_is_an_exact_equilibrium(beads):
     p = u.presets.seed(cable_mass=0.2)
     cab, state, inputs, t_load = _vertical_hover(p, beads)
     system = SlungLoadSystem(params=p, cable=cab, inputs=inputs)
-    _, _, cf, _ = u.evaluate(0.0, state, system)
+    _, _, cf, _ = u.forces_and_accelerations(0.0, state, system)
     m_b = 0.2 / beads
     want = t_load[:, None] + (beads - np.arange(beads + 1))[None, :] * m_b * 9.81  # link j from the drone
     sol = cab.solve(state, p, u.external_wrenches(p, state, inputs.thrust, inputs.moment))

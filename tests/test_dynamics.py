@@ -239,12 +239,13 @@ def test_simulate_checks_its_saved_times(ts, words):
     params = u.presets.seed()
     state0, inputs, _ = u.hover(params)
     system = _system(params, u.RigidCable(), inputs)
-    for fn, name in ((u.simulate, "simulate"), (u.simulate_fixed, "simulate_fixed")):
+    scan = u.SolverConfig(method="rk4", dt=0.01, loop="scan")
+    for solver, substeps in ((u.SolverConfig(), None), (scan, 2)):
         with pytest.raises(ValueError) as e:
-            fn(system, state0, jnp.asarray(ts))
-        assert str(e.value).startswith(f"{name}.ts: ") and words in str(e.value)
-    with pytest.raises(ValueError, match=r"simulate_fixed.substeps: must be an integer >= 1, got 2.5"):
-        u.simulate_fixed(system, state0, jnp.linspace(0.0, 0.1, 3), substeps=2.5)
+            u.simulate(system, state0, jnp.asarray(ts), solver, substeps)
+        assert str(e.value).startswith("simulate.ts: ") and words in str(e.value)
+    with pytest.raises(ValueError, match=r"substeps: must be an integer >= 1, got 2.5"):
+        u.simulate(system, state0, jnp.linspace(0.0, 0.1, 3), scan, substeps=2.5)
     with pytest.raises(u.SolverError, match="max steps"):  # the failure type the CLI reports on one line
         u.simulate(system, state0, jnp.linspace(0.0, 1.0, 3), u.SolverConfig(max_steps=2)).raise_if_failed()
 
@@ -263,7 +264,7 @@ def test_nonfinite_initial_state_is_named_in_the_failure():
     with pytest.raises(u.SolverError, match=r"member \(1,\): non-finite initial state \(NaN or inf in "
                                             r"state0\), so solver stopped: max steps reached$"):
         sol.raise_if_failed()
-    fixed = u.simulate_fixed(system, bad, ts, substeps=2)
+    fixed = u.simulate(system, bad, ts, u.SolverConfig(method="rk4", dt=0.25, loop="scan"), substeps=2)
     assert not bool(fixed.start_finite) and not bool(fixed.success)
     with pytest.raises(u.SolverError, match=r"failed: non-finite initial state \(NaN or inf in state0\)$"):
         fixed.raise_if_failed()

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from udeslung import presets
+from udeslung import SlungLoadSystem, forces_and_accelerations, presets
 from udeslung.cables import RigidCable
 from udeslung.control.flatness import (
     DroneReference,
@@ -19,7 +19,6 @@ from udeslung.control.flatness import (
     sample,
 )
 from udeslung.control.trajectories import Circle, Figure8, Hover, Lissajous, LoadAttitude
-from udeslung.dynamics import SlungLoadSystem, evaluate
 from udeslung.scenarios import hover_tensions
 from udeslung.solve.simulate import simulate
 from udeslung.solve.solvers import SolverConfig
@@ -116,7 +115,7 @@ def test_rigid_forward_model_agrees(name, n):
     def forward(state, thrust, moment):
         system = SlungLoadSystem(params=p, cable=RigidCable(alpha=10.0),
                                  inputs=ConstantInputs(thrust=thrust, moment=moment))
-        return evaluate(0.0, state, system)
+        return forces_and_accelerations(0.0, state, system)
 
     _, _, cf, acc = forward(state, d.thrust, d.moment)
     g = float(p.g)

@@ -7,6 +7,7 @@ import pytest
 
 import udeslung as u
 from udeslung import gradcheck as gc
+from udeslung.gradcheck._fd import _batched_eval
 
 # ---------------------------------------------------------------- analytic
 
@@ -151,8 +152,8 @@ def test_fd_threads_change_no_number(analytic_report):
     flat = gc.FlatParams(THETA)
     floss = gc.flat_loss(_loss, flat)
     pts = np.asarray(flat.x0)[None] + 1e-3 * np.random.default_rng(1).standard_normal((23, flat.size))
-    one = gc._batched_eval(floss, 4)(pts)
-    assert one.shape == (23,) and np.array_equal(gc._batched_eval(floss, 4, threads=2)(pts), one)
+    one = _batched_eval(floss, 4)(pts)
+    assert one.shape == (23,) and np.array_equal(_batched_eval(floss, 4, threads=2)(pts), one)
     methods = [gc.ADMethod("rev", _loss), gc.ADMethod("fwd", _loss, "forward")]
     r = gc.check_gradients(THETA, methods=methods, fd_loss=_loss, reference_loss=_loss, repeats=1,
                            fd_threads=2)
@@ -213,7 +214,7 @@ def test_solver_config_adjoint_checkpoints():
 
 @pytest.fixture(scope="module")
 def small_ude():
-    return gc.paper_ude_problem(horizon=0.3, sample_dt=0.1)  # 4 samples: the input spline's minimum
+    return u.ude.paper_ude_problem(horizon=0.3, sample_dt=0.1)  # 4 samples: the input spline's minimum
 
 
 @pytest.mark.slow
@@ -230,14 +231,14 @@ def test_ude_problem_differentiates_the_training_loss(small_ude):
     assert n == 30
     direct = float(training_loss(prob.theta, prob.loss_static(rk4), prob.windows))
     assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(direct, rel=1e-14)
-    assert float(prob.loss(rk4, "scan")(prob.theta)) == pytest.approx(direct, rel=1e-12)
+    scan = u.SolverConfig(method="rk4", dt=0.01, loop="scan")
+    assert float(prob.loss(scan)(prob.theta)) == pytest.approx(direct, rel=1e-12)
     # one window: the network's layers elementwise; what finite differences vmap, matrix products
     assert float(prob.loss(rk4).for_vmap(prob.theta)) == pytest.approx(direct, rel=1e-13)
 
     flat = gc.FlatParams(prob.theta)
-    grad = lambda sv, rollout="diffrax": np.asarray(jax.jit(jax.grad(gc.flat_loss(prob.loss(sv, rollout),
-                                                                                  flat)))(flat.x0))
-    opts = gc.adjoint_options(rk4, n)
+    grad = lambda sv: np.asarray(jax.jit(jax.grad(gc.flat_loss(prob.loss(sv), flat)))(flat.x0))
+    opts = u.ude.adjoint_options(rk4, n)
     assert opts["checkpoint-every-step"][0].adjoint_checkpoints == n
     assert opts["checkpoint-half"][0].adjoint_checkpoints == (n + 1) // 2 < n
     g = grad(opts["checkpoint-half"][0])  # some steps recomputed in the backward pass
@@ -264,16 +265,16 @@ def test_paper_ude_problem_from_a_record(small_ude):
     from udeslung.control.trajectories import Circle
 
     rec = generate_dataset(u.get_preset("seed"), Circle(radius=2.0, speed=5.0), np.arange(0.0, 0.425, 0.05))
-    prob = gc.paper_ude_problem(horizon=0.3, sample_dt=0.1, record=rec)
+    prob = u.ude.paper_ude_problem(horizon=0.3, sample_dt=0.1, record=rec)
     np.testing.assert_allclose(prob.ts, small_ude.ts, rtol=0, atol=1e-15)
     assert prob.info["record"] == rec.source and "trajectory" not in prob.info
     rk4 = u.SolverConfig(method="rk4", dt=0.01)
     assert float(prob.loss(rk4)(prob.theta)) == pytest.approx(float(small_ude.loss(rk4)(small_ude.theta)),
                                                               rel=1e-10)
     with pytest.raises(ValueError, match="does not divide sample_dt"):
-        gc.paper_ude_problem(horizon=0.3, sample_dt=0.125, record=rec)
+        u.ude.paper_ude_problem(horizon=0.3, sample_dt=0.125, record=rec)
     with pytest.raises(ValueError, match="shorter than horizon"):
-        gc.paper_ude_problem(horizon=0.5, sample_dt=0.1, record=rec)
+        u.ude.paper_ude_problem(horizon=0.5, sample_dt=0.1, record=rec)
 
 
 def test_training_loss_programs_go_into_the_compile_cache(small_ude, tmp_path, monkeypatch):
@@ -341,8 +342,9 @@ THETA_CABLE = {"ea": jnp.array([1.0, 1.2, 1.4]), "c": jnp.array([1.0, 1.5, 0.5])
 def elastic():
     rk4 = u.SolverConfig(method="rk4", dt=0.01)
     make, s0, ts, target, truth = _elastic_problem(rk4)
-    loss = gc.trajectory_loss(make, s0, ts, target, rk4)
-    fwd = gc.trajectory_loss(make, s0, ts, target, u.SolverConfig(method="rk4", dt=0.01, adjoint="forward"))
+    loss = u.ude.state_error_loss(make, s0, ts, target, rk4)
+    fwd = u.ude.state_error_loss(make, s0, ts, target,
+                                 u.SolverConfig(method="rk4", dt=0.01, adjoint="forward"))
     report = gc.check_gradients(
         THETA_CABLE, methods=[gc.ADMethod("reverse", loss), gc.ADMethod("forward", fwd, "forward")],
         fd_loss=loss, reference_loss=loss, dtypes=["float64"], steps=[1e-2, 1e-4, 1e-5, 1e-6, 1e-8],
@@ -388,12 +390,12 @@ def test_fd_sweep_figure(analytic_report, tmp_path):
 
 
 def test_cli_config_resolves_defaults():
-    from udeslung.cli.cmd_gradcheck import load_config
+    from udeslung.studies.gradcheck import load_gradcheck_config as load_config
 
     cfg = load_config("experiments/gradcheck.toml")
-    assert [c["name"] for c in cfg["case"]] == ["tsit5", "tsit5-loose", "rk4"]  # RK4 (the timed targets) last
-    assert cfg["check"]["steps"][0] == 0.1 and cfg["check"]["steps"][-1] == 1e-12
-    assert load_config(None)["problem"]["width"] == 20
+    assert [c.name for c in cfg.cases] == ["tsit5", "tsit5-loose", "rk4"]  # RK4 (the timed targets) last
+    assert cfg.check.steps[0] == 0.1 and cfg.check.steps[-1] == 1e-12
+    assert load_config(None).problem.width == 20
 
 
 @pytest.mark.parametrize("text, match", [
@@ -411,11 +413,11 @@ def test_cli_config_resolves_defaults():
     ("[problem]\npoints = ['best']\n", "points"),
     ("not toml = = 1", "TOML"),
     # sections that are not tables
-    ("problem = 3\n", "problem: expected a table ([problem] section), got 3"),
+    ("problem = 3\n", "problem: expected a table, got 3"),
     ("[[problem]]\nseed = 1\n", "problem: expected a table"),
-    ("check = 3\n", "check: expected a table ([check] section), got 3"),
-    ("case = [1]\n", "case[0]: expected a [[case]] table, got 1"),
-    ("case = [[{name = 'a', method = 'rk4', dt = 0.01}]]\n", "case[0]: expected a [[case]] table"),
+    ("check = 3\n", "check: expected a table, got 3"),
+    ("case = [1]\n", "case[0]: expected a table, got 1"),
+    ("case = [[{name = 'a', method = 'rk4', dt = 0.01}]]\n", "case[0]: expected a table"),
     # [problem]: types, ranges, finiteness and the sample count
     ("[problem]\nseed = 'x'\n", "problem.seed: must be an integer >= 0"),
     ("[problem]\nseed = 1.5\n", "problem.seed: must be an integer >= 0"),
@@ -457,8 +459,9 @@ def test_cli_config_errors(tmp_path, capsys, monkeypatch, text, match):
     def accepted(*a, **k):  # a config that passes validation must not start the (long) check
         raise AssertionError("the bad config was accepted")
 
-    monkeypatch.setattr(gc, "check_gradients", accepted)
-    monkeypatch.setattr(gc, "train_direct", accepted)
+    import udeslung.studies.gradcheck as study
+
+    monkeypatch.setattr(study, "run_gradcheck", accepted)
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
     assert main(["gradcheck", str(cfg), "--out", str(tmp_path / "r.json")]) == 2
@@ -468,15 +471,16 @@ def test_cli_config_errors(tmp_path, capsys, monkeypatch, text, match):
 
 
 def test_cli_config_limits_inclusive(tmp_path):
-    from udeslung.cli.cmd_gradcheck import MAX_SEED, MAX_STEPS, MAX_WIDTH, load_config
+    from udeslung.studies.gradcheck import MAX_SEED, MAX_STEPS, MAX_WIDTH
+    from udeslung.studies.gradcheck import load_gradcheck_config as load_config
 
-    assert load_config("experiments/gradcheck_smoke.toml")["problem"]["horizon"] == 0.3  # 4 samples
+    assert load_config("experiments/gradcheck_smoke.toml").problem.horizon == 0.3  # 4 samples
     cfg = tmp_path / "edge.toml"
     cfg.write_text(f"[problem]\nhorizon = 0.3\nsample_dt = 0.1\nseed = {MAX_SEED}\nwidth = {MAX_WIDTH}\n"
                    f"depth = 0\n[[case]]\nname = 'a'\nmethod = 'tsit5'\nmax_steps = {MAX_STEPS}\n"
                    f"[[case]]\nname = 'b'\nmethod = 'rk4'\ndt = 1e-6\n")  # 300000 steps
     c = load_config(str(cfg))
-    assert c["problem"]["seed"] == MAX_SEED and c["case"][0]["max_steps"] == MAX_STEPS
+    assert c.problem.seed == MAX_SEED and c.cases[0].max_steps == MAX_STEPS
 
 
 def test_cli_missing_config(tmp_path, capsys):
@@ -494,6 +498,6 @@ def test_paper_ude_problem_and_direct_training(small_ude):
     assert prob.ts.shape == (4,) and prob.target.load.pos.shape == (4, 3)
     assert prob.windows.ts.shape == (1, 4) and prob.info["loss"]["windows"] == 1
     before = float(prob.direct_loss(prob.theta))
-    trained, after = gc.train_direct(prob, iterations=100)
+    trained, after = u.ude.train_direct(prob, iterations=100)
     assert after < before / 10
     assert trained.theta is not prob.theta and trained.info == prob.info

@@ -47,7 +47,7 @@ def test_hover_with_heavy_cables_is_an_exact_equilibrium(preset):
     np.testing.assert_allclose(t_drone, t_load + np.asarray(p.cable_mass) * 9.81, rtol=1e-14)
     np.testing.assert_allclose(np.sum(t_load), float(p.load_mass) * 9.81, rtol=1e-12)
     system = SlungLoadSystem(params=p, cable=cab, inputs=inputs)
-    thrust, _, cf, acc = u.evaluate(0.0, state, system)
+    thrust, _, cf, acc = u.forces_and_accelerations(0.0, state, system)
     np.testing.assert_allclose(np.asarray(cf.on_drone[:, 2]), -t_drone, rtol=1e-9)
     np.testing.assert_allclose(np.asarray(cf.on_load[:, 2]), t_load, rtol=1e-9)
     d = vector_field(0.0, state, system)

@@ -72,11 +72,12 @@ def test_solver_config_validation(kwargs, field):
         u.SolverConfig(**kwargs)
 
 
-def test_fixed_step_checkpoints():
-    assert [u.fixed_step_checkpoints(n) for n in (1, 10, 16, 17, 30, 250)] == [1, 10, 16, 17, 30, 250]
-    for bad in (0, -3):
-        with pytest.raises(ValueError, match="fixed_step_checkpoints.num_steps"):
-            u.fixed_step_checkpoints(bad)
+def test_scan_loop_is_rk4_only_and_differentiated_through_its_steps():
+    for kw, field in ((dict(method="tsit5", loop="scan"), "loop"),
+                      (dict(method="rk4", dt=0.01, loop="scan", adjoint="backsolve"), "adjoint"),
+                      (dict(method="rk4", dt=0.01, loop="while"), "loop")):
+        with pytest.raises(ValueError, match=f"SolverConfig.{field}"):
+            u.SolverConfig(**kw)
 
 
 def test_kvaerno5_agrees_on_stiff_elastic_hover():
@@ -101,7 +102,7 @@ def test_flat_term_solve_is_the_pytree_solve():
     kw = dict(t0=0.0, t1=1.0, dt0=None, args=system, saveat=diffrax.SaveAt(ts=ts),
               stepsize_controller=diffrax.PIDController(rtol=1e-7, atol=1e-9))
     tree = diffrax.diffeqsolve(diffrax.ODETerm(u.vector_field), diffrax.Tsit5(), y0=state, **kw)
-    term, y0, unravel = u.flat_term(u.vector_field, state)
+    term, y0, unravel = u.solve.flat_term(u.vector_field, state)
     assert y0.shape == (sum(x.size for x in jax.tree_util.tree_leaves(state)),)
     flat = diffrax.diffeqsolve(term, diffrax.Tsit5(), y0=y0, **kw)
     assert int(flat.stats["num_steps"]) == int(tree.stats["num_steps"]) > 5
@@ -115,7 +116,7 @@ def test_flat_term_solve_is_the_pytree_solve():
 
 def _nested_jit_names(jaxpr) -> list[str]:
     """Names of the nested jit equations anywhere in `jaxpr` (sub-jaxprs included)."""
-    from udeslung.gradcheck import _equations
+    from udeslung.gradcheck._audit import _equations
 
     return [e.params["name"] for e in _equations(jaxpr) if e.primitive.name in ("pjit", "jit")]
 
@@ -130,7 +131,7 @@ def test_flat_term_nested_jit_changes_no_result():
 
     def loss(scale, jit):
         s = eqx.tree_at(lambda s: s.load.vel, state, scale * state.load.vel)
-        term, y0, unravel = u.flat_term(u.vector_field, s, jit=jit)
+        term, y0, unravel = u.solve.flat_term(u.vector_field, s, jit=jit)
         sol = diffrax.diffeqsolve(term, u.RK4(), 0.0, 0.2, 0.01, y0, args=system,
                                   saveat=diffrax.SaveAt(t1=True),
                                   adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=10))
@@ -157,7 +158,7 @@ def test_step_grid_is_step_to_without_host_callbacks():
     it). (The reverse pass of the training loss, through `StepGrid`, is checked in
     `test_gradcheck.py::test_training_loss_programs_go_into_the_compile_cache`.)"""
     system, state = _swinging_seed()
-    term, y0, unravel = u.flat_term(u.vector_field, state)
+    term, y0, unravel = u.solve.flat_term(u.vector_field, state)
 
     def solve(controller_cls, grid):
         sol = diffrax.diffeqsolve(term, u.RK4(), grid[0], grid[-1], None, y0, args=system,
@@ -168,19 +169,19 @@ def test_step_grid_is_step_to_without_host_callbacks():
 
     grid = jnp.linspace(0.0, 0.2, 21)
     out = {}
-    for cls in (diffrax.StepTo, u.StepGrid):
+    for cls in (diffrax.StepTo, u.solve.StepGrid):
         fn = lambda g, cls=cls: solve(cls, g)
         n_cb = len(host_callbacks(fn, grid))
         assert (n_cb > 0) is (cls is diffrax.StepTo), (cls, n_cb)
         out[cls] = jax.jit(fn)(grid)
-    assert out[u.StepGrid].shape == (21, y0.shape[0])
-    assert np.all(np.isfinite(out[u.StepGrid])) and np.any(out[u.StepGrid][-1] != y0)
-    assert eqx.tree_equal(out[diffrax.StepTo], out[u.StepGrid])
+    assert out[u.solve.StepGrid].shape == (21, y0.shape[0])
+    assert np.all(np.isfinite(out[u.solve.StepGrid])) and np.any(out[u.solve.StepGrid][-1] != y0)
+    assert eqx.tree_equal(out[diffrax.StepTo], out[u.solve.StepGrid])
 
 
 def test_simulate_substeps_steps_onto_the_saved_times_without_host_callbacks():
     """`simulate(..., substeps=k)`: exactly k equal RK4 steps per saved interval
-    (non-uniform `ts`), the trajectory of the diffrax-free `simulate_fixed` (a second
+    (non-uniform `ts`), the trajectory of the diffrax-free scan RK4 (a second
     integrator, to round-off), and of `ConstantStepSize` where the steps coincide;
     its program has no host callbacks, where saving at `ts` by interpolation has
     diffrax's runtime checks of the saved times as callbacks."""
@@ -188,7 +189,7 @@ def test_simulate_substeps_steps_onto_the_saved_times_without_host_callbacks():
     solver = u.SolverConfig(method="rk4", dt=0.01)
     ts = jnp.array([0.0, 0.05, 0.1, 0.2, 0.25])
     got = u.simulate(system, state, ts, solver, 5)
-    ref = u.simulate_fixed(system, state, ts, 5)
+    ref = u.simulate(system, state, ts, u.SolverConfig(method="rk4", dt=0.01, loop="scan"), 5)
     assert bool(got.success) and int(got.num_steps) == 20
     np.testing.assert_allclose(_flat_rows(got.states), _flat_rows(ref.states), rtol=0, atol=1e-13)
     np.testing.assert_allclose(np.asarray(got.cable.tension), np.asarray(ref.cable.tension), rtol=1e-12)

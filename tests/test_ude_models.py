@@ -172,7 +172,7 @@ def test_rigid_hybrid_keeps_the_constraint_with_a_correction(getkey):
     state, _ = _moving_state(p, getkey())
     system = u.SlungLoadSystem(params=p, cable=m, inputs=u.ConstantInputs(
         thrust=jnp.full(3, 7.0), moment=jnp.zeros((3, 3))))
-    _, _, cf, acc = u.evaluate(0.0, state, system)
+    _, _, cf, acc = u.forces_and_accelerations(0.0, state, system)
     p_att, pdot = u.attachment_points(p, state.load)
     from udeslung.system.kinematics import attachment_acceleration
 
@@ -260,7 +260,7 @@ def test_config_validation_and_overrides(tmp_path):
     base = {"data": {"train": ["a.npz"]}}
     cfg = config_from_dict(base, base_dir=str(tmp_path))
     assert cfg.train == (os.path.join(str(tmp_path), "a.npz"),)
-    assert cfg.solver_config().method == "rk4"
+    assert cfg.solver.method == "rk4"
     with pytest.raises(ValueError, match="unknown key"):
         config_from_dict({**base, "trainig": {}})
     with pytest.raises(ValueError, match=r"training: unknown key\(s\) \['iters'\]"):

@@ -83,7 +83,7 @@ def test_trajectory_loss_gradient_matches_finite_differences(records, getkey):
     model = build_model(cfg, records, getkey())
     params, static_model = split(model)
     samples = make_samples(records)
-    static = LossStatic(model=static_model, solver=cfg.solver_config(),
+    static = LossStatic(model=static_model, solver=cfg.solver,
                         scales=fit_channel_scales(samples.state), substeps=2)
     batch = make_windows(records, 3, 3)
     assert_matches_central_differences(trajectory_loss, params, (static, batch), [getkey(), getkey()],
@@ -309,7 +309,7 @@ def test_minimal_correction_penalty(records, getkey):
                       tension_drone=None, tension_load=None)
     for m, positive in ((model, True), (zero_correction(model), False)):
         params, static_model = split(m)
-        static = LossStatic(model=static_model, solver=cfg.solver_config(),
+        static = LossStatic(model=static_model, solver=cfg.solver,
                             scales=fit_channel_scales(s.state), penalty_samples=samples, penalty_weight=0.5)
         pen = float(correction_penalty(params, static))
         z = jax.vmap(lambda st, th, mo, p, m=m: m.raw_outputs(p, st, u.external_wrenches(p, st, th, mo)))(

@@ -242,7 +242,7 @@ def test_constructors_accept_tracers():
 
 def test_rigid_alpha_vmapped_in_a_simulation():
     """A vmapped alpha goes through `RigidCable` inside a compiled right-hand side."""
-    from udeslung.dynamics import SlungLoadSystem, evaluate
+    from udeslung import SlungLoadSystem, forces_and_accelerations
     from udeslung.scenarios import hover
 
     p = presets.seed()
@@ -250,7 +250,7 @@ def test_rigid_alpha_vmapped_in_a_simulation():
 
     def tension(alpha):
         system = SlungLoadSystem(params=p, cable=RigidCable(alpha=alpha), inputs=inputs)
-        return evaluate(0.0, state, system)[2].tension
+        return forces_and_accelerations(0.0, state, system)[2].tension
 
     out = np.asarray(jax.vmap(tension)(jnp.array([0.0, 5.0, 10.0])))
     assert np.all(np.isfinite(out)) and math.isclose(out[0, 0], out[2, 0], rel_tol=1e-9)

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from udeslung import _xla
+from udeslung import _setup as _xla
 
 MEASURED = _xla.MEASURED_JAXLIB[0]
 
@@ -54,24 +54,39 @@ def _fresh_python(code, **env):
                           text=True, timeout=120)
 
 
-def test_importing_udeslung_sets_the_flag_and_xla_accepts_it():
-    code = ("import os, udeslung, jax.numpy as jnp; "
-            "print(float(jnp.sin(jnp.arange(3.0)).sum())); print(os.environ.get('XLA_FLAGS'))")
+def test_configure_sets_the_flag_and_xla_accepts_it_and_import_alone_does_not():
+    code = ("import os, udeslung, jax.numpy as jnp; print(os.environ.get('XLA_FLAGS')); "
+            "udeslung.configure(); "
+            "print(float(jnp.sin(jnp.arange(3.0)).sum())); print(os.environ.get('XLA_FLAGS')); "
+            "print(jnp.zeros(1).dtype)")
     run = _fresh_python(code)
     assert run.returncode == 0, run.stderr[-2000:]
-    value, flags = run.stdout.split("\n")[:2]
+    before, value, flags, dtype = run.stdout.split("\n")[:4]
+    assert before == "None" and dtype == "float64"  # import: float64, no XLA flags
     assert float(value) == pytest.approx(0.8414709848078965 + 0.9092974268256817, rel=1e-15)
     if _xla._jaxlib_minor() in _xla.MEASURED_JAXLIB:
         assert flags == _xla.FLAGS
     else:
         assert flags == "None"
-    off = _fresh_python("import os, udeslung; print(os.environ.get('XLA_FLAGS'))",
+    off = _fresh_python("import os, udeslung; udeslung.configure(); print(os.environ.get('XLA_FLAGS'))",
                         UDESLUNG_XLA_DEFAULTS="off")
     assert off.returncode == 0 and off.stdout.strip() == "None"
 
 
+def test_configure_after_the_backend_started_warns_and_changes_nothing():
+    code = ("import os, warnings, udeslung, jax.numpy as jnp; jnp.zeros(1).block_until_ready(); "
+            "warnings.simplefilter('error'); "
+            "\ntry:\n    udeslung.configure()\nexcept UserWarning as e:"
+            "\n    print('warned', 'started' in str(e))"
+            "\nprint(os.environ.get('XLA_FLAGS'))")
+    run = _fresh_python(code)
+    assert run.returncode == 0, run.stderr[-2000:]
+    if _xla._jaxlib_minor() in _xla.MEASURED_JAXLIB:
+        assert run.stdout.split("\n")[:2] == ["warned True", "None"]
+
+
 # a loop over 300 float64 (2.4 kB of state): over XLA's 1 kB threshold, under udeslung's
-_LOOP = ("import udeslung, jax, jax.numpy as jnp; "
+_LOOP = ("import udeslung, jax, jax.numpy as jnp; udeslung.configure(); "
          "f = jax.jit(lambda x: jax.lax.fori_loop(0, 10, lambda i, c: jnp.sin(c) + jnp.sum(c), x)); "
          "print('xla_cpu_small_call' in f.lower(jnp.ones(300)).compile().as_text())")
 

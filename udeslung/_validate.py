@@ -1,9 +1,11 @@
-"""Checks of configuration values, each raising a one-line `ValueError` that names
+"""Checks of configuration values, each raising a one-line `ConfigError` that names
 the field and the allowed range (`name: must be …, got …`)."""
 
 import math
 
 import numpy as np
+
+from .errors import ConfigError
 
 
 def number(name: str, value, *, above=None, at_least=None, at_most=None, unit: str = "") -> float:
@@ -21,7 +23,7 @@ def number(name: str, value, *, above=None, at_least=None, at_most=None, unit: s
           and (above is None or value > above) and (at_least is None or value >= at_least)
           and (at_most is None or value <= at_most))
     if not ok:
-        raise ValueError(f"{name}: must be {allowed}{unit}, got {value!r}")
+        raise ConfigError(f"{name}: must be {allowed}{unit}, got {value!r}")
     return float(value)
 
 
@@ -31,12 +33,12 @@ def integer(name: str, value, at_least: int, at_most: int | None = None) -> int:
     if (isinstance(value, bool) or not isinstance(value, int | np.integer) or value < at_least
             or (at_most is not None and value > at_most)):
         bound = f">= {at_least}" + (f" and <= {at_most}" if at_most is not None else "")
-        raise ValueError(f"{name}: must be an integer {bound}, got {value!r}")
+        raise ConfigError(f"{name}: must be an integer {bound}, got {value!r}")
     return int(value)
 
 
 def flag(name: str, value) -> bool:
     """`value`, which must be a bool (`true`/`false` in TOML)."""
     if not isinstance(value, bool | np.bool_):
-        raise ValueError(f"{name}: must be true or false, got {value!r}")
+        raise ConfigError(f"{name}: must be true or false, got {value!r}")
     return bool(value)

@@ -11,6 +11,7 @@ with the cable forces `F^cable` from a pluggable cable model. For massless cable
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .cables._base import AbstractCableModel, CableForces
@@ -20,7 +21,7 @@ from .system.params import SystemParams
 from .system.rotations import quat_derivative
 from .system.state import BodyState, SystemState
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 
 class SlungLoadSystem(eqx.Module):
@@ -48,7 +49,7 @@ def external_wrenches(params: SystemParams, state: SystemState, thrust, moment) 
                     load_moment=jnp.zeros(3, dtype=f_load.dtype))
 
 
-def evaluate(t, state: SystemState, system: SlungLoadSystem):
+def forces_and_accelerations(t, state: SystemState, system: SlungLoadSystem):
     """Inputs, cable forces and body accelerations at one state.
 
     Returns `(thrust (n,) N, moment (n, 3) N m in each drone's body frame,
@@ -72,7 +73,7 @@ def evaluate(t, state: SystemState, system: SlungLoadSystem):
 
 def vector_field(t, state: SystemState, system: SlungLoadSystem) -> SystemState:
     """Pure right-hand side `ẏ = f(t, y, args)` for diffrax."""
-    _, _, cf, acc = evaluate(t, state, system)
+    _, _, cf, acc = forces_and_accelerations(t, state, system)
 
     def body_dot(b: BodyState, a, alpha):
         return BodyState(pos=b.vel, vel=a, quat=quat_derivative(b.quat, b.omega, system.quat_gain),

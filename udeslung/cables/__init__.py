@@ -2,6 +2,7 @@
 
 from ._base import AbstractCableModel as AbstractCableModel
 from ._base import CableForces as CableForces
+from .catenary import solve_catenary as solve_catenary
 from .chain import RigidChainCable as RigidChainCable
 from .elastic import ElasticCable as ElasticCable
 from .lumped import LumpedCable as LumpedCable

@@ -40,7 +40,7 @@ from ..system.params import SystemParams, _concrete
 from ..system.state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 
 def segment_rest(cable_length, beads: int):

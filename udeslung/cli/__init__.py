@@ -55,6 +55,9 @@ _PATH_REASONS = {errno.EEXIST: "a file is where the output needs a folder",
 
 
 def main(argv=None) -> int:
+    from .. import configure
+
+    configure()  # before any JAX computation: float64 and the XLA:CPU settings
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -108,7 +108,7 @@ def finish(cfg, result, datasets, run_dir, args) -> dict:
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
                extra={"trained_on": list(cfg.train), "seed": cfg.seed})
     progress(args, f"evaluating on the training records (whole-record rollouts, {cfg.inputs} inputs) ...")
-    solver = cfg.solver_config()
+    solver = cfg.solver
     ev = evaluate_model(result.model, datasets, solver, inputs=cfg.inputs)
     metrics = {
         "load_position_rmse_m": ev["load_position_rmse_m"],

@@ -38,7 +38,7 @@ POLICIES = ("min-norm", "pretension", "min-tension")
 """Internal-force policies. `FlatnessMap` takes the first two; `generate` also
 takes `"min-tension"` (which picks the pretension)."""
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 
 class DroneReference(eqx.Module):

@@ -34,7 +34,7 @@ from ..system.rotations import hat, vee
 from .flatness import DroneReference, FlatnessMap
 from .flatness import sample as flat_sample
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 
 def _gain(name: str, x):

@@ -291,7 +291,7 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     out_dir = out_dir or run_dir
     model, _ = load_model(run_dir)
     cfg = config_from_dict(_read_json(os.path.join(run_dir, "config.json")) or {})
-    solver = cfg.solver_config()
+    solver = cfg.solver
     history = _read_json(os.path.join(run_dir, "history.json"))
     if not isinstance(history, list):
         say(f"plot: {run_dir}: no readable history.json, no loss figure")

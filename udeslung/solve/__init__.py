@@ -1,1 +1,14 @@
-"""Integration: the solvers, the one integration kernel and `simulate`."""
+"""Integration: the solvers and their configuration (`solvers`), the one integration
+kernel every solve goes through (`integrate`), and `simulate`, which integrates the
+slung-load system and evaluates its forces at the saved times."""
+
+from ._integrate import Integration as Integration
+from ._integrate import StepGrid as StepGrid
+from ._integrate import flat_term as flat_term
+from ._integrate import integrate as integrate
+from ._integrate import rk4_step as rk4_step
+from ._integrate import substep_grid as substep_grid
+from .simulate import Solution as Solution
+from .simulate import simulate as simulate
+from .solvers import RK4 as RK4
+from .solvers import SolverConfig as SolverConfig

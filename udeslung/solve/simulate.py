@@ -7,17 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .._validate import integer
 from ..cables._base import CableForces
-from ..dynamics import SlungLoadSystem, evaluate, vector_field
+from ..dynamics import SlungLoadSystem, forces_and_accelerations, vector_field
+from ..errors import ConfigError, SolverError
 from ..system.kinematics import Accelerations
 from ..system.state import SystemState
-from .solvers import SolverConfig, StepGrid, check_substeps, flat_term, rk4_step, saved_at, substep_grid
-
-
-class SolverError(RuntimeError):
-    """A solve failed: the step budget ran out, the state became non-finite, or a
-    rigid cable went slack (`Solution.raise_if_failed`)."""
+from ._integrate import check_substeps, integrate
+from .solvers import SolverConfig
 
 
 class Solution(eqx.Module):
@@ -52,36 +48,54 @@ class Solution(eqx.Module):
     num_rejected_steps: Int[Array, ""]
 
     def raise_if_failed(self) -> "Solution":
-        """Raise `SolverError` describing every failed member (works batched)."""
+        """Raise `SolverError` describing every failed member (works batched): what
+        stopped the solve, and what to try."""
         ok = np.asarray(self.success)
         slack = np.asarray(self.slack)
         if np.all(ok) and not np.any(slack):
             return self
-        codes = np.asarray(self.result._value)
+        reasons = _result_names(self.result, ok.shape)
         start = np.asarray(self.start_finite)
-        msgs = []
+        msgs, hints = [], []
         for idx in np.ndindex(ok.shape):
             where = f"member {idx}: " if idx else ""
             if not ok[idx]:
-                msg = _result_message(int(codes[idx]))
+                name = reasons[idx]
+                msg = ("non-finite state (NaN or inf) in the solution" if name == "successful"
+                       else f"solver stopped: {name.replace('_', ' ')}")
                 if not start[idx]:
-                    ended = int(codes[idx]) != int(diffrax.RESULTS.successful._value)
-                    msg = "non-finite initial state (NaN or inf in state0)" + (f", so {msg}" if ended else "")
+                    msg = "non-finite initial state (NaN or inf in state0)" + (
+                        f", so {msg}" if name != "successful" else "")
+                else:
+                    hints.append(_HINTS.get(name, _HINTS["other"]))
                 msgs.append(where + msg)
             elif slack[idx]:
                 msgs.append(where + "a cable went slack (negative constraint tension)")
-        raise SolverError("simulate failed: " + "; ".join(msgs))
+                hints.append(_HINTS["slack"])
+        hint = "; ".join(dict.fromkeys(hints))
+        raise SolverError("simulate failed: " + "; ".join(msgs) + (f" ({hint})" if hint else ""))
 
 
-def _result_message(code: int) -> str:
+_HINTS = {
+    "max_steps_reached": "the step budget ran out before the last saved time: a stiff or diverging "
+                         "system; try method 'kvaerno5' for stiff cables, looser tolerances, or a larger "
+                         "SolverConfig.max_steps",
+    "successful": "the state diverged to NaN or inf; try a smaller step dt or an adaptive method",
+    "slack": "a rigid cable cannot go slack: past that time the trajectory is not physical; use ElasticCable "
+             "or LumpedCable for cables that slacken",
+    "other": "see diffrax's result code; try another method or tighter tolerances",
+}
+
+
+def _result_names(result: diffrax.RESULTS, shape) -> np.ndarray:
+    """The name of diffrax's result of every member (an array of `shape`)."""
+    names = np.full(shape, "unknown result", dtype=object)
     for name in ("successful", "max_steps_reached", "singular", "breakdown", "divergence",
                  "max_steps_rejected", "internal_error", "event_occurred", "dt_min_reached"):
-        r = getattr(diffrax.RESULTS, name, None)
-        if r is not None and int(r._value) == code:
-            if name == "successful":
-                return "non-finite state (NaN or inf) in the solution"
-            return f"solver stopped: {name.replace('_', ' ')}"
-    return f"solver stopped with diffrax result code {code}"
+        item = getattr(diffrax.RESULTS, name, None)
+        if item is not None:
+            names[np.broadcast_to(np.asarray(result == item), shape)] = name
+    return names
 
 
 def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
@@ -91,67 +105,45 @@ def _simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T
     - `solver`: `SolverConfig`; with `method="rk4"` the steps are `dt` and the saved
       states are interpolated at `ts`, unless `substeps` is given.
     - `substeps` (static int, RK4 only): exactly `substeps` equal steps per interval
-      of `ts` instead (`dt` unused), as one solve per interval (`jax.lax.scan`) that
-      saves its end. The compiled program then has no host callbacks (diffrax's
-      run-time checks of saved times), so JAX's persistent compilation cache can
-      store it, and it keeps only the saved states.
+      of `ts` instead (`dt` unused), one solve per interval keeping only the saved
+      states; the compiled program has no host callbacks (diffrax's run-time checks
+      of saved times), so JAX's persistent compilation cache can store it. With
+      `SolverConfig(method="rk4", loop="scan")` the same steps run as the scan RK4
+      without diffrax (`udeslung.solve.integrate`).
 
     Jittable and vmappable over `system` (parameters, inputs), `state0` and `ts`.
     Failures never raise here: they are flagged in `Solution.success`; call
     `Solution.raise_if_failed()` outside `jit`/`vmap` to raise.
     """
     ts = jnp.asarray(ts, dtype=float)
-    term, y0, unravel = flat_term(vector_field, state0)
-    if substeps is not None:
-        ys, result, steps = _step_onto(term, y0, system, ts, solver, substeps)
-        return _solution(system, ts, y0, jax.vmap(unravel)(ys), result, steps, steps, jnp.asarray(0))
-    kw, _ = saved_at(solver, ts)
-    sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
-    return _solution(system, ts, y0, jax.vmap(unravel)(sol.ys), sol.result, sol.stats["num_steps"],
-                     sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"])
+    out = integrate(vector_field, state0, ts, solver, system, substeps=substeps)
+    return _solution(system, ts, state0, out)
 
 
-def _step_onto(term, y0, args, ts, solver: SolverConfig, substeps: int):
-    """`substeps` equal RK4 steps over each interval of `ts` (`StepGrid`, one diffrax
-    solve per interval, saving its end): `(ys (T, N), result, num_steps)`, the result
-    being the first interval's failure, if any."""
-    check_substeps(solver, substeps)
-    k = int(substeps)
-
-    def interval(carry, pair):
-        y, res, steps = carry
-        sol = diffrax.diffeqsolve(term, solver.solver(), t0=pair[0], t1=pair[1], dt0=None, y0=y, args=args,
-                                  saveat=diffrax.SaveAt(t1=True),
-                                  stepsize_controller=StepGrid(substep_grid(pair, k)),
-                                  max_steps=k, adjoint=solver.adjoint_obj(), throw=False)
-        res = diffrax.RESULTS.where(res == diffrax.RESULTS.successful, sol.result, res)
-        y1 = sol.ys[-1]
-        return (y1, res, steps + sol.stats["num_steps"]), y1
-
-    pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
-    (_, result, steps), ys = jax.lax.scan(interval, (y0, diffrax.RESULTS.successful, jnp.asarray(0)), pairs)
-    return jnp.concatenate([y0[None], ys]), result, steps
-
-
-def _solution(system, ts, y0, states, result, steps, accepted, rejected) -> Solution:
-    """Forces and flags at the saved states (shared by both integrators); `y0` the
-    flat initial state."""
-    thrust, moment, cf, acc = jax.vmap(evaluate, in_axes=(0, 0, None))(ts, states, system)
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(states)]))
+def _solution(system, ts, state0, out) -> Solution:
+    """Forces and flags at the saved states `out.ys` of an `Integration` from `state0`."""
+    states, result = out.ys, out.result
+    thrust, moment, cf, acc = jax.vmap(forces_and_accelerations, in_axes=(0, 0, None))(ts, states, system)
+    finite = _finite(states)
     # Round-off tolerance: 1e-9 of the system's weight (or of its mass, with g = 0).
     scale = system.params.total_mass * jnp.maximum(system.params.g, 1.0)
     return Solution(
         ts=ts, states=states, thrust=thrust, moment=moment, cable=cf, acc=acc,
-        success=(result == diffrax.RESULTS.successful) & finite, start_finite=jnp.all(jnp.isfinite(y0)),
+        success=(result == diffrax.RESULTS.successful) & finite, start_finite=_finite(state0),
         slack=jnp.any(cf.tension < -1e-9 * scale), result=result,
-        num_steps=steps, num_accepted_steps=accepted, num_rejected_steps=rejected,
+        num_steps=out.num_steps, num_accepted_steps=out.num_accepted_steps,
+        num_rejected_steps=out.num_rejected_steps,
     )
+
+
+def _finite(tree) -> Bool[Array, ""]:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
 
 _simulate_jit = eqx.filter_jit(_simulate)
 
 
-def _check_times(name: str, ts) -> None:
+def _check_times(ts) -> None:
     """Concrete `ts` (T,) must be at least 2 finite, strictly increasing times (under
     `jit`/`vmap`, tracers, nothing is checked here). A few µs on the host: the state is
     not checked (a leaf-by-leaf host check costs more than a short solve); a
@@ -160,73 +152,23 @@ def _check_times(name: str, ts) -> None:
         return
     t = np.asarray(ts, dtype=float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
-        raise ValueError(f"{name}.ts: must be a 1-D array of at least 2 finite times (s), got shape "
-                         f"{t.shape}" + ("" if np.all(np.isfinite(t)) else " with non-finite values"))
+        raise ConfigError("simulate.ts: must be a 1-D array of at least 2 finite times (s), got shape "
+                          f"{t.shape}" + ("" if np.all(np.isfinite(t)) else " with non-finite values"))
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if bad.size:
         i = int(bad[0])
-        raise ValueError(f"{name}.ts: must be strictly increasing, got ts[{i}] = {t[i]:g} s and "
-                         f"ts[{i + 1}] = {t[i + 1]:g} s")
+        raise ConfigError(f"simulate.ts: must be strictly increasing, got ts[{i}] = {t[i]:g} s and "
+                          f"ts[{i + 1}] = {t[i + 1]:g} s")
 
 
 def simulate(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
              solver: SolverConfig = SolverConfig(), substeps: int | None = None) -> Solution:
-    _check_times("simulate", ts)
+    substeps = check_substeps(solver, substeps)
+    _check_times(ts)
     return _simulate_jit(system, state0, ts, solver, substeps)
 
 
 simulate.__doc__ = _simulate.__doc__ + """
-    Concrete `ts` are checked first (`ValueError` naming the field): at least 2
-    finite, strictly increasing times.
-    """
-
-
-def _simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
-                    substeps: int = 1) -> Solution:
-    """Classical RK4 with `substeps` equal steps per interval between saved times `ts`
-    (s, increasing), as two nested `jax.lax.scan`s without diffrax, on the flat state
-    vector of `flat_term`.
-
-    The same trajectory as `simulate` with `SolverConfig(method="rk4", dt=Δt/substeps)`
-    on a uniform grid `ts` (spacing Δt), with no step-size controller, interpolation
-    or stage-loop machinery. On CPU it costs about as much per step as diffrax's RK4
-    on the same flat state (`docs/benchmarks.md`).
-    Jittable, vmappable and reverse-differentiable (scan stores every step). `result`
-    is always `successful`; `success` flags non-finite states.
-    """
-    ts = jnp.asarray(ts, dtype=float)
-    m = int(substeps)  # checked by `simulate_fixed`
-
-    term, y0, unravel = flat_term(vector_field, state0)
-    f = lambda t, y: term.vector_field(t, y, system)
-
-    def interval(y, t_pair):
-        t0, t1 = t_pair[0], t_pair[1]
-        h = (t1 - t0) / m
-
-        def step(y, i):
-            return rk4_step(f, t0 + i * h, y, h), None
-
-        y, _ = jax.lax.scan(step, y, jnp.arange(m, dtype=ts.dtype))
-        return y, y
-
-    pairs = jnp.stack([ts[:-1], ts[1:]], axis=-1)
-    _, ys = jax.lax.scan(interval, y0, pairs)
-    states = jax.vmap(unravel)(jnp.concatenate([y0[None], ys]))
-    steps = jnp.asarray(m * (ts.shape[0] - 1))
-    return _solution(system, ts, y0, states, diffrax.RESULTS.successful, steps, steps, jnp.asarray(0))
-
-
-_simulate_fixed_jit = eqx.filter_jit(_simulate_fixed)
-
-
-def simulate_fixed(system: SlungLoadSystem, state0: SystemState, ts: Float[Array, " T"],
-                   substeps: int = 1) -> Solution:
-    substeps = integer("simulate_fixed.substeps", substeps, 1)
-    _check_times("simulate_fixed", ts)
-    return _simulate_fixed_jit(system, state0, ts, substeps)
-
-
-simulate_fixed.__doc__ = _simulate_fixed.__doc__ + """
-    Concrete `ts` are checked first, as in `simulate`.
+    Concrete `ts` are checked first (`ConfigError` naming the field): at least 2
+    finite, strictly increasing times; and `substeps` (an integer >= 1, RK4 only).
     """

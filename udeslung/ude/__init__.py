@@ -28,6 +28,13 @@ from .models import split as split
 from .models import trainable_filter as trainable_filter
 from .models import with_dense as with_dense
 from .models import zero_correction as zero_correction
+from .problem import UDEProblem as UDEProblem
+from .problem import adjoint_options as adjoint_options
+from .problem import paper_ude_problem as paper_ude_problem
+from .problem import state_error as state_error
+from .problem import state_error_loss as state_error_loss
+from .problem import train_direct as train_direct
+from .problem import ude_loss as ude_loss
 from .serialization import ModelFileError as ModelFileError
 from .serialization import load_model as load_model
 from .serialization import save_model as save_model

@@ -1,6 +1,8 @@
 """Training configuration: TOML → validated, immutable `TrainConfig`.
 
-Sections and keys (every key optional except `data.train`; unknown keys are errors):
+Sections and keys (every key optional; unknown keys are errors; a config file must list
+its training data, `data.train`, while `Trainer` and `train` also take datasets in
+memory):
 
 ```toml
 seed = 0                         # PRNG seed (network init, mini-batches)
@@ -44,10 +46,14 @@ import os
 import tomllib
 from typing import Any
 
+from .._toml import check_keys, read_toml, section
 from .._validate import number
-from ..solve.solvers import ADJOINTS, METHODS, SolverConfig
+from ..errors import ConfigError
+from ..solve.solvers import SolverConfig
 from .data import CHANNELS, INPUTS
 from .models import ModelSpec
+
+DEFAULT_SOLVER = {"method": "rk4", "dt": 0.01}
 
 MODES = ("direct", "ude", "direct+ude")
 SCHEDULES = ("cosine", "constant", "exponential")
@@ -56,7 +62,7 @@ FAILURE_POLICIES = ("stop", "skip")
 
 
 def _bad(key, msg):
-    raise ValueError(f"config {key}: {msg}")
+    raise ConfigError(f"config {key}: {msg}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,20 +147,20 @@ class LossSection:
 class TrainConfig:
     """The whole, resolved training configuration (see the module docstring)."""
 
-    train: tuple
+    train: tuple = ()
     seed: int = 0
     inputs: str = "recorded"
     model: ModelSpec = ModelSpec()
     training: TrainingSection = TrainingSection()
     optimizer: OptimizerSection = OptimizerSection()
     loss: LossSection = LossSection()
-    solver: dict = dataclasses.field(default_factory=lambda: {"method": "rk4", "dt": 0.01})
+    solver: SolverConfig = SolverConfig(**DEFAULT_SOLVER)
 
     def __post_init__(self):
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             _bad("seed", f"must be an integer >= 0, got {self.seed!r}")
-        if not self.train:
-            _bad("data.train", "must list at least one dataset file")
+        if not isinstance(self.solver, SolverConfig):
+            _bad("solver", f"must be a SolverConfig, got {type(self.solver).__name__}")
         if self.inputs not in INPUTS:
             _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
         if self.loss.correction_weight and self.model.physics == "none":
@@ -171,23 +177,6 @@ class TrainConfig:
             if self.optimizer.clip_norm:
                 _bad("optimizer.clip_norm", "applies to Adam only; must be 0 with optimizer.name = "
                      f"'lbfgs', got {self.optimizer.clip_norm}")
-        self.solver_config()
-
-    def solver_config(self) -> SolverConfig:
-        allowed = {"method", "rtol", "atol", "dt", "max_steps", "adjoint", "adjoint_checkpoints"}
-        unknown = set(self.solver) - allowed
-        if unknown:
-            _bad("solver", f"unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
-        if self.solver.get("method", "rk4") not in METHODS:
-            _bad("solver.method", f"expected one of {METHODS}, got {self.solver.get('method')!r}")
-        if self.solver.get("adjoint", "recursive") not in ADJOINTS:
-            _bad("solver.adjoint", f"expected one of {ADJOINTS}, got {self.solver.get('adjoint')!r}")
-        kw = {"method": "rk4", "dt": 0.01, **self.solver}
-        try:
-            return SolverConfig(**kw)
-        except ValueError as e:  # "SolverConfig.dt: …" → "config solver.dt: …"
-            field, _, msg = str(e).partition(": ")
-            _bad(field.replace("SolverConfig.", "solver.", 1), msg)
 
     def to_dict(self) -> dict:
         return {
@@ -196,34 +185,16 @@ class TrainConfig:
             "training": {**dataclasses.asdict(self.training), "horizons": list(self.training.horizons)},
             "optimizer": dataclasses.asdict(self.optimizer),
             "loss": {"channels": list(self.loss.channels), "correction_weight": self.loss.correction_weight},
-            "solver": dict(self.solver),
+            "solver": self.solver.to_dict(),
         }
-
-
-def _section(cls, d, name):
-    if not isinstance(d, dict):
-        _bad(name, f"must be a table, got {type(d).__name__}")
-    fields = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(d) - fields
-    if unknown:
-        _bad(name, f"unknown key(s) {sorted(unknown)}; allowed {sorted(fields)}")
-    kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
-    return cls(**kw)
 
 
 def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
     """Validate a config dict (as from TOML or `TrainConfig.to_dict`). Relative data
     paths are resolved against `base_dir`."""
-    allowed = {"seed", "data", "model", "training", "optimizer", "loss", "solver"}
-    unknown = set(d) - allowed
-    if unknown:
-        _bad("top level", f"unknown key(s) {sorted(unknown)}; allowed {sorted(allowed)}")
-    data = d.get("data", {})
-    if not isinstance(data, dict):
-        _bad("data", "must be a table")
-    if set(data) - {"train", "inputs"}:
-        _bad("data", f"unknown key(s) {sorted(set(data) - {'train', 'inputs'})}; allowed ['inputs', 'train']")
-    train = data.get("train")
+    check_keys("config top level", d, {"seed", "data", "model", "training", "optimizer", "loss", "solver"})
+    data = check_keys("config data", d.get("data", {}), {"train", "inputs"})
+    train = data.get("train", [])
     if isinstance(train, str):
         train = [train]
     if not isinstance(train, list) or not all(isinstance(p, str) for p in train):
@@ -234,22 +205,20 @@ def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
         model = ModelSpec.from_dict(d.get("model", {}))
     except TypeError as e:
         _bad("model", str(e))
-    solver = d.get("solver", {"method": "rk4", "dt": 0.01})
-    if not isinstance(solver, dict):
-        _bad("solver", "must be a table")
+    solver = SolverConfig.from_dict(d.get("solver", {}), "config solver", defaults=DEFAULT_SOLVER)
     return TrainConfig(
         train=tuple(train), seed=d.get("seed", 0), inputs=data.get("inputs", "recorded"), model=model,
-        training=_section(TrainingSection, d.get("training", {}), "training"),
-        optimizer=_section(OptimizerSection, d.get("optimizer", {}), "optimizer"),
-        loss=_section(LossSection, d.get("loss", {}), "loss"),
-        solver=dict(solver),
+        training=section(TrainingSection, "config training", d.get("training", {})),
+        optimizer=section(OptimizerSection, "config optimizer", d.get("optimizer", {})),
+        loss=section(LossSection, "config loss", d.get("loss", {})),
+        solver=solver,
     )
 
 
 def parse_override(s: str) -> tuple[list[str], Any]:
     """`"a.b=VALUE"` → (["a", "b"], value), VALUE parsed as TOML (bare words as strings)."""
     if "=" not in s:
-        raise ValueError(f"--set: expected KEY=VALUE, got {s!r}")
+        raise ConfigError(f"override {s!r}: expected KEY=VALUE")
     key, raw = s.split("=", 1)
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
@@ -266,19 +235,17 @@ def apply_overrides(d: dict, overrides: list[str]) -> dict:
         for k in keys[:-1]:
             node = node.setdefault(k, {})
             if not isinstance(node, dict):
-                raise ValueError(f"--set {s}: {k!r} is not a table")
+                raise ConfigError(f"override {s!r}: {k!r} is not a table")
         node[keys[-1]] = value
     return d
 
 
 def load_config(path: str, overrides: list[str] = ()) -> TrainConfig:
-    """Read a TOML config, apply `--set` overrides, validate."""
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"config {path}: file not found")
-    try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config {path}: not valid TOML ({e})") from None
+    """Read a TOML config file, apply `KEY=VALUE` overrides, validate. The file must
+    list its training data (`data.train`)."""
+    d = read_toml(path, "config")
     base = os.path.dirname(os.path.abspath(path))
-    return config_from_dict(apply_overrides(d, list(overrides)), base_dir=base)
+    cfg = config_from_dict(apply_overrides(d, list(overrides)), base_dir=base)
+    if not cfg.train:
+        _bad("data.train", f"{path} must list at least one dataset file")
+    return cfg

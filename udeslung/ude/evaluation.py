@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from ..data.dataset import Dataset
-from ..dynamics import SlungLoadSystem, evaluate
+from ..dynamics import SlungLoadSystem, forces_and_accelerations
 from ..solve.solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
@@ -53,7 +53,7 @@ def rollout_forces(model, windows: Windows, pred):
         system = SlungLoadSystem(params=p, cable=model, inputs=inputs)
 
         def at(t, state):
-            _, _, cf, _ = evaluate(t, state, system)
+            _, _, cf, _ = forces_and_accelerations(t, state, system)
             return cf.on_drone, cf.on_load
 
         return jax.vmap(at)(ts, states)

@@ -25,7 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
-from ..solve.solvers import SolverConfig, flat_term, saved_at
+from ..solve._integrate import integrate
+from ..solve.solvers import SolverConfig
 from ..system.state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import DENSE, TensionNetwork, with_dense
@@ -102,19 +103,17 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     state), and the returned states carry that cable state.
 
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
-    sample interval (`udeslung.solve.solvers.saved_at`), so every window of a batch takes
-    the same steps and the saved times are step ends. Other methods use their
-    adaptive controller.
+    sample interval, every step kept (`udeslung.solve.integrate`, `save_steps=True`),
+    so every window of a batch takes the same steps and the saved times are step
+    ends. Other methods use their adaptive controller.
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
     state0 = SystemState(drones=state0.drones, load=state0.load,
                          cable=model.init_state(params, state0.drones, state0.load))
-    kw, every = saved_at(solver, ts, substeps if solver.method == "rk4" else None)
-    term, y0, unravel = flat_term(vector_field, state0)
-    sol = diffrax.diffeqsolve(term, solver.solver(), y0=y0, args=system, throw=False, **kw)
-    ys = sol.ys if every is None else sol.ys[::every]
-    finite = jnp.all(jnp.isfinite(ys))
-    return jax.vmap(unravel)(ys), (sol.result == diffrax.RESULTS.successful) & finite
+    out = integrate(vector_field, state0, ts, solver, system,
+                    substeps=substeps if solver.method == "rk4" else None, save_steps=True)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(out.ys)]))
+    return out.ys, (out.result == diffrax.RESULTS.successful) & finite
 
 
 def _channel(state, name):

@@ -37,6 +37,7 @@ import optax
 
 from ..data.dataset import Dataset
 from ..dynamics import external_wrenches
+from ..errors import ConfigError, SolverError
 from .checkpoint import load_checkpoint, read_header, save_checkpoint
 from .config import TrainConfig
 from .data import Samples, Windows, check_compatible, make_samples, make_windows
@@ -56,7 +57,7 @@ from .models import TensionNetwork, split
 CHECKPOINT = "checkpoint.ckpt"
 
 
-class TrainingError(RuntimeError):
+class TrainingError(SolverError):
     """Training stopped: non-finite loss or gradient, or a failed solve."""
 
 
@@ -201,12 +202,17 @@ class Trainer:
 
     `progress(msg)` is called with a one-line status; `should_stop()` is polled after
     every iteration (SIGINT): the run then saves a checkpoint and returns with
-    `interrupted=True`.
+    `interrupted=True`. `init_model`: the network to start from (its `spec` must be
+    `cfg.model`) instead of a fresh one from `cfg.seed` (`build_model`).
     """
 
     def __init__(self, cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None,
                  progress: Callable[[str], None] | None = None,
-                 should_stop: Callable[[], bool] | None = None, progress_every: int = 10):
+                 should_stop: Callable[[], bool] | None = None, progress_every: int = 10,
+                 init_model: TensionNetwork | None = None):
+        if init_model is not None and init_model.spec != cfg.model:
+            raise ConfigError(f"init_model: its spec {init_model.spec} is not the config's model {cfg.model}")
+        self.init_model = init_model
         self.cfg = cfg
         self.datasets = list(datasets)
         self.n = check_compatible(self.datasets)
@@ -255,7 +261,7 @@ class Trainer:
         t_start = time.perf_counter()
         key = jax.random.PRNGKey(cfg.seed)
         init_key, batch_key = jax.random.split(key)
-        model = build_model(cfg, self.datasets, init_key)
+        model = self.init_model if self.init_model is not None else build_model(cfg, self.datasets, init_key)
         history: list = []
         counters = {"next_iteration": 0, "stage": 0, "stage_start": 0}
         wall_before = 0.0
@@ -462,7 +468,7 @@ class Trainer:
         k, hs = _stage_horizon(self.cfg, self.datasets, stage)
         stride = max(1, int(round(self.cfg.training.stride * k)))
         windows = make_windows(self.datasets, k, stride, inputs=self.cfg.inputs)
-        solver = self.cfg.solver_config()
+        solver = self.cfg.solver
         lam = self.cfg.loss.correction_weight
         penalty = None
         if lam:

@@ -1,4 +1,11 @@
-"""The XLA settings udeslung applies when it is imported, for XLA:CPU on jaxlib 0.10.
+"""`udeslung.configure()`: the process-wide settings udeslung wants, applied on request.
+
+`import udeslung` enables JAX's float64 (`jax_enable_x64`) and nothing else: the
+physics, the flatness map and the gradient checks need double precision, and a physics
+toolkit that silently computed in float32 would be a trap. `configure()` (called by
+the `udeslung` command, by the test suite and by the benchmarks; call it first thing
+in a script or notebook) also selects two XLA:CPU settings for jaxlib 0.10, which must
+be in `XLA_FLAGS` before JAX starts its backend.
 
 udeslung's programs are many small kernels on 3-vectors and 3×3 matrices (a vector
 field of a few hundred operations, its VJP, inside solver loops). Two settings act on
@@ -29,12 +36,13 @@ does not know. So a setting is added only
   `--xla_backend_extra_options` of the user's leaves the loop threshold alone), and
 - unless `UDESLUNG_XLA_DEFAULTS` is `0`, `off`, `false` or `no` (then neither is added).
 
-They change nothing once a backend has started (import udeslung first), and they are
+They change nothing once a backend has started (`configure` then warns), and they are
 inherited by child processes. They affect XLA:CPU only.
 """
 
 import importlib.metadata
 import os
+import warnings
 
 LOOP_BYTES = 1024 * 1024
 # (the option a user's XLA_FLAGS may name, the flag udeslung adds)
@@ -70,11 +78,39 @@ def xla_flags(environ, jaxlib: tuple[int, int] | None) -> str | None:
     return " ".join([flags, *added]).strip()
 
 
-def apply_xla_defaults() -> bool:
-    """Add `SETTINGS` to `os.environ["XLA_FLAGS"]` where `xla_flags` says so; returns
-    whether it did."""
-    value = xla_flags(os.environ, _jaxlib_minor())
-    if value is None:
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+    except ImportError:  # pragma: no cover - another JAX layout: assume not started
         return False
-    os.environ["XLA_FLAGS"] = value
-    return True
+    started = getattr(xla_bridge, "backends_are_initialized", None)
+    return bool(started()) if callable(started) else False
+
+
+def configure(*, xla_defaults: bool = True) -> dict:
+    """Apply udeslung's process-wide settings; call it before anything runs on JAX.
+
+    - float64 (`jax_enable_x64`), which `import udeslung` has already enabled.
+    - `xla_defaults`: add the XLA:CPU settings of this module's docstring to
+      `os.environ["XLA_FLAGS"]` (unless `UDESLUNG_XLA_DEFAULTS` is `off`, the
+      jaxlib version was not measured, or `XLA_FLAGS` names the options already). If
+      JAX's backend has started, the flags cannot act any more: a `UserWarning` says
+      so and nothing is changed.
+
+    Returns `{"float64": True, "xla_flags": the flags added, or None}`. Idempotent."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    added = None
+    if xla_defaults:
+        value = xla_flags(os.environ, _jaxlib_minor())
+        if value is not None:
+            if _backend_started():
+                warnings.warn("udeslung.configure: JAX's backend has already started, so the XLA:CPU "
+                              "settings cannot apply in this process; call configure() before any JAX "
+                              "computation", stacklevel=2)
+            else:
+                before = os.environ.get("XLA_FLAGS", "")
+                os.environ["XLA_FLAGS"] = value
+                added = value[len(before):].strip()
+    return {"float64": True, "xla_flags": added}

@@ -1,0 +1,34 @@
+"""The error family: whose mistake a failure is, so that it is reported as what it is.
+
+- `ConfigError`: a value the user gave is invalid (a configuration field, a function
+  argument, a command-line value). The message is one line that names the field, what
+  was found and what is allowed. A `ValueError`.
+- `DataError`: a file or record the user gave is unreadable or inconsistent (a
+  dataset, an import, a model file, a checkpoint). The message names the file. A
+  `ValueError`.
+- `SolverError`: a numerical failure of a correct request: a solve ran out of steps
+  or went non-finite, a rigid cable went slack, a training loss or gradient became
+  non-finite. The message says what diverged and what to try. A `RuntimeError`.
+
+All three derive from `UdeslungError`. The command line reports the first two as bad
+input (exit status 2) and a `SolverError` with exit status 3, each in one line; any
+other exception is a fault of udeslung's (exit status 1).
+"""
+
+
+class UdeslungError(Exception):
+    """Base of the errors udeslung raises on purpose."""
+
+
+class ConfigError(UdeslungError, ValueError):
+    """An invalid value given by the user (one line naming the field)."""
+
+
+class DataError(UdeslungError, ValueError):
+    """An unreadable or inconsistent file or record given by the user (one line
+    naming the file)."""
+
+
+class SolverError(UdeslungError, RuntimeError):
+    """A numerical failure: divergence, a step budget spent, a slack rigid cable, a
+    non-finite training loss."""
