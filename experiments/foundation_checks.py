@@ -14,7 +14,6 @@ import json
 import os
 import sys
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -79,14 +78,13 @@ def rk4_slope():
     ref = flat(u.simulate(system, state, jnp.array([0.0, 1.0]),
                           u.SolverConfig(method="dopri8", rtol=1e-13, atol=1e-13)).states)
 
-    @jax.jit
-    def end(dt):
-        sol = diffrax.diffeqsolve(diffrax.ODETerm(u.vector_field), u.RK4(), 0.0, 1.0, dt, state,
-                                  args=system, saveat=diffrax.SaveAt(t1=True), max_steps=1000)
-        return flat(sol.ys)
+    def end(steps):  # RK4 with `steps` equal steps over 1 s
+        sol = u.simulate(system, state, jnp.array([0.0, 1.0]), u.SolverConfig(method="rk4", dt=1 / steps),
+                         substeps=steps)
+        return flat(sol.states)
 
     dts = np.array([1 / 25, 1 / 50, 1 / 100, 1 / 200])
-    errs = np.array([float(jnp.max(jnp.abs(end(dt) - ref))) for dt in dts])
+    errs = np.array([float(jnp.max(jnp.abs(end(int(round(1 / dt))) - ref))) for dt in dts])
     return {"dts": dts.tolist(), "errors": errs.tolist(),
             "slope": float(np.polyfit(np.log(dts), np.log(errs), 1)[0])}
 
