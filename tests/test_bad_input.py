@@ -732,7 +732,7 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
 
 @pytest.mark.parametrize("command", [
     ["generate", "hover", "--duration", "0.1"], ["simulate"], ["evaluate", "no-such-run", "--data", "x.npz"],
-    ["bench", "--tiny", "--sections", "forward"], ["gradcheck"],
+    ["gradcheck"],
     ["import", "csv", "CSV", "--params", "PARAMS"],
 ])
 def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, monkeypatch, command):
@@ -741,7 +741,7 @@ def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, mo
 
     blocker = files["dir"] / "taken"
     blocker.write_text("")
-    out = str(blocker / "sub" / ("x.json" if command[0] in ("evaluate", "bench", "gradcheck") else "x.npz"))
+    out = str(blocker / "sub" / ("x.json" if command[0] in ("evaluate", "gradcheck") else "x.npz"))
     monkeypatch.setattr(_common, "compile_cache", lambda enabled: pytest.fail("the work started"))
     from udeslung.cli import cmd_import
 

@@ -1,8 +1,9 @@
 """`udeslung reproduce`: run the paper's study end to end from a study plan.
 
-The plan (`experiments/reproduce.toml` by default) lists steps, each a `udeslung`
-command line (or `python SCRIPT ...` for an experiment script, run with this
-interpreter), with extra arguments for `--quick` and `--smoke`, and the targets its
+The plan (the packaged `udeslung/studies/configs/reproduce.toml` by default, with the
+experiment configurations it runs beside it) lists steps, each a `udeslung` command
+line (or `python SCRIPT ...` for a script, run with this interpreter), with extra
+arguments for `--quick` and `--smoke`, and the targets its
 output must meet (a JSON value, or the ratio `key / over` of two). Every step writes
 its own run folder under `--out`; the runner then writes `summary.json` (each
 headline figure, its target and pass/fail) and `report.md` (the table and every PNG
@@ -28,9 +29,10 @@ import subprocess
 import sys
 import threading
 import time
-import tomllib
 
 from .._threads import usable_cpus
+from .._toml import check_keys, read_toml
+from ..errors import ConfigError
 from . import UserError
 from ._common import count_or_auto, progress, write_json
 
@@ -45,8 +47,10 @@ _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
 
 
 def default_plan() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
-    return os.path.normpath(os.path.join(here, "..", "..", "experiments", "reproduce.toml"))
+    """The study plan shipped with the package (`udeslung/studies/configs/`)."""
+    from importlib.resources import files
+
+    return str(files("udeslung.studies").joinpath("configs", "reproduce.toml"))
 
 
 def add_arguments(p):
@@ -56,7 +60,8 @@ def add_arguments(p):
                       help="smaller settings (the plan's `quick` arguments)")
     mode.add_argument("--smoke", action="store_true",
                       help="tiny settings for the test suite: checks the pipeline, not the figures")
-    p.add_argument("--plan", default=None, help="study plan TOML (default experiments/reproduce.toml)")
+    p.add_argument("--plan", default=None,
+                   help="study plan TOML (default: the paper's study, shipped with udeslung)")
     p.add_argument("--only", action="append", default=[], metavar="STEP", help="run only these steps")
     p.add_argument("--docs", default=None, metavar="DIR",
                    help="also write the report as DIR/study.md, its figures copied to DIR/study/ "
@@ -83,40 +88,28 @@ def parse_jobs(value) -> int:
 
 
 def load_plan(path: str) -> list[dict]:
-    if not os.path.exists(path):
-        raise UserError(f"--plan: {path} not found (run from a checkout of udeslung, or pass --plan)")
-    try:
-        with open(path, "rb") as f:
-            plan = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"--plan: {path} is not valid TOML ({e})") from None
-    unknown = set(plan) - {"step"}
-    if unknown:
-        raise UserError(f"plan {path}: unknown key(s) {sorted(unknown)}; allowed ['step']")
+    plan = check_keys(f"plan {path}", read_toml(path, "plan"), {"step"})
     steps = plan.get("step", [])
     names = set()
     for s in steps:
-        bad = set(s) - _STEP_KEYS
-        if bad:
-            raise UserError(f"plan {path}: step {s.get('name')!r}: unknown key(s) {sorted(bad)}; "
-                            f"allowed {sorted(_STEP_KEYS)}")
+        check_keys(f"plan {path}: step {s.get('name')!r}", s, _STEP_KEYS)
         if "name" not in s or "run" not in s:
-            raise UserError(f"plan {path}: every step needs 'name' and 'run'")
+            raise ConfigError(f"plan {path}: every step needs 'name' and 'run'")
         for need in s.get("needs", []):
             if need not in names:
-                raise UserError(f"plan {path}: step {s['name']!r} needs {need!r}, "
+                raise ConfigError(f"plan {path}: step {s['name']!r} needs {need!r}, "
                                 "which is not an earlier step")
         names.add(s["name"])
         if not isinstance(s.get("exclusive", False), bool):
-            raise UserError(f"plan {path}: step {s['name']!r}: 'exclusive' must be true or false")
+            raise ConfigError(f"plan {path}: step {s['name']!r}: 'exclusive' must be true or false")
         bad = set(s.get("skip_in", [])) - set(MODES)
         if bad:
-            raise UserError(f"plan {path}: step {s['name']!r}: skip_in: unknown mode(s) {sorted(bad)}; "
+            raise ConfigError(f"plan {path}: step {s['name']!r}: skip_in: unknown mode(s) {sorted(bad)}; "
                             f"allowed {list(MODES)}")
         for t in s.get("targets", []):
             bad = set(t) - _TARGET_KEYS
             if bad or not {"name", "file", "key"} <= set(t):
-                raise UserError(f"plan {path}: step {s['name']!r}: a target needs name, file, key "
+                raise ConfigError(f"plan {path}: step {s['name']!r}: a target needs name, file, key "
                                 f"(and max or min); unknown {sorted(bad)}")
     return steps
 
@@ -244,7 +237,7 @@ def run(args) -> int:
         steps = [s for s in steps if s["name"] in args.only]
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
-    subs = {"out": out, "experiments": os.path.dirname(os.path.abspath(plan_path))}
+    subs = {"out": out, "configs": os.path.dirname(os.path.abspath(plan_path))}
     t_all = time.perf_counter()
     revision = _git_revision()  # of the code that runs, not of a checkout changed meanwhile
     quiet = getattr(args, "quiet", False)

@@ -1,7 +1,6 @@
-"""Datasets for the UDE experiments (paper_direct, paper_ude, generalise, cable_mass).
-
-    python experiments/ude_data.py [--out runs/ude_data] [--only NAME ...]
-                                   [--group flat|closed_loop|mass|mass_fine ...]
+"""The records of the study (paper_direct, paper_ude, generalise, cable_mass):
+`write_records`, or `udeslung records [--out runs/ude_data] [--only NAME ...]
+[--group flat|closed_loop|mass|mass_fine ...]`.
 
 Writes, in the dataset format (see `docs/ude.md` for what each is for):
 
@@ -25,16 +24,19 @@ Writes, in the dataset format (see `docs/ude.md` for what each is for):
   discretised more finely than their own.
 """
 
-import argparse
 import os
-import sys
+from collections.abc import Callable
 
 import numpy as np
 
-import udeslung as u
-from udeslung.control.flatness import generate_dataset
-from udeslung.control.trajectories import Circle, Figure8, Lissajous
-from udeslung.data.dataset import save_dataset
+from ..cables import ElasticCable
+from ..control.flatness import generate_dataset
+from ..control.trajectories import Circle, Figure8, Lissajous
+from ..data.dataset import save_dataset
+from ..errors import ConfigError
+from ..solve.solvers import SolverConfig
+from ..system import presets
+from .sweep import cable_mass_sweep, closed_loop_record
 
 DT = 0.02
 DURATION = 2.5
@@ -46,17 +48,14 @@ def ts(duration=DURATION, dt=DT):
 
 
 def flat(traj, **kw):
-    return generate_dataset(u.presets.seed(), traj, ts(), **kw)
+    return generate_dataset(presets.seed(), traj, ts(), **kw)
 
 
 def closed_loop(traj, masses, beads=2, duration=DURATION, step=1e-3):
     """Closed-loop truth-simulator records, every call one chunk of `SWEEP_BATCH`
     members (padded), saved every `DT`: the circle, the figure-8 and the reproduce
     study's sweep step (`--dt 0.02 --batch 16`) share one compiled program."""
-    from udeslung.solve.solvers import SolverConfig
-    from udeslung.studies.sweep import cable_mass_sweep
-
-    res = cable_mass_sweep(u.presets.seed(), traj, np.asarray(masses, float), duration=duration,
+    res = cable_mass_sweep(presets.seed(), traj, np.asarray(masses, float), duration=duration,
                            save_dt=DT, beads=beads, batch=SWEEP_BATCH, pad=True,
                            solver=SolverConfig(method="rk4", dt=step))
     return [res.dataset(b) for b in range(len(masses))]
@@ -93,51 +92,50 @@ def group_names() -> dict:
             "mass_fine": [f"mass4_circle_{m:g}" for m in MASS_TRAIN + MASS_TEST] + ["mass4_figure8_0.1"]}
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="runs/ude_data")
-    ap.add_argument("--only", nargs="*", help="names to (re)generate (default: all missing)")
-    ap.add_argument("--group", action="append", choices=GROUPS,
-                    help="generate only these groups (repeatable; default all but mass_fine): exact "
-                         "flatness records, the closed-loop paper circle, the cable-mass records, the "
-                         "cable-mass records of a finer (4-bead, 0.5 ms) truth")
-    a = ap.parse_args(argv)
-    os.makedirs(a.out, exist_ok=True)
+def write_records(out: str, groups=None, only=None,
+                  progress: Callable[[str], None] | None = None) -> list[str]:
+    """Write the study's records into the folder `out` (made if missing) and return
+    the paths written. `groups`: the groups of `GROUPS` to write (None: all but
+    `mass_fine`); `only`: the names to (re)write (None: every record of the groups
+    that is missing)."""
+    say = progress or (lambda m: None)
+    groups = [g for g in GROUPS if g != "mass_fine"] if groups is None else list(groups)
+    bad = sorted(set(groups) - set(GROUPS))
+    if bad:
+        raise ConfigError(f"groups: unknown group(s) {bad}; allowed {list(GROUPS)}")
     in_group = {name: g for g, names in group_names().items() for name in names}
-    default_groups = [g for g in GROUPS if g != "mass_fine"]
-    want = lambda name: in_group[name] in (a.group or default_groups) and (
-        (a.only is None and not os.path.exists(os.path.join(a.out, name + ".npz")))
-        or (a.only is not None and name in a.only))
+    if only is not None:
+        bad = sorted(set(only) - set(in_group))
+        if bad:
+            raise ConfigError(f"only: unknown record(s) {bad}; the records are {sorted(in_group)}")
+    os.makedirs(out, exist_ok=True)
+    written = []
+
+    def want(name):
+        if in_group[name] not in groups:
+            return False
+        if only is None:
+            return not os.path.exists(os.path.join(out, name + ".npz"))
+        return name in only
+
+    def save(name, ds):
+        path = os.path.join(out, name + ".npz")
+        save_dataset(path, ds)
+        written.append(path)
+        say(f"wrote {name}")
+
     for name, make in FLAT.items():
         if want(name):
-            save_dataset(os.path.join(a.out, name + ".npz"), make())
-            print("wrote", name, file=sys.stderr)
+            save(name, make())
     if want("paper_circle_closed_loop"):
-        from udeslung.cables import ElasticCable
-        from udeslung.studies.sweep import closed_loop_record
-
-        ds = closed_loop_record(u.presets.seed(), Circle(radius=2.0, speed=5.0), ts(), ElasticCable())
-        save_dataset(os.path.join(a.out, "paper_circle_closed_loop.npz"), ds)
-        print("wrote paper_circle_closed_loop", file=sys.stderr)
+        save("paper_circle_closed_loop",
+             closed_loop_record(presets.seed(), Circle(radius=2.0, speed=5.0), ts(), ElasticCable()))
     masses = MASS_TRAIN + MASS_TEST
-    if any(want(f"mass_circle_{m:g}") for m in masses):
-        for m, ds in zip(masses, closed_loop(Circle(radius=1.5, speed=3.0), masses), strict=True):
-            save_dataset(os.path.join(a.out, f"mass_circle_{m:g}.npz"), ds)
-            print(f"wrote mass_circle_{m:g}", file=sys.stderr)
-    if want("mass_figure8_0.1"):
-        (ds,) = closed_loop(Figure8(amplitude=1.5, period=4.0), [0.1])
-        save_dataset(os.path.join(a.out, "mass_figure8_0.1.npz"), ds)
-        print("wrote mass_figure8_0.1", file=sys.stderr)
-    if any(want(f"mass4_circle_{m:g}") for m in masses):
-        for m, ds in zip(masses, closed_loop(Circle(radius=1.5, speed=3.0), masses, **FINE), strict=True):
-            save_dataset(os.path.join(a.out, f"mass4_circle_{m:g}.npz"), ds)
-            print(f"wrote mass4_circle_{m:g}", file=sys.stderr)
-    if want("mass4_figure8_0.1"):
-        (ds,) = closed_loop(Figure8(amplitude=1.5, period=4.0), [0.1], **FINE)
-        save_dataset(os.path.join(a.out, "mass4_figure8_0.1.npz"), ds)
-        print("wrote mass4_figure8_0.1", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    for prefix, fine in (("mass", {}), ("mass4", FINE)):
+        if any(want(f"{prefix}_circle_{m:g}") for m in masses):
+            for m, ds in zip(masses, closed_loop(Circle(radius=1.5, speed=3.0), masses, **fine), strict=True):
+                save(f"{prefix}_circle_{m:g}", ds)
+        if want(f"{prefix}_figure8_0.1"):
+            (ds,) = closed_loop(Figure8(amplitude=1.5, period=4.0), [0.1], **fine)
+            save(f"{prefix}_figure8_0.1", ds)
+    return written
