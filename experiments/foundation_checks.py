@@ -39,8 +39,7 @@ def conservation(model):
     sol = u.simulate(u.SlungLoadSystem(params=params, cable=cable, inputs=zero), state, ts, TIGHT)
     sol.raise_if_failed()
     states = [jax.tree_util.tree_map(lambda x, i=i: x[i], sol.states) for i in range(len(ts))]
-    pe = (lambda s: cable.potential_energy(s, params)) if model == "elastic" else (lambda s: 0.0)
-    e = np.array([u.kinetic_energy(params, s) + pe(s) for s in states])
+    e = np.array([u.kinetic_energy(params, s) + cable.potential_energy(params, s) for s in states])
     lin, ang = (np.array(x) for x in zip(*[u.momenta(params, s) for s in states], strict=True))
     return {"energy_rel_drift": float(np.max(np.abs(e / e[0] - 1))),
             "linear_momentum_drift": float(np.max(np.abs(lin - lin[0]))),

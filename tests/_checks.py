@@ -1,5 +1,5 @@
-"""Shared test checks: a reverse-mode gradient against central differences, the
-total energy of bodies and beads, and the host callbacks in a program."""
+"""Shared test checks: a reverse-mode gradient against central differences and the
+host callbacks in a program."""
 
 import equinox as eqx
 import jax
@@ -20,15 +20,6 @@ def assert_matches_central_differences(loss, params, args, keys, *, h=1e-6, rtol
         lp, lm = value(unravel(flat_p + h * v), *args), value(unravel(flat_p - h * v), *args)
         ad = float(flat_g @ v)
         assert abs(float((lp - lm) / (2 * h)) - ad) <= rtol * abs(ad), (float((lp - lm) / (2 * h)), ad)
-
-
-def system_energy(params, cable, state):
-    """Kinetic + gravity energy of drones and load plus the cable model's own bead
-    energy (`cable.kinetic_energy`, `cable.potential_energy`), J."""
-    from udeslung.dynamics import gravity_energy, kinetic_energy
-
-    return (kinetic_energy(params, state) + gravity_energy(params, state)
-            + cable.kinetic_energy(params, state) + cable.potential_energy(params, state))
 
 
 def host_callbacks(fn, *args) -> list[str]:

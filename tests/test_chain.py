@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _checks import system_energy
 
 import udeslung as u
 from udeslung.cables import LumpedCable, LumpedCableState, RigidChainCable
@@ -81,7 +80,7 @@ def test_energy_is_conserved_and_links_keep_their_length_in_free_flight():
     sol = u.simulate(system, state, jnp.linspace(0.0, 1.0, 21), u.SolverConfig(rtol=1e-11, atol=1e-13))
     assert bool(sol.success)
 
-    e = np.asarray(jax.vmap(lambda s: system_energy(p, cab, s))(sol.states))
+    e = np.asarray(jax.vmap(lambda s: u.total_energy(p, cab, s))(sol.states))
     scale = float(cab.kinetic_energy(p, state) + kinetic_energy(p, state))
     assert np.max(np.abs(e - e[0])) < 1e-8 * scale
     drift = np.asarray(jax.vmap(lambda s: _link_residual(cab, p, s))(sol.states))

@@ -100,9 +100,8 @@ def test_conservation_without_gravity_and_thrust(model):
     sol.raise_if_failed()
     assert float(jnp.min(sol.cable.tension)) > 0.0  # stays taut: a meaningful test
 
-    def energy(s):
-        e = u.kinetic_energy(params, s)
-        return e + (cable.potential_energy(s, params) if model == "elastic" else 0.0)
+    def energy(s):  # gravity is off here; the rigid cables store nothing (the protocol's zero)
+        return u.kinetic_energy(params, s) + cable.potential_energy(params, s)
 
     states = [jax.tree_util.tree_map(lambda x, i=i: x[i], sol.states) for i in range(len(ts))]
     e = np.array([energy(s) for s in states])

@@ -5,7 +5,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _checks import system_energy
 
 import udeslung as u
 from udeslung.cables import LumpedCable, LumpedCableState, RigidCable
@@ -78,7 +77,7 @@ def test_energy_is_conserved_without_damping_and_drag():
     sol = u.simulate(system, state, ts, u.SolverConfig(rtol=1e-11, atol=1e-13, max_steps=200_000))
     assert bool(sol.success)
 
-    e = np.asarray(jax.vmap(lambda s: system_energy(p, cab, s))(sol.states))
+    e = np.asarray(jax.vmap(lambda s: u.total_energy(p, cab, s))(sol.states))
     scale = float(cab.kinetic_energy(p, state) + kinetic_energy(p, state))
     assert np.max(np.abs(e - e[0])) < 1e-7 * scale
     # the cables did work: elastic energy changed by much more than the tolerance

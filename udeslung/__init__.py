@@ -73,6 +73,7 @@ from .dynamics import forces_and_accelerations as forces_and_accelerations  # no
 from .dynamics import gravity_energy as gravity_energy  # noqa: E402
 from .dynamics import kinetic_energy as kinetic_energy  # noqa: E402
 from .dynamics import momenta as momenta  # noqa: E402
+from .dynamics import total_energy as total_energy  # noqa: E402
 from .dynamics import vector_field as vector_field  # noqa: E402
 from .errors import ConfigError as ConfigError  # noqa: E402
 from .errors import DataError as DataError  # noqa: E402

@@ -16,7 +16,7 @@ from jaxtyping import Array, Float
 
 from .cables._base import AbstractCableModel, CableForces
 from .system.inputs import AbstractInputs
-from .system.kinematics import Wrenches, body_accelerations, cable_wrench_on_load
+from .system.kinematics import Wrenches, add_cable_forces, body_accelerations
 from .system.params import SystemParams
 from .system.rotations import quat_derivative
 from .system.state import BodyState, SystemState
@@ -60,13 +60,7 @@ def forces_and_accelerations(t, state: SystemState, system: SlungLoadSystem):
     thrust, moment = system.inputs(t, state, params)
     ext = external_wrenches(params, state, thrust, moment)
     cf: CableForces = system.cable(t, state, params, ext)
-    f_l, m_l = cable_wrench_on_load(params, state.load, cf.on_load)
-    total = Wrenches(
-        drone_force=ext.drone_force + cf.on_drone,
-        drone_moment=ext.drone_moment,
-        load_force=ext.load_force + f_l,
-        load_moment=ext.load_moment + m_l,
-    )
+    total = add_cable_forces(params, state.load, ext, cf.on_drone, cf.on_load)
     acc = body_accelerations(params, state.drones, state.load, total)
     return thrust, moment, cf, acc
 
@@ -96,8 +90,17 @@ def kinetic_energy(params: SystemParams, state: SystemState) -> Float[Array, ""]
 
 
 def gravity_energy(params: SystemParams, state: SystemState) -> Float[Array, ""]:
+    """Gravity energy of drones and load (J), zero at z = 0 (world frame, z up)."""
     return params.g * (jnp.sum(params.drone_mass * state.drones.pos[:, 2])
                        + params.load_mass * state.load.pos[2])
+
+
+def total_energy(params: SystemParams, cable: AbstractCableModel, state: SystemState) -> Float[Array, ""]:
+    """The whole system's mechanical energy (J): the bodies' kinetic and gravity
+    energy and what the cable model stores (`cable.kinetic_energy`,
+    `cable.potential_energy`). Conserved without inputs, drag and damping."""
+    return (kinetic_energy(params, state) + gravity_energy(params, state)
+            + cable.kinetic_energy(params, state) + cable.potential_energy(params, state))
 
 
 def momenta(params: SystemParams, state: SystemState):

@@ -1,9 +1,22 @@
+"""The cable protocol: what every cable model is and returns.
+
+A cable model is an equinox Module, a pure function of the state. `__call__` gives the
+forces of all n cables on the drones and on the load (`CableForces`, world frame);
+`init_state` the model's own state (bead positions and velocities for cables with
+mass, None for massless ones); `kinetic_energy` and `potential_energy` what the cables
+store, so that conservation can be checked for every model alike (`dynamics.total_energy`);
+`corrected` the forces when learned corrections act at the cables' ends, which is how a
+hybrid (`udeslung.ude.TensionNetwork`) composes with its physics prior.
+"""
+
 import abc
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
-from ..system.kinematics import Wrenches
+from ..system.kinematics import Wrenches, add_cable_forces
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
 
@@ -25,13 +38,36 @@ class CableForces(eqx.Module):
     state_dot: PyTree = None
 
 
+class Correction(eqx.Module):
+    """Learned corrections a hybrid applies to its physics prior.
+
+    - `on_drone`, `on_load`: (n, 3) N, world frame: extra forces at the drone end and at
+      the attachment point of each cable.
+    - `tension`: (n,) N, a correction of the tension along the cable, for priors with
+      a tension law (`ElasticCable`); constraint priors solve their tension instead.
+    - `smoothing`: N, the width ε of the soft clamp `soft_plus` that keeps a corrected
+      tension ≥ 0.
+    """
+
+    on_drone: Float[Array, "n 3"]
+    on_load: Float[Array, "n 3"]
+    tension: Float[Array, " n"]
+    smoothing: Float[Array, ""]
+
+
+def soft_plus(x, eps):
+    """`ε·log(1 + e^{x/ε})`: ≥ 0, smooth, and within ε·log(1 + e^{−|x|/ε}) of max(0, x)."""
+    return eps * jax.nn.softplus(x / eps)
+
+
 class AbstractCableModel(eqx.Module):
     """Interface of a cable model: a pure function of the state.
 
     `__call__(t, state, params, ext)` receives every non-cable force and moment on the
     bodies in `ext` (thrust, gravity, drag), which constraint models (rigid cables)
     need and learned models may use as a non-circular "acceleration without this
-    cable" input.
+    cable" input. The energies take `(params, state)`, like every function of the
+    toolkit, and are zero unless a model stores energy.
     """
 
     def init_state(self, params: SystemParams, drones: BodyState, load: BodyState) -> PyTree:
@@ -42,3 +78,27 @@ class AbstractCableModel(eqx.Module):
     @abc.abstractmethod
     def __call__(self, t, state: SystemState, params: SystemParams, ext: Wrenches) -> CableForces:
         raise NotImplementedError
+
+    def kinetic_energy(self, params: SystemParams, state: SystemState) -> Float[Array, ""]:
+        """Kinetic energy of the cables themselves, J (zero for massless cables)."""
+        del params
+        return jnp.zeros((), dtype=state.load.pos.dtype)
+
+    def potential_energy(self, params: SystemParams, state: SystemState) -> Float[Array, ""]:
+        """Energy stored in the cables, J: their gravity energy and elastic energy
+        (zero for massless, inextensible cables)."""
+        del params
+        return jnp.zeros((), dtype=state.load.pos.dtype)
+
+    def corrected(self, t, state: SystemState, params: SystemParams, ext: Wrenches,
+                  correction: Correction) -> CableForces:
+        """The cable forces with learned corrections at the cables' ends: the model
+        evaluated with `correction.on_drone` and `correction.on_load` acting as known
+        extra forces (a constraint model solves its tensions with them, so the cables
+        keep their length), then those forces added. `correction.tension` is not
+        used here (models with a tension law override this)."""
+        ext_c = add_cable_forces(params, state.load, ext, correction.on_drone, correction.on_load)
+        cf = self(t, state, params, ext_c)
+        return CableForces(on_drone=cf.on_drone + correction.on_drone,
+                           on_load=cf.on_load + correction.on_load,
+                           tension=cf.tension, state_dot=cf.state_dot)

@@ -46,10 +46,10 @@ import jax.numpy as jnp
 
 from ..system.kinematics import (
     Wrenches,
+    add_cable_forces,
     attachment_acceleration,
     attachment_points,
     body_accelerations,
-    cable_wrench_on_load,
 )
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
@@ -195,9 +195,7 @@ def _forces(ch: _Chain, f):
 def _accelerations(ch: _Chain, params, state, ext, f):
     """(drone (n,3), beads (n,N,3), attachment points (n,3)) accelerations, world."""
     on_drone, on_beads, on_load = _forces(ch, f)
-    f_l, m_l = cable_wrench_on_load(params, state.load, on_load)
-    w = Wrenches(drone_force=ext.drone_force + on_drone, drone_moment=ext.drone_moment,
-                 load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+    w = add_cable_forces(params, state.load, ext, on_drone, on_load)
     acc = body_accelerations(params, state.drones, state.load, w)
     pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
     bead_acc = (on_beads + ch.loads) / ch.mu[:, 1:, None]

@@ -39,6 +39,8 @@ from ..system.kinematics import attachment_points
 from ..system.params import SystemParams, _concrete
 from ..system.state import BodyState, SystemState
 from ._base import AbstractCableModel, CableForces
+from ._spring import axial_force
+from ._spring import tension_only as tension_only_force
 
 _E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
@@ -146,8 +148,8 @@ def chain_forces(a_pos, a_vel, beads: LumpedCableState, b_pos, b_vel, rest, stif
     u = d / length[..., None]
     stretch = length - rest
     rate = jnp.sum(u * dv, axis=-1)
-    raw = stiffness * stretch + damping * rate
-    f = jnp.where(stretch > 0, jnp.maximum(raw, 0.0), 0.0) if tension_only else raw
+    force = axial_force(stretch, rate, stiffness, damping)
+    f = tension_only_force(force, stretch) if tension_only else force
     seg = f[..., None] * u  # on node j from segment j, pointing to node j + 1
     zero = jnp.zeros_like(seg[:, :1])
     node = jnp.concatenate([seg, zero], axis=1) - jnp.concatenate([zero, seg], axis=1)

@@ -3,10 +3,10 @@ import numpy as np
 
 from ..system.kinematics import (
     Wrenches,
+    add_cable_forces,
     attachment_acceleration,
     attachment_points,
     body_accelerations,
-    cable_wrench_on_load,
     solve_spd3,
 )
 from ..system.params import _concrete
@@ -31,13 +31,7 @@ def constraint_residual(params, state, ext: Wrenches, alpha, tension):
     phi = 0.5 * (length**2 - params.cable_length**2)
     phid = jnp.sum(d * ddot, axis=-1)
     on_drone = tension[:, None] * q
-    f_l, m_l = cable_wrench_on_load(params, state.load, -on_drone)
-    w = Wrenches(
-        drone_force=ext.drone_force + on_drone,
-        drone_moment=ext.drone_moment,
-        load_force=ext.load_force + f_l,
-        load_moment=ext.load_moment + m_l,
-    )
+    w = add_cable_forces(params, state.load, ext, on_drone, -on_drone)
     acc = body_accelerations(params, state.drones, state.load, w)
     pdd = attachment_acceleration(params, state.load, acc.load_acc, acc.load_alpha)
     phidd = jnp.sum(d * (acc.drone_acc - pdd), axis=-1) + jnp.sum(ddot * ddot, axis=-1)

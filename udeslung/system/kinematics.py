@@ -58,6 +58,16 @@ def cable_wrench_on_load(params: SystemParams, load: BodyState, on_load):
     return jnp.sum(on_load, axis=0), jnp.sum(jnp.cross(params.attach, f_body), axis=0)
 
 
+def add_cable_forces(params: SystemParams, load: BodyState, ext: Wrenches, on_drone, on_load) -> Wrenches:
+    """The wrenches `ext` with cable forces added: `on_drone` (n, 3, world) at each
+    drone's centre of mass, `on_load` (n, 3, world) at the load's attachment points
+    (their net force, world, and moment about the load's centre, load frame). The one
+    place where cable forces join the other forces on the bodies."""
+    f_l, m_l = cable_wrench_on_load(params, load, on_load)
+    return Wrenches(drone_force=ext.drone_force + on_drone, drone_moment=ext.drone_moment,
+                    load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
+
+
 def solve_spd3(j: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
     """`j⁻¹ v` for (batches of) 3×3 inertia matrices by the adjugate formula: plain
     elementwise arithmetic, much cheaper on CPU than a LAPACK call per evaluation."""

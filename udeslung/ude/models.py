@@ -13,19 +13,21 @@ One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
 - `output="structured"`: force on drone `T q_i + c_d`, force on load `−T q_i + c_l`
   with `q_i` the unit vector drone → attachment point, `T ≥ 0` a magnitude along the
   cable and `c_d`, `c_l` learned corrections (massless: `c_l = −c_d`).
-- `physics="elastic"`: `T = soft₊(T_spring + ΔT_net)` with the known spring–damper law
-  (`ElasticCable`) and a learned correction. `physics="rigid"`: the rigid constraint
-  tension is solved exactly (`RigidCable`) *with the learned corrections `c_d`, `c_l`
-  applied as known extra forces*, so the cables keep their length; the network learns
-  only what the constraint does not give (sag, cable inertia, drag).
-  `physics="none"` with `output="structured"`: `T = soft₊(force_scale·(1 + z₀))`.
-- `physics="chain"` (`kind="massive"` only): the physics prior is a cable *with
-  mass and its own state*, `RigidChainCable` with `beads` beads per cable (bead
-  positions and velocities join the state); the learned corrections `c_d`, `c_l`
-  act as known extra forces on the drone and at the attachment point while the link
-  forces are solved, as for `physics="rigid"`. The beads start on the straight
-  line of every window (`init_state`); recorded data holds no cable state, so
-  such a model trains on trajectories only (`training.mode = "ude"`).
+- **Hybrids**: `physics` names the network's physics prior, a cable model it holds
+  (`TensionNetwork.prior`, built by `ModelSpec.prior`) and composes with through the
+  cable protocol (`AbstractCableModel.corrected`): the prior's forces with the
+  learned corrections `c_d`, `c_l` (and `ΔT`) applied. `physics="elastic"`:
+  `T = soft₊(T_spring + ΔT_net)` with the known spring–damper law (`ElasticCable`).
+  `physics="rigid"`: the rigid constraint tension is solved exactly (`RigidCable`)
+  *with the learned corrections applied as known extra forces*, so the cables keep
+  their length; the network learns only what the constraint does not give (sag,
+  cable inertia, drag). `physics="chain"` (`kind="massive"` only): a cable *with mass
+  and its own state*, `RigidChainCable` with `beads` beads per cable (bead positions
+  and velocities join the state), the corrections acting while the link forces are
+  solved. The beads start on the straight line of every window (`init_state`);
+  recorded data holds no cable state, so such a model trains on trajectories only
+  (`training.mode = "ude"`). `physics="none"` with `output="structured"`:
+  `T = soft₊(force_scale·(1 + z₀))`.
 
 `soft₊(x) = ε·log(1 + e^{x/ε})` with ε = 1 % of `force_scale` keeps T ≥ 0 and differs
 from max(0, x) by ε·log(1 + e^{−|x|/ε}): below 1e-40 N for a cable taut at the force
@@ -40,11 +42,11 @@ import jax
 import jax.numpy as jnp
 
 from .._validate import flag, number
-from ..cables._base import AbstractCableModel, CableForces
+from ..cables._base import AbstractCableModel, CableForces, Correction, soft_plus
 from ..cables.chain import RigidChainCable
-from ..cables.lumped import LumpedCableState
+from ..cables.elastic import ElasticCable
 from ..cables.rigid import RigidCable, cable_geometry
-from ..system.kinematics import Wrenches, cable_wrench_on_load
+from ..system.kinematics import Wrenches
 from ..system.rotations import matvec
 from .features import Normalisation, cable_features
 
@@ -113,9 +115,15 @@ class ModelSpec:
         """Whether the model carries cable state (beads) in `SystemState.cable`."""
         return self.physics == "chain"
 
-    def chain(self) -> RigidChainCable:
-        """The physics prior of `physics="chain"`."""
-        return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass)
+    def prior(self) -> AbstractCableModel | None:
+        """The physics prior of a hybrid, a cable model (None for `physics="none"`)."""
+        if self.physics == "rigid":
+            return RigidCable(alpha=self.rigid_alpha)
+        if self.physics == "elastic":
+            return ElasticCable()
+        if self.physics == "chain":
+            return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass)
+        return None
 
     @property
     def in_size(self) -> int:
@@ -173,10 +181,6 @@ def apply_mlp(mlp: eqx.nn.MLP, x):
     return x
 
 
-def _soft_plus(x, eps):
-    return eps * jax.nn.softplus(x / eps)
-
-
 class TensionNetwork(AbstractCableModel):
     """A learned cable model (see the module docstring). Stateless except with
     `physics="chain"`, whose state is the prior's beads (`LumpedCableState`).
@@ -184,6 +188,8 @@ class TensionNetwork(AbstractCableModel):
     - `mlp`: the trained network, `in_size → out_size`, applied to every cable.
     - `norm`: `Normalisation` of its inputs and unit of its outputs (not trained).
     - `spec`: `ModelSpec` (static).
+    - `prior` (property): the hybrid's physics prior, a cable model (`spec.prior()`;
+      None without one); its settings are the spec's, constants of the compiled program.
     """
 
     mlp: eqx.nn.MLP
@@ -216,11 +222,15 @@ class TensionNetwork(AbstractCableModel):
         self.spec = spec
         self.dense = dense
 
+    @property
+    def prior(self) -> AbstractCableModel | None:
+        """The physics prior this network composes with (`ModelSpec.prior`)."""
+        return self.spec.prior()
+
     def init_state(self, params, drones, load):
-        """The chain prior's beads on the straight cable lines, or None (stateless)."""
-        if not self.spec.stateful:
-            return None
-        return self.spec.chain().init_state(params, drones, load)
+        """The prior's own state (the chain's beads on the straight cable lines), or
+        None (stateless)."""
+        return None if self.prior is None else self.prior.init_state(params, drones, load)
 
     def raw_outputs(self, params, state, ext):
         """Network outputs (n, out_size), dimensionless, for every cable."""
@@ -243,34 +253,14 @@ class TensionNetwork(AbstractCableModel):
 
         c_d = to_world(s * z[:, 1:4])
         c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
-        if spec.physics == "chain":
-            f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
-            ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,
-                             load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
-            sol = spec.chain().solve(state, params, ext_c)
-            return CableForces(on_drone=sol.on_drone + c_d, on_load=sol.on_load + c_l,
-                               tension=sol.segment[:, 0],
-                               state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
-        d, ddot, length, q = cable_geometry(params, state)
-        if spec.physics == "rigid":
-            f_l, m_l = cable_wrench_on_load(params, state.load, c_l)
-            ext_c = Wrenches(drone_force=ext.drone_force + c_d, drone_moment=ext.drone_moment,
-                             load_force=ext.load_force + f_l, load_moment=ext.load_moment + m_l)
-            tension = RigidCable(alpha=spec.rigid_alpha)(t, state, params, ext_c).tension
-        else:
-            if spec.physics == "elastic":
-                l0 = params.cable_length
-                stretch = length - l0
-                rate = jnp.sum(d * ddot, axis=-1) / length
-                base = (params.cable_ea * stretch + params.cable_damping * rate) / l0
-                base = jnp.where(stretch > 0, base, 0.0)
-                raw = base + s * z[:, 0]
-            else:
-                raw = s * (1.0 + z[:, 0])
-            tension = _soft_plus(raw, 0.01 * s)
-        on_drone = tension[:, None] * q + c_d
-        on_load = -tension[:, None] * q + c_l
-        return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
+        if self.prior is not None:
+            return self.prior.corrected(t, state, params, ext,
+                                        Correction(on_drone=c_d, on_load=c_l, tension=s * z[:, 0],
+                                                   smoothing=0.01 * s))
+        _, _, _, q = cable_geometry(params, state)
+        tension = soft_plus(s * (1.0 + z[:, 0]), 0.01 * s)
+        return CableForces(on_drone=tension[:, None] * q + c_d, on_load=-tension[:, None] * q + c_l,
+                           tension=tension)
 
 
 def with_dense(model, dense: str, windows: int | None = None):
