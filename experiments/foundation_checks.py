@@ -1,4 +1,4 @@
-"""The foundation's physics figures (issue 2), printed as JSON.
+"""The physics figures of the foundation checks, printed as JSON.
 
     python experiments/foundation_checks.py [--out FILE.json]
 

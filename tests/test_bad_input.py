@@ -6,6 +6,7 @@ through the library (a `ValueError` with the same words)."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -110,16 +111,25 @@ def cli_error(capsys, argv) -> str:
     return lines[0]
 
 
+def _library_word(w: str) -> str:
+    """What the library says where the CLI names an option: the field, not the flag
+    (`'dt' (--dt)` → `'dt'`, `--ignore-unknown` → `'ignore_unknown'`)."""
+    w = re.sub(r" \(--[\w-]+\)", "", w)
+    return f"'{w[2:].replace('-', '_')}'" if w.startswith("--") else w
+
+
 def check_both(capsys, argv, library, words):
-    """The CLI's one line and the library's ValueError both contain every one of `words`."""
+    """The CLI's one line and the library's ValueError both contain every one of `words`
+    (the library names the field where the CLI names its option, `_library_word`)."""
     line = cli_error(capsys, argv)
     for w in words:
         assert w in line, (w, line)
     with pytest.raises(ValueError) as e:
         library()
     assert "\n" not in str(e.value)
-    for w in words:
+    for w in map(_library_word, words):
         assert w in str(e.value), (w, str(e.value))
+    assert "(--" not in str(e.value), str(e.value)  # the library names no command-line option
 
 
 @pytest.fixture
@@ -530,14 +540,14 @@ def test_import_onto_a_grid_too_fine_is_an_error(files, capsys):
     assert "samples, more than a dataset holds (1e+06); choose a larger dt" in line
 
 
-def test_a_failed_solve_is_one_line_with_status_1_not_an_internal_error(capsys, monkeypatch):
+def test_a_failed_solve_is_one_line_with_status_3_not_an_internal_error(capsys, monkeypatch):
     from udeslung.cli import cmd_simulate
 
     def fail(args):
         raise u.SolverError("simulate failed: solver stopped: max steps reached")
 
     monkeypatch.setattr(cmd_simulate, "run", fail)
-    assert main(["simulate", "--out", "never.npz"]) == 1
+    assert main(["simulate", "--out", "never.npz"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["udeslung simulate: error: simulate failed: solver stopped: max steps reached"]
     assert issubclass(u.SolverError, RuntimeError)

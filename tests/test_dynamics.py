@@ -1,4 +1,4 @@
-"""Issue 2 physics checks, each against something independent of the vector field."""
+"""Physics checks of the vector field, each against something independent of it."""
 
 import equinox as eqx
 import jax

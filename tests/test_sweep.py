@@ -12,6 +12,7 @@ import pytest
 import udeslung as u
 from udeslung.cables.lumped import LumpedCableState, chain_forces
 from udeslung.cli import main
+from udeslung.cli._common import parse_grid
 from udeslung.control.trajectories import Circle
 from udeslung.data.dataset import load_dataset
 from udeslung.studies.sweep import (
@@ -20,7 +21,6 @@ from udeslung.studies.sweep import (
     closed_loop_setup,
     explicit_bead_mass_floor,
     fixed_substeps,
-    parse_grid,
 )
 
 

@@ -13,19 +13,19 @@ that:
 
 - **The elemental kernel emitter** (`--xla_cpu_use_fusion_emitters=false`) instead of
   the MLIR fusion emitters. On CPU compile time is most of the wall time of a short
-  run, and the older emitter compiled a reverse pass, a solve and the lumped truth
-  simulator in 0.56–0.84× the time; the programs ran as fast or faster
-  (`docs/benchmarks.md`, section 6 and *Notes*).
+  run, and the elemental emitter compiles udeslung's reverse passes, solves and truth
+  simulator in less time, the programs running as fast or faster (`docs/benchmarks.md`,
+  section 6).
 - **Small loops as one kernel** (`xla_cpu_small_while_loop_byte_threshold`, raised from
   XLA's 1 kB to `LOOP_BYTES`). XLA:CPU runs a loop whose body moves less than the
   threshold per iteration as one compiled function; a larger loop runs its body as a
   sequence of kernels, each launched by XLA's runtime. A solver loop over one
-  trajectory launches some 30 000 kernels per 2.5 s solve, and the launches were most
-  of its time: the solves, the training losses and their reverse passes ran 1.8–3.3×
-  faster as one function each (`benchmarks/bounds.md`). The cost is in batches under
-  `vmap`: their step loops stay above the threshold, but diffrax's loops that write the
-  saved states fall under it, and one batched call of 64–1024 members ran 0.57–0.71× as
-  fast. The setting favours single trajectories and small batches.
+  trajectory launches tens of thousands of kernels per solve, and the launches would be
+  most of its time: the solves, the training losses and their reverse passes run as
+  one function each (`benchmarks/bounds.md`). The cost is in batches under `vmap`:
+  their step loops stay above the threshold, but diffrax's loops that write the saved
+  states fall under it and run slower. The setting favours single trajectories and
+  small batches.
 
 XLA reads `XLA_FLAGS` once, when JAX starts its first backend, and aborts on a flag it
 does not know. So a setting is added only

@@ -10,14 +10,21 @@
   or went non-finite, a rigid cable went slack, a training loss or gradient became
   non-finite. The message says what diverged and what to try. A `RuntimeError`.
 
-All three derive from `UdeslungError`. The command line reports the first two as bad
-input (exit status 2) and a `SolverError` with exit status 3, each in one line; any
-other exception is a fault of udeslung's (exit status 1).
+All three derive from `UdeslungError`, whose `field` names the value at fault where
+there is one. The library's messages name fields and files, never command-line
+options: the command line adds the option of a field. It reports the first two as
+bad input (exit status 2) and a `SolverError` with exit status 3, each in one line;
+any other exception is a fault of udeslung's (exit status 1).
 """
 
 
 class UdeslungError(Exception):
-    """Base of the errors udeslung raises on purpose."""
+    """Base of the errors udeslung raises on purpose. `field`: the name of the value
+    at fault, where there is one (the command line names its option)."""
+
+    def __init__(self, *args, field: str | None = None):
+        super().__init__(*args)
+        self.field = field
 
 
 class ConfigError(UdeslungError, ValueError):

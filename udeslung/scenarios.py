@@ -16,6 +16,7 @@ import numpy as np
 from .cables.chain import RigidChainCable
 from .cables.lumped import LumpedCable, LumpedCableState, segment_rest
 from .cables.rigid import RigidCable, cable_geometry
+from .errors import ConfigError
 from .system.inputs import ConstantInputs
 from .system.kinematics import Wrenches, attachment_points
 from .system.params import SystemParams
@@ -34,7 +35,7 @@ def hover_tensions(params: SystemParams) -> np.ndarray:
     b = np.array([float(params.load_mass) * float(params.g), 0.0, 0.0])
     t, *_ = np.linalg.lstsq(a, b, rcond=None)
     if np.linalg.norm(a @ t - b) > 1e-9 * b[0] or np.any(t <= 0):
-        raise ValueError(
+        raise ConfigError(
             "SystemParams.attach: no hover equilibrium with vertical taut cables "
             f"(tensions {t}); the load's centre of mass must lie inside the attachment polygon"
         )

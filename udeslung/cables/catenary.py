@@ -23,6 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError, SolverError
+
 
 class Catenary(eqx.Module):
     """Solution of `solve_catenary` (SI units, world frame).
@@ -89,14 +91,14 @@ def solve_catenary(a, b, length, mass, ea, g=9.81, *, iterations: int = 60) -> C
     for name, v, ok in (("length", length, "> 0 m"), ("mass", mass, "> 0 kg"), ("ea", ea, "> 0 N"),
                         ("g", g, "> 0 m/s^2")):
         if not isinstance(v, jax.core.Tracer) and not (np.isfinite(v) and float(v) > 0):
-            raise ValueError(f"solve_catenary.{name}: must be {ok}, got {v}")
+            raise ConfigError(f"solve_catenary.{name}: must be {ok}, got {v}")
     length = jnp.asarray(length, dtype=float)
     w = jnp.asarray(mass, dtype=float) * g / length
     ea = jnp.asarray(ea, dtype=float)
     d = b - a
     span = jnp.sqrt(d[0] ** 2 + d[1] ** 2)
     if not isinstance(span, jax.core.Tracer) and float(span) < 1e-9:
-        raise ValueError("solve_catenary.a/b: the ends lie on one vertical line (no horizontal span)")
+        raise ConfigError("solve_catenary.a/b: the ends lie on one vertical line (no horizontal span)")
     e_h = jnp.array([d[0], d[1], 0.0]) / span
     dz = d[2]
 
@@ -125,6 +127,6 @@ def solve_catenary(a, b, length, mass, ea, g=9.81, *, iterations: int = 60) -> C
     y = jax.lax.fori_loop(0, iterations, step, y0)
     res = jnp.sqrt(jnp.sum(residual(y) ** 2))
     if not isinstance(res, jax.core.Tracer) and not float(res) < 1e-9:
-        raise ValueError(f"solve_catenary: Newton iteration did not converge (residual {float(res):.3g} m)")
+        raise SolverError(f"solve_catenary: Newton iteration did not converge (residual {float(res):.3g} m)")
     return Catenary(horizontal_tension=jnp.exp(y[0]), p_a=y[1], p_b=y[1] + length, w=w, ea=ea, a=a, b=b,
                     e_h=e_h, residual=res)

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError, SolverError
 from ..system.kinematics import attachment_points
 from ..system.params import SystemParams, _concrete
 from ..system.state import BodyState, SystemState
@@ -73,7 +74,7 @@ def check_chain_fields(cable, extra=()) -> None:
     cls = type(cable).__name__
     b = cable.beads
     if isinstance(b, bool) or not isinstance(b, int | np.integer) or b < 1:
-        raise ValueError(f"{cls}.beads: must be an integer >= 1, got {b!r}")
+        raise ConfigError(f"{cls}.beads: must be an integer >= 1, got {b!r}")
     for name, ok, allowed in tuple(extra) + CHAIN_FIELDS:
         x = getattr(cable, name)
         v = _concrete(x)
@@ -83,7 +84,7 @@ def check_chain_fields(cable, extra=()) -> None:
         if not (numeric and v.shape == () and np.isfinite(v) and ok(v)):
             got = v if numeric else repr(x)
             msg = f"{cls}.{name}: must be a finite scalar {allowed}, got {got}"
-            raise ValueError(" ".join(msg.split()))  # one line (array reprs)
+            raise ConfigError(" ".join(msg.split()))  # one line (array reprs)
 
 
 def straight_chain(params: SystemParams, drones: BodyState, load: BodyState, beads: int) -> LumpedCableState:
@@ -281,9 +282,9 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
     f = forces(x)
     if not isinstance(res, jax.core.Tracer):
         if not float(res) < 1e-9:
-            raise ValueError("static_chain: Newton iteration did not converge "
+            raise SolverError("static_chain: Newton iteration did not converge "
                              f"(force residual {float(res):.3g} N)")
         if float(jnp.min(f.stretch)) <= 0:
-            raise ValueError("static_chain: a segment is compressed at equilibrium "
+            raise ConfigError("static_chain: a segment is compressed at equilibrium "
                              "(the chain would go slack)")
     return x.reshape(beads, 3), f

@@ -1,6 +1,7 @@
 import jax.numpy as jnp
 import numpy as np
 
+from ..errors import ConfigError
 from ..system.kinematics import (
     Wrenches,
     add_cable_forces,
@@ -66,7 +67,7 @@ class RigidCable(AbstractCableModel):
         if not (numeric and v.shape == () and np.isfinite(v) and v >= 0):
             got = v if numeric else repr(self.alpha)
             msg = f"RigidCable.alpha: must be a finite scalar >= 0 1/s, got {got}"
-            raise ValueError(" ".join(msg.split()))  # one line (array reprs)
+            raise ConfigError(" ".join(msg.split()))  # one line (array reprs)
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         _, _, length, q = cable_geometry(params, state)

@@ -1,9 +1,13 @@
 """The `udeslung` command line. Each subcommand lives in a module `cmd_<name>.py` of
 this package defining `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 
-Bad input (missing file, bad value, invalid dataset or config) exits with status 2
-and one line naming the problem; a failed solve (`SolverError`) with status 1 and one
-line; `--debug` shows the traceback instead.
+Exit status and message (`udeslung.errors`): bad input (a missing or unwritable file,
+a bad value, an invalid dataset or config: `ConfigError`, `DataError`, a path
+`OSError`) exits with status 2 and one line naming the problem, the option of the
+field at fault added where the library names a field; a numerical failure
+(`SolverError`: a diverged or failed solve, a non-finite training loss) with status 3
+and one line; anything else is a fault of udeslung's, status 1. `--debug` shows the
+traceback instead.
 """
 
 import argparse
@@ -12,9 +16,11 @@ import importlib
 import pkgutil
 import sys
 
+from ..errors import ConfigError, DataError, SolverError, UdeslungError
 
-class UserError(Exception):
-    """An error in what the user asked for: reported in one line, exit status 2."""
+
+class UserError(ConfigError):
+    """An error in what the user asked for on the command line: one line, exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -66,26 +72,53 @@ def main(argv=None) -> int:
         print("udeslung: interrupted", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - translated to a one-line message below
-        from ..data.dataset import DatasetError
-
         if args.debug:
             raise
-        # an OSError naming a file (exists, is a directory, permission) is about the user's paths
-        path_error = isinstance(e, OSError) and getattr(e, "filename", None) is not None
-        from ..solve.simulate import SolverError
+        return _report(e, args.command, _subparser(parser, args.command))
 
-        one_line = " ".join(str(e).split())
-        if path_error and e.errno in _PATH_REASONS:
-            one_line += f" ({_PATH_REASONS[e.errno]})"
-        if path_error or isinstance(e, UserError | DatasetError | ValueError | FileNotFoundError):
-            print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
-            return 2
-        if isinstance(e, SolverError):  # the run failed, reported as such: not a bug, not bad input
-            print(f"udeslung {args.command}: error: {one_line}", file=sys.stderr)
-            return 1
-        print(f"udeslung {args.command}: internal error: {type(e).__name__}: {e} "
-              "(rerun with --debug for the traceback)", file=sys.stderr)
-        return 1
+
+EXIT_BAD_INPUT = 2
+EXIT_SOLVER = 3
+EXIT_INTERNAL = 1
+
+
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser | None:
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices.get(command)
+
+
+def with_option(message: str, field: str | None, parser: argparse.ArgumentParser | None) -> str:
+    """`message` naming the command-line option of `field` where the command has one
+    (`'dt'` → `'dt' (--dt)`, else `(--dt)` appended)."""
+    if field is None or parser is None:
+        return message
+    flags = [o for a in parser._actions if a.dest == field for o in a.option_strings if o.startswith("--")]
+    if not flags:
+        return message
+    quoted = f"'{field}'"
+    if quoted in message:
+        return message.replace(quoted, f"{quoted} ({flags[0]})", 1)
+    return f"{message} ({flags[0]})"
+
+
+def _report(e: Exception, command: str, parser) -> int:
+    """Print the one line for `e` and return the exit status (module docstring)."""
+    # an OSError naming a file (exists, is a directory, permission) is about the user's paths
+    path_error = isinstance(e, OSError) and getattr(e, "filename", None) is not None
+    one_line = " ".join(str(e).split())
+    if isinstance(e, UdeslungError):
+        one_line = with_option(one_line, e.field, parser)
+    if path_error and e.errno in _PATH_REASONS:
+        one_line += f" ({_PATH_REASONS[e.errno]})"
+    if path_error or isinstance(e, ConfigError | DataError | FileNotFoundError):
+        print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if isinstance(e, SolverError):  # the run failed, reported as such: not a bug, not bad input
+        print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
+        return EXIT_SOLVER
+    print(f"udeslung {command}: internal error: {type(e).__name__}: {e} "
+          "(rerun with --debug for the traceback)", file=sys.stderr)
+    return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

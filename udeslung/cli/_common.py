@@ -115,3 +115,26 @@ def compile_cache(enabled: bool) -> str | None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     compilation_cache.reset_cache()  # JAX decides once per process whether to use it
     return where
+
+
+def parse_grid(spec: str):
+    """`--cable-mass`: `"START:STOP:COUNT"` (inclusive linspace) or a comma list of
+    values, kg, ≥ 0, as a NumPy array; a `UserError` otherwise."""
+    import numpy as np
+
+    from . import UserError
+
+    try:
+        if ":" in spec:
+            a, b, k = spec.split(":")
+            k = int(k)
+            if k < 1:
+                raise ValueError
+            out = np.linspace(float(a), float(b), k)
+        else:
+            out = np.array([float(x) for x in spec.split(",")])
+    except ValueError:
+        raise UserError(f"--cable-mass: expected START:STOP:COUNT or a comma list, got {spec!r}") from None
+    if out.size == 0 or not np.all(np.isfinite(out)) or np.any(out < 0):
+        raise UserError(f"--cable-mass: masses must be finite and >= 0 kg, got {spec!r}")
+    return out

@@ -93,8 +93,8 @@ def sweep_solver(args) -> SolverConfig:
 
 
 def run(args) -> int:
-    from ..studies.sweep import cable_mass_sweep, parse_grid
-    from ._common import compile_cache
+    from ..studies.sweep import cable_mass_sweep
+    from ._common import compile_cache, parse_grid
     from .cmd_generate import trajectory_from_args
 
     formats = figure_formats(args)

@@ -41,9 +41,14 @@ def _resolved(args):
     return load_config(args.config, overrides)
 
 
+def _normalised(cfg) -> dict:
+    """`cfg.to_dict()` as it reads back from JSON (tuples as lists)."""
+    return json.loads(json.dumps(cfg.to_dict()))
+
+
 def run(args) -> int:
-    from ..ude.checkpoint import CheckpointError
-    from ..ude.training import CHECKPOINT, Trainer, TrainingError
+    from ..ude.config import config_from_dict
+    from ..ude.training import CHECKPOINT, Trainer
 
     cfg = _resolved(args)
     figure_formats(args)  # a bad --format fails before training, not after it
@@ -56,10 +61,10 @@ def run(args) -> int:
         if not os.path.exists(ckpt):
             raise UserError(f"--resume: no checkpoint in {run_dir} ({ckpt} not found)")
         with open(cfg_path) as f:
-            saved = json.load(f)
-        if saved != json.loads(json.dumps(cfg.to_dict())):
-            diff = sorted(k for k in set(saved) | set(cfg.to_dict())
-                          if saved.get(k) != json.loads(json.dumps(cfg.to_dict())).get(k))
+            saved = _normalised(config_from_dict(json.load(f)))  # any version of the file's layout
+        ours = _normalised(cfg)
+        if saved != ours:
+            diff = sorted(k for k in set(saved) | set(ours) if saved.get(k) != ours.get(k))
             raise UserError(f"--resume: the configuration differs from the run's {cfg_path} "
                             f"in section(s) {diff}")
     elif os.path.exists(ckpt):
@@ -85,15 +90,11 @@ def run(args) -> int:
         progress(args, f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/"
                        f"{cfg.model.physics}) on {len(datasets)} record(s), {trainer.total} iterations")
         result = trainer.run(resume=args.resume)
-    except CheckpointError as e:
-        raise UserError(str(e)) from None
-    except TrainingError as e:
-        print(f"udeslung train: error: {e}", flush=True, file=__import__("sys").stderr)
-        return 1
     finally:
         signal.signal(signal.SIGINT, old)
     write_json(os.path.join(run_dir, "history.json"), result.history)
     if result.interrupted:
+        progress(args, f"continue with: udeslung train {args.config} --out {run_dir} --resume")
         return 130
     finish(cfg, result, datasets, run_dir, args)
     return 0

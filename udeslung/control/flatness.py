@@ -28,6 +28,7 @@ import numpy as np
 from jax.experimental import jet
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError
 from ..system.inputs import FunctionInputs
 from ..system.params import SystemParams, _concrete, wrench_map
 from ..system.rotations import rot_to_quat, vee
@@ -144,32 +145,32 @@ class FlatnessMap(eqx.Module):
     def __init__(self, params: SystemParams, trajectory: AbstractTrajectory,
                  internal_force: str = "min-norm", pretension=0.0, drone_yaw=0.0):
         if not isinstance(params, SystemParams):
-            raise ValueError(f"FlatnessMap.params: expected SystemParams, got {type(params).__name__}")
+            raise ConfigError(f"FlatnessMap.params: expected SystemParams, got {type(params).__name__}")
         if not isinstance(trajectory, AbstractTrajectory):
-            raise ValueError("FlatnessMap.trajectory: expected a udeslung.control.trajectories trajectory, "
+            raise ConfigError("FlatnessMap.trajectory: expected a udeslung.control.trajectories trajectory, "
                              f"got {type(trajectory).__name__}")
         if params.n < 3:
-            raise ValueError(f"FlatnessMap.params: the flatness map needs n >= 3 drones, got n = {params.n}")
+            raise ConfigError(f"FlatnessMap.params: the flatness map needs n >= 3 drones, got n = {params.n}")
         if internal_force not in ("min-norm", "pretension"):
-            raise ValueError(f"FlatnessMap.internal_force: expected 'min-norm' or 'pretension', got "
+            raise ConfigError(f"FlatnessMap.internal_force: expected 'min-norm' or 'pretension', got "
                              f"{internal_force!r} ('min-tension' is chosen by generate())")
         self.params = params
         self.trajectory = trajectory
         self.internal_force = internal_force
         self.pretension = jnp.asarray(pretension, dtype=float)
         if self.pretension.shape != ():
-            raise ValueError(f"FlatnessMap.pretension: expected a scalar, got shape {self.pretension.shape}")
+            raise ConfigError(f"FlatnessMap.pretension: expected a scalar, got shape {self.pretension.shape}")
         v = _concrete(self.pretension)
         if v is not None and not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"FlatnessMap.pretension: must be finite and >= 0 N, got {v}")
+            raise ConfigError(f"FlatnessMap.pretension: must be finite and >= 0 N, got {v}")
         yaw = jnp.asarray(drone_yaw, dtype=float)
         if yaw.shape == ():
             yaw = jnp.broadcast_to(yaw, (params.n,))
         if yaw.shape != (params.n,):
-            raise ValueError(f"FlatnessMap.drone_yaw: expected shape () or ({params.n},), got {yaw.shape}")
+            raise ConfigError(f"FlatnessMap.drone_yaw: expected shape () or ({params.n},), got {yaw.shape}")
         v = _concrete(yaw)
         if v is not None and not np.all(np.isfinite(v)):
-            raise ValueError(f"FlatnessMap.drone_yaw: must be finite, got {v}")
+            raise ConfigError(f"FlatnessMap.drone_yaw: must be finite, got {v}")
         self.drone_yaw = yaw
 
     # Derivatives are taken by Taylor-mode autodiff (`jax.experimental.jet`) in two
@@ -239,14 +240,14 @@ class FlatnessMap(eqx.Module):
         bad = ~(np.isfinite(tens) & (tens > min_tension))
         if np.any(bad):
             k, i = np.argwhere(bad)[0]
-            raise ValueError(
+            raise ConfigError(
                 f"flatness: cable {i} would go slack at t = {ts[k]:.6g} s: tension {tens[k, i]:.4g} N "
                 f"is not above the minimum {min_tension:.4g} N {where}; {hint}"
             )
         flip = np.sum(mu[1:] * mu[:-1], axis=-1) <= 0.0
         if np.any(flip):
             k, i = np.argwhere(flip)[0]
-            raise ValueError(
+            raise ConfigError(
                 f"flatness: cable {i} would go slack between t = {ts[k]:.6g} s and {ts[k + 1]:.6g} s: "
                 f"its force reverses direction, so its tension passes through zero {where}; {hint}"
             )
@@ -377,13 +378,13 @@ def min_tension_pretension(params: SystemParams, trajectory: AbstractTrajectory,
     """The smallest pretension (N) whose tensions at times `ts` all reach `min_tension`
     (N, > 0): found on `|μ⁰_i(t) + s E_i| ≥ min_tension` by doubling and bisection."""
     if not min_tension > 0:
-        raise ValueError(f"min_tension: must be > 0 N for the 'min-tension' policy, got {min_tension}")
+        raise ConfigError(f"min_tension: must be > 0 N for the 'min-tension' policy, got {min_tension}")
     fm = FlatnessMap(params, trajectory)
     ts = jnp.asarray(ts, dtype=float)
     mu0 = np.asarray(_cable_forces(fm, ts))  # (T, n, 3)
     e = np.asarray(internal_force_pattern(params.attach))
     if np.min(np.linalg.norm(e, axis=-1)) < 1e-6:
-        raise ValueError("internal_force 'min-tension': an attachment point has no outward squeeze "
+        raise ConfigError("internal_force 'min-tension': an attachment point has no outward squeeze "
                          "direction (it lies inside the others' hull)")
 
     def ok(s):
@@ -395,7 +396,7 @@ def min_tension_pretension(params: SystemParams, trajectory: AbstractTrajectory,
     while not ok(hi):
         hi *= 2
         if hi > 1e9:
-            raise ValueError("internal_force 'min-tension': no pretension up to 1e9 N reaches "
+            raise ConfigError("internal_force 'min-tension': no pretension up to 1e9 N reaches "
                              f"the minimum tension {min_tension} N")
     lo = 0.0
     for _ in range(60):
@@ -437,9 +438,9 @@ def generate_dataset(params: SystemParams, trajectory: AbstractTrajectory, ts, *
 
     ts_np = np.asarray(ts, dtype=float)
     if ts_np.ndim != 1 or ts_np.shape[0] < 2 or np.any(np.diff(ts_np) <= 0):
-        raise ValueError("generate_dataset.ts: expected strictly increasing times of shape (T,), T >= 2")
+        raise ConfigError("generate_dataset.ts: expected strictly increasing times of shape (T,), T >= 2")
     if internal_force not in POLICIES:
-        raise ValueError(f"generate_dataset.internal_force: expected one of {POLICIES}, "
+        raise ConfigError(f"generate_dataset.internal_force: expected one of {POLICIES}, "
                          f"got {internal_force!r}")
     if internal_force == "min-tension":
         fine = np.linspace(ts_np[0], ts_np[-1], 10 * (ts_np.shape[0] - 1) + 1)

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError
 from ..system.inputs import AbstractInputs, cubic_evaluate, hermite_coefficients
 from ..system.params import SystemParams, _concrete
 from ..system.rotations import hat, vee
@@ -41,7 +42,7 @@ def _gain(name: str, x):
     try:
         return jnp.asarray(x, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"ControllerGains.{name}: expected a number or an array of numbers > 0, "
+        raise ConfigError(f"ControllerGains.{name}: expected a number or an array of numbers > 0, "
                          f"got {reprlib.repr(x)}") from None
 
 
@@ -66,13 +67,13 @@ class ControllerGains(eqx.Module):
         kx, kv = _gain("kx", kx), _gain("kv", kv)
         kr, komega = _gain("kr", kr), _gain("komega", komega)
         if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
-            raise ValueError(f"ControllerGains.n: must be an integer >= 1 (drones), got {n!r}")
+            raise ConfigError(f"ControllerGains.n: must be an integer >= 1 (drones), got {n!r}")
         if n is None:
             n = next((a.shape[0] for a in (kx, kv) if a.ndim == 1), None)
             n = n or next((a.shape[0] for a in (kr, komega) if a.ndim == 2), 1)
         for name, a, shape in (("kx", kx, ()), ("kv", kv, ()), ("kr", kr, (3,)), ("komega", komega, (3,))):
             if a.shape not in ((n, *shape), shape, ()):
-                raise ValueError(f"ControllerGains.{name}: expected shape {(n, *shape)}, got {a.shape}")
+                raise ConfigError(f"ControllerGains.{name}: expected shape {(n, *shape)}, got {a.shape}")
         self.kx = jnp.broadcast_to(kx, (n,))
         self.kv = jnp.broadcast_to(kv, (n,))
         self.kr = jnp.broadcast_to(kr, (n, 3))
@@ -83,7 +84,7 @@ class ControllerGains(eqx.Module):
             v = _concrete(getattr(self, name))
             if v is not None and not (np.all(np.isfinite(v)) and np.all(v > 0)):
                 msg = f"ControllerGains.{name}: every gain must be finite and > 0, got {v}"
-                raise ValueError(" ".join(msg.split()))  # one line (array reprs)
+                raise ConfigError(" ".join(msg.split()))  # one line (array reprs)
 
     @classmethod
     def default(cls, params: SystemParams, *, position_bandwidth: float = 3.0,
@@ -99,7 +100,7 @@ class ControllerGains(eqx.Module):
         for name, v in (("position_bandwidth", position_bandwidth),
                         ("attitude_bandwidth", attitude_bandwidth), ("damping", damping)):
             if not (_is_real(v) and np.isfinite(v) and v > 0):
-                raise ValueError(f"ControllerGains.default.{name}: must be finite and > 0, got {v!r}")
+                raise ConfigError(f"ControllerGains.default.{name}: must be finite and > 0, got {v!r}")
         m = params.drone_mass + params.load_mass / params.n + params.cable_mass
         j = jnp.diagonal(params.drone_inertia, axis1=-2, axis2=-1)
         wp, wa = position_bandwidth, attitude_bandwidth
@@ -136,11 +137,11 @@ class SampledReference(eqx.Module):
         """Sample `reference.drone_reference` on `[t0, t1]` every ≈ `dt` s (> 0)."""
         for name, v in (("t0", t0), ("t1", t1), ("dt", dt)):
             if not (_is_real(v) and np.isfinite(v)):
-                raise ValueError(f"SampledReference.{name}: must be a finite number (s), got {v!r}")
+                raise ConfigError(f"SampledReference.{name}: must be a finite number (s), got {v!r}")
         if not dt > 0:
-            raise ValueError(f"SampledReference.dt: must be finite and > 0 s, got {dt}")
+            raise ConfigError(f"SampledReference.dt: must be finite and > 0 s, got {dt}")
         if not t1 > t0:
-            raise ValueError(f"SampledReference.t1: must be > t0 = {t0}, got {t1}")
+            raise ConfigError(f"SampledReference.t1: must be > t0 = {t0}, got {t1}")
         k = max(int(np.ceil((t1 - t0) / dt)), 3)
         ts = np.linspace(t0, t1, k + 1)
         # fixed-size chunks: one compiled program serves every duration

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError
 from ..system.params import _concrete
 from ..system.rotations import rpy_to_rot, vee
 
@@ -35,7 +36,7 @@ BLEND_ORDER = 7
 
 
 def _fail(cls: str, field: str, msg: str) -> None:
-    raise ValueError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
+    raise ConfigError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
 
 
 def _arr(cls, name, x, shape=()):
@@ -498,5 +499,5 @@ def rest_to_rest(**kwargs) -> RestToRest:
 def make_trajectory(name: str, **kwargs) -> AbstractTrajectory:
     """A trajectory by name (see `TRAJECTORIES`) with keyword settings."""
     if name not in TRAJECTORIES:
-        raise ValueError(f"trajectory: unknown trajectory {name!r}; allowed {sorted(TRAJECTORIES)}")
+        raise ConfigError(f"trajectory: unknown trajectory {name!r}; allowed {sorted(TRAJECTORIES)}")
     return TRAJECTORIES[name](**kwargs)

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import DataError
 from ..system.params import SystemParams
 
 FORMAT_VERSION = 1
@@ -47,7 +48,7 @@ MAX_SAMPLES = 10**6
 `simulate`, `import --dt`) accept: a million 3-drone states are about 0.3 GB."""
 
 
-class DatasetError(ValueError):
+class DatasetError(DataError):
     """A dataset file or array that does not follow the format."""
 
 

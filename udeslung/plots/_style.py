@@ -10,6 +10,8 @@ import os
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..errors import ConfigError
+
 FORMATS = ("png", "pdf")
 """Formats `save` writes by default."""
 
@@ -32,11 +34,12 @@ def colour(i: int) -> str:
 
 
 def check_formats(formats) -> tuple[str, ...]:
-    """Normalised tuple of formats; `ValueError` for anything but png and pdf."""
+    """Normalised tuple of formats; `ConfigError` for anything but png and pdf."""
     out = tuple(dict.fromkeys(f.strip().lower().lstrip(".") for f in formats if f.strip()))
     bad = [f for f in out if f not in FORMATS]
     if not out or bad:
-        raise ValueError(f"--format: expected a comma list of {list(FORMATS)}, got {','.join(formats)!r}")
+        raise ConfigError(f"formats: expected a comma list of {list(FORMATS)}, got {','.join(formats)!r}",
+                          field="format")
     return out
 
 

@@ -30,6 +30,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..errors import DataError
 from ._style import FORMATS, check_formats
 from .scene import pick_instants, plot_scene
 from .tensions import plot_end_tensions, plot_relative_motion, plot_tension_vs_mass
@@ -39,7 +40,7 @@ from .trajectories import plot_position_error, plot_trajectories
 KINDS = ("train", "sweep", "gradcheck", "collection")
 
 
-class RunFolderError(ValueError):
+class RunFolderError(DataError):
     """A path that is not a folder `udeslung plot` can regenerate figures for."""
 
 

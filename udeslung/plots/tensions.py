@@ -9,6 +9,7 @@ load, in the **load body frame** (`r_i = R_Lᵀ (x_i − p_i)`, the network's in
 
 import numpy as np
 
+from ..errors import DataError
 from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_figure, save, windows
 
 
@@ -97,7 +98,7 @@ def plot_tension_vs_mass(members: list[dict], path, *, title: str = "", formats=
     `drone_tracking_max`, `load_tracking_max` m). Failed members are marked on the
     mass axis and left out of the curves."""
     if not members:
-        raise ValueError("sweep summary: no members to plot")
+        raise DataError("sweep summary: no members to plot")
     m = np.array([float(r["cable_mass"]) for r in members])
     ok = np.array([bool(r.get("success", True)) for r in members])
     order = np.argsort(m)

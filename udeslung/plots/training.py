@@ -3,6 +3,7 @@
 
 import numpy as np
 
+from ..errors import DataError
 from ._style import FORMATS, new_figure, positive_or_nan, save
 
 
@@ -23,7 +24,7 @@ def plot_loss(history: list[dict], path, *, title: str = "", formats=FORMATS) ->
     Non-finite losses (a skipped batch) leave gaps.
     """
     if not history:
-        raise ValueError("history: no iterations to plot")
+        raise DataError("history: no iterations to plot")
     it = np.array([int(h["iteration"]) for h in history])
     loss = positive_or_nan([float(h["loss"]) if h["loss"] is not None else np.nan for h in history])
     keys = [(h.get("phase", "ude"), int(h.get("stage", 0)), float(h.get("horizon_s", 0.0)))

@@ -141,7 +141,7 @@ def _solve(term, solver: SolverConfig, y0, args, **kw):
 def _adjoint_every_step(solver: SolverConfig, steps: int) -> diffrax.AbstractAdjoint:
     """The adjoint of a solve of exactly `steps` steps: recursive checkpointing stores
     every step unless `solver.adjoint_checkpoints` says otherwise (the backward pass
-    then recomputes none; measured the cheaper on CPU for the fixed-step rollouts)."""
+    then recomputes none: on CPU the cheaper choice for the fixed-step rollouts)."""
     if solver.adjoint == "recursive" and solver.adjoint_checkpoints is None:
         return diffrax.RecursiveCheckpointAdjoint(checkpoints=steps)
     return solver.adjoint_obj()

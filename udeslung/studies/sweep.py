@@ -31,6 +31,7 @@ from ..control.flatness import FlatnessMap, _settings_of
 from ..control.geometric import ControllerGains, GeometricController, SampledReference, sample_reference
 from ..data.dataset import Dataset, dataset_from_solution, make_meta
 from ..dynamics import SlungLoadSystem, external_wrenches
+from ..errors import ConfigError, SolverError
 from ..scenarios import prestretched_start, pretensioned_start
 from ..solve.simulate import simulate
 from ..solve.solvers import SolverConfig
@@ -53,7 +54,7 @@ def explicit_bead_mass_floor(params: SystemParams, beads: int, dt: float,
     `m λ² + C σ λ + EA σ = 0`; the largest σ gives the largest |λ|. Bisection on m.
     """
     if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"explicit_bead_mass_floor.dt: must be > 0 s, got {dt}")
+        raise ConfigError(f"explicit_bead_mass_floor.dt: must be > 0 s, got {dt}")
     rest = np.asarray(segment_rest(params.cable_length, beads))  # (n, N+1)
     worst = 0.0
     for i in range(params.n):
@@ -74,24 +75,6 @@ def explicit_bead_mass_floor(params: SystemParams, beads: int, dt: float,
                 hi = mid
         worst = max(worst, hi)
     return worst
-
-
-def parse_grid(spec: str) -> np.ndarray:
-    """`"START:STOP:COUNT"` (inclusive linspace) or a comma list of values, kg, ≥ 0."""
-    try:
-        if ":" in spec:
-            a, b, k = spec.split(":")
-            k = int(k)
-            if k < 1:
-                raise ValueError
-            out = np.linspace(float(a), float(b), k)
-        else:
-            out = np.array([float(x) for x in spec.split(",")])
-    except ValueError:
-        raise ValueError(f"--cable-mass: expected START:STOP:COUNT or a comma list, got {spec!r}") from None
-    if out.size == 0 or not np.all(np.isfinite(out)) or np.any(out < 0):
-        raise ValueError(f"--cable-mass: masses must be finite and >= 0 kg, got {spec!r}")
-    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,9 +147,9 @@ class SweepResult:
         `reference_<field>` (see `SweepResult.reference`); the controller gains used
         are in `meta["settings"]["controller_gains"]`, so the closed loop can be
         rebuilt from the record (`udeslung.ude.data.make_windows(inputs="controller")`).
-        Raises `ValueError` for a failed member."""
+        Raises `SolverError` for a failed member."""
         if not self.success[b]:
-            raise ValueError(f"sweep member {b} (cable mass {self.masses[b]:.6g} kg) failed: no dataset")
+            raise SolverError(f"sweep member {b} (cable mass {self.masses[b]:.6g} kg) failed: no dataset")
         a = {k: v[b] for k, v in self.arrays.items()}
         p = eqx.tree_at(lambda q: q.cable_mass, self.params,
                         jnp.full((self.params.n,), float(self.masses[b])))
@@ -300,12 +283,12 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
 
     masses = np.asarray(masses, dtype=float).reshape(-1)
     if masses.size == 0 or np.any(~np.isfinite(masses)) or np.any(masses < 0):
-        raise ValueError("cable_mass_sweep.masses: expected finite cable masses >= 0 kg")
+        raise ConfigError("cable_mass_sweep.masses: expected finite cable masses >= 0 kg")
     if not int(batch) >= 1:
-        raise ValueError(f"cable_mass_sweep.batch: must be >= 1, got {batch}")
+        raise ConfigError(f"cable_mass_sweep.batch: must be >= 1, got {batch}")
     threads = integer("cable_mass_sweep.threads", threads, 1)
     if not (duration > 0 and save_dt > 0):
-        raise ValueError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
+        raise ConfigError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
     if min_bead_mass is None:
         min_bead_mass = (explicit_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
                          else 1e-3)
@@ -385,10 +368,10 @@ def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
     massless flatness reference of `trajectory`; saved at `ts` (T,) s from 0, from the
     reference state at t = 0 (elastic cables pre-stretched to their rigid tensions,
     `prestretched_start`, so the load is not dropped). The record carries its
-    controller (`controller_record`). Raises `ValueError` if the simulation fails."""
+    controller (`controller_record`). Raises `SolverError` if the simulation fails."""
     ts = np.asarray(ts, dtype=float)
     if ts.ndim != 1 or ts.size < 2 or ts[0] != 0.0:
-        raise ValueError("closed_loop_record.ts: expected increasing sample times starting at 0")
+        raise ConfigError("closed_loop_record.ts: expected increasing sample times starting at 0")
     fm = FlatnessMap(params, trajectory, "min-norm")
     ref = SampledReference.tabulate(fm, 0.0, float(ts[-1]), 2e-3)
     d = _at_start(ref)
@@ -401,7 +384,7 @@ def closed_loop_record(params: SystemParams, trajectory, ts, cable, *,
         state0 = prestretched_start(params, state0, external_wrenches(params, state0, thrust, moment))
     sol = simulate(system, state0, jnp.asarray(ts), solver)
     if not bool(sol.success):
-        raise ValueError(f"closed_loop_record: the simulation failed ({sol.result})")
+        raise SolverError(f"closed_loop_record: the simulation failed ({sol.result})")
     extras, settings = controller_record(ts, ref, k)
     if isinstance(cable, ElasticCable):
         settings["initial_state"] = "cables pre-stretched to the rigid tensions at t = 0"
@@ -416,17 +399,17 @@ def closed_loop_dataset(params: SystemParams, trajectory, ts, *, cable_mass: flo
                         settings: dict | None = None) -> Dataset:
     """One closed-loop lumped-cable dataset (a sweep of one member) sampled at `ts`
     (T,) s, uniform from 0. `cable_mass` kg per cable (≥ 0). Both end forces are
-    recorded (`tension_drone`, `tension_load`). Raises `ValueError` if the simulation
+    recorded (`tension_drone`, `tension_load`). Raises `SolverError` if the simulation
     fails."""
     ts = np.asarray(ts, dtype=float)
     dt = np.diff(ts)
     if ts.ndim != 1 or ts.size < 2 or ts[0] != 0.0 or not np.allclose(dt, dt[0], rtol=1e-9, atol=0):
-        raise ValueError("closed_loop_dataset.ts: expected uniform sample times starting at 0")
+        raise ConfigError("closed_loop_dataset.ts: expected uniform sample times starting at 0")
     if not (np.isfinite(cable_mass) and cable_mass >= 0):
-        raise ValueError(f"--cable-mass: must be finite and >= 0 kg, got {cable_mass}")
+        raise ConfigError(f"cable_mass: must be finite and >= 0 kg, got {cable_mass}", field="cable_mass")
     res = cable_mass_sweep(params, trajectory, [float(cable_mass)], duration=float(ts[-1]),
                            save_dt=float(dt[0]), beads=beads, solver=solver, batch=1)
     if not res.success[0]:
-        raise ValueError(f"closed-loop simulation with {cable_mass} kg cables failed "
+        raise SolverError(f"closed-loop simulation with {cable_mass} kg cables failed "
                          "(solver failure or non-finite state)")
     return res.dataset(0, settings)

@@ -13,11 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError
 from .params import _concrete
 
 
 def _fail(cls: str, field: str, msg: str) -> None:
-    raise ValueError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
+    raise ConfigError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)
 
 
 def _float_array(cls: str, name: str, x, what: str, keep_dtype: bool = False):
@@ -123,7 +124,7 @@ def spline_coefficients(ts, ys):
     t = np.asarray(ts, dtype=float)
     y = np.asarray(ys, dtype=float)
     if t.ndim != 1 or t.shape[0] < 4 or y.shape[0] != t.shape[0]:
-        raise ValueError(f"spline_coefficients: need T >= 4 times and samples with a leading T axis, "
+        raise ConfigError(f"spline_coefficients: need T >= 4 times and samples with a leading T axis, "
                          f"got ts {t.shape}, ys {y.shape}")
     flat = y.reshape(t.shape[0], -1)
     slopes = not_a_knot_slopes(t, flat)
@@ -150,12 +151,12 @@ def hermite_coefficients(ts, ys):
     """
     t = np.asarray(ts, dtype=float)
     if t.ndim != 1 or t.shape[0] < 2 or not np.all(np.diff(t) > 0):
-        raise ValueError(f"hermite_coefficients.ts: expected T >= 2 increasing times, got shape {t.shape}")
+        raise ConfigError(f"hermite_coefficients.ts: expected T >= 2 increasing times, got shape {t.shape}")
 
     def leaf(y):
         y = np.asarray(y, dtype=float)
         if y.shape[:1] != t.shape or not np.all(np.isfinite(y)):
-            raise ValueError(f"hermite_coefficients.ys: expected finite samples with a leading axis of "
+            raise ConfigError(f"hermite_coefficients.ys: expected finite samples with a leading axis of "
                              f"{t.shape[0]}, got shape {y.shape}")
         h = np.diff(t).reshape((-1,) + (1,) * (y.ndim - 1))
         secant = (y[1:] - y[:-1]) / h

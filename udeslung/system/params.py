@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError
 from .rotations import hat
 
 
@@ -25,7 +26,7 @@ def _concrete(x) -> np.ndarray | None:
 
 
 def _fail(field: str, msg: str) -> None:
-    raise ValueError(" ".join(f"SystemParams.{field}: {msg}".split()))  # one line (array reprs)
+    raise ConfigError(" ".join(f"SystemParams.{field}: {msg}".split()))  # one line (array reprs)
 
 
 def _as_float(field: str, x):
@@ -195,7 +196,7 @@ class SystemParams(eqx.Module):
     def from_dict(cls, d: dict) -> "SystemParams":
         unknown = set(d) - set(_FIELDS)
         if unknown:
-            raise ValueError(f"SystemParams: unknown field(s) {sorted(unknown)}; allowed {_FIELDS}")
+            raise ConfigError(f"SystemParams: unknown field(s) {sorted(unknown)}; allowed {_FIELDS}")
         return cls(**d)
 
 

@@ -13,6 +13,7 @@
 
 import numpy as np
 
+from ..errors import ConfigError
 from .params import SystemParams
 
 SEED_ATTACH = np.array([[-0.42, -0.27, 0.0], [0.48, -0.27, 0.0], [-0.06, 0.55, 0.0]])
@@ -81,13 +82,13 @@ def ring(n: int, *, radius: float = 0.3, **overrides) -> SystemParams:
     `radius`: m, finite and > 0, of the circle through the attachment points.
     """
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 2:
-        raise ValueError(f"ring.n: must be an integer >= 2 (the number of drones, n ≥ 2), got {n!r}")
+        raise ConfigError(f"ring.n: must be an integer >= 2 (the number of drones, n ≥ 2), got {n!r}")
     try:
         r = np.asarray(radius)
     except ValueError:  # ragged nested lists
         r = np.asarray(None)
     if r.dtype.kind not in "iuf" or r.shape != () or not (np.isfinite(r) and r > 0):
-        raise ValueError(f"ring.radius: must be a finite number > 0 m, got {radius!r}")
+        raise ConfigError(f"ring.radius: must be a finite number > 0 m, got {radius!r}")
     kw = dict(
         drone_mass=0.5,
         drone_inertia=np.diag([0.01, 0.01, 0.02]),
@@ -109,5 +110,5 @@ PRESETS = {"seed": seed, "x500": x500, "rotortm": rotortm}
 def get_preset(name: str, **overrides) -> SystemParams:
     """A preset by name (`seed`, `x500`, `rotortm`), with field overrides."""
     if name not in PRESETS:
-        raise ValueError(f"preset: unknown preset {name!r}; allowed {sorted(PRESETS)}")
+        raise ConfigError(f"preset: unknown preset {name!r}; allowed {sorted(PRESETS)}")
     return PRESETS[name](**overrides)

@@ -43,8 +43,7 @@ class BodyState(eqx.Module):
         load's rotation in several places (attachment points, features, cable
         wrench), and each `quat_to_rot` call is its own chain of operations in the
         transposed program, where XLA does not merge them as it does in the forward
-        one: with one matrix per evaluation the VJP of the paper UDE's vector field
-        measured 1.2× cheaper on CPU."""
+        one: one matrix per evaluation makes the VJP of a UDE's vector field cheaper."""
         return BodyState(pos=self.pos, vel=self.vel, quat=self.quat, omega=self.omega,
                          rotation=quat_to_rot(self.quat))
 

@@ -16,11 +16,13 @@ import struct
 
 import equinox as eqx
 
+from ..errors import DataError
+
 MAGIC = b"UDSLCKP1"
 CHECKPOINT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(DataError):
     pass
 
 

@@ -21,6 +21,7 @@ from jaxtyping import Array, Float
 from ..control.flatness import DroneReference
 from ..control.geometric import ControllerGains, GeometricController
 from ..data.dataset import Dataset
+from ..errors import ConfigError, DataError
 from ..system.inputs import AbstractInputs, cubic_evaluate, spline_coefficients
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
@@ -78,7 +79,7 @@ def has_controller(ds: Dataset) -> bool:
 
 def _controller_parts(ds: Dataset, ri: int):
     if not has_controller(ds):
-        raise ValueError(f"data.inputs 'controller': record {ri} ({ds.source}) does not carry its "
+        raise DataError(f"data.inputs 'controller': record {ri} ({ds.source}) does not carry its "
                          "controller (extras reference_* and meta settings.controller_gains, written "
                          "by `udeslung sweep` / closed-loop generators); use inputs 'recorded'")
     per_field = {f: spline_coefficients(ds.t, ds.extras[f"reference_{f}"]) for f in _REF_FIELDS}
@@ -136,17 +137,17 @@ def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: i
     `"recorded"` (open loop) or `"controller"` (closed loop; every record must carry
     its controller, see `has_controller`)."""
     if inputs not in INPUTS:
-        raise ValueError(f"data.inputs: expected one of {INPUTS}, got {inputs!r}")
+        raise ConfigError(f"data.inputs: expected one of {INPUTS}, got {inputs!r}")
     parts = []
     for ri, ds in enumerate(datasets):
         T = ds.t.shape[0]
         h = T - 1 if horizon_samples is None else int(horizon_samples)
         if h < 1 or h > T - 1:
-            raise ValueError(f"training.horizon: {h} sample intervals does not fit record {ri} "
+            raise ConfigError(f"training.horizon: {h} sample intervals does not fit record {ri} "
                              f"({ds.source}, {T} samples); allowed 1..{T - 1}")
         st = h if stride is None else int(stride)
         if st < 1:
-            raise ValueError(f"training.stride: must be >= 1 sample, got {st}")
+            raise ConfigError(f"training.stride: must be >= 1 sample, got {st}")
         starts = np.arange(0, T - h, st)
         idx = starts[:, None] + np.arange(h + 1)[None, :]  # (W, h+1)
         states = jax.tree_util.tree_map(np.asarray, record_states(ds))
@@ -169,7 +170,7 @@ def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: i
                                           params),
             record=np.full(w, ri), start=starts))
     if not parts:
-        raise ValueError("training data: no windows (records too short for the horizon)")
+        raise ConfigError("training data: no windows (records too short for the horizon)")
     cat = lambda *xs: jnp.asarray(np.concatenate(xs))
     return Windows(**{k: jax.tree_util.tree_map(cat, *[p[k] for p in parts]) for k in parts[0]})
 
@@ -193,7 +194,7 @@ def make_samples(datasets: list[Dataset], require_labels: bool = False) -> Sampl
     labels = all(ds.has_tensions for ds in datasets)
     if require_labels and not labels:
         bad = [ds.source for ds in datasets if not ds.has_tensions]
-        raise ValueError(f"training.mode 'direct' needs tension labels; missing in {bad}")
+        raise DataError(f"training.mode 'direct' needs tension labels; missing in {bad}")
     for ds in datasets:
         T = ds.t.shape[0]
         ts.append(ds.t)
@@ -217,8 +218,8 @@ def check_compatible(datasets: list[Dataset], n: int | None = None) -> int:
     """All records have the same number of drones (and `n` if given); returns it."""
     ns = {ds.n for ds in datasets}
     if len(ns) != 1:
-        raise ValueError(f"training data: records have different numbers of drones {sorted(ns)}")
+        raise DataError(f"training data: records have different numbers of drones {sorted(ns)}")
     (m,) = ns
     if n is not None and m != n:
-        raise ValueError(f"dataset has n={m} drones but the model was trained for n={n}")
+        raise DataError(f"dataset has n={m} drones but the model was trained for n={n}")
     return m

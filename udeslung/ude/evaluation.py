@@ -23,6 +23,7 @@ import numpy as np
 
 from ..data.dataset import Dataset
 from ..dynamics import SlungLoadSystem, forces_and_accelerations
+from ..errors import ConfigError
 from ..solve.solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
@@ -110,7 +111,8 @@ def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float
         dt = float(np.median(np.diff(ds.t)))
         k = int(round(horizon_s / dt))
         if k < 1:
-            raise ValueError(f"--horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)")
+            raise ConfigError(f"horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)",
+                              field="horizon")
         k = min(k, T - 1)
     w = make_windows([ds], k, k, inputs=inputs)
     sub = substeps_for(solver, float(np.median(np.diff(ds.t))))

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ..errors import ConfigError, DataError
 from ..system.kinematics import Wrenches, attachment_acceleration, attachment_points, solve_spd3
 from ..system.params import SystemParams
 from ..system.rotations import matvec, rmatvec
@@ -117,8 +118,8 @@ def fit_normalisation(features: np.ndarray, force_scale: float, use_accel: bool,
         for j in (3 * ng, 3 * ng + 1):
             scale[j] = max(std[j], 0.1 * abs(mean[j]), 1e-3)
     if not np.all(np.isfinite(scale)) or not np.all(np.isfinite(mean)):
-        raise ValueError("normalisation: training features are not finite")
+        raise DataError("normalisation: training features are not finite")
     if not force_scale > 0:
-        raise ValueError(f"normalisation.force_scale: must be > 0 N, got {force_scale}")
+        raise ConfigError(f"normalisation.force_scale: must be > 0 N, got {force_scale}")
     return Normalisation(mean=jnp.asarray(mean), scale=jnp.asarray(scale),
                          force_scale=jnp.asarray(float(force_scale), dtype=float))  # strong type, as loaded

@@ -7,7 +7,7 @@ compiled loss-and-gradient function that the Adam path also uses.
 
 `optax.lbfgs` runs its zoom line search inside the jitted update instead. That puts
 extra traced copies of the loss and its reverse pass into one program. For a UDE
-loss through diffrax, that program takes about 3× as long to trace and compile
+loss through diffrax, that program takes several times as long to trace and compile
 (`docs/benchmarks.md`, section 3), and every curriculum stage compiles it again.
 
 The accepted point always satisfies the Armijo condition
@@ -27,6 +27,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import optax
+
+from ..errors import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,9 +54,9 @@ class LineSearchSettings:
 
     def __post_init__(self):
         if not 0 < self.c1 < self.c2 < 1:
-            raise ValueError(f"LineSearchSettings.c1, c2: need 0 < c1 < c2 < 1, got {self.c1}, {self.c2}")
+            raise ConfigError(f"LineSearchSettings.c1, c2: need 0 < c1 < c2 < 1, got {self.c1}, {self.c2}")
         if int(self.max_evaluations) < 1:
-            raise ValueError(f"LineSearchSettings.max_evaluations: must be >= 1, got {self.max_evaluations}")
+            raise ConfigError(f"LineSearchSettings.max_evaluations: must be >= 1, got {self.max_evaluations}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,7 +13,7 @@ that are constant on the training data (e.g. the load's attitude on a level circ
 carry no information and are left out. The sample at t0 (equal by construction)
 is excluded. This replaces the paper's sum over 48 raw entries, half of them zero.
 
-For the gradient checker (issue 6): `trajectory_loss(params, static, batch)` is a
+For the gradient checker: `trajectory_loss(params, static, batch)` is a
 pure scalar function of the trainable arrays `params` (from `models.split`); `static`
 is a `LossStatic`, `batch` a `data.Windows`.
 """
@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
+from ..errors import ConfigError
 from ..solve._integrate import integrate
 from ..solve.solvers import SolverConfig
 from ..system.state import SystemState
@@ -54,7 +55,7 @@ def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
     out = {}
     for name in channels:
         if name not in CHANNELS:
-            raise ValueError(f"loss.channels: unknown channel {name!r}; allowed {CHANNELS}")
+            raise ConfigError(f"loss.channels: unknown channel {name!r}; allowed {CHANNELS}")
         body, k = name.split("_")
         x = np.asarray(getattr(states.load if body == "load" else states.drones, k))
         tail = 1 if body == "load" else 2
@@ -65,7 +66,7 @@ def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
             continue
         out[name] = jnp.asarray(np.maximum(std, floor * top))
     if not out:
-        raise ValueError("loss.channels: every selected channel is constant on the training data")
+        raise ConfigError("loss.channels: every selected channel is constant on the training data")
     return ChannelScales(scales=out)
 
 
@@ -86,7 +87,7 @@ class LossStatic(eqx.Module):
 
     def __check_init__(self):
         if self.dense not in DENSE:
-            raise ValueError(f"LossStatic.dense: expected one of {DENSE}, got {self.dense!r}")
+            raise ConfigError(f"LossStatic.dense: expected one of {DENSE}, got {self.dense!r}")
 
 
 def substeps_for(solver: SolverConfig, sample_dt: float) -> int:

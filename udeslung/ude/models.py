@@ -46,6 +46,7 @@ from ..cables._base import AbstractCableModel, CableForces, Correction, soft_plu
 from ..cables.chain import RigidChainCable
 from ..cables.elastic import ElasticCable
 from ..cables.rigid import RigidCable, cable_geometry
+from ..errors import ConfigError
 from ..system.kinematics import Wrenches
 from ..system.rotations import matvec
 from .features import Normalisation, cable_features
@@ -87,24 +88,24 @@ class ModelSpec:
         for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
                               ("activation", tuple(ACTIVATIONS))):
             if getattr(self, name) not in allowed:
-                raise ValueError(f"model.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+                raise ConfigError(f"model.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if self.physics != "none" and self.output != "structured":
-            raise ValueError(f"model.output: physics={self.physics!r} needs output='structured'")
+            raise ConfigError(f"model.output: physics={self.physics!r} needs output='structured'")
         if not (isinstance(self.width, int) and not isinstance(self.width, bool) and self.width >= 1):
-            raise ValueError(f"model.width: must be an integer >= 1, got {self.width!r}")
+            raise ConfigError(f"model.width: must be an integer >= 1, got {self.width!r}")
         if not (isinstance(self.depth, int) and not isinstance(self.depth, bool) and self.depth >= 0):
-            raise ValueError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
+            raise ConfigError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
         number("model.final_init", self.final_init, at_least=0)
         number("model.rigid_alpha", self.rigid_alpha, above=0, unit=" 1/s")
         flag("model.use_accel", self.use_accel)
         if self.physics == "chain" and self.kind != "massive":
-            raise ValueError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
+            raise ConfigError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")
         if not (isinstance(self.beads, int) and not isinstance(self.beads, bool) and self.beads >= 1):
-            raise ValueError(f"model.beads: must be an integer >= 1, got {self.beads!r}")
+            raise ConfigError(f"model.beads: must be an integer >= 1, got {self.beads!r}")
         m = self.min_bead_mass
         if isinstance(m, bool) or not isinstance(m, int | float) or not 0 < m < float("inf"):
-            raise ValueError(f"model.min_bead_mass: must be a finite number > 0 kg, got {m!r}")
+            raise ConfigError(f"model.min_bead_mass: must be a finite number > 0 kg, got {m!r}")
 
     @property
     def massive(self) -> bool:
@@ -143,7 +144,7 @@ class ModelSpec:
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - fields
         if unknown:
-            raise ValueError(f"model: unknown key(s) {sorted(unknown)}; allowed {sorted(fields)}")
+            raise ConfigError(f"model: unknown key(s) {sorted(unknown)}; allowed {sorted(fields)}")
         return cls(**d)
 
 
@@ -158,11 +159,10 @@ def apply_mlp(mlp: eqx.nn.MLP, x):
 
     The same arithmetic to round-off. On CPU a matrix product of this size is a call
     into a library kernel that XLA does not fuse with the operations around it,
-    whereas the product-and-sum fuses: for the paper network (9 → 20 → 3, three
-    cables) in one trajectory, an evaluation of the system's vector field measured
-    about 1.5× cheaper, and so did its VJP. Under `vmap` over many
-    trajectories it is the other way round (at 25 windows the product-and-sum was
-    1.7× dearer: the matrix product then has rows enough to pay for its call).
+    whereas the product-and-sum fuses: for a small network in one trajectory the
+    vector field and its VJP are cheaper this way. Under `vmap` over many
+    trajectories it is the other way round: the matrix product then has rows enough
+    to pay for its call (`docs/benchmarks.md`).
     MLPs with learnt (array-valued) activations or `scan=True` are applied with
     `jax.vmap(mlp)` as they are."""
     learnt = jax.tree_util.tree_leaves(eqx.filter((mlp.activation, mlp.final_activation), eqx.is_array))
@@ -206,12 +206,12 @@ class TensionNetwork(AbstractCableModel):
         many trajectories) or `"elementwise"` (`apply_mlp`; best on CPU for one
         trajectory at a time). `with_dense` switches an existing network."""
         if norm.mean.shape != (spec.in_size,):
-            raise ValueError(f"model.norm: expected {spec.in_size} features, got {norm.mean.shape}")
+            raise ConfigError(f"model.norm: expected {spec.in_size} features, got {norm.mean.shape}")
         if dense not in DENSE[:2]:
-            raise ValueError(f"model.dense: expected one of {DENSE[:2]}, got {dense!r}")
+            raise ConfigError(f"model.dense: expected one of {DENSE[:2]}, got {dense!r}")
         if mlp is None:
             if key is None:
-                raise ValueError("TensionNetwork: needs a PRNG `key` (or an `mlp`)")
+                raise ConfigError("TensionNetwork: needs a PRNG `key` (or an `mlp`)")
             mlp = eqx.nn.MLP(spec.in_size, spec.out_size, spec.width, spec.depth,
                              activation=ACTIVATIONS[spec.activation], key=key)
             last = mlp.layers[-1]
@@ -269,10 +269,10 @@ def with_dense(model, dense: str, windows: int | None = None):
     for at most `ELEMENTWISE_MAX_WINDOWS` trajectories evaluated together (`windows`,
     the size of the batch the caller vmaps over), else `"dot"`."""
     if dense not in DENSE:
-        raise ValueError(f"dense: expected one of {DENSE}, got {dense!r}")
+        raise ConfigError(f"dense: expected one of {DENSE}, got {dense!r}")
     if dense == "auto":
         if windows is None:
-            raise ValueError("with_dense: dense='auto' needs the number of windows")
+            raise ConfigError("with_dense: dense='auto' needs the number of windows")
         dense = "elementwise" if windows <= ELEMENTWISE_MAX_WINDOWS else "dot"
     if not isinstance(model, TensionNetwork) or model.dense == dense:
         return model

@@ -18,6 +18,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from ..errors import DataError
 from .features import Normalisation
 from .models import ModelSpec, TensionNetwork
 
@@ -25,7 +26,7 @@ MODEL_FORMAT = "udeslung-tension-model"
 MODEL_VERSION = 1
 
 
-class ModelFileError(ValueError):
+class ModelFileError(DataError):
     """A model file that is missing, corrupted or from another format version."""
 
 

@@ -37,7 +37,7 @@ import optax
 
 from ..data.dataset import Dataset
 from ..dynamics import external_wrenches
-from ..errors import ConfigError, SolverError
+from ..errors import ConfigError, DataError, SolverError
 from .checkpoint import load_checkpoint, read_header, save_checkpoint
 from .config import TrainConfig
 from .data import Samples, Windows, check_compatible, make_samples, make_windows
@@ -381,7 +381,7 @@ class Trainer:
             if stop and it < self.total:
                 interrupted = True
                 self.progress(f"interrupted: checkpoint saved at iteration {it}"
-                              + (f" ({self.checkpoint_path}); continue with --resume"
+                              + (f" ({self.checkpoint_path}); `run(resume=True)` continues it"
                                  if self.checkpoint_path else ""))
                 break
         model = eqx.combine(params, static_model)
@@ -513,7 +513,7 @@ def _is_finite(tree) -> bool:
 
 def _check_finite_model(model):
     if not _is_finite(model):
-        raise ValueError("model parameters: contain NaN or inf (a corrupted or diverged model); "
+        raise DataError("model parameters: contain NaN or inf (a corrupted or diverged model); "
                          "all parameters must be finite")
 
 

@@ -10,6 +10,7 @@ or linear for vectors, SLERP for quaternions), and validate the resulting `Datas
 
 import os
 
+from ...errors import ConfigError
 from ...system.params import SystemParams
 from ..dataset import Dataset
 from ._assemble import Channel as Channel
@@ -54,24 +55,25 @@ def import_record(fmt: str, sources, params: SystemParams | str | os.PathLike,
     allowed values for bad input.
     """
     if fmt not in FORMATS:
-        raise ValueError(f"import: unknown format {fmt!r}; allowed {list(FORMATS)}")
+        raise ConfigError(f"import: unknown format {fmt!r}; allowed {list(FORMATS)}")
     if not isinstance(options, ImportOptions):
         raise TypeError(f"options must be an ImportOptions, got {type(options).__name__}")
     if isinstance(sources, str | os.PathLike):
         sources = [sources]
     paths = [os.fspath(s) for s in sources]
     if not paths:
-        raise ValueError("import: no source files given")
+        raise ConfigError("import: no source files given")
     if not isinstance(params, SystemParams):
         params = load_params_file(params)
     if fmt == "csv":
         if mapping is not None:
-            raise ValueError("import: a mapping applies to npz and hdf5 sources; the CSV layout is fixed")
+            raise ConfigError("import: a mapping applies to npz and hdf5 sources; the CSV layout is fixed")
         channels = [c for p in paths for c in read_csv(p, params.n, options.ignore_unknown,
                                                        options.omega_frame)]
     else:
         if mapping is None:
-            raise ValueError(f"import: format {fmt} needs a key mapping (--map MAPPING.toml)")
+            raise ConfigError(f"import: format {fmt} needs a key mapping ('mapping': the source keys of the "
+                              "dataset's arrays, a TOML or JSON file)", field="mapping")
         channels = read_mapped(paths, mapping, fmt, options.quat_order, options.omega_frame)
     settings = {"format": fmt, "sources": [os.path.basename(p) for p in paths]}
     if mapping is not None and not isinstance(mapping, dict):

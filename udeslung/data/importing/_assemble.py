@@ -223,8 +223,10 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
     if missing:
         hint = ""
         if any(m.split()[0] in _VEL_SOURCE for m in missing) and not opts.derive_velocities:
-            hint = "; missing velocities can be derived from positions and quaternions (--derive-velocities)"
-        raise DatasetError(f"import {source}: missing required array(s) {missing}{hint}")
+            hint = ("; missing velocities can be derived from positions and quaternions (import option "
+                    "'derive_velocities')")
+        raise DatasetError(f"import {source}: missing required array(s) {missing}{hint}",
+                           field="derive_velocities" if hint else None)
     tension_keys = [k for name in OPTIONAL for k in keys_of(name)]
     given = [k for k in tension_keys if k in parts]
     if given and len(given) != len(tension_keys):

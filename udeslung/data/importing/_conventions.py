@@ -16,6 +16,7 @@ Thrust magnitudes are unchanged (thrust along body +z in flu, along body −z in
 
 import numpy as np
 
+from ...errors import DataError
 from ...system.rotations import quat_mul, rpy_to_quat
 
 UNITS = {
@@ -54,7 +55,7 @@ def unit_factor(quantity: str, unit: str, where: str) -> float:
     key = unit.strip()
     if key not in table:
         allowed = ", ".join(f"[{u}]" for u in table if u) or "none"
-        raise ValueError(f"{where}: unit [{unit}] is not a unit of {quantity}; allowed {allowed}")
+        raise DataError(f"{where}: unit [{unit}] is not a unit of {quantity}; allowed {allowed}")
     return table[key]
 
 

@@ -200,7 +200,8 @@ def read_csv(path: str | os.PathLike, n: int, ignore_unknown: bool = False,
                 continue
             raise DatasetError(f"CSV {path}: unknown column '{nm}' (the layout's columns are t, load_x, "
                                "load_qw, drone1_x, drone1_thrust, drone1_mx, cable1_drone_fx, ...; see "
-                               "docs/import.md, or pass --ignore-unknown)")
+                               "docs/import.md, or set the import option 'ignore_unknown')",
+                               field="ignore_unknown")
         array, d, comp = c
         if d is not None and d >= n:
             raise DatasetError(f"CSV {path}: column '{nm}' is for drone {d + 1}, but the params have "

@@ -28,6 +28,7 @@ import zipfile
 
 import numpy as np
 
+from ...errors import ConfigError
 from ..dataset import DatasetError
 from ._assemble import Channel
 from ._conventions import ARRAY_KINDS, OMEGA_FRAMES, QUAT_ORDERS, UNITS, reorder_quat, unit_factor
@@ -53,53 +54,53 @@ class MappingEntry:
 def _entry(array: str, spec, where: str) -> MappingEntry:
     w = f"{where} [{array}]"
     if not isinstance(spec, dict):
-        raise ValueError(f"{w}: expected a table (key = ..., time = ...), got {spec!r}")
+        raise ConfigError(f"{w}: expected a table (key = ..., time = ...), got {spec!r}")
     unknown = sorted(set(spec) - set(_ENTRY_KEYS))
     if unknown:
-        raise ValueError(f"{w}: unknown key(s) {unknown}; allowed {list(_ENTRY_KEYS)}")
+        raise ConfigError(f"{w}: unknown key(s) {unknown}; allowed {list(_ENTRY_KEYS)}")
     if ("key" in spec) == ("keys" in spec):
-        raise ValueError(f"{w}: give exactly one of 'key' (one source array) or 'keys' (one per drone)")
+        raise ConfigError(f"{w}: give exactly one of 'key' (one source array) or 'keys' (one per drone)")
 
     def strings(name, v):
         if isinstance(v, str) and v:
             return (v,)
         if isinstance(v, list) and v and all(isinstance(s, str) and s for s in v):
             return tuple(v)
-        raise ValueError(f"{w}: '{name}' must be a source key (a non-empty string) or a list of them, "
+        raise ConfigError(f"{w}: '{name}' must be a source key (a non-empty string) or a list of them, "
                          f"got {v!r}")
 
     per_drone = "keys" in spec
     keys = strings("keys" if per_drone else "key", spec["keys" if per_drone else "key"])
     if not per_drone and len(keys) != 1:
-        raise ValueError(f"{w}: 'key' must be one string; use 'keys' for one source array per drone")
+        raise ConfigError(f"{w}: 'key' must be one string; use 'keys' for one source array per drone")
     if per_drone and array.startswith("load_"):
-        raise ValueError(f"{w}: 'keys' (one per drone) is for drone arrays; use 'key' for '{array}'")
+        raise ConfigError(f"{w}: 'keys' (one per drone) is for drone arrays; use 'key' for '{array}'")
     if "time" not in spec:
-        raise ValueError(f"{w}: missing 'time' (the source key of the timestamps)")
+        raise ConfigError(f"{w}: missing 'time' (the source key of the timestamps)")
     time = strings("time", spec["time"])
     if len(time) != 1 and (not per_drone or len(time) != len(keys)):
-        raise ValueError(f"{w}: 'time' must be one key, or one per entry of 'keys' ({len(keys)})")
+        raise ConfigError(f"{w}: 'time' must be one key, or one per entry of 'keys' ({len(keys)})")
     order = spec.get("order")
     if order is not None:
         if not array.endswith("_quat"):
-            raise ValueError(f"{w}: 'order' applies to quaternion arrays only")
+            raise ConfigError(f"{w}: 'order' applies to quaternion arrays only")
         if order not in QUAT_ORDERS:
-            raise ValueError(f"{w}: 'order' must be one of {list(QUAT_ORDERS)}, got {order!r}")
+            raise ConfigError(f"{w}: 'order' must be one of {list(QUAT_ORDERS)}, got {order!r}")
     quantity = "angle" if order == "rpy" else ARRAY_KINDS[array]
     unit = spec.get("unit", next(iter(UNITS[quantity])))
     if not isinstance(unit, str):
-        raise ValueError(f"{w}: 'unit' must be a string, got {unit!r}")
+        raise ConfigError(f"{w}: 'unit' must be a string, got {unit!r}")
     unit_factor(quantity, unit, f"{w} unit")
     time_unit = spec.get("time_unit", "s")
     if not isinstance(time_unit, str):
-        raise ValueError(f"{w}: 'time_unit' must be a string, got {time_unit!r}")
+        raise ConfigError(f"{w}: 'time_unit' must be a string, got {time_unit!r}")
     unit_factor("time", time_unit, f"{w} time_unit")
     frame = spec.get("frame")
     if frame is not None:
         if not array.endswith("_omega"):
-            raise ValueError(f"{w}: 'frame' applies to angular velocities only")
+            raise ConfigError(f"{w}: 'frame' applies to angular velocities only")
         if frame not in OMEGA_FRAMES:
-            raise ValueError(f"{w}: 'frame' must be one of {list(OMEGA_FRAMES)}, got {frame!r}")
+            raise ConfigError(f"{w}: 'frame' must be one of {list(OMEGA_FRAMES)}, got {frame!r}")
     return MappingEntry(array, keys, per_drone, time, unit, time_unit, order, frame)
 
 
@@ -112,9 +113,9 @@ def parse_mapping(mapping: dict | str | os.PathLike) -> tuple[MappingEntry, ...]
         mapping = read_config_file(mapping, "mapping")
     unknown = sorted(set(mapping) - set(ARRAY_KINDS))
     if unknown:
-        raise ValueError(f"{where}: unknown array(s) {unknown}; allowed {sorted(ARRAY_KINDS)}")
+        raise ConfigError(f"{where}: unknown array(s) {unknown}; allowed {sorted(ARRAY_KINDS)}")
     if not mapping:
-        raise ValueError(f"{where}: maps no arrays; allowed {sorted(ARRAY_KINDS)}")
+        raise ConfigError(f"{where}: maps no arrays; allowed {sorted(ARRAY_KINDS)}")
     return tuple(_entry(a, spec, where) for a, spec in mapping.items())
 
 
@@ -153,7 +154,7 @@ class _Store:
         try:
             import h5py
         except ImportError:
-            raise ValueError("format hdf5 needs the h5py package: pip install 'udeslung[hdf5]'") from None
+            raise ConfigError("format hdf5 needs the h5py package: pip install 'udeslung[hdf5]'") from None
         try:
             f = h5py.File(path, "r")
         except OSError as e:

@@ -8,6 +8,7 @@ import tomllib
 
 import numpy as np
 
+from ...errors import ConfigError
 from ...system.params import _FIELDS, SystemParams
 from ...system.presets import get_preset
 from ..dataset import DatasetError
@@ -18,7 +19,7 @@ _REAL = int | float | np.integer | np.floating
 
 
 def _opt_fail(name: str, msg: str):
-    raise ValueError(f"import option '{name}' (--{name.replace('_', '-')}): {msg}")
+    raise ConfigError(f"import option '{name}': {msg}", field=name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,27 +139,27 @@ def params_from_config(d: dict, where: str = "params") -> SystemParams:
     preset = d.pop("preset", None)
     unknown = sorted(set(d) - set(_FIELDS))
     if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: preset, {', '.join(_FIELDS)}")
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: preset, {', '.join(_FIELDS)}")
     values = {}
     for k, v in d.items():
         try:
             a = np.asarray(v, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"{where}: field '{k}' must be a number or a (nested) list of numbers, "
+            raise ConfigError(f"{where}: field '{k}' must be a number or a (nested) list of numbers, "
                              f"got {v!r}") from None
         values[k] = a
     try:
         if preset is not None:
             if not isinstance(preset, str):
-                raise ValueError(f"preset must be a preset name (a string), got {preset!r}")
+                raise ConfigError(f"preset must be a preset name (a string), got {preset!r}")
             return get_preset(preset, **values)
         missing = [k for k in ("drone_mass", "drone_inertia", "load_mass", "load_inertia", "attach",
                                "cable_length") if k not in values]
         if missing:
-            raise ValueError(f"missing field(s) {missing} (or give preset = \"<name>\")")
+            raise ConfigError(f"missing field(s) {missing} (or give preset = \"<name>\")")
         return SystemParams(**values)
     except ValueError as e:
-        raise ValueError(f"{where}: {e}") from None
+        raise ConfigError(f"{where}: {e}") from None
 
 
 def load_params_file(path: str | os.PathLike) -> SystemParams:

@@ -17,6 +17,7 @@ None of them extrapolates: query times must lie in `[t[0], t[-1]]`.
 
 import numpy as np
 
+from ...errors import ConfigError, DataError
 from ...system.inputs import not_a_knot_slopes
 from ...system.rotations import quat_mul
 
@@ -26,7 +27,7 @@ _TIME_SLACK = 1e-9  # s; query times this far outside the samples count as insid
 def _check_queries(t: np.ndarray, tq: np.ndarray) -> np.ndarray:
     span = max(t[-1] - t[0], 1.0)
     if tq.size and (tq.min() < t[0] - _TIME_SLACK * span or tq.max() > t[-1] + _TIME_SLACK * span):
-        raise ValueError(
+        raise DataError(
             f"cannot extrapolate: query times [{tq.min():.9g}, {tq.max():.9g}] s lie outside the "
             f"samples [{t[0]:.9g}, {t[-1]:.9g}] s"
         )
@@ -51,7 +52,7 @@ def resample_linear(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
 def resample_cubic(t: np.ndarray, x: np.ndarray, tq: np.ndarray) -> np.ndarray:
     """Not-a-knot cubic-spline interpolation of `x` (T, ...) at `t` (T ≥ 4) onto `tq`."""
     if t.shape[0] < 4:
-        raise ValueError(f"cubic interpolation needs at least 4 samples, got {t.shape[0]}")
+        raise DataError(f"cubic interpolation needs at least 4 samples, got {t.shape[0]}")
     tq = _check_queries(t, tq)
     y = x.reshape(t.shape[0], -1)
     s = not_a_knot_slopes(t, y)
@@ -107,11 +108,11 @@ def smooth_derivative(t: np.ndarray, x: np.ndarray, window: int = 11, order: int
     """
     T = t.shape[0]
     if window % 2 != 1 or window < 3:
-        raise ValueError(f"window must be odd and >= 3, got {window}")
+        raise ConfigError(f"window must be odd and >= 3, got {window}")
     if not 1 <= order < window:
-        raise ValueError(f"order must be in [1, window - 1] = [1, {window - 1}], got {order}")
+        raise DataError(f"order must be in [1, window - 1] = [1, {window - 1}], got {order}")
     if T < window:
-        raise ValueError(f"the derivative needs at least window = {window} samples, got {T}")
+        raise DataError(f"the derivative needs at least window = {window} samples, got {T}")
     half = window // 2
     start = np.clip(np.arange(T) - half, 0, T - window)
     idx = start[:, None] + np.arange(window)
