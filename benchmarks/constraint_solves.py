@@ -6,13 +6,13 @@
 `RigidCable` and `RigidChainCable` solve their constraint systems through the matrices'
 structure (`docs/theory.md`, `docs/cables.md`): the drones' and beads' masses (diagonal,
 tridiagonal along a chain) plus a rank-6 term through the load, one 6×6 solve by 3×3
-blocks, no LAPACK call. The `Dense*` models below are the form that replaced: the matrix
-assembled by `jax.jacfwd` of the (affine) constraint residual and solved by
-`jnp.linalg.solve` (LAPACK LU, O(k³) for k unknowns).
+blocks, no LAPACK call. The `Dense*` models below are the dense alternative, kept here
+for the comparison: the matrix assembled by `jax.jacfwd` of the (affine) constraint
+residual and solved by `jnp.linalg.solve` (LAPACK LU, O(k³) for k unknowns).
 
 Both run in this process, each `simulate` inside a compiled program (the drone-end
 forces and the success flag its only outputs), compiled first, then timed round-robin,
-`--rounds` rounds of 5 calls (`benchmarks.suite.time_interleaved`), RK4 dt 1 ms over 0.25 s:
+`--rounds` rounds of 5 calls (`benchmarks._timing.time_interleaved`), RK4 dt 1 ms over 0.25 s:
 
 - rigid cables: the suite's scaling problem, `ring(n)` at hover;
 - link chains: the seed preset (3 drones, cable mass 0.1 kg) with N beads per cable,
@@ -31,7 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks import suite
+import udeslung
+from benchmarks._timing import fit_exponent, jsonable, machine_info, time_interleaved
 from udeslung import SlungLoadSystem, SolverConfig, hover, simulate
 from udeslung.cables import CableForces, RigidCable, RigidChainCable
 from udeslung.cables.chain import ChainSolution, _accelerations, _chain, _forces
@@ -92,9 +93,9 @@ def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 7,
         return sol.cable.on_drone, sol.success
 
     calls = [lambda system=system, s0=s0: run(system, s0) for system, s0 in fns]
-    timings, outs = suite.time_interleaved(calls, rounds, burst=5)
+    timings, outs = time_interleaved(calls, rounds, burst=5)
     by = {k: (tm, out) for k, tm, out in zip(keys, timings, outs, strict=True)}
-    out = {"machine": suite.machine_info(), "duration_s": duration, "rounds": rounds,
+    out = {"machine": machine_info(), "duration_s": duration, "rounds": rounds,
            "solver": "rk4 dt=1e-3", "rigid": [], "chain": [], "exponents_n_ge_4": {}}
     for model, sizes, size_key in (("rigid", drones, "n"), ("chain", beads, "beads")):
         for k in sizes:
@@ -111,7 +112,7 @@ def run(drones=(2, 4, 8, 16, 24, 32), beads=(1, 2, 4, 8, 16), rounds: int = 7,
     rows = [r for r in out["rigid"] if r["n"] >= 4]
     if len(rows) >= 2:
         out["exponents_n_ge_4"] = {
-            name: suite.fit_exponent([r["n"] for r in rows], [r[name]["median_ms"] for r in rows])
+            name: fit_exponent([r["n"] for r in rows], [r[name]["median_ms"] for r in rows])
             for name in ("structured", "dense")}
     return out
 
@@ -133,6 +134,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--out", help="JSON results file")
     a = ap.parse_args(argv)
+    udeslung.configure()  # before any JAX computation: the XLA:CPU settings the suite runs with
     if a.rounds < 1:
         raise SystemExit(f"--rounds: >= 1, got {a.rounds}")
     res = run(_ints(a.drones, "drones", 2), _ints(a.beads, "beads", 1), a.rounds)
@@ -145,7 +147,7 @@ def main(argv=None):
           ", ".join(f"{k} {v:.2f}" for k, v in res["exponents_n_ge_4"].items()))
     if a.out:
         with open(a.out, "w") as f:
-            json.dump(suite._jsonable(res), f, indent=1)
+            json.dump(jsonable(res), f, indent=1)
         print("wrote", a.out)
 
 

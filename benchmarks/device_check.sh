@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
-# Issue 8 on a machine with a GPU, as one short script, from the repository root:
+# The benchmark suite on a machine with a GPU, as one short script, from the repository root:
 #
 #     bash benchmarks/device_check.sh OUT_DIR [--quick | --tiny]
 #
-# The suite's sweep and training sections (`udeslung bench`) on JAX's default backend
+# The suite's sweep and training sections (`python -m benchmarks`) on JAX's default backend
 # (the GPU there), each section's JSON written as soon as it ends, then their speed-up
-# over the 2-core CPU run merged in docs/data/bench.json (`benchmarks/speedup.py`:
-# only figures measured at the same size in both, so a --quick run compares few).
+# over the CPU run merged in docs/data/bench.json (`benchmarks/speedup.py`: only figures
+# measured at the same size in both, so a --quick run compares few).
 # Nothing is installed: the checkout goes on PYTHONPATH, and jax, diffrax, equinox,
 # optax, numpy, scipy and matplotlib must be importable. The code is the CPU's: no
-# change for the GPU. The compile cache is off, so compile times are a fresh machine's.
+# change for the GPU. The suite turns the compile cache off, so compile times are a fresh
+# machine's.
 set -euo pipefail
 out=${1:?usage: bash benchmarks/device_check.sh OUT_DIR [--quick | --tiny]}
 shift
@@ -17,7 +18,7 @@ mkdir -p "$out"
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1 UDESLUNG_CACHE=off
 python -c 'import jax, udeslung; print("jax", jax.__version__, "devices", jax.devices())' | tee "$out/devices.txt"
 for section in sweep training; do
-    python -m udeslung bench --sections "$section" --out "$out/bench_$section.json" --doc '' "$@" \
+    python -m benchmarks --sections "$section" --out "$out/bench_$section.json" "$@" \
         2>&1 | tee "$out/bench_$section.log"
 done
 python -m benchmarks.speedup docs/data/bench.json "$out/bench_sweep.json" "$out/bench_training.json" \

@@ -129,48 +129,7 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     )
     progress(f"forward: scan RK4 dt=1e-3: {1e3 * tm.median:.3f} ms")
 
-    # SciPy baseline
-    solve_ivp = scipy_solve_ivp()
-    if solve_ivp is None:
-        out["scipy"] = {"missing": "scipy is not installed (pip install 'udeslung[test]'): no baseline"}
-    else:
-        model = NumpyPaperModel(system)
-        y0 = model.flatten_state(s0)
-        rhs_np = model(0.37, y0)
-        dj = model.flatten_state(vector_field(0.37, s0, system))
-        rhs_err = float(np.max(np.abs(rhs_np - dj)) / np.max(np.abs(dj)))
-        tts = np.asarray(ts)
-        times, res = [], None
-        for _ in range(cfg.scipy_repeats):
-            t0 = time.perf_counter()
-            res = solve_ivp(model, (tts[0], tts[-1]), y0, method="RK45", rtol=rtol, atol=atol, t_eval=tts)
-            times.append(time.perf_counter() - t0)
-        sp = statistics.median(times)
-        load_sp = np.stack([model.unflatten(res.y[:, k])[1][0] for k in range(res.y.shape[1])])
-        dev_ref = float(np.max(np.abs(load_sp - np.asarray(ref.states.load.pos))))
-        dev_jax = float(np.max(np.abs(load_sp - np.asarray(sols["tsit5 rtol=1e-6"].states.load.pos))))
-        t_rhs = [time.perf_counter(), None]
-        for _ in range(200):
-            model(0.37, y0)
-        t_rhs[1] = time.perf_counter()
-        out["scipy"] = {
-            "method": "RK45",
-            "rtol": rtol,
-            "atol": atol,
-            "success": bool(res.success),
-            "median_s": sp,
-            "min_s": min(times),
-            "nfev": int(res.nfev),
-            "rhs_us": 1e6 * (t_rhs[1] - t_rhs[0]) / 200,
-            "rhs_rel_error_vs_jax": rhs_err,
-            "load_pos_diff_vs_tight_m": dev_ref,
-            "load_pos_diff_vs_jax_tsit5_m": dev_jax,
-            "ratio_scipy_over_jax_tsit5": sp / jax_tsit5,
-        }
-        progress(
-            f"forward: scipy RK45 {sp:.3f} s ({sp / jax_tsit5:.0f}x the JAX Tsit5 solve), "
-            f"trajectories differ by {dev_jax:.2e} m"
-        )
+    out["scipy"] = scipy_baseline(cfg, system, s0, ts, ref, sols["tsit5 rtol=1e-6"], jax_tsit5, progress)
 
     # per-step overhead: diffrax's RK4 against the scan RK4 of the same vector field, without
     # `simulate`'s force evaluation at the saved times
@@ -214,6 +173,56 @@ def bench_forward(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     }
     progress(f"forward: diffrax's own Tsit5 machinery for {int(floor_steps)} steps (trivial vector field): "
              f"{1e3 * tm_floor.median:.3f} ms")
+    return out
+
+
+def scipy_baseline(cfg: BenchConfig, system, s0, ts, ref, tsit5, jax_tsit5: float, progress=print) -> dict:
+    """The SciPy baseline: the same model in NumPy (`NumpyPaperModel`) integrated by
+    `solve_ivp` (RK45, rtol 1e-6, atol 1e-8) from `s0` over the saved times `ts`, against
+    the rtol 1e-11 solution `ref` and the JAX Tsit5 solution `tsit5` (`jax_tsit5` s per
+    solve): its wall time (median of `cfg.scipy_repeats`), right-hand-side calls and cost,
+    and how closely right-hand side and trajectory agree. `{"missing": why}` without SciPy."""
+    solve_ivp = scipy_solve_ivp()
+    if solve_ivp is None:
+        return {"missing": "scipy is not installed (pip install 'udeslung[test]'): no baseline"}
+    rtol, atol = 1e-6, 1e-8
+    model = NumpyPaperModel(system)
+    y0 = model.flatten_state(s0)
+    rhs_np = model(0.37, y0)
+    dj = model.flatten_state(vector_field(0.37, s0, system))
+    rhs_err = float(np.max(np.abs(rhs_np - dj)) / np.max(np.abs(dj)))
+    tts = np.asarray(ts)
+    times, res = [], None
+    for _ in range(cfg.scipy_repeats):
+        t0 = time.perf_counter()
+        res = solve_ivp(model, (tts[0], tts[-1]), y0, method="RK45", rtol=rtol, atol=atol, t_eval=tts)
+        times.append(time.perf_counter() - t0)
+    sp = statistics.median(times)
+    load_sp = np.stack([model.unflatten(res.y[:, k])[1][0] for k in range(res.y.shape[1])])
+    dev_ref = float(np.max(np.abs(load_sp - np.asarray(ref.states.load.pos))))
+    dev_jax = float(np.max(np.abs(load_sp - np.asarray(tsit5.states.load.pos))))
+    t_rhs = [time.perf_counter(), None]
+    for _ in range(200):
+        model(0.37, y0)
+    t_rhs[1] = time.perf_counter()
+    out = {
+        "method": "RK45",
+        "rtol": rtol,
+        "atol": atol,
+        "success": bool(res.success),
+        "median_s": sp,
+        "min_s": min(times),
+        "nfev": int(res.nfev),
+        "rhs_us": 1e6 * (t_rhs[1] - t_rhs[0]) / 200,
+        "rhs_rel_error_vs_jax": rhs_err,
+        "load_pos_diff_vs_tight_m": dev_ref,
+        "load_pos_diff_vs_jax_tsit5_m": dev_jax,
+        "ratio_scipy_over_jax_tsit5": sp / jax_tsit5,
+    }
+    progress(
+        f"forward: scipy RK45 {sp:.3f} s ({sp / jax_tsit5:.0f}x the JAX Tsit5 solve), "
+        f"trajectories differ by {dev_jax:.2e} m"
+    )
     return out
 
 

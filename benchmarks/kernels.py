@@ -2,7 +2,7 @@
 
     python -m benchmarks.kernels [--out FILE.json]
 
-1. The paper's 2.5 s circle with its tension network (`benchmarks.suite.paper_problem`),
+1. The paper's 2.5 s circle with its tension network (`benchmarks.problems.paper_problem`),
    solved by `udeslung.solve.simulate` with Tsit5 (rtol 1e-6), as in section 1 of the suite.
    In a child process with XLA's per-kernel trace events on
    (`--xla_cpu_enable_xprof_traceme`, which slows execution, so nothing is timed
@@ -20,14 +20,15 @@
    start at k = 16.)
 
 Their product is compared with the solve time measured in this process. The timing
-rule of the suite applies (warm-up, median of repeats, `block_until_ready`).
+rule of the suite applies (`benchmarks._timing.time_call`: warm-up, median of repeats,
+`block_until_ready`).
 
 Launches are what XLA's runtime does with loops above its small-loop threshold (1 kB per
-iteration). Importing udeslung raises the threshold (`udeslung._xla`), so that the loops
-over one trajectory run as one compiled function each and launch next to nothing; this
-script pins XLA's own threshold (`XLA_RUNTIME_LOOPS`, unless `XLA_FLAGS` sets backend
+iteration). `udeslung.configure()` raises the threshold (`udeslung._setup`), so that the
+loops over one trajectory run as one compiled function each and launch next to nothing;
+this script pins XLA's own threshold (`XLA_RUNTIME_LOOPS`, unless `XLA_FLAGS` sets backend
 options) to count and cost the launches that setting removes (`benchmarks.loops` times
-both).
+both), and takes udeslung's other setting from `configure()`.
 """
 
 import argparse
@@ -48,7 +49,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import udeslung as u  # noqa: E402  (enables float64)
-from benchmarks import suite  # noqa: E402
+from benchmarks._timing import time_call  # noqa: E402
+from benchmarks.problems import elementwise_layers, paper_problem  # noqa: E402
 
 _TRACE_FLAG = "--xla_cpu_enable_xprof_traceme=true"
 _CHAINS = (16, 32, 64)
@@ -77,9 +79,9 @@ def kernel_counts(fn, *args, calls: int = 10) -> collections.Counter:
 
 
 def _solve():
-    pp = suite.paper_problem()
+    pp = paper_problem()
     solver = u.SolverConfig(rtol=1e-6, atol=1e-8)
-    system = suite.elementwise_layers(pp.system)  # as section 1
+    system = elementwise_layers(pp.system)  # as section 1
     solve = jax.jit(lambda s0: u.simulate(system, s0, pp.ts, solver))
     return solve, pp.state0
 
@@ -112,6 +114,7 @@ def count_kernels(n: int = 1000) -> dict:
 
 
 def main(argv=None) -> dict:
+    u.configure()  # udeslung's XLA:CPU settings but the loop threshold pinned above
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     ap.add_argument("--counts", action="store_true", help=argparse.SUPPRESS)  # the child
@@ -124,10 +127,10 @@ def main(argv=None) -> dict:
                            capture_output=True, text=True, check=True)
     s = json.loads(child.stdout.strip().splitlines()[-1])
     solve, s0 = _solve()
-    s["solve_ms"] = 1e3 * suite.time_call(lambda: solve(s0).states.load.pos, 50)[0].median
+    s["solve_ms"] = 1e3 * time_call(lambda: solve(s0).states.load.pos, 50)[0].median
     n, x, rows = 1000, jnp.ones(9), []
     for k in _CHAINS:
-        timing, _ = suite.time_call(lambda f=_chain(k, n): f(x), 20)
+        timing, _ = time_call(lambda f=_chain(k, n): f(x), 20)
         rows.append({"chain": k, "kernels_per_iteration": s["chain_kernels_per_iteration"][str(k)],
                      "us_per_iteration": 1e6 * timing.median / n})
     for r in rows:

@@ -158,7 +158,8 @@ def _forward(fw: dict) -> list[str]:
         "",
         f"**Per-step cost** (RK4, dt = {ps['dt']:g} s, {ps['steps']} steps): diffrax "
         f"{_f(ps['diffrax_rk4_us_per_step'])} µs/step, the scan RK4 (two nested `lax.scan`s, "
-        f"`SolverConfig(loop=\"scan\")`) of the same vector field {_f(ps['scan_us_per_step'])} µs/step (ratio {ps['ratio_diffrax_over_scan']:.2f}×; "
+        f"`SolverConfig(loop=\"scan\")`) of the same vector field {_f(ps['scan_us_per_step'])} µs/step "
+        f"(ratio {ps['ratio_diffrax_over_scan']:.2f}×; "
         f"trajectories agree to {ps['scan_vs_diffrax_load_pos_diff_m']:.1e} m). One vector-field "
         f"evaluation inside a compiled loop: {_f(ps['vector_field_us'])} µs "
         f"(4 per RK4 step: {_f(ps['rk4_floor_us_per_step'])} µs). "
@@ -426,7 +427,8 @@ def _compile(cp: dict) -> list[str]:
     return L
 
 
-def markdown(res: dict, command: str = "python -m benchmarks --out bench.json", notes: str | None = None) -> str:
+def markdown(res: dict, command: str = "python -m benchmarks --out bench.json",
+             notes: str | None = None) -> str:
     """The page of the result `res` of `run_benchmarks` (as JSON, or as returned), which
     the command line `command` produced. `notes`: the *Notes* prose (None: `notes.md`;
     "": no notes and no `bounds.md`)."""
@@ -454,7 +456,6 @@ def markdown(res: dict, command: str = "python -m benchmarks --out bench.json", 
         L.append(f"- **{', '.join(r['sections'])}** from a later run, `{r['command']}` at {r['date']}, "
                  f"{r['why']} (raw JSON `{r['raw']}`).")
     L.append("")
-    L += _targets(res)
     L += _targets(res)
     for name, part in (("forward", _forward), ("gradient", _gradient), ("training", _training),
                        ("sweep", _sweep), ("scaling", _scaling), ("compile", _compile)):

@@ -1,5 +1,5 @@
-"""Speed-up of one `udeslung bench` run over another, figure by figure: issue 8's
-sweep and training sections on a GPU against the 2-core CPU of `docs/data/bench.json`.
+"""Speed-up of one `python -m benchmarks` run over another, figure by figure: e.g. the
+sweep and training sections on a GPU against the CPU run of `docs/data/bench.json`.
 
     python -m benchmarks.speedup BASE.json OTHER.json [OTHER2.json ...] [--out FILE.md]
 

@@ -11,17 +11,18 @@ suite's problems, in the same process, alternating calls:
 
 - the paper's 2.5 s circle with its tension network, `udeslung.solve.simulate`, Tsit5 (rtol
   1e-6) and RK4 (dt 1e-3);
-- the UDE trajectory loss of `udeslung.gradcheck.paper_ude_problem` (2.5 s) and its
+- the UDE trajectory loss of `udeslung.ude.paper_ude_problem` (2.5 s) and its
   reverse-mode gradient, RK4 (dt 0.01) and Tsit5 (rtol 1e-6).
 
-It prints medians, compile times, the ratio unrolled / diffrax and the largest
-relative difference of the results (the same method: rounding only). The solver is a
-measurement device here, not part of the toolkit (`docs/benchmarks.md`, *Notes*).
+All programs are compiled first, then timed round-robin (`--repeats` rounds of
+`benchmarks._timing.time_interleaved`). It prints medians, compile times, the ratio
+unrolled / diffrax and the largest relative difference of the results (the same method:
+rounding only). The solver is a measurement device here, not part of the toolkit
+(`docs/benchmarks.md`, *Notes*).
 """
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from typing import ClassVar
@@ -36,7 +37,8 @@ from diffrax._solver.runge_kutta import ButcherTableau
 from diffrax._solver.tsit5 import _tsit5_tableau, _Tsit5Interpolation
 
 import udeslung as u
-from benchmarks import suite
+from benchmarks._timing import time_interleaved
+from benchmarks.problems import paper_problem
 
 solvers = sys.modules["udeslung.solve.solvers"]
 gc = sys.modules["udeslung.gradcheck"]
@@ -131,7 +133,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=40)
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
-    pp = suite.paper_problem()
+    u.configure()  # before any JAX computation: the XLA:CPU settings the suite runs with
+    pp = paper_problem()
     prob = u.ude.paper_ude_problem(horizon=2.5)
     progs = {"diffrax": _programs(pp, prob)}
     original = solvers.SolverConfig.solver
@@ -143,26 +146,23 @@ def main(argv=None):
         progs["unrolled"] = _programs(pp, prob)
     finally:
         solvers.SolverConfig.solver = original
-    times = {k: {n: [] for n in v} for k, v in progs.items()}
-    for _ in range(args.repeats):
-        for k, v in progs.items():
-            for n, (c, x, _) in v.items():
-                t0 = time.perf_counter()
-                jax.block_until_ready(c(x))
-                times[k][n].append(time.perf_counter() - t0)
+    keys = [(k, n) for k, v in progs.items() for n in v]
+    calls = [lambda c=progs[k][n][0], x=progs[k][n][1]: c(x) for k, n in keys]
+    timings, _ = time_interleaved(calls, args.repeats)
+    median = {key: tm.median for key, tm in zip(keys, timings, strict=True)}
     rows = []
     print(f"{'':26s} {'diffrax ms':>10s} {'unrolled ms':>11s} {'ratio':>6s} "
           f"{'compile s (d / u)':>18s} {'max rel diff':>12s}")
     for n in progs["diffrax"]:
         (cd, x, kd), (cu, _, ku) = progs["diffrax"][n], progs["unrolled"][n]
-        md, mu = statistics.median(times["diffrax"][n]), statistics.median(times["unrolled"][n])
+        md, mu = median["diffrax", n], median["unrolled", n]
         a, b = np.asarray(cd(x)), np.asarray(cu(x))
         diff = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
         rows.append({"case": n, "diffrax_ms": 1e3 * md, "unrolled_ms": 1e3 * mu, "ratio": mu / md,
                      "compile_diffrax_s": kd, "compile_unrolled_s": ku, "max_rel_diff": diff})
         print(f"{n:26s} {1e3 * md:10.3f} {1e3 * mu:11.3f} {mu / md:6.2f} {kd:8.2f} / {ku:6.2f} {diff:12.1e}")
     for k in progs:
-        r = {s: statistics.median(times[k][f"gradient {s}"]) / statistics.median(times[k][f"loss {s}"])
+        r = {s: median[k, f"gradient {s}"] / median[k, f"loss {s}"]
              for s in ("rk4 dt=0.01", "tsit5 rtol=1e-6")}
         print(f"{k}: gradient / loss " + ", ".join(f"{s} {v:.2f}" for s, v in r.items()))
     if args.out:

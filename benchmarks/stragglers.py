@@ -21,7 +21,8 @@ def bench_stragglers(cfg: BenchConfig, progress=print) -> dict:
     """The JSON-ready figures: `cfg.straggler_members` members over
     `cfg.straggler_duration` s, in random order as one batch and in 4 chunks, shuffled
     against sorted by mass (grouping similar members); the useful fraction of the steps
-    (the members' steps over the members times the slowest member's); fixed-step RK4 (dt 0.2 ms) beside them."""
+    (the members' steps over the members times the slowest member's); fixed-step RK4
+    (dt 0.2 ms) beside them."""
     from udeslung.studies.sweep import run_members
 
     dur = cfg.straggler_duration

@@ -75,7 +75,8 @@ def bench_sweep(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     usolver = SolverConfig(rtol=1e-6, atol=1e-8)
     for b in cfg.sweep_batches:
         states = perturbed_states(pp.state0, int(b))
-        tm, sol = time_call(lambda states=states: ude_batch(pp.system, states, pp.ts, usolver), _repeats(cfg, b))
+        tm, sol = time_call(lambda states=states: ude_batch(pp.system, states, pp.ts, usolver),
+                            _repeats(cfg, b))
         steps = np.asarray(sol.num_steps)
         ude_rows.append(
             {

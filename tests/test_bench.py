@@ -1,10 +1,13 @@
-"""Smoke tests of the benchmark suite at tiny sizes (no timing is asserted), and the
-independent checks its comparisons rest on: the NumPy baseline computes the same
-right-hand side as the JAX model, the hand-written scan RK4 the same trajectory as
-diffrax's RK4."""
+"""Smoke tests of the benchmark suite (`python -m benchmarks`, the package `benchmarks/`
+beside the library) at tiny sizes (no timing is asserted), and the independent checks
+its comparisons rest on: the NumPy baseline computes the same right-hand side as the
+JAX model, the kernel's scan RK4 the same trajectory as diffrax's RK4."""
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 
 import equinox as eqx
 import jax
@@ -13,17 +16,32 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from benchmarks import suite as b
-from udeslung.cli import main
+from benchmarks import (
+    _timing,
+    compile_times,
+    config,
+    forward,
+    problems,
+    report,
+    runner,
+    scaling,
+    sharding,
+    stragglers,
+    sweep,
+    training,
+)
+from benchmarks.__main__ import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return b.paper_problem(horizon=0.3, direct_iterations=5)
+    return problems.paper_problem(horizon=0.3, direct_iterations=5)
 
 
 def test_numpy_rhs_matches_vector_field(paper):
-    model = b.NumpyPaperModel(paper.system)
+    model = problems.NumpyPaperModel(paper.system)
     states = paper.problem.target
     for k, t in enumerate(np.asarray(paper.ts)):
         s = u.SystemState(
@@ -38,23 +56,27 @@ def test_numpy_rhs_matches_vector_field(paper):
 def test_scan_rk4_matches_diffrax_rk4(paper):
     ts = paper.ts
     sol = u.simulate(paper.system, paper.state0, ts, u.SolverConfig(method="rk4", dt=0.01))
-    ys = b.scan_rk4(paper.system, paper.state0, ts[0], 0.01, int(ts.shape[0]) - 1, 10)
+    ys = forward.scan_rk4(paper.system, paper.state0, ts[0], 0.01, int(ts.shape[0]) - 1, 10)
     np.testing.assert_allclose(np.asarray(ys.drones.pos), np.asarray(sol.states.drones.pos[1:]), atol=1e-12)
     np.testing.assert_allclose(np.asarray(ys.load.quat), np.asarray(sol.states.load.quat[1:]), atol=1e-12)
 
 
 def test_fit_exponent_recovers_power_law():
     n = np.array([2.0, 4.0, 8.0, 16.0])
-    assert b.fit_exponent(n, 3.0 * n**1.5) == pytest.approx(1.5, abs=1e-12)
+    assert _timing.fit_exponent(n, 3.0 * n**1.5) == pytest.approx(1.5, abs=1e-12)
 
 
 def test_config_validation_names_the_field():
     with pytest.raises(ValueError, match="BenchConfig.repeats"):
-        b.BenchConfig(repeats=0)
+        config.BenchConfig(repeats=0)
     with pytest.raises(ValueError, match="BenchConfig.drones"):
-        b.BenchConfig(drones=(1, 4))
+        config.BenchConfig(drones=(1, 4))
     with pytest.raises(ValueError, match="sections"):
-        b.run_benchmarks(b.TINY, sections=("nope",))
+        runner.run_benchmarks(config.TINY, sections=("nope",))
+    with pytest.raises(ValueError, match="--sections"):
+        config.parse_sections("forward,warp")
+    assert config.parse_sections(" all ") == config.SECTIONS
+    assert config.parse_sections("scaling, forward") == ("scaling", "forward")
 
 
 def test_compile_counter_counts_only_new_shapes():
@@ -64,10 +86,10 @@ def test_compile_counter_counts_only_new_shapes():
     system = u.SlungLoadSystem(params=params, cable=u.ElasticCable(), inputs=inputs)
     solver = u.SolverConfig(method="rk4", dt=0.01)
     f(system, s0, jnp.linspace(0.0, 0.05, 3), solver)
-    with b.CompileCounter() as c:
+    with _timing.CompileCounter() as c:
         f(system, s0, jnp.linspace(0.0, 0.04, 3), solver)
     assert c.count == 0
-    with b.CompileCounter() as c:
+    with _timing.CompileCounter() as c:
         f(system, s0, jnp.linspace(0.0, 0.04, 4), solver)
     assert c.count >= 1
 
@@ -75,18 +97,18 @@ def test_compile_counter_counts_only_new_shapes():
 def test_time_interleaved_warms_each_then_goes_round_robin():
     calls = []
     fns = [lambda k=k: calls.append(k) or jnp.zeros(()) for k in "abc"]
-    timings, outs = b.time_interleaved(fns, 2)
+    timings, outs = _timing.time_interleaved(fns, 2)
     assert calls == list("abc") + list("abc") * 2
     assert len(timings) == len(outs) == 3
     assert all(t.first >= 0 and t.min <= t.median for t in timings)
     calls.clear()
-    b.time_interleaved(fns, 2, burst=2)
+    _timing.time_interleaved(fns, 2, burst=2)
     assert calls == list("abc") + list("aabbcc") * 2
 
 
 def test_forward_and_scaling_sections_tiny(paper):
-    cfg = b.TINY  # the CLI test below then hits the compile cache
-    fw = b.bench_forward(cfg, paper, progress=lambda m: None)
+    cfg = config.TINY  # the command-line test below then hits the compile cache
+    fw = forward.bench_forward(cfg, paper, progress=lambda m: None)
     assert [c["solver"] for c in fw["cases"]][:3] == ["tsit5 rtol=1e-6", "rk4 dt=1e-3", "rk4 dt=0.1"]
     assert fw["cases"][1]["steps"] == fw["cases"][3]["steps"]  # the scan RK4 takes the same steps
     assert (
@@ -97,37 +119,98 @@ def test_forward_and_scaling_sections_tiny(paper):
     assert sp["success"] and sp["rhs_rel_error_vs_jax"] < 1e-12
     assert sp["load_pos_diff_vs_jax_tsit5_m"] < 1e-4  # both at rtol 1e-6 over 0.3 s
     assert fw["per_step"]["scan_vs_diffrax_load_pos_diff_m"] < 1e-12
-    sc = b.bench_scaling(cfg, progress=lambda m: None)
+    sc = scaling.bench_scaling(cfg, progress=lambda m: None)
     assert [r["n"] for r in sc["drones"]] == [2, 3]
     assert all(r[k]["success"] for r in sc["drones"] for k in ("elastic", "rigid", "ude"))
     assert [r["beads"] for r in sc["beads"]] == [0, 1] and all(r["success"] for r in sc["beads"])
-    md = b.markdown(b._jsonable({"machine": b.machine_info(), "forward": fw, "scaling": sc}))
+    md = report.markdown(_timing.jsonable({"machine": _timing.machine_info(), "forward": fw, "scaling": sc}))
     assert "## 1. Forward solve" in md and "## 5. Scaling" in md and "SciPy / JAX Tsit5" in md
+    assert "## Notes" in md and report.read_notes().strip() in md  # the prose of benchmarks/notes.md
 
 
-def test_cli_bench_tiny_writes_json_and_markdown(tmp_path):
+def test_main_tiny_writes_json_and_markdown(tmp_path):
     out, doc = tmp_path / "bench.json", tmp_path / "bench.md"
-    assert (
-        main(["--quiet", "bench", "--tiny", "--sections", "scaling", "--out", str(out), "--doc", str(doc)])
-        == 0
-    )
+    assert main(["--quiet", "--tiny", "--sections", "scaling", "--out", str(out), "--doc", str(doc)]) == 0
     res = json.loads(out.read_text())
     assert res["machine"]["cores"] >= 1 and "load_average" in res["machine"]
-    assert res["command"].startswith("udeslung bench --tiny --sections scaling")
+    assert res["command"].startswith("python -m benchmarks --tiny --sections scaling")
     assert set(res["scaling"]["drone_exponents"]) == {"elastic", "rigid", "ude"}
     assert "## 5. Scaling" in doc.read_text()
 
 
-def test_cli_bench_bad_sections_one_line(capsys):
-    assert main(["bench", "--sections", "forward,warp", "--out", "x.json"]) == 2
+def test_main_writes_no_markdown_without_doc(tmp_path, monkeypatch):
+    # the page is written only where --doc names it: not docs/benchmarks.md by default
+    ran = []
+    fake = {"machine": {"cores": 1}, "scaling": {}}
+    monkeypatch.setattr(runner, "run_benchmarks",
+                        lambda cfg, sections, progress: ran.append(sections) or fake)
+    monkeypatch.chdir(tmp_path)
+    page = os.path.join(ROOT, "docs", "benchmarks.md")
+    before = os.stat(page).st_mtime_ns if os.path.exists(page) else None
+    assert main(["--quiet", "--tiny", "--sections", "scaling", "--out", "out/bench.json"]) == 0
+    assert ran == [("scaling",)]
+    assert json.loads((tmp_path / "out" / "bench.json").read_text())["command"] == (
+        "python -m benchmarks --tiny --sections scaling --out out/bench.json")
+    assert [p.name for p in tmp_path.rglob("*") if p.is_file()] == ["bench.json"]
+    assert (os.stat(page).st_mtime_ns if os.path.exists(page) else None) == before
+
+
+@pytest.mark.parametrize("argv, names", [
+    (["--sections", "forward,warp", "--out", "x.json"], "--sections"),
+    (["--tiny", "--sections", "nope", "--out", "x.json"], "--sections"),
+    (["--out", "x.txt"], "--out"),
+    (["--sections", "forward"], "--out"),  # argparse's own: a required option missing
+    (["--quick", "--tiny", "--out", "x.json"], "--tiny"),  # argparse's own: not allowed together
+    (["--out", "x.json", "--doc", ""], "--doc"),
+])
+def test_main_bad_arguments_one_line(argv, names, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--sections" in err[0]
+    assert len(err) == 1 and names in err[0] and err[0].startswith("python -m benchmarks: error:"), err
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_python_m_benchmarks_bad_sections_exit_2(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "benchmarks", "--tiny", "--sections", "nope", "--out",
+                        str(tmp_path / "x.json")], cwd=ROOT, capture_output=True, text=True)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "--sections" in p.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_missing_experiment_config_names_the_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(training, "EXPERIMENTS", str(tmp_path / "experiments"))
+    with pytest.raises(FileNotFoundError, match="paper_direct.toml"):
+        training.experiment_config("paper_direct")
+    out = tmp_path / "bench.json"
+    assert main(["--quiet", "--tiny", "--sections", "training", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path / "experiments" / "paper_direct.toml") in err[0], err
+    assert not out.exists()
+
+
+def test_experiment_configs_come_from_the_checkout():
+    for name in ("paper_direct", "paper_ude"):
+        d, where = training.experiment_config(name, iterations=7)
+        assert where == os.path.join("experiments", f"{name}.toml")
+        assert d["training"]["iterations"] == 7 and d["data"] == {"train": ["paper_circle (in memory)"]}
+    assert training.experiment_config("paper_ude")[0]["training"]["mode"] == "ude"
+
+
+def test_installed_package_does_not_import_benchmarks(tmp_path):
+    code = ("import sys, udeslung, udeslung.cli, udeslung.plots\n"
+            "udeslung.cli.build_parser()  # imports every command's module\n"
+            "bad = sorted(m for m in sys.modules if m == 'benchmarks' or m.startswith('benchmarks.'))\n"
+            "assert not bad, bad\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p))
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
 
 
 @pytest.mark.slow
 def test_training_stragglers_sharding_tiny(monkeypatch):
     quiet = lambda m: None
-    own = b.experiment_config
+    own = training.experiment_config
 
     def with_adam(name, iterations=None):
         # plumbing only: Adam compiles a smaller program (no line search), and one
@@ -135,17 +218,17 @@ def test_training_stragglers_sharding_tiny(monkeypatch):
         d, where = own(name, iterations)
         return dict(d, optimizer={"name": "adam"}, training=dict(d["training"], horizons=[0.1])), where
 
-    monkeypatch.setattr(b, "experiment_config", with_adam)
-    cfg = dataclasses.replace(b.TINY, train_direct_iterations=2, train_ude_iterations=2,
+    monkeypatch.setattr(training, "experiment_config", with_adam)
+    cfg = dataclasses.replace(config.TINY, train_direct_iterations=2, train_ude_iterations=2,
                               straggler_members=2)  # one chunk: the chunked runs reuse the batch compile
-    tr = b.bench_training(cfg, quiet)
+    tr = training.bench_training(cfg, quiet)
     assert [r["name"] for r in tr["runs"]] == ["paper_direct", "paper_ude"]
     for r in tr["runs"]:
         assert r["iterations"] == 2 and 0 < r["wall_excl_compile_s"] <= r["wall_incl_compile_s"]
-    st = b.bench_stragglers(cfg, quiet)
+    st = stragglers.bench_stragglers(cfg, quiet)
     assert st["adaptive_all_succeeded"] and st["steps_max"] > st["steps_min"]
     assert 0 < st["useful_fraction_one_batch"] <= st["useful_fraction_sorted_chunks"] <= 1
-    sh = b.bench_sharding(cfg, quiet)
+    sh = sharding.bench_sharding(cfg, quiet)
     assert sh.get("devices") == 2 and "batch" in sh["output_sharding"], sh
 
 
@@ -154,16 +237,16 @@ def test_cable_mass_sweep_times_one_thread_against_several(monkeypatch):
     import udeslung._threads
 
     monkeypatch.setattr(udeslung._threads, "usable_cpus", lambda at_most, cpus=None: 2)
-    cfg = dataclasses.replace(b.TINY, sweep_members=6, sweep_chunk=2)  # 3 chunks: the A/B runs
-    row = b.bench_cable_mass_sweep(cfg, u.presets.seed(), lambda m: None, duration=0.05)
+    cfg = dataclasses.replace(config.TINY, sweep_members=6, sweep_chunk=2)  # 3 chunks: the A/B runs
+    row = sweep.bench_cable_mass_sweep(cfg, u.presets.seed(), lambda m: None, duration=0.05)
     assert row["succeeded"] == 6 and row["threads"] == 2 and row["chunk"] == 2
     ab = row["threads_ab"]
     assert ab["runs_each"] == 2 and ab["speedup"] == pytest.approx(ab["one_thread_s"] / ab["threads_s"])
-    text = b._threads_ab(row)
+    text = report.threads_ab(row)
     assert "one thread" in text and "2 threads" in text and f"{ab['speedup']:.2f}×" in text
-    two = b.bench_cable_mass_sweep(dataclasses.replace(cfg, sweep_members=4), u.presets.seed(),
-                                   lambda m: None, duration=0.05)
-    assert "threads_ab" not in two and b._threads_ab(two) == ""  # 2 chunks: nothing to run beside
+    two = sweep.bench_cable_mass_sweep(dataclasses.replace(cfg, sweep_members=4), u.presets.seed(),
+                                       lambda m: None, duration=0.05)
+    assert "threads_ab" not in two and report.threads_ab(two) == ""  # 2 chunks: nothing to run beside
 
 
 SCAN = u.SolverConfig(method="rk4", dt=0.005, loop="scan")
@@ -243,12 +326,12 @@ def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
 
     x = jnp.linspace(0.0, 1.0, 7)
     lowered = jax.jit(jax.grad(lambda x: jnp.sum(jnp.sin(x) ** 2 * jnp.cos(x)))).lower(x)
-    em = b._emitter_ab(lowered, x, repeats=3)
-    machine = b.machine_info()
+    em = compile_times.emitter_ab(lowered, x, repeats=3)
+    machine = _timing.machine_info()
     if em is None:  # only where this XLA has no such option: then the section has no table
         assert _xla._jaxlib_minor() not in _xla.MEASURED_JAXLIB
         compile_section = {"cpu_emitters": None, "recompilation": []}
-        md = b.markdown(b._jsonable({"machine": machine, "compile": compile_section}))
+        md = report.markdown(_timing.jsonable({"machine": machine, "compile": compile_section}))
         assert "## 6. Compile times" in md and "| elemental (udeslung's setting) |" not in md
         return
     for k in ("fusion_emitters", "elemental"):
@@ -256,7 +339,7 @@ def test_emitter_ab_compiles_one_program_both_ways_and_reports_it():
     fe, el = em["fusion_emitters"], em["elemental"]
     assert em["compile_ratio"] == pytest.approx(el["compile_s"] / fe["compile_s"])
     assert em["max_abs_diff"] <= 1e-15
-    md = b.markdown(b._jsonable({"machine": machine, "compile": {
+    md = report.markdown(_timing.jsonable({"machine": machine, "compile": {
         "simulate tsit5 compile_s": 1.0, "cpu_emitters": em, "recompilation": []}}))
     assert "| elemental (udeslung's setting) |" in md and "cpu_emitters" not in md
 
