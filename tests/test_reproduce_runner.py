@@ -324,3 +324,28 @@ def test_parallel_runner_replaces_a_worker_killed_while_idle(tmp_path):
     assert run.returncode == 0
     status = {s["name"]: s["status"] for s in json.loads((out / "summary.json").read_text())["steps"]}
     assert status == {"a": "ok", "k": "ok", "c": "ok", "d": "ok"}
+
+
+def test_the_default_plan_needs_only_the_installed_package():
+    """The study runs from a wheel in any folder: its plan and every config a step
+    names ship in the package (`udeslung/studies/configs/`), and no step runs a script
+    of the source tree."""
+    import importlib.resources
+    import pathlib
+
+    from udeslung.cli import _commands
+    from udeslung.cli import cmd_reproduce as r
+
+    plan = r.default_plan()
+    configs = pathlib.Path(plan).parent
+    assert configs == pathlib.Path(str(importlib.resources.files("udeslung.studies").joinpath("configs")))
+    for step in r.load_plan(plan):
+        for key in ("run", "quick_run", "smoke_run", "quick", "smoke"):
+            argv = step.get(key, [])
+            assert not argv or argv[0] != "python", (step["name"], key, argv)
+            if key.endswith("run"):
+                assert argv == [] or argv[0] in _commands(), (step["name"], argv)
+            for arg in argv:
+                if "{configs}/" in arg:
+                    assert (configs / arg.split("{configs}/", 1)[1]).is_file(), (step["name"], arg)
+                assert "experiments" not in arg, (step["name"], arg)

@@ -136,13 +136,13 @@ def test_validation(build, pattern):
         build()
 
 
-def test_factories_and_registry():
+def test_registry_and_defaults():
     from udeslung import trajectories as tr
 
-    assert isinstance(tr.hover_then_circle(), HoverThenCircle) and float(tr.circle().omega) == 2.5
+    # the defaults are the paper's circle (r = 2 m at 5 m/s) and the way into it from rest
+    assert isinstance(make_trajectory("hover-then-circle"), HoverThenCircle) and float(Circle().omega) == 2.5
     for name, cls in tr.TRAJECTORIES.items():
         assert type(make_trajectory(name)) is cls
-        assert type(getattr(tr, name.replace("-", "_"))()) is cls
 
 
 def test_trajectories_are_vmappable_pytrees():

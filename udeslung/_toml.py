@@ -1,13 +1,15 @@
 """The one reader of TOML configuration files and the one check of their tables.
 
 Every configuration file of udeslung (a training config, a gradient-check config, a
-study plan, an import mapping, a parameters file) is read by `read_toml` and its
-tables are checked by `table`, `check_keys` and `section`, so that every mistake is
+study plan: `read_toml`; an import mapping, a parameters file, TOML or JSON:
+`read_config_file`) is read here and its tables are checked by `table`, `check_keys`
+and `section`, so that every mistake is
 reported the same way: one `ConfigError` line that names the file or the field, what
 was found and what is allowed.
 """
 
 import dataclasses
+import json
 import os
 import tomllib
 
@@ -27,6 +29,35 @@ def read_toml(path: str | os.PathLike, what: str = "config") -> dict:
         raise ConfigError(f"{what} {path}: not valid TOML ({e})") from None
     except UnicodeDecodeError as e:
         raise ConfigError(f"{what} {path}: not valid TOML (not UTF-8 text: {e.reason})") from None
+
+
+def read_config_file(path: str | os.PathLike, what: str) -> dict:
+    """A JSON (`.json`) or TOML (`.toml`) file holding one table, as a dict (a
+    parameters file, an import mapping). A missing, unreadable or malformed file is a
+    `ConfigError` naming `what` and the path."""
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".json", ".toml"):
+        raise ConfigError(f"{what} {path}: expected a .json or .toml file, got extension {ext!r}")
+    if not os.path.exists(path):
+        raise ConfigError(f"{what} {path}: file not found")
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
+        raise ConfigError(f"{what} {path}: cannot read the file ({e.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+        data = json.loads(text) if ext == ".json" else tomllib.loads(text)
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path}: not a UTF-8 text file") from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        kind = "JSON" if ext == ".json" else "TOML"
+        raise ConfigError(f"{what} {path}: not valid {kind} ({e})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{what} {path}: the file must hold one object (key = value), "
+                          f"got {type(data).__name__}")
+    return data
 
 
 def parse_toml(text: str, where: str) -> dict:

@@ -466,36 +466,6 @@ TRAJECTORIES = {
 }
 
 
-def hover(**kwargs) -> Hover:
-    """`Hover(**kwargs)`."""
-    return Hover(**kwargs)
-
-
-def circle(**kwargs) -> Circle:
-    """`Circle(**kwargs)`; `circle()` is the paper's (r = 2 m, 5 m/s)."""
-    return Circle(**kwargs)
-
-
-def hover_then_circle(**kwargs) -> HoverThenCircle:
-    """`HoverThenCircle(**kwargs)`: from rest into the paper's circle by default."""
-    return HoverThenCircle(**kwargs)
-
-
-def figure8(**kwargs) -> Figure8:
-    """`Figure8(**kwargs)`."""
-    return Figure8(**kwargs)
-
-
-def lissajous(**kwargs) -> Lissajous:
-    """`Lissajous(**kwargs)`."""
-    return Lissajous(**kwargs)
-
-
-def rest_to_rest(**kwargs) -> RestToRest:
-    """`RestToRest(**kwargs)`."""
-    return RestToRest(**kwargs)
-
-
 def make_trajectory(name: str, **kwargs) -> AbstractTrajectory:
     """A trajectory by name (see `TRAJECTORIES`) with keyword settings."""
     if name not in TRAJECTORIES:

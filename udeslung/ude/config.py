@@ -43,10 +43,9 @@ adjoint = "recursive"            # "recursive" | "backsolve" | "forward"
 
 import dataclasses
 import os
-import tomllib
 from typing import Any
 
-from .._toml import check_keys, read_toml, section
+from .._toml import check_keys, parse_toml, read_toml, section
 from .._validate import number
 from ..errors import ConfigError
 from ..solve.solvers import SolverConfig
@@ -221,8 +220,8 @@ def parse_override(s: str) -> tuple[list[str], Any]:
         raise ConfigError(f"override {s!r}: expected KEY=VALUE")
     key, raw = s.split("=", 1)
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+        value = parse_toml(f"v = {raw}", "override")["v"]
+    except ConfigError:
         value = raw
     return key.strip().split("."), value
 

@@ -180,8 +180,3 @@ def _rmse(sq):
     if not np.all(np.isfinite(sq)):
         return None
     return float(np.sqrt(np.mean(sq)))
-
-
-def physics_baseline(datasets, cable, solver, horizon_s=None, inputs: str = "recorded") -> dict:
-    """The same figures for a physics cable model (e.g. massless `ElasticCable`)."""
-    return evaluate_model(cable, datasets, solver, horizon_s, inputs)

@@ -25,7 +25,6 @@ from ._mapped import read_mapped as read_mapped
 from ._options import ImportOptions as ImportOptions
 from ._options import load_params_file as load_params_file
 from ._options import params_from_config as params_from_config
-from ._options import read_config_file as read_config_file
 from ._signal import omega_from_quats as omega_from_quats
 from ._signal import resample_cubic as resample_cubic
 from ._signal import resample_linear as resample_linear

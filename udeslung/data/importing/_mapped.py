@@ -28,11 +28,11 @@ import zipfile
 
 import numpy as np
 
+from ..._toml import read_config_file
 from ...errors import ConfigError
 from ..dataset import DatasetError
 from ._assemble import Channel
 from ._conventions import ARRAY_KINDS, OMEGA_FRAMES, QUAT_ORDERS, UNITS, reorder_quat, unit_factor
-from ._options import read_config_file
 
 _ENTRY_KEYS = ("key", "keys", "time", "unit", "time_unit", "order", "frame")
 

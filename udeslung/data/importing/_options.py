@@ -1,17 +1,15 @@
 """Import options, and reading config files (JSON or TOML) such as the params file."""
 
 import dataclasses
-import json
 import math
 import os
-import tomllib
 
 import numpy as np
 
+from ..._toml import read_config_file
 from ...errors import ConfigError
 from ...system.params import _FIELDS, SystemParams
 from ...system.presets import get_preset
-from ..dataset import DatasetError
 from ._conventions import BODY_FRAMES, OMEGA_FRAMES, QUAT_ORDERS, WORLD_FRAMES
 
 INTERPOLATIONS = ("cubic", "linear")
@@ -99,36 +97,6 @@ class ImportOptions:
         if self.body_frame is not None:
             return self.body_frame
         return "frd" if self.world_frame == "ned" else "flu"
-
-
-def read_config_file(path: str | os.PathLike, what: str) -> dict:
-    """A JSON (`.json`) or TOML (`.toml`) file holding one object, as a dict.
-
-    Raises `DatasetError` (a ValueError) naming the file for a missing, unreadable or
-    malformed file."""
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in (".json", ".toml"):
-        raise DatasetError(f"{what} {path}: expected a .json or .toml file, got extension {ext!r}")
-    if not os.path.exists(path):
-        raise DatasetError(f"{what} {path}: file not found")
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise DatasetError(f"{what} {path}: cannot read the file ({e.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-        data = json.loads(text) if ext == ".json" else tomllib.loads(text)
-    except UnicodeDecodeError:
-        raise DatasetError(f"{what} {path}: not a UTF-8 text file") from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        kind = "JSON" if ext == ".json" else "TOML"
-        raise DatasetError(f"{what} {path}: not valid {kind} ({e})") from None
-    if not isinstance(data, dict):
-        raise DatasetError(f"{what} {path}: the file must hold one object (key = value), "
-                           f"got {type(data).__name__}")
-    return data
 
 
 def params_from_config(d: dict, where: str = "params") -> SystemParams:
