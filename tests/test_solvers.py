@@ -123,7 +123,7 @@ def _nested_jit_names(jaxpr) -> list[str]:
 
 def test_flat_term_nested_jit_changes_no_result():
     """`flat_term`'s default nested jit (what makes tracing a reverse pass 2–2.5×
-    faster, timed in `udeslung bench` section 6): the reverse pass of an RK4 solve
+    faster, timed in the benchmarks' section 6): the reverse pass of an RK4 solve
     (20 steps, recursive checkpoints) holds the vector field as nested-jit equations
     with `jit=True` and not with `jit=False`, and the gradient is the same to the
     last bit."""

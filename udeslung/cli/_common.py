@@ -99,7 +99,7 @@ def compile_cache(enabled: bool) -> str | None:
 
     On for the commands whose programs a rerun, a resume or an evaluation of the same
     problem compiles again (train, evaluate, plot, simulate, sweep). Off for the
-    commands that report compile times (gradcheck, bench): a warm cache would turn
+    commands that report compile times (gradcheck, the benchmarks): a warm cache would turn
     those into cache loads. Commands of `udeslung reproduce` run one after another
     in one process, so each sets it for itself."""
     import jax

@@ -15,13 +15,14 @@ def reference_markdown() -> str:
     out = io.StringIO()
     out.write("# CLI reference\n\n")
     out.write("Generated from the argument parsers by `python -m udeslung.cli._reference > docs/cli.md`.\n")
-    out.write("Every command exits with status 2 and a one-line message on bad input "
-              "(add `--debug` for the traceback).\n\n")
+    out.write("Every command exits with status 2 and a one-line message on bad input, with "
+              "status 3 and a one-line message when a solve or a training fails numerically, "
+              "and with status 1 on an internal error (add `--debug` for the traceback).\n\n")
     out.write("Environment: `UDESLUNG_CACHE`, the folder of JAX's persistent compilation cache "
               "(default `~/.cache/udeslung/jax`; `off` disables it); `UDESLUNG_XLA_DEFAULTS=off` "
-              "keeps XLA:CPU's defaults instead of the two settings importing udeslung selects "
-              "on jaxlib 0.10, the elemental kernel emitter and small loops compiled as one "
-              "kernel (`udeslung._xla`).\n\n")
+              "keeps XLA:CPU's defaults instead of the two settings the command selects on "
+              "jaxlib 0.10 (`udeslung.configure()`), the elemental kernel emitter and small loops "
+              "compiled as one kernel.\n\n")
     out.write("```text\n" + parser.format_help() + "```\n")
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, p in sub.choices.items():
