@@ -1,5 +1,6 @@
 """Speed-up of one `python -m benchmarks` run over another, figure by figure: e.g. the
-sweep and training sections on a GPU against the CPU run of `docs/data/bench.json`.
+sweep and training sections on a GPU against the CPU run of `docs/data/bench.json`, or
+one version of udeslung against another on the same machine.
 
     python -m benchmarks.speedup BASE.json OTHER.json [OTHER2.json ...] [--out FILE.md]
 
@@ -9,7 +10,8 @@ merged, section by section, into one run.
 A figure is compared only where both runs measured it at the same size: the
 lumped-cable and UDE throughput rows at the same batch (and, for the lumped rows,
 the same simulated duration), the cable-mass sweep at the same member count and
-duration, and a training run of the same name and iteration count. Speed-up is
+duration, a training run of the same name and iteration count, and the forward
+solves and gradients of the same solver configuration. Speed-up is
 BASE time / OTHER time (> 1: OTHER is faster). Each run's machine and devices head
 the table; the two runs are separate processes on separate machines, so the
 ratios carry both machines' run-to-run variation.
@@ -18,6 +20,13 @@ ratios carry both machines' run-to-run variation.
 import argparse
 import json
 import sys
+
+# a figure that an earlier version of the suite named otherwise
+FORMER_NAMES = {"rk4 dt=1e-3, simulate_fixed (lax.scan)": "rk4 dt=1e-3, scan RK4 (lax.scan)"}
+
+
+def _by_solver(cases: list) -> dict:
+    return {FORMER_NAMES.get(c["solver"], c["solver"]): c for c in cases}
 
 
 def _rows(section: dict, key: str) -> dict:
@@ -55,6 +64,14 @@ def compare(base: dict, other: dict) -> list[dict]:
                 r["wall_incl_compile_s"])
             add(f"{r['name']} ({r['iterations']} it), wall excl. compile", b["wall_excl_compile_s"],
                 r["wall_excl_compile_s"])
+    bf, of = (_by_solver(r.get("forward", {}).get("cases", [])) for r in (base, other))
+    for name in [n for n in of if n in bf]:
+        add(f"forward solve, {name}", 1e-3 * bf[name]["median_ms"], 1e-3 * of[name]["median_ms"])
+    bg, og = (_by_solver(r.get("gradient", {}).get("cases", [])) for r in (base, other))
+    for name in [n for n in og if n in bg]:
+        for part in ("forward", "reverse"):
+            add(f"gradient section, {name}, {part}", 1e-3 * bg[name][part]["median_ms"],
+                1e-3 * og[name][part]["median_ms"])
     return out
 
 

@@ -380,6 +380,20 @@ def test_speedup_compares_only_figures_of_the_same_size(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "- other: gpu, 2 cores, devices gpu" in text and text.count("| 4.00× |") == 7
     assert speedup.main([str(paths[0]), str(tmp_path / "missing.json")]) == 2
+    # forward solves and gradients by solver configuration, under a former name too
+    old = {"forward": {"cases": [{"solver": "rk4 dt=1e-3, simulate_fixed (lax.scan)", "median_ms": 8.0},
+                                 {"solver": "tsit5 rtol=1e-6", "median_ms": 1.0}]},
+           "gradient": {"cases": [{"solver": "rk4 dt=0.01", "forward": {"median_ms": 1.0},
+                                   "reverse": {"median_ms": 4.0}}]}}
+    new = {"forward": {"cases": [{"solver": "tsit5 rtol=1e-6", "median_ms": 0.5},
+                                 {"solver": "rk4 dt=1e-3, scan RK4 (lax.scan)", "median_ms": 4.0}]},
+           "gradient": {"cases": [{"solver": "rk4 dt=0.01", "forward": {"median_ms": 0.5},
+                                   "reverse": {"median_ms": 2.0}}]}}
+    rows = speedup.compare(old, new)
+    assert [r["figure"] for r in rows] == [
+        "forward solve, tsit5 rtol=1e-6", "forward solve, rk4 dt=1e-3, scan RK4 (lax.scan)",
+        "gradient section, rk4 dt=0.01, forward", "gradient section, rk4 dt=0.01, reverse"]
+    assert all(r["speedup"] == pytest.approx(2.0) for r in rows)
 
 
 def test_loops_children_differ_only_in_the_loop_threshold(monkeypatch):
