@@ -21,7 +21,9 @@ validation:
   unrecognized_links: warn
   anchors: warn
 nav:
-  - Home: index.md
+  - Home:
+      - Overview: index.md
+      - Architecture: architecture.md
   - Tutorial: tutorial.md
   - Theory:
       - Equations, frames and signs: theory.md
@@ -34,9 +36,9 @@ nav:
       - Importing records: import.md
   - The study:
       - Reproducing it: reproduce.md
-      - Results: results.md
       - The latest full study (generated): study.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
   - Benchmarks: benchmarks.md
   - CLI reference: cli.md
+  - Changelog: changelog.md

@@ -32,7 +32,7 @@ def test_the_site_builds_strictly(tmp_path):
     run = _build(ROOT / "mkdocs.yml", tmp_path / "site")
     assert run.returncode == 0, run.stdout + run.stderr
     assert (tmp_path / "site" / "index.html").exists()
-    assert 'href="../results/' in (tmp_path / "site" / "benchmarks" / "index.html").read_text()
+    assert 'href="../changelog/' in (tmp_path / "site" / "benchmarks" / "index.html").read_text()
 
 
 def test_a_broken_link_fails_the_build(tmp_path):

@@ -27,7 +27,7 @@ def hover_tensions(params: SystemParams) -> np.ndarray:
     """Vertical cable tensions (n,) N holding the load level at rest.
 
     Solves `Σ T_i = m_L g` and `Σ ρ_i × (T_i e₃) = 0` (minimum-norm for n > 3).
-    Raises `ValueError` if no all-positive solution exists (load CoM outside the
+    Raises `ConfigError` if no all-positive solution exists (load CoM outside the
     attachment polygon, or an n = 2 load whose CoM is off the line of attachments).
     """
     rho = np.asarray(params.attach)

@@ -83,7 +83,7 @@ def solve_catenary(a, b, length, mass, ea, g=9.81, *, iterations: int = 60) -> C
     **Arguments:** `length` L₀ (m, unstretched, > 0), `mass` (kg, > 0, whole cable),
     `ea` (N, > 0), `g` (m/s², > 0). The ends must not lie on one vertical line
     (horizontal span > 1e-9 m). Newton's method on (log H, p_A), started from the
-    parabolic estimate; raises `ValueError` if it does not converge (residual > 1e-9 m)
+    parabolic estimate; raises `SolverError` if it does not converge (residual > 1e-9 m)
     when called outside `jit`.
     """
     a = jnp.asarray(a, dtype=float)

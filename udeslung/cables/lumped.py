@@ -248,8 +248,8 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
     solve treats the segments as two-sided springs; a solution with every segment
     stretched is then also the tension-only chain's. Returns `(bead positions (N, 3),
     ChainForces)`: `on_a`, `on_b` (1, 3) are the forces the chain applies to the
-    supports. Raises `ValueError` (outside `jit`) if the force residual stays above
-    1e-9 N or a segment ends up compressed (the chain would go slack).
+    supports. Outside `jit`, raises `SolverError` if the force residual stays above
+    1e-9 N and `ConfigError` if a segment ends up compressed (the chain would go slack).
     """
     a = jnp.asarray(a, dtype=float)
     b = jnp.asarray(b, dtype=float)

@@ -228,7 +228,7 @@ class FlatnessMap(eqx.Module):
         return jnp.linalg.norm(_cable_forces(self, jnp.asarray(ts, dtype=float)), axis=-1)
 
     def check(self, ts, min_tension: float = 0.0) -> None:
-        """Raise `ValueError` naming the time and cable where a cable would go slack:
+        """Raise `ConfigError` naming the time and cable where a cable would go slack:
         its tension is not above `min_tension` (N) at one of the times `ts`, or its
         force reverses direction (> 90°) between two consecutive times, which means
         the tension passed through zero between them. Use a fine grid of `ts`."""
