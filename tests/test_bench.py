@@ -418,3 +418,23 @@ def test_constraint_solves_benchmark_tiny():
     assert [r["n"] for r in res["rigid"]] == [2] and [r["beads"] for r in res["chain"]] == [1]
     for r in res["rigid"] + res["chain"]:
         assert r["success"] and r["max_force_diff_N"] <= 1e-12 * r["max_force_N"]
+
+
+def test_ab_times_both_sides_round_robin_and_reports_the_same_round_ratio():
+    from benchmarks import ab
+
+    class Fake:
+        def __init__(self, names, scale):
+            self.names, self.scale, self.calls = names, scale, []
+
+        def run(self, name):
+            self.calls.append(name)
+            return self.scale * (1 + 0.1 * (len(self.calls) % 3))  # a load that drifts
+
+    base, other = Fake(["a", "b", "only-base"], 2.0), Fake(["a", "b", "only-other"], 1.0)
+    res = ab.compare(base, other, rounds=5, warmup=1)
+    assert list(res) == ["a", "b"]  # the figures both sides have
+    assert len(base.calls) == len(other.calls) == 2 * (1 + 5)
+    for v in res.values():
+        assert v["speedup"] == pytest.approx(2.0, rel=0.25) and v["speedup_of_minima"] == pytest.approx(2.0)
+        assert v["base_median_s"] > v["other_median_s"]

@@ -99,3 +99,10 @@ def test_a_hybrid_holds_its_prior(physics, prior):
     net = u.ude.TensionNetwork(spec, norm, key=jax.random.PRNGKey(0))
     assert isinstance(net.prior, prior)
     assert net.prior == spec.prior()
+    # its own state and what it stores are its prior's
+    p = u.presets.seed(cable_mass=0.05)
+    state, inputs = _state(p, MODELS["chain"] if physics == "chain" else MODELS["rigid"])
+    assert (net.init_state(p, state.drones, state.load) is None) is (physics != "chain")
+    ref = net.prior if net.prior is not None else u.RigidCable()
+    for energy in ("kinetic_energy", "potential_energy"):
+        assert float(getattr(net, energy)(p, state)) == float(getattr(ref, energy)(p, state))

@@ -232,6 +232,17 @@ class TensionNetwork(AbstractCableModel):
         None (stateless)."""
         return None if self.prior is None else self.prior.init_state(params, drones, load)
 
+    def kinetic_energy(self, params, state):
+        """The prior's (its beads'); the learned corrections store no energy."""
+        prior = self.prior
+        return super().kinetic_energy(params, state) if prior is None else prior.kinetic_energy(params, state)
+
+    def potential_energy(self, params, state):
+        """The prior's (bead gravity, spring energy); the learned corrections store none."""
+        prior = self.prior
+        return (super().potential_energy(params, state) if prior is None
+                else prior.potential_energy(params, state))
+
     def raw_outputs(self, params, state, ext):
         """Network outputs (n, out_size), dimensionless, for every cable."""
         x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
