@@ -16,19 +16,25 @@ import tomllib
 from .errors import ConfigError
 
 
-def read_toml(path: str | os.PathLike, what: str = "config") -> dict:
-    """The TOML document at `path` as a dict. A missing file or invalid TOML is a
-    `ConfigError` naming `what` and the path (`config PATH: file not found`)."""
-    path = os.fspath(path)
+def _text(path: str, what: str) -> str:
+    """The UTF-8 text of the file at `path`; a `ConfigError` naming `what` and the path
+    if it is missing, unreadable or not text."""
     if not os.path.isfile(path):
         raise ConfigError(f"{what} {path}: file not found")
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{what} {path}: not valid TOML ({e})") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{what} {path}: not valid TOML (not UTF-8 text: {e.reason})") from None
+            return f.read().decode("utf-8")
+    except OSError as e:
+        raise ConfigError(f"{what} {path}: cannot read the file ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{what} {path}: not a UTF-8 text file") from None
+
+
+def read_toml(path: str | os.PathLike, what: str = "config") -> dict:
+    """The TOML document at `path` as a dict. A missing file or invalid TOML is a
+    `ConfigError` naming `what` and the path (`config PATH: file not found`)."""
+    path = os.fspath(path)
+    return parse_toml(_text(path, what), f"{what} {path}")
 
 
 def read_config_file(path: str | os.PathLike, what: str) -> dict:
@@ -39,21 +45,14 @@ def read_config_file(path: str | os.PathLike, what: str) -> dict:
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".json", ".toml"):
         raise ConfigError(f"{what} {path}: expected a .json or .toml file, got extension {ext!r}")
-    if not os.path.exists(path):
-        raise ConfigError(f"{what} {path}: file not found")
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise ConfigError(f"{what} {path}: cannot read the file ({e.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-        data = json.loads(text) if ext == ".json" else tomllib.loads(text)
-    except UnicodeDecodeError:
-        raise ConfigError(f"{what} {path}: not a UTF-8 text file") from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        kind = "JSON" if ext == ".json" else "TOML"
-        raise ConfigError(f"{what} {path}: not valid {kind} ({e})") from None
+    text = _text(path, what)
+    if ext == ".toml":
+        data = parse_toml(text, f"{what} {path}")
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"{what} {path}: not valid JSON ({e})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{what} {path}: the file must hold one object (key = value), "
                           f"got {type(data).__name__}")

@@ -67,7 +67,7 @@ class Solution(eqx.Module):
                     msg = "non-finite initial state (NaN or inf in state0)" + (
                         f", so {msg}" if name != "successful" else "")
                 else:
-                    hints.append(_HINTS.get(name, _HINTS["other"]))
+                    hints.append(_HINTS.get("non_finite" if name == "successful" else name, _HINTS["other"]))
                 msgs.append(where + msg)
             elif slack[idx]:
                 msgs.append(where + "a cable went slack (negative constraint tension)")
@@ -80,7 +80,7 @@ _HINTS = {
     "max_steps_reached": "the step budget ran out before the last saved time: a stiff or diverging "
                          "system; try method 'kvaerno5' for stiff cables, looser tolerances, or a larger "
                          "SolverConfig.max_steps",
-    "successful": "the state diverged to NaN or inf; try a smaller step dt or an adaptive method",
+    "non_finite": "the state diverged to NaN or inf; try a smaller step dt or an adaptive method",
     "slack": "a rigid cable cannot go slack: past that time the trajectory is not physical; use ElasticCable "
              "or LumpedCable for cables that slacken",
     "other": "see diffrax's result code; try another method or tighter tolerances",

@@ -28,7 +28,7 @@ import numpy as np
 
 from .. import gradcheck as gc
 from .._threads import usable_cpus
-from .._toml import check_keys, read_toml, table
+from .._toml import check_keys, read_toml, section
 from .._validate import flag, integer, number
 from ..errors import ConfigError
 from ..solve.solvers import METHODS, SolverConfig
@@ -94,7 +94,22 @@ class Case:
             if k in kw:
                 allowed = DTYPES if k == "dtypes" else tuple(ADJOINT_NAMES)
                 kw[k] = _choices(f"{where}.{k}", kw[k], allowed, empty_ok=k == "float32_adjoints")
-        return _case(cls, kw, where)
+        if not isinstance(kw["name"], str) or not kw["name"]:
+            raise ConfigError(f"{where}.name: must be a non-empty string, got {kw['name']!r}")
+        if kw["method"] not in METHODS:
+            raise ConfigError(f"{where}.method: expected one of {METHODS}, got {kw['method']!r}")
+        for k in ("dt", "rtol", "atol", "reference_rtol", "reference_atol"):
+            if k in kw:
+                kw[k] = number(f"{where}.{k}", kw[k], above=0)
+        if "fd" in kw:
+            flag(f"{where}.fd", kw["fd"])
+        if "max_steps" in kw:
+            integer(f"{where}.max_steps", kw["max_steps"], 1, MAX_STEPS)
+        if kw["method"] == "rk4" and "dt" not in kw:
+            raise ConfigError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
+        if "float64" not in kw.get("dtypes", ("float64",)):
+            raise ConfigError(f"{where}.dtypes: must include 'float64' (the reference dtype)")
+        return cls(**kw)
 
     def solver(self, horizon: float, adjoint="recursive", reference=False) -> SolverConfig:
         """The `SolverConfig` of this case over `horizon` s with `adjoint`; `reference`:
@@ -106,27 +121,6 @@ class Case:
         rtol, atol = (self.reference_rtol, self.reference_atol) if reference else (self.rtol, self.atol)
         return SolverConfig(method=self.method, rtol=rtol, atol=atol, dt=self.dt, adjoint=adjoint,
                             max_steps=self.max_steps or 4096)
-
-
-def _case(cls, kw, where) -> Case:
-    """A `Case` from its checked keys, each value validated with `where` in the message."""
-    if not isinstance(kw["name"], str) or not kw["name"]:
-        raise ConfigError(f"{where}.name: must be a non-empty string, got {kw['name']!r}")
-    if kw["method"] not in METHODS:
-        raise ConfigError(f"{where}.method: expected one of {METHODS}, got {kw['method']!r}")
-    for k in ("dt", "rtol", "atol", "reference_rtol", "reference_atol"):
-        if k in kw:
-            kw[k] = number(f"{where}.{k}", kw[k], above=0)
-    for k in ("fd",):
-        if k in kw:
-            flag(f"{where}.{k}", kw[k])
-    if "max_steps" in kw:
-        integer(f"{where}.max_steps", kw["max_steps"], 1, MAX_STEPS)
-    if kw["method"] == "rk4" and "dt" not in kw:
-        raise ConfigError(f"{where}.dt: method 'rk4' needs a fixed step dt > 0 s")
-    if "float64" not in kw.get("dtypes", ("float64",)):
-        raise ConfigError(f"{where}.dtypes: must include 'float64' (the reference dtype)")
-    return cls(**kw)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,19 +225,14 @@ class GradcheckConfig:
         return {"problem": d["problem"], "check": d["check"], "case": d["cases"]}
 
 
-def _sub(cls, where: str, value):
-    value = check_keys(where, table(where, value), {f.name for f in dataclasses.fields(cls)})
-    return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in value.items()})
-
-
 def gradcheck_config(d: dict) -> GradcheckConfig:
     """Validate a config dict (as from TOML): `ConfigError` naming the field."""
     check_keys("config", d, {"problem", "check", "case"})
     cases = d.get("case", [{"name": "rk4", "method": "rk4", "dt": 0.01}])
     if not isinstance(cases, list) or not cases:
         raise ConfigError("case: expected one or more [[case]] tables")
-    return GradcheckConfig(problem=_sub(ProblemSettings, "problem", d.get("problem", {})),
-                           check=_sub(CheckSettings, "check", d.get("check", {})),
+    return GradcheckConfig(problem=section(ProblemSettings, "problem", d.get("problem", {})),
+                           check=section(CheckSettings, "check", d.get("check", {})),
                            cases=tuple(Case.from_dict(c, i) for i, c in enumerate(cases)))
 
 

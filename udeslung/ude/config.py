@@ -46,7 +46,7 @@ import os
 from typing import Any
 
 from .._toml import check_keys, parse_toml, read_toml, section
-from .._validate import number
+from .._validate import integer, number
 from ..errors import ConfigError
 from ..solve.solvers import SolverConfig
 from .data import CHANNELS, INPUTS
@@ -85,10 +85,8 @@ class TrainingSection:
             _bad("training.on_failure", f"expected one of {FAILURE_POLICIES}, got {self.on_failure!r}")
         for k in ("iterations", "direct_iterations", "batch_size", "patience", "min_stage_iterations",
                   "max_stage_iterations", "checkpoint_every"):
-            v = getattr(self, k)
-            lo = 1 if k in ("iterations", "patience", "checkpoint_every") else 0
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                _bad(f"training.{k}", f"must be an integer >= {lo}, got {v!r}")
+            integer(f"config training.{k}", getattr(self, k), 1 if k in ("iterations", "patience",
+                                                                          "checkpoint_every") else 0)
         if not isinstance(self.horizons, tuple | list):
             _bad("training.horizons", f"must be a list of horizons (s, or \"full\"), got {self.horizons!r}")
         if not self.horizons:

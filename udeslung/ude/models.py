@@ -41,7 +41,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._validate import flag, number
+from .._validate import flag, integer, number
 from ..cables._base import AbstractCableModel, CableForces, Correction, soft_plus
 from ..cables.chain import RigidChainCable
 from ..cables.elastic import ElasticCable
@@ -91,21 +91,16 @@ class ModelSpec:
                 raise ConfigError(f"model.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
         if self.physics != "none" and self.output != "structured":
             raise ConfigError(f"model.output: physics={self.physics!r} needs output='structured'")
-        if not (isinstance(self.width, int) and not isinstance(self.width, bool) and self.width >= 1):
-            raise ConfigError(f"model.width: must be an integer >= 1, got {self.width!r}")
-        if not (isinstance(self.depth, int) and not isinstance(self.depth, bool) and self.depth >= 0):
-            raise ConfigError(f"model.depth: must be an integer >= 0, got {self.depth!r}")
+        integer("model.width", self.width, 1)
+        integer("model.depth", self.depth, 0)
         number("model.final_init", self.final_init, at_least=0)
         number("model.rigid_alpha", self.rigid_alpha, above=0, unit=" 1/s")
         flag("model.use_accel", self.use_accel)
         if self.physics == "chain" and self.kind != "massive":
             raise ConfigError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")
-        if not (isinstance(self.beads, int) and not isinstance(self.beads, bool) and self.beads >= 1):
-            raise ConfigError(f"model.beads: must be an integer >= 1, got {self.beads!r}")
-        m = self.min_bead_mass
-        if isinstance(m, bool) or not isinstance(m, int | float) or not 0 < m < float("inf"):
-            raise ConfigError(f"model.min_bead_mass: must be a finite number > 0 kg, got {m!r}")
+        integer("model.beads", self.beads, 1)
+        number("model.min_bead_mass", self.min_bead_mass, above=0, unit=" kg")
 
     @property
     def massive(self) -> bool:

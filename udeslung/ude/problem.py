@@ -24,9 +24,16 @@ from ..solve._integrate import integrate
 from ..solve.solvers import SolverConfig
 from ..system.presets import get_preset
 from ..system.state import SystemState
-from .data import Windows, make_windows, record_states
+from .data import Windows, make_samples, make_windows, record_states
 from .features import cable_features, fit_normalisation
-from .losses import LossStatic, fit_channel_scales, substeps_for, trajectory_loss
+from .losses import (
+    LossStatic,
+    fit_channel_scales,
+    substeps_for,
+    tension_loss,
+    tension_static,
+    trajectory_loss,
+)
 from .models import ModelSpec, TensionNetwork, split
 
 
@@ -197,16 +204,11 @@ def paper_ude_problem(*, preset: str = "seed", radius: float = 2.0, speed: float
             "loss": {"function": "udeslung.ude.losses.trajectory_loss", "windows": 1,
                      "channels": scales.names()},
             "init_seed": seed, "force_scale_N": rms_t}
-    tension = jnp.asarray(ds.tension_drone)
+    samples = make_samples([ds], require_labels=True)
+    direct = tension_static(model, samples)
 
-    def direct_loss(th):
-        cable = eqx.combine(th, model)
-
-        def one(t, state, thrust, moment):
-            return cable(t, state, params, external_wrenches(params, state, thrust, moment)).on_drone
-
-        pred = jax.vmap(one)(jnp.asarray(ds.t), target, jnp.asarray(ds.thrust), jnp.asarray(ds.moment))
-        return jnp.mean(jnp.sum((pred - tension) ** 2, -1)) / rms_t**2
+    def direct_loss(th):  # the Trainer's direct loss on the record's labels
+        return tension_loss(th, direct, samples)
 
     return UDEProblem(theta=theta, model=model, windows=windows, scales=scales, sample_dt=float(sample_dt),
                       make_system=make_system, state0=initial_state(ds), ts=ts, target=target,
