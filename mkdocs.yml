@@ -29,6 +29,7 @@ nav:
       - Equations, frames and signs: theory.md
       - Training data by flatness: flatness.md
       - Cables with mass: cables.md
+      - A second engine (MuJoCo): engines.md
       - Feedback control: control.md
       - The UDE: ude.md
   - Data:
@@ -37,6 +38,7 @@ nav:
   - The study:
       - Reproducing it: reproduce.md
       - The latest full study (generated): study.md
+      - Learning on another engine's records (generated): external.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
   - Benchmarks: benchmarks.md

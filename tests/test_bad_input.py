@@ -715,8 +715,9 @@ BAD_CONFIGS = [
     ('[model]\nuse_accel = "False"\n', ["model.use_accel", "true or false", "'False'"]),
     ('[model]\nfinal_init = "x"\n', ["model.final_init", "finite number >= 0", "'x'"]),
     ("[data]\ntrain = 3\n", ["data.train", "list of dataset paths"]),
-    ('[model]\nkind = "massive"\noutput = "structured"\nphysics = "chain"\n[training]\nmode = "direct"\n',
-     ["training.mode", "must be 'ude' with model.physics = 'chain'"]),
+    ('[training]\nvalidation = 0.9\n', ["training.validation", "[0, 0.5]", "0.9"]),
+    ('[loss]\nscale = "median"\n', ["loss.scale", "expected one of", "'median'"]),
+    ('[data]\ncable_shape = "guess"\n', ["data.cable_shape", "expected one of", "'guess'"]),
     ('[model]\nphysics = "chain"\noutput = "structured"\n', ["model.kind", "needs kind='massive'"]),
 ]
 

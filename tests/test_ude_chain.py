@@ -78,9 +78,10 @@ def test_chain_spec_and_config_validation():
     base = {"data": {"train": ["a.npz"]},
             "model": {"kind": "massive", "output": "structured", "physics": "chain"}}
     assert config_from_dict(base).model.stateful
-    for mode in ("direct", "direct+ude"):
-        with pytest.raises(ValueError, match="training.mode: must be 'ude' with model.physics = 'chain'"):
-            config_from_dict({**base, "training": {"mode": mode}})
+    for mode in ("direct", "direct+ude"):  # the beads start on their static shape: labels can be fitted
+        assert config_from_dict({**base, "training": {"mode": mode}}).training.mode == mode
+    with pytest.raises(ValueError, match="model.cable_start: expected one of"):
+        ModelSpec(kind="massive", output="structured", physics="chain", cable_start="bent")
 
 
 @pytest.mark.slow

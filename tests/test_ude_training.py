@@ -65,7 +65,7 @@ def records():
 
 def _cfg(path="x.npz", **training):
     tr = {"mode": "ude", "iterations": 12, "horizons": [0.1], "stride": 0.5, "checkpoint_every": 4,
-          **training}
+          "validation": 0.0, **training}
     return config_from_dict({
         "seed": 3, "data": {"train": [path]},
         "model": {"width": 6, "final_init": 0.1},
@@ -126,7 +126,7 @@ def test_lbfgs_stage_compiles_one_step(records, caplog):
     cfg = config_from_dict({
         "seed": 3, "data": {"train": ["x.npz"]}, "model": {"width": 6, "final_init": 0.1},
         "training": {"mode": "ude", "iterations": 4, "horizons": [0.1], "stride": 0.5,
-                     "checkpoint_every": 4},
+                     "checkpoint_every": 4, "validation": 0.0},
         "optimizer": {"name": "lbfgs"}, "solver": {"method": "rk4", "dt": 0.025},
     })
     caplog.set_level(logging.WARNING, logger="jax")
@@ -183,10 +183,11 @@ def test_nan_in_data_or_parameters_is_a_clear_error(records, tmp_path):
 
     model = build_model(cfg, records, jax.random.PRNGKey(0))
     opt = make_optimizer(cfg, 2)
-    _, (m, st, key) = load_checkpoint(path, (model, opt.init(split(model)[0]), jax.random.PRNGKey(0)))
+    _, (m, st, key, best) = load_checkpoint(path, (model, opt.init(split(model)[0]), jax.random.PRNGKey(0),
+                                                   model))
     m = eqx.tree_at(lambda x: x.mlp.layers[0].weight, m, m.mlp.layers[0].weight.at[0, 0].set(jnp.nan))
     header = {k: v for k, v in header.items() if k not in ("version", "sha256")}
-    save_checkpoint(path, (m, st, key), {**header, "next_iteration": 1})
+    save_checkpoint(path, (m, st, key, best), {**header, "next_iteration": 1})
     with pytest.raises(ValueError, match="model parameters: contain NaN"):
         Trainer(cfg, records, run_dir=run).run(resume=True)
 
@@ -250,6 +251,7 @@ width = 8
 mode = "direct"
 iterations = 600
 checkpoint_every = 1
+validation = 0.0
 [optimizer]
 learning_rate = 0.01
 """)

@@ -75,6 +75,15 @@ class AbstractCableModel(eqx.Module):
         del params, drones, load
         return None
 
+    def state_from_nodes(self, params: SystemParams, drones: BodyState, load: BodyState, node_pos,
+                         node_vel) -> PyTree:
+        """Internal cable state from a measured cable shape: `node_pos`, `node_vel`
+        (n, K, 3) m, m/s, world, K interior nodes equally spaced along each cable (the
+        dataset format's `cable_pos`, `cable_vel`). Models that cannot use a shape
+        return `init_state` (None for stateless models)."""
+        del node_pos, node_vel
+        return self.init_state(params, drones, load)
+
     @abc.abstractmethod
     def __call__(self, t, state: SystemState, params: SystemParams, ext: Wrenches) -> CableForces:
         raise NotImplementedError

@@ -34,6 +34,12 @@ integrates with the rigid bodies' step (10 ms). It is the physics prior of the U
 and never go slack — negative f_j (a link would have to push) is returned as such,
 as by `RigidCable`.
 
+**Initial cable state** (`start`): `"straight"` puts the beads on the straight line
+drone → attachment point; `"static"` on the chain's own static shape between the two
+ends (`static_links`: the discrete chain's equilibrium under gravity, links at their
+lengths), which is where a heavy cable hangs when the bodies move slowly. Where a
+record carries the cable's shape, `state_from_nodes` resamples it to the beads.
+
 Frames: bead positions and velocities are in the **world** frame (m, m/s); the state
 is a `LumpedCableState`.
 """
@@ -44,6 +50,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ..errors import ConfigError
 from ..system.kinematics import (
     Wrenches,
     add_cable_forces,
@@ -63,6 +70,8 @@ from .lumped import (
     straight_chain,
 )
 from .rigid import through_load
+
+STARTS = ("straight", "static")
 
 
 class ChainSolution(eqx.Module):
@@ -100,9 +109,12 @@ class RigidChainCable(AbstractCableModel):
     drag_linear: float = 0.0
     drag_quadratic: float = 0.0
     min_bead_mass: float = 1e-3
+    start: str = eqx.field(static=True, default="straight")
 
     def __check_init__(self):
         check_chain_fields(self, extra=(("alpha", lambda v: v > 0, "> 0 1/s"),))
+        if self.start not in STARTS:
+            raise ConfigError(f"RigidChainCable.start: expected one of {STARTS}, got {self.start!r}")
 
     def segment_rest(self, params: SystemParams):
         """Link lengths (n, N + 1) m, drone end first."""
@@ -113,8 +125,22 @@ class RigidChainCable(AbstractCableModel):
         return bead_mass(params, self.beads, self.min_bead_mass)
 
     def init_state(self, params: SystemParams, drones: BodyState, load: BodyState) -> LumpedCableState:
-        """Beads on the straight line drone → attachment point (`straight_chain`)."""
+        """Beads on the straight line drone → attachment point (`straight_chain`,
+        `start="straight"`) or on the chain's static shape between them
+        (`static_chain_state`, `start="static"`); velocities interpolated linearly
+        between the two ends along the cable."""
+        if self.start == "static":
+            return static_chain_state(params, drones, load, self.beads, self.bead_mass(params)[0])
         return straight_chain(params, drones, load, self.beads)
+
+    def state_from_nodes(self, params: SystemParams, drones: BodyState, load: BodyState, node_pos,
+                         node_vel) -> LumpedCableState:
+        """The beads on a measured cable shape: `node_pos`, `node_vel` (n, K, 3) m, m/s,
+        world, K interior nodes equally spaced along the cable (node k at arc length
+        k/(K+1)·L from the drone, the dataset format's `cable_pos`/`cable_vel`),
+        resampled to the beads' stations by linear interpolation along the arc
+        (`resample_nodes`)."""
+        return resample_nodes(params, drones, load, node_pos, node_vel, self.beads)
 
     def link_residual(self, state: SystemState, params: SystemParams, ext: Wrenches, f):
         """Stabilised link-constraint accelerations `φ̈_j + 2α φ̇_j + α² φ_j` (n, N + 1)
@@ -244,3 +270,96 @@ def _tridiagonal_spd(diag, off, rhs):
     for j in range(k - 2, -1, -1):
         x.append(dp[j] - cp[j][:, None] * x[-1])
     return jnp.stack(x[::-1], axis=1)
+
+
+def _stations(beads: int, dtype=float):
+    """Arc-length fractions (N,) of the beads' midpoint stations, (b + ½)/N."""
+    return (jnp.arange(beads, dtype=dtype) + 0.5) / beads
+
+
+def static_links(a, b, rest, bead_weight, *, iterations: int = 40):
+    """Static shape of one chain of rigid links hung between fixed points under gravity.
+
+    `a`, `b` (3,) m, world (z up): the chain's ends (drone, attachment point); `rest`
+    (N + 1,) m the link lengths, drone end first; `bead_weight` (N,) N the beads'
+    weights. At equilibrium the link forces t_j (force of link j on node j, towards
+    node j + 1) satisfy t_j = t_0 + Σ_{b ≤ j} w_b e₃ and lie in the vertical plane
+    through a and b: t_0 = H e_h + V_0 e₃. The two unknowns (H > 0, V_0) solve
+    Σ_j l_j t_j / |t_j| = b − a (a damped Newton iteration on (log H, V_0)).
+
+    Returns `(bead positions (N, 3), t (N + 1, 3) N, ok)`; `ok` is False where no
+    such shape exists or the iteration did not converge (the chord |b − a| at or
+    beyond the cable's length, or the ends on one vertical line), and the caller
+    should then use the straight line. Traceable; elementwise under `vmap`.
+    """
+    d = b - a
+    span = jnp.sqrt(d[0] ** 2 + d[1] ** 2)
+    safe_span = jnp.maximum(span, 1e-12)
+    e_h = jnp.stack([d[0] / safe_span, d[1] / safe_span, 0.0 * d[0]])
+    dz = d[2]
+    cum = jnp.concatenate([jnp.zeros(1, dtype=d.dtype), jnp.cumsum(bead_weight)])  # (N + 1,)
+    weight = jnp.maximum(cum[-1], 1e-12)
+    length = jnp.sum(rest)
+
+    def residual(y):
+        h = jnp.exp(y[0])
+        v = y[1] * weight + cum
+        norm = jnp.sqrt(h**2 + v**2)
+        return jnp.stack([jnp.sum(rest * h / norm) - span, jnp.sum(rest * v / norm) - dz]) / length
+
+    chord = jnp.sqrt(span**2 + dz**2)
+    y0 = jnp.stack([jnp.log(weight * jnp.maximum(span, 1e-3 * length) / jnp.maximum(chord, 1e-9)),
+                    dz / jnp.maximum(chord, 1e-9) - 0.5])
+
+    def step(_, y):
+        r = residual(y)
+        dy = jnp.linalg.solve(jax.jacfwd(residual)(y), -r)
+        scale = jnp.minimum(1.0, 0.5 / jnp.maximum(jnp.max(jnp.abs(dy)), 1e-300))
+        return y + scale * dy
+
+    y = jax.lax.fori_loop(0, iterations, step, y0)
+    ok = (jnp.all(jnp.isfinite(y)) & (jnp.max(jnp.abs(residual(y))) < 1e-9) & (span > 1e-6 * length)
+          & (chord < length))
+    h = jnp.exp(y[0])
+    v = y[1] * weight + cum
+    t = h * e_h[None, :] + v[:, None] * jnp.array([[0.0, 0.0, 1.0]])
+    u = t / jnp.linalg.norm(t, axis=-1, keepdims=True)
+    nodes = a[None, :] + jnp.cumsum(rest[:, None] * u, axis=0)  # node j + 1 at the end of link j
+    return nodes[:-1], t, ok
+
+
+def _interpolated_velocity(drones: BodyState, pdot, beads: int):
+    s = _stations(beads, pdot.dtype)[None, :, None]
+    return drones.vel[:, None, :] + s * (pdot - drones.vel)[:, None, :]
+
+
+def static_chain_state(params: SystemParams, drones: BodyState, load: BodyState, beads: int,
+                       bead_gravity_mass) -> LumpedCableState:
+    """Every cable's N = `beads` beads on its static shape (`static_links`) between
+    drone i and attachment point ρ_i (world frame), with the rest lengths of
+    `segment_rest` and bead weights `bead_gravity_mass` (n,) kg · g; the straight line
+    where no static shape exists. Velocities interpolated linearly between the two
+    ends. Traceable."""
+    p, pdot = attachment_points(params, load)
+    rest = segment_rest(params.cable_length, beads)
+    w = jnp.broadcast_to((bead_gravity_mass * params.g)[:, None], (p.shape[0], beads))
+    pos, _, ok = jax.vmap(static_links)(drones.pos, p, rest, w)
+    straight = straight_chain(params, drones, load, beads)
+    pos = jnp.where(ok[:, None, None], pos, straight.pos)
+    return LumpedCableState(pos=pos, vel=_interpolated_velocity(drones, pdot, beads))
+
+
+def resample_nodes(params: SystemParams, drones: BodyState, load: BodyState, node_pos, node_vel,
+                   beads: int) -> LumpedCableState:
+    """N = `beads` beads at their stations (b + ½)/N on a measured cable shape:
+    `node_pos`, `node_vel` (n, K, 3) m, m/s, world, the K interior nodes at arc
+    fractions k/(K + 1), between drone i (fraction 0) and attachment point ρ_i
+    (fraction 1). Linear interpolation along the arc, per coordinate. Traceable."""
+    p, pdot = attachment_points(params, load)
+    k = node_pos.shape[1]
+    frac = jnp.arange(k + 2, dtype=p.dtype) / (k + 1)
+    s = _stations(beads, p.dtype)
+    poly = lambda ends0, nodes, ends1: jnp.concatenate([ends0[:, None], nodes, ends1[:, None]], axis=1)
+    interp = jax.vmap(jax.vmap(lambda y: jnp.interp(s, frac, y), in_axes=-1, out_axes=-1))
+    return LumpedCableState(pos=interp(poly(drones.pos, node_pos, p)),
+                            vel=interp(poly(drones.vel, node_vel, pdot)))

@@ -73,6 +73,7 @@ def run(args) -> int:
     os.makedirs(run_dir, exist_ok=True)
     write_json(cfg_path, cfg.to_dict())
     datasets = [load_dataset(p) for p in cfg.train]
+    validation = [load_dataset(p) for p in cfg.validation_data]
     compile_cache(True)
 
     stop = {"flag": False}
@@ -86,7 +87,8 @@ def run(args) -> int:
     old = signal.signal(signal.SIGINT, on_sigint)
     try:
         trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=lambda m: progress(args, m),
-                          should_stop=lambda: stop["flag"], progress_every=args.progress_every)
+                          should_stop=lambda: stop["flag"], progress_every=args.progress_every,
+                          validation=validation)
         progress(args, f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/"
                        f"{cfg.model.physics}) on {len(datasets)} record(s), {trainer.total} iterations")
         result = trainer.run(resume=args.resume)
@@ -96,40 +98,62 @@ def run(args) -> int:
     if result.interrupted:
         progress(args, f"continue with: udeslung train {args.config} --out {run_dir} --resume")
         return 130
-    finish(cfg, result, datasets, run_dir, args)
+    finish(cfg, result, trainer, run_dir, args)
     return 0
 
 
-def finish(cfg, result, datasets, run_dir, args) -> dict:
-    """Save the model, evaluate it on the training records, write metrics and plots."""
-    from ..ude.evaluation import evaluate_model
+def _trained_horizons(cfg, history) -> list:
+    """The curriculum's horizons that training reached (s, or "full"), in order."""
+    stages = sorted({h["stage"] for h in history if h.get("phase") == "ude"})
+    return [cfg.training.horizons[k] for k in stages] or [cfg.training.horizons[-1]]
+
+
+def finish(cfg, result, trainer, run_dir, args) -> dict:
+    """Save the model; score it, its physics prior alone and the massless cables on the
+    selection records at the horizons trained; write metrics and plots."""
+    from ..ude.evaluation import compare_with_baselines
     from ..ude.models import num_parameters
     from ..ude.serialization import save_model
 
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
                extra={"trained_on": list(cfg.train), "seed": cfg.seed})
-    progress(args, f"evaluating on the training records (whole-record rollouts, {cfg.inputs} inputs) ...")
+    held_out = trainer.validation is not None
+    data = trainer.validation if held_out else trainer.datasets
+    horizons = _trained_horizons(cfg, result.history)
+    where = trainer.selection_on if held_out else "the training records"
+    progress(args, f"evaluating the model, its physics prior and massless cables on {where} at "
+                   f"horizon(s) {horizons} ({cfg.inputs} inputs) ...")
     solver = cfg.solver
-    ev = evaluate_model(result.model, datasets, solver, inputs=cfg.inputs)
+    table = compare_with_baselines(result.model, data, solver, horizons, inputs=cfg.inputs,
+                                   cable_shape=cfg.cable_shape)
+    ev = table[list(table)[-1]]["model"]
+    keys = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
+            "tension_load_rel_rmse")
     metrics = {
-        "load_position_rmse_m": ev["load_position_rmse_m"],
-        "drone_position_rmse_m": ev["drone_position_rmse_m"],
-        "tension_drone_rel_rmse": ev["tension_drone_rel_rmse"],
-        "tension_load_rel_rmse": ev["tension_load_rel_rmse"],
+        **{k: ev[k] for k in keys},
+        "horizon_s": ev["horizon_s"], "horizons_trained": list(horizons),
+        "comparison": {h: {name: {k: e[k] for k in keys + ("failed_windows",)} for name, e in row.items()}
+                       for h, row in table.items()},
+        "selection": result.selection,
         "iterations": result.iterations, "wall_s": result.wall_s, "final_loss": result.final_loss,
         "seed": cfg.seed, "mode": cfg.training.mode, "model": cfg.model.to_dict(),
-        "num_parameters": num_parameters(result.model), "evaluated_on": "training records",
+        "num_parameters": num_parameters(result.model), "evaluated_on": where,
         "records": ev["records"], "failed_windows": ev["failed_windows"],
     }
     write_json(os.path.join(run_dir, "metrics.json"), metrics)
     try:  # loss, and the first training record's figures (`udeslung plot RUN_DIR` draws them all)
         from ..plots import train_figures
 
-        train_figures(run_dir, result.history, result.model, datasets[:1], solver,
+        train_figures(run_dir, result.history, result.model, data[:1], solver,
                       inputs=getattr(cfg, "inputs", "recorded"), formats=figure_formats(args))
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
         progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
+    for h, row in table.items():
+        for name, e in row.items():
+            progress(args, f"  {h:>6} {name:>9}: load {fmt(e['load_position_rmse_m'])} m, drone "
+                           f"{fmt(e['drone_position_rmse_m'])} m, end forces "
+                           f"{fmt(e['tension_drone_rel_rmse'])} / {fmt(e['tension_load_rel_rmse'])}")
     progress(args, f"done: {result.iterations} iterations in {result.wall_s:.1f} s, final loss "
                    f"{result.final_loss:.3e}; load RMSE {fmt(metrics['load_position_rmse_m'])} m, drone RMSE "
                    f"{fmt(metrics['drone_position_rmse_m'])} m, tension rel RMSE drone "

@@ -15,6 +15,7 @@ SI units, world frame unless stated, time-major, n drones:
 | `moment` | (T, n, 3) | N m, drone body frame |
 | `tension_drone` | (T, n, 3) | force cable i applies to drone i, N, world (optional) |
 | `tension_load` | (T, n, 3) | force cable i applies to the load at ρ_i, N, world (optional) |
+| `cable_pos`, `cable_vel` | (T, n, K, 3) | K ≥ 1 interior cable nodes (`CABLE_SHAPE`), world (optional) |
 | `params` | () str | JSON: `format_version`, `params` (SystemParams fields), `generator`, `settings` |
 
 Extra arrays (names not above) are kept in `Dataset.extras`.
@@ -39,6 +40,11 @@ REQUIRED = (
     "load_pos", "load_vel", "load_quat", "load_omega", "thrust", "moment",
 )
 OPTIONAL = ("tension_drone", "tension_load")
+CABLE_SHAPE = ("cable_pos", "cable_vel")
+"""Optional arrays (T, n, K, 3) of the cable's shape: K ≥ 1 interior nodes of cable i,
+ordered from the drone end to the load end, node k (1-based) at unstretched arc length
+k/(K+1)·L from the drone (for a chain of K + 1 equal rigid links: its K joints);
+positions m and velocities m/s, world frame. Both or neither."""
 
 QUAT_NORM_TOL = 1e-6
 """How far a dataset's attitude quaternions may be from unit norm."""
@@ -57,7 +63,9 @@ class Dataset:
     """One record in the dataset format (NumPy float64 arrays, shapes above).
 
     `meta` is the decoded `params` JSON; `meta["params"]` holds every `SystemParams`
-    field. Construct with `Dataset(...)`: it validates on construction.
+    field. `cable_pos`, `cable_vel` (T, n, K, 3), world, m and m/s: the optional cable
+    shape (`CABLE_SHAPE`), None when the record has none. Construct with
+    `Dataset(...)`: it validates on construction.
     """
 
     t: np.ndarray
@@ -76,6 +84,8 @@ class Dataset:
     meta: dict
     extras: dict = dataclasses.field(default_factory=dict)
     source: str = "<memory>"
+    cable_pos: np.ndarray | None = None
+    cable_vel: np.ndarray | None = None
 
     def __post_init__(self):
         _validate(self)
@@ -88,12 +98,16 @@ class Dataset:
     def has_tensions(self) -> bool:
         return self.tension_drone is not None and self.tension_load is not None
 
+    @property
+    def has_cable_shape(self) -> bool:
+        return self.cable_pos is not None and self.cable_vel is not None
+
     def system_params(self) -> SystemParams:
         return SystemParams.from_dict(self.meta["params"])
 
     def slice(self, start: int, stop: int, step: int = 1) -> "Dataset":
         """Samples `start:stop:step` (same meta)."""
-        kw = {k: getattr(self, k) for k in REQUIRED + OPTIONAL}
+        kw = {k: getattr(self, k) for k in REQUIRED + OPTIONAL + CABLE_SHAPE}
         kw = {k: (None if v is None else v[start:stop:step]) for k, v in kw.items()}
         extras = {k: v[start:stop:step] for k, v in self.extras.items()
                   if v.ndim and v.shape[0] == self.t.shape[0]}
@@ -136,6 +150,7 @@ def _validate(ds: Dataset) -> None:
                       f"{tuple(int(i) for i in bad)}")
     if (ds.tension_drone is None) != (ds.tension_load is None):
         _err(src, "arrays 'tension_drone' and 'tension_load' must be given together or not at all")
+    _validate_cable_shape(ds, T, n)
     dt = np.diff(t)
     if np.any(dt <= 0):
         i = int(np.argmax(dt <= 0))
@@ -158,10 +173,33 @@ def _validate(ds: Dataset) -> None:
         _err(src, f"'params' describe n={p.n} drones but the arrays have n={n}")
 
 
+def _validate_cable_shape(ds: Dataset, T: int, n: int) -> None:
+    """`cable_pos`, `cable_vel`: both or neither, floating, (T, n, K, 3) with the same
+    K ≥ 1, finite."""
+    src = ds.source
+    if (ds.cable_pos is None) != (ds.cable_vel is None):
+        _err(src, "arrays 'cable_pos' and 'cable_vel' must be given together or not at all")
+    if ds.cable_pos is None:
+        return
+    k = ds.cable_pos.shape[2] if isinstance(ds.cable_pos, np.ndarray) and ds.cable_pos.ndim == 4 else None
+    for name in CABLE_SHAPE:
+        a = getattr(ds, name)
+        if not isinstance(a, np.ndarray) or a.dtype.kind != "f":
+            _err(src, f"array '{name}' must be a floating-point array, got dtype "
+                      f"{getattr(a, 'dtype', type(a))}")
+        if k is None or k < 1 or a.shape != (T, n, k, 3):
+            want = f"({T}, {n}, {k}, 3)" if k is not None and k >= 1 else f"({T}, {n}, K, 3) with K >= 1"
+            _err(src, f"array '{name}' has shape {a.shape}, expected {want} (T={T}, n={n})")
+        if not np.all(np.isfinite(a)):
+            bad = np.argwhere(~np.isfinite(a))[0]
+            _err(src, f"array '{name}' has a non-finite value (NaN or inf) at index "
+                      f"{tuple(int(i) for i in bad)}")
+
+
 def save_dataset(path: str | os.PathLike, ds: Dataset) -> None:
     """Write `ds` to `path` (.npz, uncompressed, atomically: write then rename); the
     parent folder is created if missing."""
-    arrays = {k: getattr(ds, k) for k in REQUIRED + OPTIONAL if getattr(ds, k) is not None}
+    arrays = {k: getattr(ds, k) for k in REQUIRED + OPTIONAL + CABLE_SHAPE if getattr(ds, k) is not None}
     arrays.update(ds.extras)
     arrays["params"] = np.array(json.dumps(ds.meta))
     path = os.fspath(path)
@@ -202,13 +240,13 @@ def load_dataset(path: str | os.PathLike) -> Dataset:
     except json.JSONDecodeError as e:
         raise DatasetError(f"dataset {path}: 'params' is not valid JSON ({e})") from None
     for k, v in data.items():
-        if k not in REQUIRED + OPTIONAL and v.dtype.kind not in "fiub":
+        if k not in REQUIRED + OPTIONAL + CABLE_SHAPE and v.dtype.kind not in "fiub":
             raise DatasetError(f"dataset {path}: extra array '{k}' must be numeric, got dtype {v.dtype}")
     for k in REQUIRED:
         if k not in data:
             raise DatasetError(f"dataset {path}: missing array '{k}'")
     kw: dict[str, Any] = {k: data.pop(k) for k in REQUIRED}
-    for k in OPTIONAL:
+    for k in OPTIONAL + CABLE_SHAPE:
         kw[k] = data.pop(k, None)
     return Dataset(**kw, meta=meta, extras=data, source=path)
 

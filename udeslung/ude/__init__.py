@@ -9,6 +9,7 @@ from .data import Samples as Samples
 from .data import Windows as Windows
 from .data import make_samples as make_samples
 from .data import make_windows as make_windows
+from .evaluation import compare_with_baselines as compare_with_baselines
 from .evaluation import evaluate_model as evaluate_model
 from .features import Normalisation as Normalisation
 from .features import cable_features as cable_features

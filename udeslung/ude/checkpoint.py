@@ -3,7 +3,7 @@
 Layout: the 8 bytes `b"UDSLCKP1"`, an 8-byte little-endian length, a UTF-8 JSON
 header (format version, iteration counters, curriculum stage, loss history, and a
 SHA-256 of the payload), then the payload: `equinox.tree_serialise_leaves` of
-`(model, optimiser state, PRNG key)`. It is written to `PATH.tmp`, flushed, fsynced
+`(model, optimiser state, PRNG key, best model so far)`. It is written to `PATH.tmp`, flushed, fsynced
 and renamed over `PATH`, so a run killed at any moment leaves either the previous
 or the new checkpoint, never a torn one.
 """
@@ -19,7 +19,7 @@ import equinox as eqx
 from ..errors import DataError
 
 MAGIC = b"UDSLCKP1"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
 
 class CheckpointError(DataError):

@@ -8,11 +8,15 @@ memory):
 seed = 0                         # PRNG seed (network init, mini-batches)
 [data]
 train = ["circle.npz"]           # datasets (relative to the config file)
+validation = []                  # held-out records for model selection (else training.validation)
 inputs = "recorded"              # drone inputs of rollouts: "recorded" (open loop) or
                                  #   "controller" (the record's own controller, closed loop)
+cable_shape = "auto"             # a chain's beads at window starts: "auto" (the records' cable_pos /
+                                 #   cable_vel where every record has them, else model.cable_start),
+                                 #   "recorded" (required) or "none" (always model.cable_start)
 [model]                          # ModelSpec: kind, output, physics, width, depth,
 kind = "massless"                #   activation, use_accel, final_init, rigid_alpha,
-                                 #   beads, min_bead_mass (physics = "chain")
+                                 #   beads, min_bead_mass, cable_start (physics = "chain")
 [training]
 mode = "ude"                     # "direct" | "ude" | "direct+ude" (warm start)
 iterations = 300                 # UDE iterations (direct: direct iterations)
@@ -25,6 +29,12 @@ min_stage_iterations = 20        # a stage runs at least this long
 max_stage_iterations = 0         # and at most this long (0: no limit)
 on_failure = "stop"              # failed solve in a window: "stop" | "skip"
 checkpoint_every = 10
+validation = 0.2                 # without data.validation: the last fraction of every record (in
+                                 #   time) is held out for model selection (0: select on the training
+                                 #   windows of the last horizon)
+validate_every = 10              # iterations between model-selection scores
+select_best = true               # keep the best model on the selection windows (the physics prior,
+                                 #   correction zero, is scored first), not the last iterate
 [optimizer]
 name = "adam"                    # "adam" | "lbfgs"
 learning_rate = 0.01
@@ -33,6 +43,12 @@ final_fraction = 0.05            # lr at the end / lr at the start
 clip_norm = 0.0                  # global gradient clipping (0: off)
 [loss]
 channels = ["load_pos", ...]     # state channels (default: all eight)
+scale = "auto"                   # channel scales: "prior" (the physics prior's RMS error on the
+                                 #   selection horizon, floored), "spread" (the data's spread);
+                                 #   "auto": "prior" for hybrids, "spread" otherwise (losses.py)
+weights = {}                     # per channel (and "force") weight, default 1
+floors = {}                      # per channel scale floors (defaults losses.DEFAULT_FLOORS)
+force_weight = 1.0               # end-force term of the UDE loss where every record has tensions
 correction_weight = 0.0          # λ of the minimal-correction penalty (hybrids only, losses.py)
 [solver]                         # SolverConfig for training and evaluation rollouts
 method = "rk4"
@@ -46,11 +62,13 @@ import os
 from typing import Any
 
 from .._toml import check_keys, parse_toml, read_toml, section
-from .._validate import integer, number
+from .._validate import flag, integer, number
 from ..errors import ConfigError
 from ..solve.solvers import SolverConfig
-from .data import CHANNELS, INPUTS
+from .data import CABLE_SHAPES, CHANNELS, INPUTS
 from .models import ModelSpec
+
+SCALES = ("auto", "prior", "spread")
 
 DEFAULT_SOLVER = {"method": "rk4", "dt": 0.01}
 
@@ -77,6 +95,9 @@ class TrainingSection:
     max_stage_iterations: int = 0
     on_failure: str = "stop"
     checkpoint_every: int = 10
+    validation: float = 0.2
+    validate_every: int = 10
+    select_best: bool = True
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -84,9 +105,12 @@ class TrainingSection:
         if self.on_failure not in FAILURE_POLICIES:
             _bad("training.on_failure", f"expected one of {FAILURE_POLICIES}, got {self.on_failure!r}")
         for k in ("iterations", "direct_iterations", "batch_size", "patience", "min_stage_iterations",
-                  "max_stage_iterations", "checkpoint_every"):
+                  "max_stage_iterations", "checkpoint_every", "validate_every"):
             integer(f"config training.{k}", getattr(self, k), 1 if k in ("iterations", "patience",
-                                                                          "checkpoint_every") else 0)
+                                                                          "checkpoint_every",
+                                                                          "validate_every") else 0)
+        number("config training.validation", self.validation, at_least=0, at_most=0.5)
+        flag("config training.select_best", self.select_best)
         if not isinstance(self.horizons, tuple | list):
             _bad("training.horizons", f"must be a list of horizons (s, or \"full\"), got {self.horizons!r}")
         if not self.horizons:
@@ -126,8 +150,23 @@ class OptimizerSection:
 class LossSection:
     channels: tuple = CHANNELS
     correction_weight: float = 0.0
+    scale: str = "auto"
+    weights: dict = dataclasses.field(default_factory=dict)
+    floors: dict = dataclasses.field(default_factory=dict)
+    force_weight: float = 1.0
 
     def __post_init__(self):
+        if self.scale not in SCALES:
+            _bad("loss.scale", f"expected one of {SCALES}, got {self.scale!r}")
+        for key, table, allowed, kw in (("weights", self.weights, CHANNELS + ("force",), dict(at_least=0)),
+                                        ("floors", self.floors, CHANNELS + ("force",), dict(above=0))):
+            if not isinstance(table, dict):
+                _bad(f"loss.{key}", f"must be a table of {{channel = number}}, got {table!r}")
+            for c, v in table.items():
+                if c not in allowed:
+                    _bad(f"loss.{key}", f"unknown channel {c!r}; allowed {allowed}")
+                number(f"config loss.{key}.{c}", v, **kw)
+        number("config loss.force_weight", self.force_weight, at_least=0)
         w = self.correction_weight
         if isinstance(w, bool) or not isinstance(w, int | float) or not (w >= 0 and w < float("inf")):
             _bad("loss.correction_weight", f"must be a finite number >= 0, got {w!r}")
@@ -147,6 +186,8 @@ class TrainConfig:
     train: tuple = ()
     seed: int = 0
     inputs: str = "recorded"
+    validation_data: tuple = ()
+    cable_shape: str = "auto"
     model: ModelSpec = ModelSpec()
     training: TrainingSection = TrainingSection()
     optimizer: OptimizerSection = OptimizerSection()
@@ -160,13 +201,11 @@ class TrainConfig:
             _bad("solver", f"must be a SolverConfig, got {type(self.solver).__name__}")
         if self.inputs not in INPUTS:
             _bad("data.inputs", f"expected one of {INPUTS}, got {self.inputs!r}")
+        if self.cable_shape not in CABLE_SHAPES:
+            _bad("data.cable_shape", f"expected one of {CABLE_SHAPES}, got {self.cable_shape!r}")
         if self.loss.correction_weight and self.model.physics == "none":
             _bad("loss.correction_weight", "penalises a hybrid's learned correction; model.physics = "
                  f"'none' has no physics prior to prefer (got {self.loss.correction_weight})")
-        if self.model.stateful and self.training.mode != "ude":
-            _bad("training.mode", f"must be 'ude' with model.physics = 'chain': the model's beads are "
-                 "state that recorded data does not hold, so there are no states to fit tension labels "
-                 f"at; got {self.training.mode!r}")
         if self.optimizer.name == "lbfgs":
             if self.training.batch_size:
                 _bad("training.batch_size", "must be 0 (all windows) with optimizer.name = 'lbfgs': "
@@ -177,11 +216,12 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return {
-            "seed": self.seed, "data": {"train": list(self.train), "inputs": self.inputs},
+            "seed": self.seed, "data": {"train": list(self.train), "validation": list(self.validation_data),
+                                        "inputs": self.inputs, "cable_shape": self.cable_shape},
             "model": self.model.to_dict(),
             "training": {**dataclasses.asdict(self.training), "horizons": list(self.training.horizons)},
             "optimizer": dataclasses.asdict(self.optimizer),
-            "loss": {"channels": list(self.loss.channels), "correction_weight": self.loss.correction_weight},
+            "loss": {**dataclasses.asdict(self.loss), "channels": list(self.loss.channels)},
             "solver": self.solver.to_dict(),
         }
 
@@ -190,21 +230,27 @@ def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
     """Validate a config dict (as from TOML or `TrainConfig.to_dict`). Relative data
     paths are resolved against `base_dir`."""
     check_keys("config top level", d, {"seed", "data", "model", "training", "optimizer", "loss", "solver"})
-    data = check_keys("config data", d.get("data", {}), {"train", "inputs"})
-    train = data.get("train", [])
-    if isinstance(train, str):
-        train = [train]
-    if not isinstance(train, list) or not all(isinstance(p, str) for p in train):
-        _bad("data.train", f"must be a list of dataset paths, got {train!r}")
-    if base_dir is not None:
-        train = [p if os.path.isabs(p) else os.path.normpath(os.path.join(base_dir, p)) for p in train]
+    data = check_keys("config data", d.get("data", {}), {"train", "validation", "inputs", "cable_shape"})
+
+    def paths(key):
+        v = data.get(key, [])
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, list | tuple) or not all(isinstance(p, str) for p in v):
+            _bad(f"data.{key}", f"must be a list of dataset paths, got {v!r}")
+        if base_dir is not None:
+            v = [p if os.path.isabs(p) else os.path.normpath(os.path.join(base_dir, p)) for p in v]
+        return tuple(v)
+
+    train, validation = paths("train"), paths("validation")
     try:
         model = ModelSpec.from_dict(d.get("model", {}))
     except TypeError as e:
         _bad("model", str(e))
     solver = SolverConfig.from_dict(d.get("solver", {}), "config solver", defaults=DEFAULT_SOLVER)
     return TrainConfig(
-        train=tuple(train), seed=d.get("seed", 0), inputs=data.get("inputs", "recorded"), model=model,
+        train=train, validation_data=validation, seed=d.get("seed", 0), inputs=data.get("inputs", "recorded"),
+        cable_shape=data.get("cable_shape", "auto"), model=model,
         training=section(TrainingSection, "config training", d.get("training", {})),
         optimizer=section(OptimizerSection, "config optimizer", d.get("optimizer", {})),
         loss=section(LossSection, "config loss", d.get("loss", {})),

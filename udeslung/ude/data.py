@@ -45,6 +45,7 @@ class WindowInputs(AbstractInputs):
 
 
 INPUTS = ("recorded", "controller")
+CABLE_SHAPES = ("auto", "recorded", "none")
 _REF_FIELDS = tuple(f.name for f in dataclasses.fields(DroneReference))
 
 
@@ -111,6 +112,10 @@ class Windows(eqx.Module):
       rollout of window b starts from `target[b, 0]`.
     - `inputs`: `WindowInputs` or `WindowController` (B, …). `params`: `SystemParams` (B, …).
     - `record`, `start`: (B,) int: which record and sample index the window starts at.
+    - `cable`: `(pos, vel)` (B, n, K, 3) m, m/s, world: the recorded cable shape at each
+      window's start (the dataset's `cable_pos`, `cable_vel`), or None.
+    - `tension`: `(on_drone, on_load)` (B, H+1, n, 3) N, world: the recorded end forces
+      at every sample of each window, or None.
     """
 
     ts: Float[Array, "B H1"]
@@ -119,6 +124,8 @@ class Windows(eqx.Module):
     params: SystemParams
     record: Array
     start: Array
+    cable: tuple | None = None
+    tension: tuple | None = None
 
     @property
     def size(self) -> int:
@@ -129,15 +136,47 @@ class Windows(eqx.Module):
         return jax.tree_util.tree_map(lambda x: x[idx], self)
 
 
+def has_cable_shape(ds: Dataset) -> bool:
+    """True if the record carries its cables' shape (`cable_pos` and `cable_vel`)."""
+    return getattr(ds, "cable_pos", None) is not None and getattr(ds, "cable_vel", None) is not None
+
+
+def uses_cable_shape(datasets: list[Dataset], cable_shape: str = "auto") -> bool:
+    """Whether windows of `datasets` carry the recorded cable shape (`data.cable_shape`):
+    `"auto"`: where every record has one with the same node count; `"recorded"`: every
+    record must (else `DataError`); `"none"`: never."""
+    if cable_shape not in CABLE_SHAPES:
+        raise ConfigError(f"data.cable_shape: expected one of {CABLE_SHAPES}, got {cable_shape!r}")
+    if cable_shape == "none" or not datasets:
+        return False
+    have = [has_cable_shape(ds) for ds in datasets]
+    counts = {ds.cable_pos.shape[2] for ds, h in zip(datasets, have, strict=True) if h}
+    if cable_shape == "recorded":
+        missing = [ds.source for ds, h in zip(datasets, have, strict=True) if not h]
+        if missing:
+            raise DataError(f"data.cable_shape 'recorded': record(s) {missing} carry no cable_pos/cable_vel "
+                            "arrays; use cable_shape 'auto' or 'none'")
+        if len(counts) > 1:
+            raise DataError(f"data.cable_shape 'recorded': records carry different node counts "
+                            f"{sorted(counts)}; expected one")
+    return all(have) and len(counts) == 1
+
+
 def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: int | None = None,
-                 inputs: str = "recorded") -> Windows:
+                 inputs: str = "recorded", cable_shape: str = "auto", tensions: bool = False) -> Windows:
     """Windows of `horizon_samples` intervals starting every `stride` samples
     (default: `horizon_samples`, i.e. back to back) in every record; `None` means the
     whole record (all records must then have the same length). `inputs`:
     `"recorded"` (open loop) or `"controller"` (closed loop; every record must carry
-    its controller, see `has_controller`)."""
+    its controller, see `has_controller`). `cable_shape`: whether the windows carry
+    the recorded cable shape at their starts (`uses_cable_shape`). `tensions`: carry
+    the recorded end forces (every record must have them)."""
     if inputs not in INPUTS:
         raise ConfigError(f"data.inputs: expected one of {INPUTS}, got {inputs!r}")
+    shape = uses_cable_shape(datasets, cable_shape)
+    if tensions and not all(ds.has_tensions for ds in datasets):
+        raise DataError("loss.force_weight: the end-force term needs tension labels; missing in "
+                        f"{[ds.source for ds in datasets if not ds.has_tensions]}")
     parts = []
     for ri, ds in enumerate(datasets):
         T = ds.t.shape[0]
@@ -168,11 +207,15 @@ def make_windows(datasets: list[Dataset], horizon_samples: int | None, stride: i
             inputs=win_inputs,
             params=jax.tree_util.tree_map(lambda x, w=w: np.broadcast_to(np.asarray(x), (w, *x.shape)),
                                           params),
-            record=np.full(w, ri), start=starts))
+            record=np.full(w, ri), start=starts,
+            cable=(ds.cable_pos[starts], ds.cable_vel[starts]) if shape else None,
+            tension=(ds.tension_drone[idx], ds.tension_load[idx]) if tensions else None))
     if not parts:
         raise ConfigError("training data: no windows (records too short for the horizon)")
     cat = lambda *xs: jnp.asarray(np.concatenate(xs))
-    return Windows(**{k: jax.tree_util.tree_map(cat, *[p[k] for p in parts]) for k in parts[0]})
+    joined = {k: None if parts[0][k] is None else jax.tree_util.tree_map(cat, *[p[k] for p in parts])
+              for k in parts[0]}
+    return Windows(**joined)
 
 
 class Samples(eqx.Module):
@@ -187,9 +230,13 @@ class Samples(eqx.Module):
     params: SystemParams
     tension_drone: Array | None
     tension_load: Array | None
+    cable: tuple | None = None
 
 
-def make_samples(datasets: list[Dataset], require_labels: bool = False) -> Samples:
+def make_samples(datasets: list[Dataset], require_labels: bool = False,
+                 cable_shape: str = "auto") -> Samples:
+    """Every sample of `datasets`; `cable`: the recorded cable shape `(pos, vel)`
+    (B, n, K, 3) where used (`uses_cable_shape`), else None."""
     ts, states, thrust, moment, params, td, tl = [], [], [], [], [], [], []
     labels = all(ds.has_tensions for ds in datasets)
     if require_labels and not labels:
@@ -207,7 +254,10 @@ def make_samples(datasets: list[Dataset], require_labels: bool = False) -> Sampl
             td.append(ds.tension_drone)
             tl.append(ds.tension_load)
     cat = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *xs)
-    return Samples(t=jnp.asarray(np.concatenate(ts)), state=cat(states),
+    shape = uses_cable_shape(datasets, cable_shape)
+    cable = ((jnp.asarray(np.concatenate([ds.cable_pos for ds in datasets])),
+              jnp.asarray(np.concatenate([ds.cable_vel for ds in datasets]))) if shape else None)
+    return Samples(t=jnp.asarray(np.concatenate(ts)), state=cat(states), cable=cable,
                    thrust=jnp.asarray(np.concatenate(thrust)), moment=jnp.asarray(np.concatenate(moment)),
                    params=cat(params),
                    tension_drone=jnp.asarray(np.concatenate(td)) if labels else None,

@@ -35,11 +35,11 @@ def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfi
     """Predicted states (B, H+1, …) and success flags (B,) for every window."""
     model = with_dense(model, "auto", windows=windows.ts.shape[0])
 
-    def one(ts, target, inputs, p):
+    def one(ts, target, inputs, p, cable):
         s0 = jax.tree_util.tree_map(lambda x: x[0], target)
-        return rollout(model, p, ts, s0, inputs, solver, substeps)
+        return rollout(model, p, ts, s0, inputs, solver, substeps, cable)
 
-    return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params)
+    return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params, windows.cable)
 
 
 _predict_forces = eqx.filter_jit(predict_forces)
@@ -102,7 +102,7 @@ def _rel(sq_err, sq_ref):
 
 
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
-                      inputs: str = "recorded"):
+                      inputs: str = "recorded", cable_shape: str = "auto"):
     """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
     T = ds.t.shape[0]
     if horizon_s is None:
@@ -114,7 +114,7 @@ def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float
             raise ConfigError(f"horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)",
                               field="horizon")
         k = min(k, T - 1)
-    w = make_windows([ds], k, k, inputs=inputs)
+    w = make_windows([ds], k, k, inputs=inputs, cable_shape=cable_shape)
     sub = substeps_for(solver, float(np.median(np.diff(ds.t))))
     pred, ok = rollout_windows(model, w, solver, sub)
     el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
@@ -135,13 +135,15 @@ def tension_errors(model, datasets: list[Dataset]):
 
 
 def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: SolverConfig,
-                   horizon_s: float | None = None, inputs: str = "recorded") -> dict:
-    """Figures over all `datasets` (see the module docstring), plus per record."""
+                   horizon_s: float | None = None, inputs: str = "recorded",
+                   cable_shape: str = "auto") -> dict:
+    """Figures over all `datasets` (see the module docstring), plus per record.
+    `cable_shape`: where a model with beads starts each window (`data.uses_cable_shape`)."""
     el_all, ed_all, per, failed = [], [], [], []
     stateful = bool(datasets) and is_stateful(model, datasets[0])
     sums = np.zeros(4)  # rollout forces: Σ|err_d|², Σ|F_d|², Σ|err_l|², Σ|F_l|²
     for i, ds in enumerate(datasets):
-        el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
+        el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs, cable_shape)
         for b in np.nonzero(~ok)[0]:
             failed.append(f"record {i} ('{ds.source}') window from t = {ds.t[int(w.start[b])]:.4g} s")
         el_all.append(el.ravel())
@@ -180,3 +182,28 @@ def _rmse(sq):
     if not np.all(np.isfinite(sq)):
         return None
     return float(np.sqrt(np.mean(sq)))
+
+
+def compare_with_baselines(model: TensionNetwork, datasets: list[Dataset], solver: SolverConfig,
+                           horizons, inputs: str = "recorded", cable_shape: str = "auto",
+                           baselines: dict | None = None) -> dict:
+    """`evaluate_model` of `model`, of its physics prior alone (hybrids: the correction
+    zero, `zero_correction`) and of the massless rigid cables (`RigidCable`), plus any
+    `baselines` (name → cable model), on the same windows of `datasets` at every horizon
+    of `horizons` (s, or "full"/None for whole records). Returns
+    `{horizon label: {name: figures}}`; the labels are `"1 s"`-style or `"full"`."""
+    from ..cables.rigid import RigidCable
+    from .models import zero_correction
+
+    models = {"model": model}
+    if isinstance(model, TensionNetwork) and model.spec.physics != "none":
+        models["prior"] = zero_correction(model)
+    models["massless"] = RigidCable()
+    models.update(baselines or {})
+    out = {}
+    for h in horizons:
+        hs = None if h in (None, "full") else float(h)
+        label = "full" if hs is None else f"{hs:g} s"
+        out[label] = {name: evaluate_model(m, datasets, solver, hs, inputs, cable_shape)
+                      for name, m in models.items()}
+    return out

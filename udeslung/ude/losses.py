@@ -7,11 +7,24 @@ squared; the mean is taken per channel group and the groups are averaged:
 
     L = (1/G) Σ_g  mean_{b, t>t0, components} ((ŷ_g − y_g) / σ_g)²
 
-`σ_g` (`ChannelScales`) are per component standard deviations of the recorded
-channel over the training data, floored at 10 % of the group's largest one; groups
-that are constant on the training data (e.g. the load's attitude on a level circle)
-carry no information and are left out. The sample at t0 (equal by construction)
-is excluded. This replaces the paper's sum over 48 raw entries, half of them zero.
+`σ_g` (`ChannelScales`) are chosen by `loss.scale`:
+
+- `"prior"` (`fit_prior_scales`, the default for hybrids): the RMS error of the
+  physics prior alone (correction zero) on the training windows of the selection
+  horizon, each group's one number, floored (`DEFAULT_FLOORS`: 1 mm, 1 cm/s, 1e-3 of
+  a unit quaternion, 0.01 rad/s; end forces 1 % of the force scale). The prior then
+  scores exactly 1 per group, the loss reads as the fraction of the prior's squared
+  error left, and a channel the prior already gets right (a nearly level load's
+  attitude) weighs no more than its floor allows.
+- `"spread"` (`fit_channel_scales`): per component standard deviations of the
+  recorded channel over the training data, floored at 10 % of the group's largest
+  one; groups constant on the training data carry no information and are left out.
+
+With `loss.weights` the groups are averaged with weights w_g (default 1), and where
+every record carries tension labels the **end forces** join as two more groups,
+`force_drone` and `force_load` (the model's forces along its own rollout against the
+recorded ones, weight `loss.force_weight` × `weights.force`). The sample at t0
+(equal by construction) is excluded.
 
 For the gradient checker: `trajectory_loss(params, static, batch)` is a
 pure scalar function of the trainable arrays `params` (from `models.split`); `static`
@@ -24,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
+from ..dynamics import SlungLoadSystem, external_wrenches, forces_and_accelerations, vector_field
 from ..errors import ConfigError
 from ..solve._integrate import integrate
 from ..solve.solvers import SolverConfig
@@ -35,17 +48,33 @@ from .models import DENSE, TensionNetwork, with_dense
 DEFAULT_CHANNELS = CHANNELS
 
 
+FORCE_GROUPS = ("force_drone", "force_load")
+DEFAULT_FLOORS = {"pos": 1e-3, "vel": 1e-2, "quat": 1e-3, "omega": 1e-2}
+"""Floors of the `"prior"` channel scales by quantity: m, m/s, (unit quaternion), rad/s."""
+FORCE_FLOOR = 0.01
+"""Floor of the end-force scales, as a fraction of the network's force scale."""
+
+
 class ChannelScales(eqx.Module):
-    """Per-component scales of the informative state channels.
+    """Per-component scales of the informative state channels (and end forces).
 
     `scales`: dict channel name → array of that channel's per-sample shape ((3,),
-    (4,), (n, 3) or (n, 4)). Channels absent from the dict are not in the loss.
+    (4,), (n, 3) or (n, 4); `force_drone`/`force_load`: (n, 3)). Channels absent from the
+    dict are not in the loss. `weights`: dict name → weight () (default: all 1).
     """
 
     scales: dict
+    weights: dict | None = None
 
     def names(self):
         return sorted(self.scales)
+
+    def weight(self, name):
+        return 1.0 if self.weights is None else self.weights.get(name, 1.0)
+
+    @property
+    def has_forces(self) -> bool:
+        return any(k in self.scales for k in FORCE_GROUPS)
 
 
 def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
@@ -68,6 +97,27 @@ def fit_channel_scales(states, channels=DEFAULT_CHANNELS, floor: float = 0.1,
     if not out:
         raise ConfigError("loss.channels: every selected channel is constant on the training data")
     return ChannelScales(scales=out)
+
+
+def with_forces(scales: ChannelScales, labels_drone, labels_load, weights: dict | None = None
+                ) -> ChannelScales:
+    """`scales` (`"spread"`) with the end-force groups added, each scaled by the RMS
+    force norm of its labels (B, n, 3) N, and `weights` (name → weight, default 1)."""
+    rms = lambda x: jnp.sqrt(jnp.mean(jnp.sum(jnp.asarray(x) ** 2, -1)))
+    out = {**scales.scales, "force_drone": rms(labels_drone), "force_load": rms(labels_load)}
+    return ChannelScales(scales=out, weights=None if weights is None
+                         else {k: float(weights.get(k, 1.0)) for k in out})
+
+
+def resolved_weights(loss_section, forces: bool) -> dict:
+    """Group weights from a `LossSection`: `weights[channel]` (default 1) for every
+    state channel; for `force_drone` and `force_load`, `weights["force"]` (default 1)
+    × `force_weight` (when `forces`)."""
+    w = {c: float(loss_section.weights.get(c, 1.0)) for c in loss_section.channels}
+    if forces:
+        f = float(loss_section.weights.get("force", 1.0)) * float(loss_section.force_weight)
+        w.update({k: f for k in FORCE_GROUPS})
+    return w
 
 
 class LossStatic(eqx.Module):
@@ -95,13 +145,14 @@ def substeps_for(solver: SolverConfig, sample_dt: float) -> int:
     return max(1, int(round(sample_dt / solver.dt))) if solver.dt else 1
 
 
-def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: int = 1):
+def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: int = 1, cable=None):
     """Integrate one window from `state0` at `ts[0]`, saving at `ts`. Returns
     `(states (H+1, …), ok)` with `ok` False if the solver failed or went non-finite.
 
     Only the drones and the load of `state0` are used: a cable model with its own
-    state (beads) starts from `model.init_state` of them (recorded data holds no cable
-    state), and the returned states carry that cable state.
+    state (beads) starts from the recorded cable shape `cable = (pos, vel)` (n, K, 3)
+    where given (`state_from_nodes`), else from `model.init_state` of the bodies, and
+    the returned states carry that cable state.
 
     With `solver.method == "rk4"` the steps are exactly `substeps` equal steps per
     sample interval, every step kept (`udeslung.solve.integrate`, `save_steps=True`),
@@ -110,11 +161,31 @@ def rollout(model, params, ts, state0, inputs, solver: SolverConfig, substeps: i
     """
     system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
     state0 = SystemState(drones=state0.drones, load=state0.load,
-                         cable=model.init_state(params, state0.drones, state0.load))
+                         cable=start_cable(model, params, state0, cable))
     out = integrate(vector_field, state0, ts, solver, system,
                     substeps=substeps if solver.method == "rk4" else None, save_steps=True)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(out.ys)]))
     return out.ys, (out.result == diffrax.RESULTS.successful) & finite
+
+
+def start_cable(model, params, state0, cable=None):
+    """The cable model's state at a window's start: from the recorded shape `cable =
+    (pos, vel)` (n, K, 3) where given, else `model.init_state`."""
+    if cable is None:
+        return model.init_state(params, state0.drones, state0.load)
+    return model.state_from_nodes(params, state0.drones, state0.load, cable[0], cable[1])
+
+
+def rollout_forces_along(model, params, ts, states, inputs):
+    """The cable forces of `model` at every saved state of one rollout: `(on_drone,
+    on_load)` (H+1, n, 3) N world."""
+    system = SlungLoadSystem(params=params, cable=model, inputs=inputs)
+
+    def at(t, state):
+        _, _, cf, _ = forces_and_accelerations(t, state, system)
+        return cf.on_drone, cf.on_load
+
+    return jax.vmap(at)(ts, states)
 
 
 def _channel(state, name):
@@ -122,26 +193,43 @@ def _channel(state, name):
     return getattr(state.load if body == "load" else state.drones, k)
 
 
-def window_errors(pred, target, scales: ChannelScales):
-    """Mean squared scaled error per channel group (excluding t0): dict name → ()."""
+def window_errors(pred, target, scales: ChannelScales, forces=None, labels=None):
+    """Mean squared scaled error per channel group (excluding t0): dict name → ().
+    `forces`, `labels`: the model's and the recorded end forces `(on_drone, on_load)`
+    (H+1, n, 3) N, for the groups `force_drone`, `force_load` of `scales`."""
     out = {}
     for name, sc in scales.scales.items():
-        e = (_channel(pred, name)[1:] - _channel(target, name)[1:]) / sc[None]
+        if name in FORCE_GROUPS:
+            if forces is None:
+                continue
+            j = FORCE_GROUPS.index(name)
+            e = (forces[j][1:] - labels[j][1:]) / (sc if sc.ndim == 0 else sc[None])
+        else:
+            e = (_channel(pred, name)[1:] - _channel(target, name)[1:]) / (sc if sc.ndim == 0 else sc[None])
         out[name] = jnp.mean(e**2)
     return out
+
+
+def combine_errors(errs: dict, scales: ChannelScales):
+    """The weighted mean Σ w_g e_g / Σ w_g of per-group errors `errs` (`window_errors`)."""
+    w = {k: scales.weight(k) for k in errs}
+    total = sum(w.values())
+    return sum(w[k] * v for k, v in errs.items()) / total
 
 
 def trajectory_loss_terms(params, static: LossStatic, batch: Windows):
     """Per-window loss (B,) and success flags (B,) (failed windows give NaN/inf loss)."""
     model = with_dense(eqx.combine(params, static.model), static.dense, windows=batch.ts.shape[0])
+    forces = static.scales.has_forces and batch.tension is not None
 
-    def one(ts, target, inputs, p):
+    def one(ts, target, inputs, p, cable, tension):
         state0 = jax.tree_util.tree_map(lambda x: x[0], target)
-        pred, ok = rollout(model, p, ts, state0, inputs, static.solver, static.substeps)
-        errs = window_errors(pred, target, static.scales)
-        return jnp.mean(jnp.stack(list(errs.values()))), ok
+        pred, ok = rollout(model, p, ts, state0, inputs, static.solver, static.substeps, cable)
+        f = rollout_forces_along(model, p, ts, pred, inputs) if forces else None
+        errs = window_errors(pred, target, static.scales, f, tension)
+        return combine_errors(errs, static.scales), ok
 
-    return jax.vmap(one)(batch.ts, batch.target, batch.inputs, batch.params)
+    return jax.vmap(one)(batch.ts, batch.target, batch.inputs, batch.params, batch.cable, batch.tension)
 
 
 def correction_penalty(params, static: LossStatic):
@@ -215,3 +303,54 @@ def tension_loss(params, static: TensionStatic, samples: Samples):
         return ld
     ll = jnp.mean(jnp.sum((lo - samples.tension_load) ** 2, -1)) / static.rms_load**2
     return 0.5 * (ld + ll)
+
+
+@eqx.filter_jit
+def _prior_errors(model, windows: Windows, solver: SolverConfig, substeps: int, channels: tuple,
+                  forces: bool):
+    """Per-group mean squared errors (B,) and success flags (B,) of `model`'s rollouts."""
+    unit = ChannelScales(scales={c: jnp.ones(()) for c in channels + (FORCE_GROUPS if forces else ())})
+
+    def one(ts, target, inputs, p, cable, tension):
+        state0 = jax.tree_util.tree_map(lambda x: x[0], target)
+        pred, ok = rollout(model, p, ts, state0, inputs, solver, substeps, cable)
+        f = rollout_forces_along(model, p, ts, pred, inputs) if forces else None
+        return window_errors(pred, target, unit, f, tension), ok
+
+    return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params, windows.cable,
+                         windows.tension)
+
+
+def fit_prior_scales(prior, windows: Windows, solver: SolverConfig, substeps: int, channels=DEFAULT_CHANNELS,
+                     floors: dict | None = None, weights: dict | None = None, force_scale: float = 1.0,
+                     forces: bool = False) -> ChannelScales:
+    """`"prior"` channel scales (module docstring): each group's RMS error of the cable
+    model `prior` (a hybrid with its correction zero) over the rollouts of `windows`,
+    floored by `floors` (channel name or quantity → value; defaults `DEFAULT_FLOORS`,
+    end forces `FORCE_FLOOR · force_scale` N). `forces`: add the end-force groups
+    (`windows.tension` must be set). Raises `SolverError` if a prior rollout fails."""
+    from ..errors import SolverError
+
+    for name in channels:
+        if name not in CHANNELS:
+            raise ConfigError(f"loss.channels: unknown channel {name!r}; allowed {CHANNELS}")
+    if forces and windows.tension is None:
+        raise ConfigError("fit_prior_scales: forces=True needs windows with tension labels")
+    errs, ok = _prior_errors(prior, windows, solver, int(substeps), tuple(channels), bool(forces))
+    ok = np.asarray(ok)
+    errs = {k: np.asarray(v) for k, v in errs.items()}
+    bad = ~ok | ~np.all(np.isfinite(np.stack(list(errs.values()))), axis=0)
+    if np.all(bad):
+        raise SolverError("loss.scale 'prior': every rollout of the physics prior failed on the selection "
+                          "windows; use loss.scale = 'spread'")
+    floors = dict(floors or {})
+    out = {}
+    for k, e in errs.items():
+        if k in FORCE_GROUPS:
+            floor = floors.get("force", FORCE_FLOOR * force_scale)
+        else:
+            floor = floors.get(k, DEFAULT_FLOORS[k.split("_")[1]])
+        rms = float(np.sqrt(np.mean(e[~bad])))
+        out[k] = jnp.asarray(max(rms, floor))
+    return ChannelScales(scales=out, weights=None if weights is None
+                         else {k: float(weights.get(k, 1.0)) for k in out})

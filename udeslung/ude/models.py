@@ -24,9 +24,9 @@ One `TensionNetwork` class covers the variants, chosen by a `ModelSpec`:
   cable inertia, drag). `physics="chain"` (`kind="massive"` only): a cable *with mass
   and its own state*, `RigidChainCable` with `beads` beads per cable (bead positions
   and velocities join the state), the corrections acting while the link forces are
-  solved. The beads start on the straight line of every window (`init_state`);
-  recorded data holds no cable state, so such a model trains on trajectories only
-  (`training.mode = "ude"`). `physics="none"` with `output="structured"`:
+  solved. The beads start every window on the record's cable shape where it carries
+  one (`state_from_nodes`), else on the chain's static shape between the measured
+  ends (`cable_start = "static"`, `init_state`). `physics="none"` with `output="structured"`:
   `T = soft₊(force_scale·(1 + z₀))`.
 
 `soft₊(x) = ε·log(1 + e^{x/ε})` with ε = 1 % of `force_scale` keeps T ≥ 0 and differs
@@ -43,7 +43,7 @@ import jax.numpy as jnp
 
 from .._validate import flag, integer, number
 from ..cables._base import AbstractCableModel, CableForces, Correction, soft_plus
-from ..cables.chain import RigidChainCable
+from ..cables.chain import STARTS, RigidChainCable
 from ..cables.elastic import ElasticCable
 from ..cables.rigid import RigidCable, cable_geometry
 from ..errors import ConfigError
@@ -70,6 +70,9 @@ class ModelSpec:
     - `rigid_alpha`: Baumgarte rate (1/s) for `physics="rigid"` and `"chain"`.
     - `beads` (≥ 1) and `min_bead_mass` (> 0 kg, bead inertia floor): the chain
       prior of `physics="chain"` (`RigidChainCable`); unused otherwise.
+    - `cable_start`: where the chain's beads start a window whose record carries no
+      cable shape: `"static"` (the chain's static shape between the window's first
+      drone and attachment positions) or `"straight"` (the chord).
     """
 
     kind: str = "massless"
@@ -83,6 +86,7 @@ class ModelSpec:
     rigid_alpha: float = 10.0
     beads: int = 1
     min_bead_mass: float = 1e-3
+    cable_start: str = "static"
 
     def __post_init__(self):
         for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
@@ -100,6 +104,8 @@ class ModelSpec:
             raise ConfigError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")
         integer("model.beads", self.beads, 1)
+        if self.cable_start not in STARTS:
+            raise ConfigError(f"model.cable_start: expected one of {STARTS}, got {self.cable_start!r}")
         number("model.min_bead_mass", self.min_bead_mass, above=0, unit=" kg")
 
     @property
@@ -118,7 +124,8 @@ class ModelSpec:
         if self.physics == "elastic":
             return ElasticCable()
         if self.physics == "chain":
-            return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass)
+            return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass,
+                                   start=self.cable_start)
         return None
 
     @property
@@ -223,9 +230,14 @@ class TensionNetwork(AbstractCableModel):
         return self.spec.prior()
 
     def init_state(self, params, drones, load):
-        """The prior's own state (the chain's beads on the straight cable lines), or
+        """The prior's own state (the chain's beads, `ModelSpec.cable_start`), or
         None (stateless)."""
         return None if self.prior is None else self.prior.init_state(params, drones, load)
+
+    def state_from_nodes(self, params, drones, load, node_pos, node_vel):
+        """The prior's state on a measured cable shape (`AbstractCableModel.state_from_nodes`)."""
+        return (None if self.prior is None
+                else self.prior.state_from_nodes(params, drones, load, node_pos, node_vel))
 
     def kinetic_energy(self, params, state):
         """The prior's (its beads'); the learned corrections store no energy."""

@@ -242,7 +242,8 @@ def train_direct(problem: UDEProblem, iterations: int = 500, learning_rate: floa
     iterations = integer("train_direct.iterations", iterations, 1)
     cfg = config_from_dict({
         "model": problem.model.spec.to_dict(),
-        "training": {"mode": "direct", "iterations": iterations, "checkpoint_every": iterations},
+        "training": {"mode": "direct", "iterations": iterations, "checkpoint_every": iterations,
+                     "validation": 0.0, "select_best": False, "validate_every": iterations},
         "optimizer": {"name": "adam", "learning_rate": learning_rate, "schedule": "constant"},
     })
     network = eqx.combine(problem.theta, problem.model)

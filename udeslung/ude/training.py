@@ -14,6 +14,16 @@ Gradients are reverse-mode autodiff through `diffrax.diffeqsolve` with the adjoi
 `SolverConfig.adjoint` (recursive checkpointing by default). Windows are batched
 under `vmap`. One jitted step per curriculum stage: no recompiles inside a stage.
 
+**Model selection: never worse than the start.** A selection set is held out
+(`data.validation` records, or the last `training.validation` fraction of every
+record in time; with neither, the training windows of the last horizon). Before the
+first step the physics prior alone (a hybrid with its correction zero) and the
+initial network are scored on it; every `training.validate_every` iterations and at
+the end the current model is, and the best is what training returns
+(`training.select_best`). The score is the loss itself (trajectory windows of the
+last horizon; the tension loss in direct training), so the returned model is never
+worse on the selection set than the prior the hybrid starts from.
+
 **Determinism.** Network initialisation and mini-batches come from one PRNG key
 (`seed`): the key for iteration k is `fold_in(key, k)`, so a resumed run draws the
 same batches as an uninterrupted one. Checkpoints hold the model, optimiser state,
@@ -44,15 +54,20 @@ from .data import Samples, Windows, check_compatible, make_samples, make_windows
 from .features import cable_features, fit_normalisation
 from .lbfgs import Evaluation, lbfgs_optimizer, lbfgs_step, strong_state
 from .losses import (
+    ChannelScales,
     LossStatic,
     fit_channel_scales,
+    fit_prior_scales,
     penalised_loss,
+    resolved_weights,
+    start_cable,
     substeps_for,
     tension_loss,
     tension_static,
     trajectory_loss_terms,
+    with_forces,
 )
-from .models import TensionNetwork, split
+from .models import TensionNetwork, split, zero_correction
 
 CHECKPOINT = "checkpoint.ckpt"
 
@@ -162,8 +177,24 @@ def _direct_value_grad(params, static, samples: Samples):
     return loss, grads, optax.tree.norm(grads)
 
 
+_tension_loss_jit = eqx.filter_jit(tension_loss)
+_score_terms = eqx.filter_jit(trajectory_loss_terms)
+
+
+@eqx.filter_jit
+def _cable_states(model, samples: Samples):
+    """The cable model's own state at every sample (B, …): `losses.start_cable`."""
+    return jax.vmap(lambda p, s, c: start_cable(model, p, s, c))(samples.params, samples.state, samples.cable)
+
+
 @dataclasses.dataclass
 class TrainResult:
+    """`model`: the selected model (`training.select_best`: the best on the selection
+    set, possibly the prior; else the last iterate). `selection`: how it was chosen —
+    `on` (what the selection set is), `prior` / `initial` (their scores), `best`,
+    `best_iteration` (0: the start; k: after k iterations), `last` (the last iterate's
+    score), `scores` (iteration → score)."""
+
     model: TensionNetwork
     history: list
     iterations: int
@@ -171,19 +202,48 @@ class TrainResult:
     final_loss: float
     interrupted: bool
     n: int
+    selection: dict | None = None
+
+
+def split_in_time(datasets: list[Dataset], fraction: float) -> tuple[list[Dataset], list[Dataset]]:
+    """`(first parts, last parts)`: every record cut at the sample nearest to
+    `(1 − fraction)` of its duration; the two parts share the sample at the cut."""
+    head, tail = [], []
+    for ds in datasets:
+        T = ds.t.shape[0]
+        cut = int(round((1.0 - fraction) * (T - 1)))
+        if cut < 3 or cut > T - 4:  # a part's input spline needs 4 samples
+            raise ConfigError(f"training.validation: a held-out fraction {fraction} of record {ds.source} "
+                              f"({T} samples) leaves fewer than 4 samples on one side; use data.validation "
+                              "records, a different fraction, or 0 (select on the training windows)")
+        head.append(ds.slice(0, cut + 1))
+        tail.append(ds.slice(cut, T))
+    return head, tail
 
 
 def _record_dt(datasets):
     return float(np.median(np.diff(datasets[0].t)))
 
 
+def _horizon_samples(h, datasets) -> tuple[int, float]:
+    """(samples, seconds) of horizon `h` (s, or "full") on `datasets`: at most the
+    shortest record; "full" needs records of one length."""
+    lengths = sorted({ds.t.shape[0] for ds in datasets})
+    dt = _record_dt(datasets)
+    if h == "full":
+        if len(lengths) > 1:
+            raise ConfigError(f"training.horizons: 'full' means whole records, but the records have "
+                              f"{len(lengths)} different lengths ({lengths[0]}..{lengths[-1]} samples); "
+                              "give the horizons in seconds")
+        k = lengths[0] - 1
+    else:
+        k = min(max(1, int(round(float(h) / dt))), lengths[0] - 1)
+    return k, k * dt
+
+
 def _stage_horizon(cfg, datasets, stage) -> tuple[int, float]:
     """(samples, seconds) of curriculum stage `stage`."""
-    tmax = min(ds.t.shape[0] for ds in datasets) - 1
-    h = cfg.training.horizons[stage]
-    dt = _record_dt(datasets)
-    k = tmax if h == "full" else min(max(1, int(round(float(h) / dt))), tmax)
-    return k, k * dt
+    return _horizon_samples(cfg.training.horizons[stage], datasets)
 
 
 def _plateau(history, stage, stage_start, it, tr) -> bool:
@@ -209,13 +269,21 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None,
                  progress: Callable[[str], None] | None = None,
                  should_stop: Callable[[], bool] | None = None, progress_every: int = 10,
-                 init_model: TensionNetwork | None = None):
+                 init_model: TensionNetwork | None = None, validation: list[Dataset] | None = None):
         if init_model is not None and init_model.spec != cfg.model:
             raise ConfigError(f"init_model: its spec {init_model.spec} is not the config's model {cfg.model}")
         self.init_model = init_model
         self.cfg = cfg
         self.datasets = list(datasets)
         self.n = check_compatible(self.datasets)
+        if validation:
+            self.validation, self.selection_on = list(validation), "validation records"
+            check_compatible(self.validation, self.n)
+        elif cfg.training.validation > 0:
+            self.datasets, self.validation = split_in_time(self.datasets, cfg.training.validation)
+            self.selection_on = f"the last {cfg.training.validation:g} of every training record (held out)"
+        else:
+            self.validation, self.selection_on = None, "the training windows of the last horizon"
         self.run_dir = run_dir
         if run_dir is not None:
             os.makedirs(run_dir, exist_ok=True)
@@ -231,12 +299,29 @@ class Trainer:
             self.phases = [("direct", tr.direct_iterations), ("ude", tr.iterations)]
         self.phases = [(p, k) for p, k in self.phases if k > 0]
         self.total = sum(k for _, k in self.phases)
-        if any(p == "direct" for p, _ in self.phases):
-            self.samples = make_samples(self.datasets, require_labels=True)
-        else:
-            self.samples = make_samples(self.datasets)
+        self.direct_only = all(p == "direct" for p, _ in self.phases)
+        direct = any(p == "direct" for p, _ in self.phases)
+        self.samples = make_samples(self.datasets, require_labels=direct, cable_shape=cfg.cable_shape)
+        self.val_samples = (make_samples(self.validation, require_labels=direct, cable_shape=cfg.cable_shape)
+                            if self.validation is not None else None)
+        self.forces = (not self.direct_only and cfg.loss.force_weight > 0
+                       and all(ds.has_tensions for ds in self.datasets))
+        self.weights = resolved_weights(cfg.loss, self.forces)
+        scale = cfg.loss.scale if cfg.loss.scale != "auto" else ("prior" if cfg.model.physics != "none"
+                                                                  else "spread")
+        if scale == "prior" and cfg.model.physics == "none":
+            raise ConfigError("loss.scale: 'prior' needs a hybrid (model.physics other than 'none'), "
+                              "whose prior's errors set the scales; use 'spread'")
+        self.scale_mode = scale
         self.scales = fit_channel_scales(self.samples.state, cfg.loss.channels)
+        if self.forces:
+            self.scales = with_forces(self.scales, self.samples.tension_drone, self.samples.tension_load,
+                                      self.weights)
+        elif cfg.loss.weights:
+            self.scales = ChannelScales(scales=self.scales.scales,
+                                        weights={k: self.weights.get(k, 1.0) for k in self.scales.scales})
         self._contexts: dict = {}
+        self._selection = None
 
     @property
     def checkpoint_path(self):
@@ -250,11 +335,84 @@ class Trainer:
             start += k
         return self.phases[-1][0], start - self.phases[-1][1], self.phases[-1][1]
 
-    def _save(self, model, opt_state, key, counters, history, wall):
+    def _save(self, model, opt_state, key, counters, history, wall, best_model, selection):
         if self.checkpoint_path is None:
             return
-        save_checkpoint(self.checkpoint_path, (model, opt_state, key),
-                        {**counters, "history": history, "wall_s": wall, "seed": self.cfg.seed})
+        save_checkpoint(self.checkpoint_path, (model, opt_state, key, best_model),
+                        {**counters, "history": history, "wall_s": wall, "seed": self.cfg.seed,
+                         "selection": selection})
+
+    # -- model selection -------------------------------------------------------------------
+
+    def _selection_context(self, static_model):
+        """The selection set's windows (or samples, direct training) and loss statics."""
+        if self._selection is not None:
+            return self._selection
+        cfg = self.cfg
+        if self.direct_only:
+            samples = self.val_samples if self.val_samples is not None else self.samples
+            samples = self._with_cable_state(static_model, samples)
+            self._selection = {"samples": samples, "static": tension_static(static_model, samples)}
+            return self._selection
+        last = len(cfg.training.horizons) - 1
+        if self.validation is not None:
+            h = cfg.training.horizons[last]
+            lengths = [ds.t.shape[0] - 1 for ds in self.validation]
+            dt = _record_dt(self.validation)
+            k = min(lengths) if h == "full" else min(max(1, int(round(float(h) / dt))), min(lengths))
+            windows = make_windows(self.validation, k, k, inputs=cfg.inputs, cable_shape=cfg.cable_shape,
+                                   tensions=self.forces and all(ds.has_tensions for ds in self.validation))
+            datasets = self.validation
+        else:
+            k, _ = _stage_horizon(cfg, self.datasets, last)
+            stride = max(1, int(round(cfg.training.stride * k)))
+            windows = make_windows(self.datasets, k, stride, inputs=cfg.inputs, cable_shape=cfg.cable_shape,
+                                   tensions=self.forces)
+            datasets = self.datasets
+        self._selection = {"windows": windows, "horizon_s": k * _record_dt(datasets),
+                           "substeps": substeps_for(cfg.solver, _record_dt(datasets))}
+        return self._selection
+
+    def _fit_scales(self, static_model, params):
+        """The `"prior"` scales: the prior's errors on the training windows of the last horizon."""
+        cfg = self.cfg
+        last = len(cfg.training.horizons) - 1
+        k, _ = _stage_horizon(cfg, self.datasets, last)
+        stride = max(1, int(round(cfg.training.stride * k)))
+        windows = make_windows(self.datasets, k, stride, inputs=cfg.inputs, cable_shape=cfg.cable_shape,
+                               tensions=self.forces)
+        prior = zero_correction(eqx.combine(params, static_model))
+        self.progress(f"loss scales: the physics prior's errors on {windows.size} training windows of "
+                      f"{k * _record_dt(self.datasets):.3g} s")
+        sub = substeps_for(cfg.solver, _record_dt(self.datasets))
+        self.scales = fit_prior_scales(prior, windows, cfg.solver, sub, cfg.loss.channels,
+                                       floors=cfg.loss.floors, weights=self.weights,
+                                       force_scale=float(static_model.norm.force_scale), forces=self.forces)
+
+    def _score(self, params, static_model) -> float:
+        """The selection loss of `params` (inf if a rollout fails)."""
+        ctx = self._selection_context(static_model)
+        if self.direct_only:
+            return float(_tension_loss_jit(params, ctx["static"], ctx["samples"]))
+        static = LossStatic(model=static_model, solver=self.cfg.solver, scales=self.scales,
+                            substeps=ctx["substeps"])
+        terms, ok = _score_terms(params, static, ctx["windows"])
+        terms, ok = np.asarray(terms), np.asarray(ok)
+        if not np.all(ok & np.isfinite(terms)):
+            return float("inf")
+        return float(np.mean(terms))
+
+    def _with_cable_state(self, static_model, samples: Samples) -> Samples:
+        """`samples` whose states carry the cable model's own state (beads), from the
+        recorded cable shape or `init_state` (stateless models: unchanged)."""
+        model = static_model
+        first = jax.tree_util.tree_map(lambda x: x[0], samples)
+        probe = jax.eval_shape(lambda: start_cable(model, first.params, first.state, first.cable))
+        if probe is None:
+            return samples
+        cable = _cable_states(model, samples)
+        state = dataclasses.replace(samples.state, cable=cable)
+        return dataclasses.replace(samples, state=state)
 
     def run(self, resume: bool = False) -> TrainResult:
         cfg, tr = self.cfg, self.cfg.training
@@ -265,12 +423,14 @@ class Trainer:
         history: list = []
         counters = {"next_iteration": 0, "stage": 0, "stage_start": 0}
         wall_before = 0.0
+        selection = None
         if resume:
             header, _ = read_header(self.checkpoint_path)
             k = dict(self.phases).get(header.get("opt_phase"), self.phases[0][1])
             opt = make_optimizer(cfg, k)
-            like = (model, init_opt_state(opt, split(model)[0]), key)
-            header, (model, opt_state, key) = load_checkpoint(self.checkpoint_path, like)
+            like = (model, init_opt_state(opt, split(model)[0]), key, model)
+            header, (model, opt_state, key, best_model) = load_checkpoint(self.checkpoint_path, like)
+            selection = header["selection"]
             init_key, batch_key = jax.random.split(key)
             history = header["history"]
             counters = {k: header[k] for k in ("next_iteration", "stage", "stage_start", "opt_phase")}
@@ -278,6 +438,13 @@ class Trainer:
             self.progress(f"resumed from {self.checkpoint_path} at iteration {counters['next_iteration']}")
         _check_finite_model(model)
         params, static_model = split(model)
+        if any(p == "direct" for p, _ in self.phases):
+            self.samples = self._with_cable_state(static_model, self.samples)
+        if self.scale_mode == "prior" and not self.direct_only:
+            self._fit_scales(static_model, params)
+        if selection is None:
+            selection, best_model = self._initial_selection(model, params, static_model)
+        best_params = split(best_model)[0]
         it = counters["next_iteration"]
         interrupted = False
         cur_phase = None
@@ -366,6 +533,14 @@ class Trainer:
                     opt_state = init_opt_state(opt, params)
             it += 1
             model = eqx.combine(params, static_model)
+            if it % tr.validate_every == 0 or it == self.total:
+                score = self._score(params, static_model)
+                entry["selection"] = score
+                selection["scores"][str(it)] = score
+                selection["last"] = score
+                if score < selection["best"]:
+                    selection.update(best=score, best_iteration=it)
+                    best_params = params
             if it % self.progress_every == 0 or it == self.total:
                 now = time.perf_counter()
                 self.progress(f"iteration {it}/{self.total} [{phase}"
@@ -377,17 +552,47 @@ class Trainer:
                 if not _is_finite(params):  # the last update is checked by no later loss
                     self._fail(it - 1, "the update made the parameters non-finite (NaN or inf)")
                 self._save(model, opt_state, key, counters, history,
-                           wall_before + time.perf_counter() - t_start)
+                           wall_before + time.perf_counter() - t_start,
+                           eqx.combine(best_params, static_model), selection)
             if stop and it < self.total:
                 interrupted = True
                 self.progress(f"interrupted: checkpoint saved at iteration {it}"
                               + (f" ({self.checkpoint_path}); `run(resume=True)` continues it"
                                  if self.checkpoint_path else ""))
                 break
-        model = eqx.combine(params, static_model)
+        model = eqx.combine(best_params if tr.select_best else params, static_model)
+        if not interrupted:
+            which = "the best on the selection set" if tr.select_best else "the last iterate"
+            at = selection["best_iteration"] if tr.select_best else it
+            self.progress(f"selected: {which}, iteration {at} "
+                          f"(score {selection['best'] if tr.select_best else selection['last']:.4g}; "
+                          f"physics prior {selection['prior'] if selection['prior'] is not None else 'n/a'}"
+                          f"; on {selection['on']})")
         return TrainResult(model=model, history=history, iterations=it,
                            wall_s=wall_before + time.perf_counter() - t_start,
-                           final_loss=float(last_loss), interrupted=interrupted, n=self.n)
+                           final_loss=float(last_loss), interrupted=interrupted, n=self.n,
+                           selection={**selection, "selected": "best" if tr.select_best else "last"})
+
+    def _initial_selection(self, model, params, static_model):
+        """Score the physics prior (hybrids) and the initial model: `(selection, best model)`."""
+        hybrid = self.cfg.model.physics != "none"
+        zero = split(zero_correction(model))[0]
+        same = all(bool(np.array_equal(np.asarray(a), np.asarray(b)))
+                   for a, b in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(zero),
+                                   strict=True))
+        prior = self._score(zero, static_model) if hybrid else None
+        initial = prior if (hybrid and same) else self._score(params, static_model)
+        sel = {"on": self.selection_on, "prior": prior, "initial": initial, "scores": {"0": initial},
+               "last": initial}
+        if hybrid and prior <= initial:
+            sel.update(best=prior, best_iteration=0, start="prior")
+            best = zero_correction(model)
+        else:
+            sel.update(best=initial, best_iteration=0, start="initial")
+            best = model
+        self.progress(f"selection set: {self.selection_on}; score of the "
+                      + (f"physics prior {prior:.4g}, " if hybrid else "") + f"initial model {initial:.4g}")
+        return sel, best
 
     def _usable(self, it, batch: Windows, weights, terms, ok):
         """`(batch, weights)`, or (policy `skip`) copies without the windows whose solve
@@ -467,14 +672,15 @@ class Trainer:
             return {"static": tension_static(static_model, self.samples)}
         k, hs = _stage_horizon(self.cfg, self.datasets, stage)
         stride = max(1, int(round(self.cfg.training.stride * k)))
-        windows = make_windows(self.datasets, k, stride, inputs=self.cfg.inputs)
+        windows = make_windows(self.datasets, k, stride, inputs=self.cfg.inputs,
+                               cable_shape=self.cfg.cable_shape, tensions=self.forces)
         solver = self.cfg.solver
         lam = self.cfg.loss.correction_weight
         penalty = None
         if lam:
             s = self.samples
             penalty = Samples(t=s.t, state=s.state, thrust=s.thrust, moment=s.moment, params=s.params,
-                              tension_drone=None, tension_load=None)
+                              tension_drone=None, tension_load=None, cable=None)
         static = LossStatic(model=static_model, solver=solver, scales=self.scales,
                             substeps=substeps_for(solver, _record_dt(self.datasets)),
                             penalty_samples=penalty, penalty_weight=float(lam))
@@ -519,5 +725,5 @@ def _check_finite_model(model):
 
 def train(cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None, resume: bool = False,
           **kw) -> TrainResult:
-    """Train per `cfg` (see `Trainer`)."""
+    """Train per `cfg` (see `Trainer`; `validation=` held-out records)."""
     return Trainer(cfg, datasets, run_dir=run_dir, **kw).run(resume=resume)

@@ -1,0 +1,189 @@
+"""Learning on records udeslung did not make: a chain hybrid trained on MuJoCo records.
+
+The records come from the MuJoCo scene (`udeslung.engines.mujoco_record`: the seed
+system, each cable a chain of `--links` rigid rods on ball joints, flown by the
+geometric controller): training on two circles at two cable masses and a hover, model
+selection on the held-out last 20 % of each, testing on an unseen lemniscate and an
+unseen cable mass. Judged in open-loop windows (recorded thrusts and moments) of 1 s
+and 2.5 s, beside the model's own physics prior (the same chain, correction zero, the
+same bead count and start), the massless rigid cables, and the physics chain with
+`--reference-beads` beads started from the recorded cable shape (the expensive model).
+
+    python experiments/external_ude.py --out runs/external [--beads 4] [--iterations 80]
+        [--duration 6] [--links 15] [--doc docs/external.md]
+
+Writes `records/*.npz`, the training run (`run/`), `results.json` and, with `--doc`,
+the generated report (machine and date in it).
+"""
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import time
+
+import jax
+import numpy as np
+
+import udeslung as u
+from udeslung.cables import RigidChainCable
+from udeslung.control.trajectories import Figure8, Hover, HoverThenCircle
+from udeslung.data.dataset import load_dataset, save_dataset
+from udeslung.engines import mujoco_record
+from udeslung.ude import compare_with_baselines, config_from_dict
+from udeslung.ude.data import make_windows
+from udeslung.ude.evaluation import rollout_windows
+from udeslung.ude.losses import substeps_for
+from udeslung.ude.training import Trainer
+
+TRAIN = (("circle_m0.05", 0.05, lambda: HoverThenCircle(radius=1.0, speed=1.5, ramp=2.0)),
+         ("circle_m0.2", 0.2, lambda: HoverThenCircle(radius=1.0, speed=1.5, ramp=2.0)),
+         ("hover_m0.1", 0.1, lambda: Hover()))
+TEST = (("lemniscate_m0.1", 0.1, lambda: Figure8(amplitude=1.0, period=6.0)),
+        ("circle_m0.15", 0.15, lambda: HoverThenCircle(radius=1.2, speed=1.8, ramp=2.0)))
+
+
+def _records(out, spec, duration, links):
+    os.makedirs(out, exist_ok=True)
+    got = []
+    for name, mass, traj in spec:
+        path = os.path.join(out, f"{name}.npz")
+        if not os.path.exists(path):
+            t0 = time.perf_counter()
+            ds = mujoco_record(u.presets.seed(cable_mass=mass), traj(), duration=duration, links=links,
+                               source=name)
+            save_dataset(path, ds)
+            print(f"  {name}: {time.perf_counter() - t0:.1f} s of MuJoCo", flush=True)
+        got.append(load_dataset(path))
+    return got
+
+
+def _config(beads, iterations):
+    return config_from_dict({
+        "seed": 0,
+        "data": {"train": ["<memory>"], "inputs": "recorded", "cable_shape": "auto"},
+        "model": {"kind": "massive", "output": "structured", "physics": "chain", "beads": beads,
+                  "width": 24, "depth": 1, "final_init": 0.0, "min_bead_mass": 1e-3},
+        "training": {"mode": "ude", "iterations": iterations, "horizons": [0.2, 0.5, 1.0], "stride": 0.5,
+                     "batch_size": 24,
+                     "validation": 0.2, "validate_every": 10, "checkpoint_every": 10, "patience": 15,
+                     "min_stage_iterations": 20},
+        "optimizer": {"name": "adam", "learning_rate": 3e-3, "schedule": "cosine", "clip_norm": 1.0},
+        "loss": {"channels": ["load_pos", "load_vel", "drone_pos", "drone_vel"], "force_weight": 1.0},
+        "solver": {"method": "rk4", "dt": 0.01},
+    })
+
+
+def _cost(model, ds, solver, horizon_s=1.0, repeats=5):
+    """Median wall time (s) of one `horizon_s` open-loop rollout (compile apart)."""
+    k = int(round(horizon_s / float(np.median(np.diff(ds.t)))))
+    w = make_windows([ds], k, k, cable_shape="auto").take(np.array([0]))
+    sub = substeps_for(solver, float(np.median(np.diff(ds.t))))
+    jax.block_until_ready(rollout_windows(model, w, solver, sub))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(rollout_windows(model, w, solver, sub))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _mujoco_version():
+    import mujoco
+
+    return mujoco.__version__
+
+
+def _doc(res, path):
+    rows = ["| test records, open loop | model | load / drone position RMSE (cm) | drone-end / load-end "
+            "force (%) |", "|---|---|---|---|"]
+    for h, table in res["comparison"].items():
+        for name, e in table.items():
+            f = lambda v, s: "n/a" if v is None else f"{s * v:.2f}"
+            rows.append(f"| {h} windows | {res['labels'][name]} | {f(e['load_position_rmse_m'], 100)} / "
+                        f"{f(e['drone_position_rmse_m'], 100)} | {f(e['tension_drone_rel_rmse'], 100)} / "
+                        f"{f(e['tension_load_rel_rmse'], 100)} |")
+    cost = res["cost_s_per_1s_rollout"]
+    sel = res["selection"]
+    if sel["best_iteration"] == 0:
+        verdict = ("No trained iterate scored better than the physics prior on the selection set, so the "
+                   "model returned is the prior itself (correction zero): training did not beat the "
+                   "physics on these records.")
+    else:
+        verdict = (f"Selection kept iteration {sel['best_iteration']} of {res['iterations']} (score "
+                   f"{sel['best']:.4g} against the prior's {sel['prior']:.4g}).")
+    text = "\n".join([
+        "# Learning on records from another engine", "",
+        f"Generated by `python experiments/external_ude.py --out {res['out']} --beads {res['beads']} "
+        f"--doc {path}` on {res['machine']}, {res['date']} (JAX {res['jax']}; records from MuJoCo "
+        f"{res.get('mujoco', '')}, {res['links']} rigid links per cable).", "",
+        f"Training records: {', '.join(res['train'])}; the last 20 % of each is held out for model "
+        f"selection ({sel['on']}). Test records: {', '.join(res['test'])} (an unseen trajectory and an "
+        f"unseen cable mass). The model is a chain hybrid with {res['beads']} beads per cable; its prior is "
+        "the same chain with the correction zero, started the same way (the recorded cable shape, "
+        "resampled to the beads). Open-loop windows replay the recorded thrusts and moments.", "",
+        verdict, "", *rows, "",
+        f"Cost of one 1 s open-loop rollout (median of 5, compile apart): the trained model "
+        f"{1000 * cost['model']:.1f} ms, the {res['reference_beads']}-bead physics chain "
+        f"{1000 * cost['reference']:.1f} ms.", ""])
+    with open(path, "w") as fh:
+        fh.write(text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--beads", type=int, default=4)
+    ap.add_argument("--reference-beads", type=int, default=15)
+    ap.add_argument("--iterations", type=int, default=80)
+    ap.add_argument("--duration", type=float, default=6.0)
+    ap.add_argument("--links", type=int, default=15)
+    ap.add_argument("--doc")
+    args = ap.parse_args(argv)
+    u.configure()
+    print("records (MuJoCo):", flush=True)
+    train = _records(os.path.join(args.out, "records"), TRAIN, args.duration, args.links)
+    test = _records(os.path.join(args.out, "records"), TEST, args.duration, args.links)
+    cfg = _config(args.beads, args.iterations)
+    t0 = time.perf_counter()
+    result = Trainer(cfg, train, run_dir=os.path.join(args.out, "run"),
+                     progress=lambda m: print(m, flush=True), progress_every=10).run()
+    wall = time.perf_counter() - t0
+    reference = RigidChainCable(beads=args.reference_beads, min_bead_mass=1e-4)
+    table = compare_with_baselines(result.model, test, cfg.solver, [1.0, 2.5], inputs="recorded",
+                                   cable_shape="auto", baselines={"reference": reference})
+    keys = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
+            "tension_load_rel_rmse", "failed_windows")
+    res = {
+        "out": args.out, "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
+        "date": datetime.date.today().isoformat(), "jax": jax.__version__,
+        "train": [n for n, _, _ in TRAIN], "test": [n for n, _, _ in TEST], "beads": args.beads,
+        "reference_beads": args.reference_beads, "links": args.links, "mujoco": _mujoco_version(),
+        "iterations": result.iterations, "train_wall_s": wall,
+        "selection": result.selection,
+        "labels": {"model": "trained chain hybrid",
+                   "prior": f"its prior ({args.beads}-bead chain, correction zero)",
+                   "massless": "massless rigid cables",
+                   "reference": f"{args.reference_beads}-bead physics chain from the recorded shape"},
+        "comparison": {h: {n: {k: e[k] for k in keys} for n, e in row.items()} for h, row in table.items()},
+        "cost_s_per_1s_rollout": {"model": _cost(result.model, test[0], cfg.solver),
+                                  "reference": _cost(reference, test[0], cfg.solver)},
+    }
+    with open(os.path.join(args.out, "results.json"), "w") as fh:
+        json.dump(res, fh, indent=2)
+    if args.doc:
+        with open(os.path.join(os.path.dirname(args.doc), "data", "external.json"), "w") as fh:
+            json.dump(res, fh, indent=2)
+    for h, row in res["comparison"].items():
+        for n, e in row.items():
+            print(f"{h:>6} {n:>10}: load {e['load_position_rmse_m']} drone {e['drone_position_rmse_m']} "
+                  f"forces {e['tension_drone_rel_rmse']} / {e['tension_load_rel_rmse']}")
+    if args.doc:
+        _doc(res, args.doc)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
