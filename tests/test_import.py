@@ -429,3 +429,49 @@ def test_csv_drones_in_separate_files_at_different_rates(tmp_path):
     R, ref = np.asarray(quat_to_rot(ds.drone_quat)), np.asarray(quat_to_rot(d["drone_quat"][keep]))
     assert np.max(np.abs(R - ref)) < 1e-3  # SLERP between 80 Hz samples
     assert "a.csv" in ds.meta["settings"]["time_base"]
+
+
+def test_cli_import_cuts_a_time_span(tmp_path, capsys):
+    # --t0/--t1: only the time base inside [t0, t1] (inclusive, the record's clock) is
+    # kept, with the same values as the whole import there (the spline is fitted on the
+    # whole record, so the cut adds no end effect).
+    n = 3
+    d = record(n)  # t = 0 … 0.78 s every 0.02 s
+    write_csv(tmp_path / "r.csv", d, column_names(n), n)
+    (tmp_path / "p.toml").write_text('preset = "seed"\n')
+    base = ["import", "csv", str(tmp_path / "r.csv"), "--params", str(tmp_path / "p.toml"), "--quiet"]
+    assert main([*base, "--out", str(tmp_path / "all.npz")]) == 0
+    assert main([*base, "--out", str(tmp_path / "cut.npz"), "--t0", "0.2", "--t1", "0.5"]) == 0
+    whole, cut = load_dataset(tmp_path / "all.npz"), load_dataset(tmp_path / "cut.npz")
+    keep = (whole.t >= 0.2 - 1e-12) & (whole.t <= 0.5 + 1e-12)
+    np.testing.assert_array_equal(cut.t, whole.t[keep])
+    assert abs(cut.t[0] - 0.2) < 1e-12 and abs(cut.t[-1] - 0.5) < 1e-12  # inclusive
+    for k in ("load_pos", "drone_quat", "thrust", "tension_drone"):
+        np.testing.assert_allclose(getattr(cut, k), getattr(whole, k)[keep], rtol=0, atol=1e-12, err_msg=k)
+    assert cut.meta["settings"]["time_span"] == [0.2, 0.5]
+    # on a uniform grid the cut starts the grid at t0; one bound alone
+    assert main([*base, "--out", str(tmp_path / "grid.npz"), "--dt", "0.05", "--t0", "0.13"]) == 0
+    grid = load_dataset(tmp_path / "grid.npz")
+    assert abs(grid.t[0] - 0.13) < 1e-12 and grid.t[-1] <= 0.78 + 1e-12
+    np.testing.assert_allclose(np.diff(grid.t), 0.05, atol=1e-12)
+
+
+@pytest.mark.parametrize("span, words", [
+    (["--t0", "0.5", "--t1", "0.5"], ["'t1'", "must be after t0 = 0.5 s", "empty time span", "(--t1)"]),
+    (["--t0", "0.6", "--t1", "0.2"], ["'t1'", "must be after t0 = 0.6 s", "(--t1)"]),
+    (["--t0", "2", "--t1", "3"], ["[2, 3] s lies outside the span every array covers", "(--t0)"]),
+    (["--t0", "0.301", "--t1", "0.309"], ["holds fewer than 2 samples", "(--t0)"]),
+    (["--t1", "abc"], ["'t1'", "expected a finite number of seconds", "'abc'"]),
+])
+def test_cli_import_refuses_an_empty_span_in_one_line(tmp_path, capsys, span, words):
+    n = 3
+    write_csv(tmp_path / "r.csv", record(n), column_names(n), n)
+    (tmp_path / "p.toml").write_text('preset = "seed"\n')
+    out = tmp_path / "x.npz"
+    rc = main(["import", "csv", str(tmp_path / "r.csv"), "--params", str(tmp_path / "p.toml"), "--out",
+               str(out), *span])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    for w in words:
+        assert w in err[0], (w, err[0])
+    assert "Traceback" not in err[0] and not out.exists()

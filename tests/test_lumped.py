@@ -118,3 +118,148 @@ def test_massless_limit_matches_rigid_cable_within_1pct():
     assert np.ptp(t_rig) > 0.2 * np.max(t_rig)
     np.testing.assert_allclose(np.asarray(sol_l.states.load.pos), np.asarray(sol_r.states.load.pos),
                                atol=1e-3)
+
+
+# --- fixed-step RK4: the axial modes, the inertia floor, the record check ------------------
+
+
+def test_rk4_damping_region_has_the_classical_stability_limits():
+    from udeslung.cables.lumped import RK4_MAX_Z, rk4_amplification, rk4_damps
+
+    # |R| = 1 at the real-axis limit 2.785 and at 2√2 on the imaginary axis
+    assert abs(abs(rk4_amplification(-2.785)) - 1.0) < 2e-3
+    assert abs(abs(rk4_amplification(2j * np.sqrt(2.0))) - 1.0) < 1e-12
+    assert rk4_damps(-2.0) and not rk4_damps(-2.3)  # decays at least half as fast as exp(z): z >= -2.1
+    assert rk4_damps(2.4j) and not rk4_damps(1j * (RK4_MAX_Z + 0.01))  # the margin on the imaginary axis
+    assert rk4_damps(0.0)  # a zero mode is resolved
+
+
+def test_axial_modes_with_heavy_end_bodies_are_the_fixed_end_chain():
+    # Drones and load 1e9 times heavier than the beads: the modes are those of a chain
+    # with fixed ends, m λ² + C σ λ + EA σ = 0 for every eigenvalue σ of the segment
+    # Laplacian (Σ 1/l_j), end segments half as long.
+    from udeslung.cables.lumped import axial_eigenvalues
+
+    N, m = 5, 0.02
+    p = u.presets.seed(drone_mass=1e7, load_mass=1e7, load_inertia=1e7 * np.eye(3))
+    inv = 1.0 / np.asarray(LumpedCable(beads=N).segment_rest(p))[0]
+    lap = np.diag(inv[:-1] + inv[1:]) - np.diag(inv[1:-1], 1) - np.diag(inv[1:-1], -1)
+    ea, c = float(p.cable_ea[0]), float(p.cable_damping[0])
+    expect = np.concatenate([np.roots([m, c * s, ea * s]) for s in np.linalg.eigvalsh(lap)])
+    lam = axial_eigenvalues(p, N, m)
+    fast = lam[np.abs(lam) > 1.0]  # the end bodies' own (slow) modes apart
+    assert fast.size == 3 * expect.size  # three cables
+    for e in expect:
+        assert np.min(np.abs(fast - e)) < 1e-6 * abs(e), e
+
+    # Beads held (infinite inertia), seed preset: the load on the n load-end segments
+    # (k = 2N EA/l, c = 2N C/l, half-length), m_L λ² + n c λ + n k = 0 for its vertical
+    # mode; the fastest of its roots stays however heavy the beads are.
+    N = 20
+    p = u.presets.seed()
+    k, c = 2 * N * float(p.cable_ea[0]), 2 * N * float(p.cable_damping[0])
+    load_z = np.roots([float(p.load_mass), 3 * c, 3 * k])
+    lam = axial_eigenvalues(p, N, np.inf)
+    for e in load_z:
+        assert np.min(np.abs(lam - e)) < 1e-2 * abs(e), (e, lam)
+    assert np.max(np.abs(lam)) < 1.01 * np.max(np.abs(load_z))
+
+
+def test_the_rk4_floor_and_where_none_exists():
+    from udeslung.cables.lumped import rk4_bead_mass_floor, rk4_max_step, rk4_resolves, rk4_step_and_floor
+
+    p = u.presets.seed(cable_mass=0.2)
+    # the floor chosen before for 20 beads at 1 ms (fixed ends): not resolved
+    assert not rk4_resolves(p, 20, 0.1344, 1e-3)
+    with pytest.raises(ValueError, match=r"step: RK4 at 0.001 s cannot resolve a chain of 20 beads") as e:
+        rk4_bead_mass_floor(p, 20, 1e-3)
+    assert e.value.field == "step"
+    bound = rk4_max_step(p, 20, np.inf)
+    assert 0.5e-3 < bound < 1e-3
+    floor = rk4_bead_mass_floor(p, 20, 0.5e-3)
+    assert rk4_resolves(p, 20, floor, 0.5e-3) and not rk4_resolves(p, 20, 0.9 * floor, 0.5e-3)
+    # the default: the step at which the true 0.01 kg beads need no floor
+    step, floor = rk4_step_and_floor(p, 20, 0.01)
+    assert floor <= 0.2 / 20 and rk4_resolves(p, 20, 0.2 / 20, step)
+    assert abs(0.01 / step - round(0.01 / step)) < 1e-6  # samples on step ends
+    # two beads of the seed preset keep 1 ms; massless cables take the floor at 1 ms
+    assert rk4_step_and_floor(u.presets.seed(), 2, 0.1)[0] == 1e-3
+    step0, floor0 = rk4_step_and_floor(u.presets.seed(cable_mass=0.0), 2, 0.01)
+    assert step0 == 1e-3 and 0.0134 < floor0 < 0.02
+
+
+def _hover_balance(path):
+    from udeslung.data.dataset import load_dataset
+
+    ds = load_dataset(str(path))
+    total = ds.tension_drone + ds.tension_load  # (T, n, 3) N, world
+    weight = 0.2 * 9.81
+    return np.max(np.abs(np.mean(total[..., 2], axis=0) + weight)) / weight, ds
+
+
+@pytest.mark.slow
+def test_generate_a_20_bead_hover_balances_the_cable_weight(tmp_path, capsys):
+    # The hover's end forces carry the cable's weight, per cable, to 1 % with the
+    # default step and floor (with the fixed-end floor at 1 ms they were 9 % off).
+    from udeslung.cli import main
+
+    out = tmp_path / "hover20.npz"
+    assert main(["--quiet", "generate", "hover", "--preset", "seed", "--cable-model", "lumped",
+                 "--cable-mass", "0.2", "--beads", "20", "--duration", "1", "--dt", "0.01",
+                 "--out", str(out)]) == 0
+    off, ds = _hover_balance(out)
+    assert off < 1e-2, off
+    assert ds.meta["settings"]["end_force_balance"] < 1e-2
+    assert ds.meta["settings"]["min_bead_mass"] <= 0.2 / 20  # no inertia added
+
+
+def test_generate_refuses_a_step_no_floor_resolves(tmp_path, capsys):
+    from udeslung.cli import main
+
+    rc = main(["--quiet", "generate", "hover", "--cable-model", "lumped", "--cable-mass", "0.2", "--beads",
+               "20", "--step", "1e-3", "--out", str(tmp_path / "x.npz")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert "cannot resolve a chain of 20 beads" in err[0] and "(--step)" in err[0]
+    assert "Traceback" not in err[0] and not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.slow
+def test_generate_refuses_a_record_whose_end_forces_do_not_balance(tmp_path, capsys, monkeypatch):
+    # An unresolved chain (two beads, 1 ms, a bead inertia below RK4's bound) oscillates
+    # at the step frequency; sampled, it offsets the end forces: refused, not written.
+    from udeslung.cables import lumped
+    from udeslung.cli import main
+
+    assert not lumped.rk4_resolves(u.presets.seed(cable_mass=0.02), 2, 0.011, 1e-3)
+    monkeypatch.setattr(lumped, "rk4_step_and_floor", lambda *a, **k: (1e-3, 0.011))
+    out = tmp_path / "x.npz"
+    rc = main(["generate", "hover", "--cable-model", "lumped", "--cable-mass", "0.02", "--duration", "1",
+               "--dt", "0.01", "--out", str(out)])
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "error" in line]
+    assert rc == 3 and len(err) == 1, err
+    assert "does not balance" in err[0] and "% of its weight" in err[0] and "--step" in err[0]
+    assert not out.exists()
+
+
+def test_beads_start_on_a_recorded_cable_shape():
+    # The dataset's cable shape (K nodes at arc fractions k/(K+1)) resampled to the beads'
+    # stations (b - 1/2)/N: on a straight cable it is the straight start; on a sagging one
+    # the beads sit on the recorded curve.
+    p = u.presets.seed()
+    cab = LumpedCable(beads=3)
+    state, _, _, _ = lumped_hover(p, cab)
+    drones, load = state.drones, state.load
+    x0, x1 = np.asarray(drones.pos), np.asarray(p.attach)  # level load at the origin
+    frac = np.arange(1, 8) / 8.0  # K = 7 nodes
+    straight = x0[:, None] + frac[None, :, None] * (x1 - x0)[:, None]
+    beads = cab.state_from_nodes(p, drones, load, jnp.asarray(straight), jnp.zeros(straight.shape))
+    expect = cab.init_state(p, drones, load)
+    np.testing.assert_allclose(np.asarray(beads.pos), np.asarray(expect.pos), atol=1e-12)
+    sag = straight + 0.1 * np.sin(np.pi * frac)[None, :, None] * np.array([1.0, 0.0, 0.0])
+    beads = cab.state_from_nodes(p, drones, load, jnp.asarray(sag), jnp.asarray(sag - straight))
+    s = (np.arange(3) + 0.5) / 3
+    curve = x0[:, None] + s[None, :, None] * (x1 - x0)[:, None]
+    bump = 0.1 * np.sin(np.pi * s)[None, :, None] * np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(np.asarray(beads.pos), curve + bump, atol=2e-3)  # linear interpolation
+    np.testing.assert_allclose(np.asarray(beads.vel), np.broadcast_to(bump, (3, 3, 3)), atol=2e-3)

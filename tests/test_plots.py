@@ -87,7 +87,8 @@ def _make_runs(root):
     data = sweep / "member_1.npz"
     cfg = root / "tiny.toml"
     cfg.write_text(f'seed = 0\n[data]\ntrain = ["{data}"]\n[model]\nwidth = 4\n'
-                   '[training]\nmode = "direct"\niterations = 2\n[solver]\nmethod = "rk4"\ndt = 0.025\n')
+                   '[training]\nmode = "direct"\niterations = 2\nvalidation = 0.0\n'
+                   '[solver]\nmethod = "rk4"\ndt = 0.025\n')
     run = study / "train"
     assert main(["--quiet", "train", str(cfg), "--out", str(run)]) == 0
     # what `udeslung evaluate RUN --data member_1.npz --out RUN/check.json` writes, less the figures

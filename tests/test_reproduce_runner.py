@@ -349,3 +349,15 @@ def test_the_default_plan_needs_only_the_installed_package():
                 if "{configs}/" in arg:
                     assert (configs / arg.split("{configs}/", 1)[1]).is_file(), (step["name"], arg)
                 assert "experiments" not in arg, (step["name"], arg)
+
+
+def test_a_step_that_needs_an_absent_extra_is_reported_skipped(tmp_path):
+    """`requires`: a step whose optional extra is not installed does not run; the study
+    says so (status `skipped: needs the optional extra …`) and still succeeds."""
+    plan = tmp_path / "plan.toml"
+    plan.write_text("[[step]]\nname='a'\nrun=['simulate', '--help']\nrequires=['no_such_extra_module']\n")
+    out = tmp_path / "out"
+    assert main(["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out)]) == 0
+    (step,) = json.loads((out / "summary.json").read_text())["steps"]
+    assert step["status"] == ("skipped: needs the optional extra no_such_extra_module "
+                              "(pip install 'udeslung[no_such_extra_module]')")

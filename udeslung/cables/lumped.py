@@ -27,6 +27,17 @@ eigenvalue ≈ −4 c / m_b; explicit solvers need a step below ≈ 2.8 / |λ|. 
 with zero mass would have infinitely fast modes, so the **inertia** of each bead is
 floored at `min_bead_mass` (gravity always uses the true m_b). See `docs/cables.md`
 for the solver choice.
+
+Fixed-step RK4 (`axial_eigenvalues`, `rk4_bead_mass_floor`, `rk4_step_and_floor`):
+the axial modes are those of the chains linearised about the hover, drones and load
+free (the load's six degrees of freedom couple the cables' load-end segments), so the
+half-length, twice-as-stiff end segments and the light load are included. A step h
+resolves the chain when every mode's z = λh has |z| ≤ `RK4_MAX_Z` and RK4's
+amplification damps it at least half as fast as the exact solution does,
+|R(z)| ≤ exp(Re z / 2), R(z) = 1 + z + z²/2 + z³/6 + z⁴/24. The load-end mode
+(≈ −c_end (1/m_b + n/m_L)) does not slow down as the beads get heavier, so past some
+step no floor helps (`rk4_bead_mass_floor` raises). `end_force_balance` checks a
+record afterwards: the end forces must balance the cable's weight and momentum change.
 """
 
 import equinox as eqx
@@ -203,6 +214,16 @@ class LumpedCable(AbstractCableModel):
         point (`straight_chain`)."""
         return straight_chain(params, drones, load, self.beads)
 
+    def state_from_nodes(self, params: SystemParams, drones: BodyState, load: BodyState, node_pos,
+                         node_vel) -> LumpedCableState:
+        """The beads on a measured cable shape: `node_pos`, `node_vel` (n, K, 3) m, m/s,
+        world, K interior nodes at arc fractions k/(K + 1) (the dataset format's
+        `cable_pos`/`cable_vel`), resampled to the beads' stations by linear
+        interpolation along the arc (`udeslung.cables.chain.resample_nodes`)."""
+        from .chain import resample_nodes
+
+        return resample_nodes(params, drones, load, node_pos, node_vel, self.beads)
+
     def chain(self, params: SystemParams, state: SystemState) -> ChainForces:
         """Segment forces of every cable in `state`."""
         p, pdot = attachment_points(params, state.load)
@@ -237,6 +258,165 @@ class LumpedCable(AbstractCableModel):
         k, _ = self.segment_stiffness(params)
         s = jnp.maximum(self.chain(params, state).stretch, 0.0)
         return grav + jnp.sum(0.5 * k * s**2)
+
+
+RK4_MAX_Z = 2.5
+"""Largest |λ h| allowed for a mode under fixed-step RK4 (its stability region reaches
+2.785 on the negative real axis and 2√2 ≈ 2.83 on the imaginary axis)."""
+
+
+def rk4_amplification(z):
+    """RK4's amplification factor R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 of one step of
+    y' = λy, z = λh (NumPy, complex)."""
+    z = np.asarray(z)
+    return 1 + z * (1 + z * (1 / 2 + z * (1 / 6 + z / 24)))
+
+
+def rk4_damps(z, max_abs: float = RK4_MAX_Z) -> np.ndarray:
+    """Whether one RK4 step resolves each mode z = λh (NumPy bools): |z| ≤ `max_abs`
+    and |R(z)| ≤ exp(Re z / 2), i.e. stable with margin, and a decaying mode decays at
+    least half as fast (per step, in log) as the exact solution. An undamped mode
+    (Re z = 0) must stay on or inside the unit circle."""
+    z = np.asarray(z, dtype=complex)
+    return (np.abs(z) <= max_abs) & (np.abs(rk4_amplification(z)) <= np.exp(0.5 * z.real) * (1 + 1e-12))
+
+
+def axial_eigenvalues(params: SystemParams, beads: int, inertia) -> np.ndarray:
+    """Eigenvalues λ (1/s, complex) of the chains' axial dynamics linearised about the
+    hover (cables vertical, load level), zero modes removed.
+
+    Degrees of freedom: each drone and each bead along its cable (masses m_i and
+    `inertia`, kg, scalar or (n,); `np.inf` holds the beads fixed), and the load's
+    translation and rotation (m_L, J_L), which the load-end segments of all cables
+    pull on at ρ_i. Segment j of cable i has k_j = EA_i / l_j and c_j = C_i / l_j
+    (`segment_rest`: the end segments are half as long, so twice as stiff). With
+    mass-normalised K̃ = M^{-1/2} K M^{-1/2} and C̃ alike, the modes are the
+    eigenvalues of [[0, I], [−K̃, −C̃]] on the range of K̃ (the rigid-body modes
+    of the free bodies, λ = 0, are projected out). Host-side NumPy; `params` concrete.
+    """
+    n, nb = params.n, int(beads)
+    inner = np.ones(nb + 1)
+    inner[[0, -1]] = 0.5
+    rest = np.asarray(params.cable_length, float)[:, None] * inner[None, :] / nb  # as `segment_rest`
+    ea, damp = np.asarray(params.cable_ea, float), np.asarray(params.cable_damping, float)
+    inertia = np.broadcast_to(np.asarray(inertia, dtype=float), (n,))
+    rho = np.asarray(params.attach, float)
+    down = np.array([0.0, 0.0, -1.0])  # drone → attachment point at hover, world
+    dof = n * (nb + 1) + 6
+    inv_sqrt_m = np.zeros(dof)
+    # segment j of cable i stretches by (displacement of its far node − of its near node)·u
+    stretch = np.zeros((n * (nb + 1), dof))
+    for i in range(n):
+        base = i * (nb + 1)
+        inv_sqrt_m[base] = 1.0 / np.sqrt(float(params.drone_mass[i]))
+        inv_sqrt_m[base + 1:base + 1 + nb] = 0.0 if np.isinf(inertia[i]) else 1.0 / np.sqrt(inertia[i])
+        for j in range(nb + 1):
+            row = stretch[base + j]
+            row[base + j] -= 1.0
+            if j < nb:
+                row[base + j + 1] += 1.0
+            else:  # the attachment point moves with the load: x_L·u + θ·(ρ_i × u)
+                row[-6:-3] += down
+                row[-3:] += np.cross(rho[i], down)
+    w, v = np.linalg.eigh(np.asarray(params.load_inertia, float))
+    s = np.diag(inv_sqrt_m)
+    s[-6:-3, -6:-3] = np.eye(3) / np.sqrt(float(params.load_mass))
+    s[-3:, -3:] = v @ np.diag(w ** -0.5) @ v.T
+    b = stretch @ s  # stretches per mass-normalised coordinate
+    k = (ea[:, None] / rest).reshape(-1)
+    c = (damp[:, None] / rest).reshape(-1)
+    kt, ct = b.T @ (k[:, None] * b), b.T @ (c[:, None] * b)
+    sigma, q = np.linalg.eigh(kt)
+    q = q[:, sigma > 1e-12 * max(float(sigma.max()), 1e-300)]
+    kr, cr = q.T @ kt @ q, q.T @ ct @ q
+    m = kr.shape[0]
+    return np.linalg.eigvals(np.block([[np.zeros((m, m)), np.eye(m)], [-kr, -cr]]))
+
+
+def rk4_resolves(params: SystemParams, beads: int, inertia, step: float) -> bool:
+    """Whether RK4 at `step` s resolves every axial mode (`rk4_damps`) of N = `beads`
+    beads of inertia `inertia` kg per cable."""
+    return bool(np.all(rk4_damps(axial_eigenvalues(params, beads, inertia) * step)))
+
+
+def rk4_max_step(params: SystemParams, beads: int, inertia) -> float:
+    """Largest RK4 step (s) that resolves every axial mode (`rk4_resolves`) for beads of
+    inertia `inertia` kg (`np.inf`: the bound no inertia floor can lift, set by the
+    drone-end and load-end segments)."""
+    lam = axial_eigenvalues(params, beads, inertia)
+    top = float(np.max(np.abs(lam)))
+    lo, hi = 0.0, 2 * RK4_MAX_Z / top  # |z| ≤ RK4_MAX_Z fails beyond RK4_MAX_Z / top
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if np.all(rk4_damps(lam * mid)) else (lo, mid)
+    return lo
+
+
+def rk4_bead_mass_floor(params: SystemParams, beads: int, step: float) -> float:
+    """Smallest bead inertia (kg, every cable) with which RK4 at `step` s resolves every
+    axial mode of the chains (`rk4_resolves`; the drones and the load included). Raises
+    a `ConfigError` (field `step`) when no inertia does: the end segments' modes then
+    alone need a smaller step (`rk4_max_step(params, beads, np.inf)`)."""
+    if not (np.isfinite(step) and step > 0):
+        raise ConfigError(f"rk4_bead_mass_floor.step: must be a finite number > 0 s, got {step}",
+                          field="step")
+    if not rk4_resolves(params, beads, np.inf, step):
+        bound = rk4_max_step(params, beads, np.inf)
+        raise ConfigError(f"step: RK4 at {step:.4g} s cannot resolve a chain of {beads} beads per cable for "
+                          f"any bead inertia (its end segments' axial modes need a step <= {bound:.3g} s)",
+                          field="step")
+    lo, hi = 1e-12, 1e6  # kg; the bound for np.inf holds, so it holds for a large enough finite inertia
+    for _ in range(40):  # bisection in log: 18 decades to a relative 1e-10
+        mid = np.sqrt(lo * hi)
+        lo, hi = (lo, mid) if rk4_resolves(params, beads, mid, step) else (mid, hi)
+    return float(hi)
+
+
+def rk4_step_and_floor(params: SystemParams, beads: int, save_dt: float, *, step: float | None = None,
+                       max_step: float = 1e-3, min_step: float = 1e-5) -> tuple[float, float]:
+    """The RK4 step (s, `save_dt / k` for a whole number k, so that samples fall on
+    step ends) and bead inertia floor (kg) of a truth simulation saved every `save_dt`.
+
+    Default (`step` None): the largest such step ≤ `max_step` at which the chain with
+    its **true** bead mass is resolved (`rk4_max_step`), so the floor does not bind;
+    if that step would be below `min_step` (massless or very light cables), the
+    largest step ≤ `max_step` and the floor it needs (`rk4_bead_mass_floor`), which
+    then overestimates the cables' momentum. A given `step` is an upper bound; its
+    floor is `rk4_bead_mass_floor` (a `ConfigError` naming `step` if none exists)."""
+    def on_grid(h):
+        return save_dt / max(1, int(np.ceil(save_dt / h - 1e-9)))
+
+    if step is None:
+        m = float(np.min(np.asarray(params.cable_mass, float))) / beads
+        h = rk4_max_step(params, beads, m) if m > 0 else 0.0
+        step = min(h, max_step) if h >= min_step else max_step
+    h = on_grid(step)
+    return h, rk4_bead_mass_floor(params, beads, h)
+
+
+def end_force_balance(t, on_drone, on_load, bead_vel, params: SystemParams, inertia) -> np.ndarray:
+    """Relative momentum balance (n,) of each cable of a lumped-cable record.
+
+    For beads without drag, `Σ_b m_b,inertial a_b = −F_drone − F_load − m_c g e₃`
+    (world frame): over the record, the mean end-force sum must equal `−m_c g e₃ −
+    ΔP / (t_T − t_0)`, P = Σ_b m_b,inertial v_b the cable's momentum. Returns
+    `|trapz(F_drone + F_load) / (t_T − t_0) + m_c g e₃ + ΔP / (t_T − t_0)|`, divided
+    by the cable's weight `m_c g` (by the mean drone-end force for massless cables).
+    A step-frequency oscillation of an unresolved chain, sampled at the record's
+    times, shows up here as an offset. `t` (T,) s; `on_drone`, `on_load` (T, n, 3) N;
+    `bead_vel` (T, n, N, 3) m/s; `inertia` (n,) or scalar kg per bead."""
+    t = np.asarray(t, float)
+    span = t[-1] - t[0]
+    total = np.asarray(on_drone, float) + np.asarray(on_load, float)
+    mean = np.sum(0.5 * (total[1:] + total[:-1]) * np.diff(t)[:, None, None], axis=0) / span
+    inertia = np.broadcast_to(np.asarray(inertia, float), (params.n,))
+    momentum = inertia[None, :, None] * np.sum(np.asarray(bead_vel, float), axis=2)  # (T, n, 3)
+    weight = np.asarray(params.cable_mass, float) * float(params.g)
+    residual = mean + weight[:, None] * _E3[None, :] + (momentum[-1] - momentum[0]) / span
+    tension = np.mean(np.linalg.norm(np.asarray(on_drone, float), axis=-1), axis=0)
+    scale = np.where(weight > 0, weight, tension)
+    return np.linalg.norm(residual, axis=-1) / np.maximum(scale, 1e-300)
+
 
 def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterations: int = 50):
     """Static equilibrium of one bead chain hung between fixed points `a`, `b` (3,) m.

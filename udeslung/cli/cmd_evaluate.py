@@ -1,7 +1,30 @@
-"""`udeslung evaluate RUN_DIR --data FILE.npz [--horizon S] --out FILE.json`."""
+"""`udeslung evaluate RUN_DIR --data FILE.npz [--horizon S] [--baseline NAME ...] --out FILE.json`.
+
+The model, and beside it on the same windows its physics prior alone (hybrids) and the
+physics baselines asked for:
+
+- `rigid`, `elastic`: massless cables (`RigidCable`, `ElasticCable`). A cable with mass
+  sags, so its chord is shorter than its length L, where a massless elastic cable
+  carries nothing; each window's massless cable length is therefore
+  `min(L, chord / (1 + T/EA))` (elastic: the rest length that spans the chord with the
+  tension T) or `min(L, chord)` (rigid), from the record's state at the window's first
+  sample (T: the mean of the recorded end-force magnitudes there, 0 without labels).
+  Records of massless elastic cables (chord L (1 + T/EA)) and the rigid baseline on
+  rigid records keep L.
+- `chain`: `RigidChainCable`, beads on inextensible links, with the record's cable
+  mass and length, at the run's step.
+- `lumped`: `LumpedCable`, spring beads (the truth simulator's model), with the
+  record's cable mass and length; with RK4 at the step and bead inertia floor of its
+  axial modes for that record (`udeslung.cables.lumped.rk4_step_and_floor`).
+
+Rollouts that fail or go non-finite are counted and named, and left out of the
+figures (never averaged in as NaN).
+"""
 
 import json
 import os
+
+import numpy as np
 
 from ..data.dataset import load_dataset
 from ..solve.solvers import METHODS
@@ -10,7 +33,10 @@ from ._common import positive_float, progress, write_json
 
 HELP = "roll a trained UDE out on datasets (whole record or every --horizon window) and report errors"
 
-BASELINES = ("none", "elastic", "rigid")
+BASELINES = ("none", "elastic", "rigid", "chain", "lumped")
+MASSLESS = ("elastic", "rigid")
+DEFAULT_BEADS = 2
+FIGURES = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse", "tension_load_rel_rmse")
 
 
 def add_arguments(p):
@@ -25,16 +51,62 @@ def add_arguments(p):
                    help="drone inputs of the rollouts: the recorded thrust and moment (open loop) or the "
                         "record's controller on the predicted state (closed loop) (default: the run's "
                         "data.inputs)")
-    p.add_argument("--baseline", choices=BASELINES, default="none",
-                   help="also evaluate a physics cable model (massless elastic or rigid) for comparison")
+    p.add_argument("--baseline", action="append", choices=BASELINES,
+                   help="also evaluate a physics cable model on the same windows (repeatable): rigid or "
+                        "elastic (massless; each window's cable at most L long and no longer than spans "
+                        "the recorded chord with the recorded tension at the window's start, so a sagging "
+                        "cable is not slack), chain (beads on inextensible links) or lumped (spring beads, "
+                        "the truth simulator's model, RK4 at the step its axial modes need), these two with "
+                        "each record's cable mass and length. For cables with mass use chain or lumped")
+    p.add_argument("--baseline-beads", type=int, metavar="N",
+                   help="beads per cable of the chain and lumped baselines (default: the model's beads for "
+                        f"a chain hybrid, else {DEFAULT_BEADS})")
     p.add_argument("--prior", action="store_true",
                    help="evaluate the hybrid's physics prior alone: the model with its learned correction "
-                        "set to zero (models with model.physics other than 'none')")
+                        "set to zero (models with model.physics other than 'none'); without it a hybrid's "
+                        "prior is reported beside the model (key 'prior')")
     p.add_argument("--out", required=True, help="output JSON")
 
 
+# --- the physics baselines --------------------------------------------------------------
+
+
+def baseline_builder(name: str, solver, beads: int):
+    """`build(ds) -> (cable model, solver)` of the baseline `name` (module docstring)."""
+    import jax.numpy as jnp
+
+    from ..cables import ElasticCable, LumpedCable, RigidCable, RigidChainCable
+    from ..cables.lumped import rk4_step_and_floor
+    from ..errors import ConfigError
+    from ..solve.solvers import SolverConfig
+
+    if name == "elastic":
+        return lambda ds: (ElasticCable(), solver)
+    if name == "rigid":
+        return lambda ds: (RigidCable(), solver)
+    if name == "chain":
+        return lambda ds: (RigidChainCable(beads=beads), solver)
+
+    def lumped(ds):
+        if solver.method != "rk4":
+            return LumpedCable(beads=beads), solver
+        dt = float(np.median(np.diff(ds.t)))
+        try:
+            step, floor = rk4_step_and_floor(ds.system_params(), beads, dt)
+        except ConfigError as e:
+            raise UserError(f"--baseline lumped with --baseline-beads {beads} on {ds.source}: {e}") from None
+        return (LumpedCable(beads=beads, min_bead_mass=jnp.asarray(floor)),
+                SolverConfig(method="rk4", dt=step))
+
+    return lumped
+
+
+def _summary(name, fig) -> dict:
+    return {"model": name, **{k: fig[k] for k in FIGURES},
+            **{k: fig[k] for k in ("windows", "failed", "failed_windows", "tensions_along", "records")}}
+
+
 def run(args) -> int:
-    from ..cables import ElasticCable, RigidCable
     from ..solve.solvers import SolverConfig
     from ..ude.data import check_compatible
     from ..ude.evaluation import evaluate_model
@@ -44,10 +116,20 @@ def run(args) -> int:
 
     make_parent("--out", args.out)
     model, header = load_model(args.run_dir)
+    physics = getattr(getattr(model, "spec", None), "physics", "none")
     if args.prior:
-        if model.spec.physics == "none":
+        if physics == "none":
             raise UserError(f"--prior: {args.run_dir} has no physics prior (model.physics = 'none')")
         model = zero_correction(model)
+    baselines = [b for b in dict.fromkeys(args.baseline or []) if b != "none"]
+    beads = args.baseline_beads
+    if beads is not None:
+        if not {"chain", "lumped"} & set(baselines):
+            raise UserError("--baseline-beads applies to --baseline chain or lumped only")
+        if beads < 1:
+            raise UserError(f"--baseline-beads: must be an integer >= 1, got {beads}")
+    else:
+        beads = model.spec.beads if physics == "chain" else DEFAULT_BEADS
     solver_kw = {"method": "rk4", "dt": 0.01}
     inputs = "recorded"
     cfg_path = os.path.join(args.run_dir, "config.json")
@@ -73,24 +155,47 @@ def run(args) -> int:
     what = "whole records" if args.horizon is None else f"every {args.horizon:g} s window"
     progress(args, f"evaluating {args.run_dir} on {len(datasets)} record(s), {what}, {solver.method}, "
                    f"{inputs} inputs ...")
-    try:
-        out = evaluate_model(model, datasets, solver, args.horizon, inputs)
-    except ValueError as e:
-        raise UserError(str(e)) from None
+
+    def figures(build, label, massless=None):
+        try:
+            fig = evaluate_model(None, datasets, None, args.horizon, inputs, massless=massless, build=build)
+        except ValueError as e:
+            raise UserError(str(e)) from None
+        if fig["failed"]:
+            progress(args, f"{label}: {fig['failed']} of {fig['windows']} rollouts failed or went non-finite "
+                           f"(left out of its figures): {'; '.join(fig['failed_windows'][:3])}"
+                           + (" …" if fig["failed"] > 3 else ""))
+        return fig
+
+    out = figures(lambda ds: (model, solver), "the model")
     out["model"] = os.path.abspath(args.run_dir)
     out["prior_only"] = bool(args.prior)
     out["solver"] = solver_kw
-    if args.baseline != "none":
-        cable = ElasticCable() if args.baseline == "elastic" else RigidCable()
-        progress(args, f"evaluating the physics baseline ({args.baseline} massless cables) ...")
-        base = evaluate_model(cable, datasets, solver, args.horizon, inputs)
-        out["baseline"] = {"model": args.baseline, **{k: base[k] for k in (
-            "load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
-            "tension_load_rel_rmse", "failed_windows")}}
+    if physics != "none" and not args.prior:
+        progress(args, f"evaluating the model's physics prior alone ({physics}) ...")
+        out["prior"] = _summary(physics, figures(lambda ds: (zero_correction(model), solver), "the prior"))
+    summaries = {}
+    for name in baselines:
+        extra = f", {beads} beads per cable" if name in ("chain", "lumped") else ""
+        progress(args, f"evaluating the physics baseline ({name}{extra}) ...")
+        fig = figures(baseline_builder(name, solver, beads), f"baseline {name}",
+                      massless=name if name in MASSLESS else None)
+        summaries[name] = _summary(name, fig)
+        if name in ("chain", "lumped"):
+            summaries[name]["beads"] = int(beads)
+        if name in MASSLESS:
+            summaries[name]["cable_length"] = "min(L, the chord at each window's start)"
+    if summaries:
+        out["baseline"] = summaries[baselines[0]]
+        out["baselines"] = summaries
     write_json(args.out, out)
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
-    progress(args, f"load RMSE {fmt(out['load_position_rmse_m'])} m, drone RMSE "
-                   f"{fmt(out['drone_position_rmse_m'])} m, tension rel RMSE drone "
-                   f"{fmt(out['tension_drone_rel_rmse'])} load {fmt(out['tension_load_rel_rmse'])}"
-                   f" -> {args.out}")
+    line = lambda f: (f"load RMSE {fmt(f['load_position_rmse_m'])} m, drone RMSE "
+                      f"{fmt(f['drone_position_rmse_m'])} m, tension rel RMSE drone "
+                      f"{fmt(f['tension_drone_rel_rmse'])} load {fmt(f['tension_load_rel_rmse'])}"
+                      + (f", {f['failed']} of {f['windows']} rollouts non-finite" if f["failed"] else ""))
+    for label, f in [("prior", out.get("prior"))] + [(f"baseline {k}", v) for k, v in summaries.items()]:
+        if f is not None:
+            progress(args, f"{label}: {line(f)}")
+    progress(args, f"{line(out)} -> {args.out}")
     return 0

@@ -1,6 +1,7 @@
 """`udeslung generate TRAJECTORY ... --out FILE.npz`: exact training data by differential
 flatness (see docs/flatness.md and docs/dataset.md)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -29,7 +30,11 @@ _OPTIONS = {
 def add_arguments(p):
     p.add_argument("trajectory", metavar="TRAJECTORY", choices=sorted(TRAJECTORIES),
                    help=f"one of {', '.join(sorted(TRAJECTORIES))}")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="seed")
+    system = p.add_mutually_exclusive_group()
+    system.add_argument("--preset", choices=sorted(PRESETS), help="system preset (default seed)")
+    system.add_argument("--params", metavar="FILE",
+                        help="system parameters instead of a preset: a .json or .toml file of SystemParams "
+                             "fields, or preset = NAME plus fields that override it (docs/import.md)")
     p.add_argument("--radius", type=positive_float("radius"), help="circle radius, m (default 2)")
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed", type=positive_float("speed"), help="circle speed, m/s (default 5)")
@@ -56,6 +61,10 @@ def add_arguments(p):
                         "with cables that have mass (docs/cables.md)")
     p.add_argument("--cable-mass", type=float, help="kg per cable, --cable-model lumped (default: preset's)")
     p.add_argument("--beads", type=int, help="beads per cable, --cable-model lumped (default 2)")
+    p.add_argument("--step", type=positive_float("step"),
+                   help="RK4 step bound, s, --cable-model lumped (default: the largest step <= 1 ms, a whole "
+                        "fraction of --dt, that resolves every axial mode of the chains with their true bead "
+                        "mass; docs/cables.md)")
     p.add_argument("--out", required=True, help="output dataset (.npz)")
 
 
@@ -108,13 +117,75 @@ def sample_times(duration: float, dt: float) -> np.ndarray:
 def _check_applicable(args, lumped: bool) -> None:
     """Options that the chosen data generator would ignore are errors, not silently dropped."""
     if not lumped:
-        for opt, value in (("--cable-mass", args.cable_mass), ("--beads", args.beads)):
+        for opt, value in (("--cable-mass", args.cable_mass), ("--beads", args.beads), ("--step", args.step)):
             if value is not None:
                 raise UserError(f"{opt} applies to --cable-model lumped only (the rigid flatness data has "
                                 "massless cables)")
     if args.pretension is not None and args.internal_force != "pretension":
         raise UserError(f"--pretension applies to --internal-force pretension only, got --internal-force "
                         f"{args.internal_force}")
+
+
+BALANCE_TOL = 0.01
+"""Largest relative momentum imbalance of a lumped-cable record's end forces
+(`udeslung.cables.lumped.end_force_balance`) that `generate` writes."""
+
+
+def system_params(args):
+    """`(SystemParams, label)` of `--params FILE` or `--preset NAME` (default seed)."""
+    if getattr(args, "params", None):
+        from ..data.importing import load_params_file
+
+        return load_params_file(args.params), f"params file {args.params}"
+    name = args.preset or "seed"
+    return get_preset(name), f"preset {name}"
+
+
+def lumped_record(args, params, traj, ts, settings):
+    """The closed-loop lumped-cable record, its RK4 step and bead inertia floor from the
+    chain's axial modes (`rk4_step_and_floor`), checked afterwards
+    (`end_force_balance`): a `SolverError` if the end forces do not balance."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from ..cables.lumped import end_force_balance, rk4_step_and_floor
+    from ..errors import SolverError
+    from ..solve.solvers import SolverConfig
+    from ..studies.sweep import cable_mass_sweep
+
+    beads = 2 if args.beads is None else args.beads
+    if beads < 1:
+        raise UserError(f"--beads: must be >= 1, got {beads}")
+    masses = np.asarray(params.cable_mass, float)
+    if args.cable_mass is None and not np.all(masses == masses[0]):
+        raise UserError(f"--cable-model lumped gives every cable one mass; the system's cable_mass differs "
+                        f"between cables ({masses.tolist()} kg): choose one with --cable-mass")
+    mass = float(masses[0]) if args.cable_mass is None else args.cable_mass
+    if not 0 <= mass < math.inf:
+        raise UserError(f"--cable-mass: must be a finite number >= 0 kg, got {mass}")
+    member = eqx.tree_at(lambda q: q.cable_mass, params, jnp.full((params.n,), mass))
+    dt = float(ts[1] - ts[0])
+    step, floor = rk4_step_and_floor(member, beads, dt, step=args.step)
+    progress(args, f"lumped cables: {beads} beads of {mass / beads:.4g} kg, RK4 step {step:.4g} s, "
+                   f"bead inertia floor {floor:.4g} kg")
+    res = cable_mass_sweep(params, traj, [mass], duration=float(ts[-1]), save_dt=dt, beads=beads,
+                           solver=SolverConfig(method="rk4", dt=step), batch=1, min_bead_mass=floor)
+    if not res.success[0]:
+        raise SolverError(f"closed-loop simulation with {mass:g} kg cables failed (solver failure or "
+                          "non-finite state)")
+    ds = res.dataset(0, settings)
+    inertia = max(mass / beads, floor)
+    off = end_force_balance(ds.t, ds.tension_drone, ds.tension_load, ds.extras["cable_bead_vel"], member,
+                            inertia)
+    worst = int(np.argmax(off))
+    if not off[worst] <= BALANCE_TOL:
+        scale = "its weight" if mass > 0 else "its mean tension"
+        raise SolverError(f"the lumped-cable record does not balance: cable {worst + 1}'s end forces differ "
+                          f"from its weight and momentum change by {100 * off[worst]:.3g} % of {scale} "
+                          f"(allowed {100 * BALANCE_TOL:g} %) at RK4 step {step:.4g} s: the chain is not "
+                          "resolved; choose a smaller --step")
+    settings = dict(ds.meta["settings"], end_force_balance=float(off[worst]))
+    return dataclasses.replace(ds, meta={**ds.meta, "settings": settings}), mass, step
 
 
 def run(args) -> int:
@@ -125,25 +196,21 @@ def run(args) -> int:
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
     lumped = getattr(args, "cable_model", "rigid") == "lumped"
     _check_applicable(args, lumped)
-    params = get_preset(args.preset)
+    params, system = system_params(args)
     traj = trajectory_from_args(args)
     ts = sample_times(args.duration or default_duration(traj), args.dt)
     make_parent("--out", args.out)
-    progress(args, f"generating {args.trajectory} on preset {args.preset}: {ts.size} samples, "
+    progress(args, f"generating {args.trajectory} on {system}: {ts.size} samples, "
                    f"t = 0 … {ts[-1]:.6g} s ...")
-    settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")}, "preset": args.preset}
+    settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")},
+                "preset": None if getattr(args, "params", None) else (args.preset or "seed")}
+    if getattr(args, "params", None):
+        settings["params_file"] = args.params
     if lumped:
-        from ..studies.sweep import closed_loop_dataset
-
-        beads = 2 if args.beads is None else args.beads
-        if beads < 1:
-            raise UserError(f"--beads: must be >= 1, got {beads}")
-        mass = float(params.cable_mass[0]) if args.cable_mass is None else args.cable_mass
-        if not 0 <= mass < math.inf:
-            raise UserError(f"--cable-mass: must be a finite number >= 0 kg, got {mass}")
-        ds = closed_loop_dataset(params, traj, ts, cable_mass=mass, beads=beads, settings=settings)
+        ds, mass, step = lumped_record(args, params, traj, ts, settings)
         save_dataset(args.out, ds)
-        progress(args, f"wrote {args.out} ({ts.size} samples, closed loop, {mass:g} kg lumped cables)")
+        progress(args, f"wrote {args.out} ({ts.size} samples, closed loop, {mass:g} kg lumped cables, "
+                       f"end forces balance to {100 * ds.meta['settings']['end_force_balance']:.2g} %)")
         return 0
     pretension = 0.0 if args.pretension is None else args.pretension
     ds = generate_dataset(params, traj, ts, internal_force=args.internal_force, pretension=pretension,

@@ -34,6 +34,11 @@ def add_arguments(p):
     p.add_argument("--map", dest="mapping", help="npz/hdf5: key mapping file (.toml or .json)")
     p.add_argument("--dt", type=_number, default=None,
                    help="uniform time base step (s); default: the first source's timestamps")
+    p.add_argument("--t0", type=_number, default=None,
+                   help="keep only the time base from T0 s on (the record's own clock, inclusive), e.g. to "
+                        "drop a recorded ramp-up")
+    p.add_argument("--t1", type=_number, default=None,
+                   help="keep only the time base up to T1 s (the record's own clock, inclusive); T0 < T1")
     p.add_argument("--interp", default="cubic", help="vector interpolation: cubic (default) or linear; "
                    "quaternions always use SLERP")
     p.add_argument("--derive-velocities", action="store_true",
@@ -66,7 +71,7 @@ def run(args) -> int:
         dt=args.dt, interp=args.interp, derive_velocities=args.derive_velocities, window=args.window,
         order=args.order, world_frame=args.world_frame, body_frame=args.body_frame,
         omega_frame=args.omega_frame, quat_order=args.quat_order, quat_tol=args.quat_tol,
-        ignore_unknown=args.ignore_unknown,
+        ignore_unknown=args.ignore_unknown, t0=args.t0, t1=args.t1,
     )
     ds = import_record(args.format, args.sources, args.params, options, mapping=args.mapping)
     save_dataset(args.out, ds)

@@ -18,6 +18,7 @@ process. The default, `--jobs auto`, is `auto_jobs()`: the CPUs this process may
 most `MAX_AUTO_JOBS`.
 """
 
+import importlib.util
 import json
 import os
 import platform
@@ -42,7 +43,7 @@ HELP = ("reproduce the paper's study end to end (data, direct and UDE training, 
 MODES = ("full", "quick", "smoke")
 MAX_AUTO_JOBS = 4  # each worker is a JAX process of its own; the plan is rarely wider (see docs/reproduce.md)
 _STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
-              "needs", "exclusive", "skip_in"}
+              "needs", "exclusive", "skip_in", "requires"}
 _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
 
 
@@ -245,8 +246,15 @@ def run(args) -> int:
                            "command": _step_argv(s, mode, subs, quiet)[1],
                            "status": f"not run in {mode} mode"}
                for s in steps if mode in s.get("skip_in", [])}
-    for name in not_run:
-        progress(args, f"{name}: not run in {mode} mode")
+    for s in steps:
+        absent = [m for m in s.get("requires", []) if importlib.util.find_spec(m) is None]
+        if absent and s["name"] not in not_run:
+            not_run[s["name"]] = {"name": s["name"], "title": s.get("title", s["name"]),
+                                  "command": _step_argv(s, mode, subs, quiet)[1],
+                                  "status": f"skipped: needs the optional extra {', '.join(absent)} "
+                                            f"(pip install 'udeslung[{','.join(absent)}]')"}
+    for name, r in not_run.items():
+        progress(args, f"{name}: {r['status']}")
     todo = [s for s in steps if s["name"] not in not_run]
     jobs = min(jobs, max(1, len(todo)))  # no idle workers
     if jobs == 1:

@@ -15,10 +15,14 @@
   no cable state: its forces are taken along its own rollouts instead (every saved
   sample of every window, the first included), at the predicted state and inputs —
   a stricter test, which includes the trajectory error.
+- Failed or non-finite rollouts are counted and named (`failed_windows`) and left out
+  of the figures. `compare_with_baselines` scores a model beside its physics prior and
+  the massless cables on the same windows.
 """
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..data.dataset import Dataset
@@ -97,10 +101,6 @@ def record_forces(model, ds: Dataset, windows: Windows, pred):
     return out_d, out_l
 
 
-def _rel(sq_err, sq_ref):
-    return float(np.sqrt(np.sum(sq_err) / np.sum(sq_ref)))
-
-
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
                       inputs: str = "recorded", cable_shape: str = "auto"):
     """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
@@ -122,64 +122,120 @@ def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float
     return el, ed, np.asarray(ok), pred, w
 
 
-def tension_errors(model, datasets: list[Dataset]):
-    lab = [ds for ds in datasets if ds.has_tensions]
-    if not lab:
-        return None
-    s = make_samples(lab)
-    d, lo = _predict_forces(model, s)
-    rel = lambda p, t: float(np.sqrt(np.mean(np.sum((np.asarray(p) - np.asarray(t)) ** 2, -1))
-                                     / np.mean(np.sum(np.asarray(t) ** 2, -1))))
-    return {"tension_drone_rel_rmse": rel(d, s.tension_drone),
-            "tension_load_rel_rmse": rel(lo, s.tension_load)}
+def massless_lengths(ds: Dataset, starts, kind: str) -> np.ndarray:
+    """Cable lengths (W, n) m of a massless model for windows starting at sample
+    indices `starts` (W,) of `ds`: a cable with mass sags, so its chord is shorter than
+    its length L, where a massless elastic cable would carry nothing. `elastic`:
+    `min(L, chord / (1 + T/EA))` (the rest length that spans the chord under the
+    tension T, the mean recorded end-force magnitude at the window's start, 0 without
+    labels); `rigid`: `min(L, chord)`; chord = |x_i − p_i| at the window's start."""
+    from ..system.rotations import quat_to_rot
+
+    p = ds.system_params()
+    rot = np.asarray(quat_to_rot(ds.load_quat[starts]))  # (W, 3, 3) body → world
+    attach = ds.load_pos[starts][:, None, :] + np.einsum("wij,nj->wni", rot, np.asarray(p.attach))
+    chord = np.linalg.norm(ds.drone_pos[starts] - attach, axis=-1)  # (W, n)
+    length = np.asarray(p.cable_length, float)[None, :]
+    if kind == "elastic":
+        tension = np.zeros_like(chord)
+        if ds.has_tensions:
+            tension = 0.5 * (np.linalg.norm(ds.tension_drone[starts], axis=-1)
+                             + np.linalg.norm(ds.tension_load[starts], axis=-1))
+        chord = chord / (1.0 + tension / np.asarray(p.cable_ea, float)[None, :])
+    return np.minimum(length, chord)
 
 
-def evaluate_model(model: TensionNetwork, datasets: list[Dataset], solver: SolverConfig,
-                   horizon_s: float | None = None, inputs: str = "recorded",
-                   cable_shape: str = "auto") -> dict:
-    """Figures over all `datasets` (see the module docstring), plus per record.
-    `cable_shape`: where a model with beads starts each window (`data.uses_cable_shape`)."""
-    el_all, ed_all, per, failed = [], [], [], []
-    stateful = bool(datasets) and is_stateful(model, datasets[0])
-    sums = np.zeros(4)  # rollout forces: Σ|err_d|², Σ|F_d|², Σ|err_l|², Σ|F_l|²
+def _with_lengths(tree, lengths):
+    return eqx.tree_at(lambda x: x.params.cable_length, tree, jnp.asarray(lengths))
+
+
+def _horizon_samples(ds: Dataset, horizon_s) -> int:
+    T = ds.t.shape[0]
+    if horizon_s is None:
+        return T - 1
+    dt = float(np.median(np.diff(ds.t)))
+    k = int(round(horizon_s / dt))
+    if k < 1:
+        raise ConfigError(f"horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)",
+                          field="horizon")
+    return min(k, T - 1)
+
+
+def _rel_or_none(err: float, ref: float) -> float | None:
+    return float(np.sqrt(err / ref)) if ref > 0 and np.isfinite(err) else None
+
+
+def evaluate_model(model, datasets: list[Dataset], solver: SolverConfig | None,
+                   horizon_s: float | None = None, inputs: str = "recorded", cable_shape: str = "auto",
+                   massless: str | None = None, build=None) -> dict:
+    """Figures over all `datasets` (see the module docstring), plus per record, on
+    back-to-back windows of `horizon_s` (None: whole records). Failed or non-finite
+    rollouts are counted (`windows`, `failed`), named (`failed_windows`) and left out
+    of the figures, never averaged in as NaN.
+
+    `model`: a cable model (a `TensionNetwork` or any `AbstractCableModel`), run with
+    `solver`; or `build(ds) -> (model, solver)` for a model and solver per record (then
+    `model` and `solver` are not used). `cable_shape`: where a model with beads starts
+    each window (`data.uses_cable_shape`). `massless`: `"elastic"` / `"rigid"` for a
+    massless model whose cable length is set per window (`massless_lengths`)."""
+    if build is None:
+        build = lambda ds: (model, solver)
+    forces_at = _predict_forces
+    per, failed, el_all, ed_all = [], [], [], []
+    sums = np.zeros(4)  # Σ|err_d|², Σ|F_d|², Σ|err_l|², Σ|F_l|²
+    total = 0
+    stateful = False
     for i, ds in enumerate(datasets):
-        el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs, cable_shape)
+        m, sv = build(ds)
+        stateful = is_stateful(m, ds)
+        k = _horizon_samples(ds, horizon_s)
+        w = make_windows([ds], k, k, inputs=inputs, cable_shape=cable_shape)
+        starts = np.asarray(w.start)
+        if massless:
+            w = _with_lengths(w, massless_lengths(ds, starts, massless))
+        pred, ok = rollout_windows(m, w, sv, substeps_for(sv, float(np.median(np.diff(ds.t)))))
+        el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
+        ed = np.sum((np.asarray(pred.drones.pos) - np.asarray(w.target.drones.pos))[:, 1:] ** 2, -1)
+        ok = np.asarray(ok) & np.all(np.isfinite(el), axis=1) & np.all(np.isfinite(ed), axis=(1, 2))
+        total += ok.size
         for b in np.nonzero(~ok)[0]:
-            failed.append(f"record {i} ('{ds.source}') window from t = {ds.t[int(w.start[b])]:.4g} s")
-        el_all.append(el.ravel())
-        ed_all.append(ed.ravel())
-        rec = {"source": ds.source, "windows": int(el.shape[0]),
-               "load_position_rmse_m": _rmse(el), "drone_position_rmse_m": _rmse(ed),
-               "load_position_max_m": float(np.sqrt(np.max(el))) if np.all(np.isfinite(el)) else None}
-        if stateful and ds.has_tensions:
-            d, lo = (np.asarray(x) for x in rollout_forces(model, w, pred))
-            idx = window_indices(w)
+            t0, t1 = ds.t[starts[b]], ds.t[starts[b] + k]
+            failed.append(f"record {i} ('{ds.source}') window t = {t0:.4g}…{t1:.4g} s")
+        el_all.append(el[ok].ravel())
+        ed_all.append(ed[ok].ravel())
+        rec = {"source": ds.source, "windows": int(ok.size), "failed": int(np.sum(~ok)),
+               "load_position_rmse_m": _rmse(el[ok]), "drone_position_rmse_m": _rmse(ed[ok]),
+               "load_position_max_m": float(np.sqrt(np.max(el[ok]))) if ok.any() else None}
+        if ds.has_tensions and stateful:
+            d, lo = (np.asarray(x) for x in rollout_forces(m, w, pred))
+            idx = window_indices(w)[ok]
+            d, lo = d[ok], lo[ok]
             td, tl = ds.tension_drone[idx], ds.tension_load[idx]
+        elif ds.has_tensions:
+            s = make_samples([ds])
+            if massless:
+                lengths = massless_lengths(ds, starts, massless)
+                s = _with_lengths(s, lengths[np.minimum(np.arange(ds.t.shape[0]) // k, starts.size - 1)])
+            d, lo = (np.asarray(x) for x in forces_at(m, s))
+            td, tl = ds.tension_drone, ds.tension_load
+        if ds.has_tensions:
             s4 = np.array([np.sum((d - td) ** 2), np.sum(td**2), np.sum((lo - tl) ** 2), np.sum(tl**2)])
             sums += s4
-            rec.update({"tension_drone_rel_rmse": _rel(s4[0], s4[1]),
-                        "tension_load_rel_rmse": _rel(s4[2], s4[3])})
-        elif not stateful:
-            te = tension_errors(model, [ds])
-            if te:
-                rec.update(te)
+            rec.update({"tension_drone_rel_rmse": _rel_or_none(s4[0], s4[1]),
+                        "tension_load_rel_rmse": _rel_or_none(s4[2], s4[3])})
         per.append(rec)
-    out = {"load_position_rmse_m": _rmse(np.concatenate(el_all)),
-           "drone_position_rmse_m": _rmse(np.concatenate(ed_all)),
-           "horizon_s": horizon_s, "inputs": inputs, "records": per, "failed_windows": failed,
-           "tensions_along": "rollout" if stateful else "recorded states"}
-    if stateful:
-        te = ({"tension_drone_rel_rmse": _rel(sums[0], sums[1]),
-               "tension_load_rel_rmse": _rel(sums[2], sums[3])} if sums[1] > 0 else None)
-    else:
-        te = tension_errors(model, datasets)
-    out.update(te or {"tension_drone_rel_rmse": None, "tension_load_rel_rmse": None})
-    return out
+    return {"load_position_rmse_m": _rmse(np.concatenate(el_all)),
+            "drone_position_rmse_m": _rmse(np.concatenate(ed_all)),
+            "tension_drone_rel_rmse": _rel_or_none(sums[0], sums[1]),
+            "tension_load_rel_rmse": _rel_or_none(sums[2], sums[3]),
+            "horizon_s": horizon_s, "inputs": inputs, "records": per, "windows": int(total),
+            "failed": len(failed), "failed_windows": failed,
+            "tensions_along": "rollout" if stateful else "recorded states"}
 
 
 def _rmse(sq):
     sq = np.asarray(sq)
-    if not np.all(np.isfinite(sq)):
+    if not sq.size or not np.all(np.isfinite(sq)):
         return None
     return float(np.sqrt(np.mean(sq)))
 

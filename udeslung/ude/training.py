@@ -442,8 +442,11 @@ class Trainer:
             self.samples = self._with_cable_state(static_model, self.samples)
         if self.scale_mode == "prior" and not self.direct_only:
             self._fit_scales(static_model, params)
-        if selection is None:
+        if selection is None and tr.select_best:
             selection, best_model = self._initial_selection(model, params, static_model)
+        elif selection is None:  # no selection: nothing is scored, the last iterate is returned
+            selection, best_model = {"on": None, "prior": None, "initial": None, "scores": {}, "last": None,
+                                     "best": None, "best_iteration": None}, model
         best_params = split(best_model)[0]
         it = counters["next_iteration"]
         interrupted = False
@@ -533,7 +536,7 @@ class Trainer:
                     opt_state = init_opt_state(opt, params)
             it += 1
             model = eqx.combine(params, static_model)
-            if it % tr.validate_every == 0 or it == self.total:
+            if tr.select_best and (it % tr.validate_every == 0 or it == self.total):
                 score = self._score(params, static_model)
                 entry["selection"] = score
                 selection["scores"][str(it)] = score
@@ -561,13 +564,11 @@ class Trainer:
                                  if self.checkpoint_path else ""))
                 break
         model = eqx.combine(best_params if tr.select_best else params, static_model)
-        if not interrupted:
-            which = "the best on the selection set" if tr.select_best else "the last iterate"
-            at = selection["best_iteration"] if tr.select_best else it
-            self.progress(f"selected: {which}, iteration {at} "
-                          f"(score {selection['best'] if tr.select_best else selection['last']:.4g}; "
-                          f"physics prior {selection['prior'] if selection['prior'] is not None else 'n/a'}"
-                          f"; on {selection['on']})")
+        if not interrupted and tr.select_best:
+            prior = selection["prior"]
+            self.progress(f"selected: the best on the selection set, iteration {selection['best_iteration']} "
+                          f"(score {selection['best']:.4g}; physics prior "
+                          f"{'n/a' if prior is None else f'{prior:.4g}'}; on {selection['on']})")
         return TrainResult(model=model, history=history, iterations=it,
                            wall_s=wall_before + time.perf_counter() - t_start,
                            final_loss=float(last_loss), interrupted=interrupted, n=self.n,

@@ -127,6 +127,15 @@ def _time_base(parts: dict[Key, Channel], first: Channel, opts: ImportOptions) -
     if t1 <= t0:
         spans = ", ".join(f"{_label(k)} [{c.t[0]:.6g}, {c.t[-1]:.6g}] s" for k, c in parts.items())
         raise DatasetError(f"import: the arrays share no common time span ({spans})")
+    common = (t0, t1)
+    if opts.t0 is not None or opts.t1 is not None:  # the requested span, inside the common one
+        t0 = t0 if opts.t0 is None else max(t0, opts.t0)
+        t1 = t1 if opts.t1 is None else min(t1, opts.t1)
+        if not t1 > t0:
+            raise DatasetError(f"import: the time span t0..t1 = [{_bound(opts.t0)}, {_bound(opts.t1)}] s "
+                               "lies outside the span every array covers, "
+                               f"[{common[0]:.9g}, {common[1]:.9g}] s",
+                               field="t0")
     if opts.dt is not None:
         count = int(np.floor((t1 - t0) / opts.dt * (1 + 1e-12))) + 1
         if count > MAX_SAMPLES:
@@ -138,9 +147,14 @@ def _time_base(parts: dict[Key, Channel], first: Channel, opts: ImportOptions) -
         tol = 1e-9 * max(abs(t1), 1.0)
         base = first.t[(first.t >= t0 - tol) & (first.t <= t1 + tol)]
     if base.shape[0] < 2:
-        raise DatasetError(f"import: the common time span [{t0:.9g}, {t1:.9g}] s holds fewer than 2 "
-                           f"samples of the time base (dt = {opts.dt})")
+        raise DatasetError(f"import: the {'common ' if (t0, t1) == common else ''}time span [{t0:.9g}, "
+                           f"{t1:.9g}] s holds fewer than 2 samples of the time base (dt = {opts.dt})",
+                           field=None if (t0, t1) == common else "t0")
     return base
+
+
+def _bound(t: float | None) -> str:
+    return "-" if t is None else f"{t:.9g}"
 
 
 def _resample(ch: Channel, base: np.ndarray, interp: str) -> np.ndarray:
@@ -254,6 +268,7 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
         **settings,
         "time_base": (f"uniform, dt = {opts.dt} s" if opts.dt is not None
                       else f"timestamps of {first.origin}"),
+        **({"time_span": [opts.t0, opts.t1]} if opts.t0 is not None or opts.t1 is not None else {}),
         "interpolation": {"vectors": "not-a-knot cubic spline" if opts.interp == "cubic" else "linear",
                           "quaternions": "slerp"},
         "world_frame": opts.world_frame,

@@ -44,6 +44,10 @@ class ImportOptions:
     - `quat_tol`: source quaternions must have |‖q‖ − 1| ≤ quat_tol (0 < quat_tol ≤ 0.1);
       they are then normalised.
     - `ignore_unknown`: ignore CSV columns that are not in the layout (otherwise an error).
+    - `t0`, `t1`: s on the record's own clock, or None: keep only the samples of the time
+      base in [t0, t1] (inclusive), e.g. to drop a recorded ramp-up; t0 < t1. Velocities
+      are derived and arrays interpolated on the whole record first, so the cut has no
+      end effects of its own.
     """
 
     dt: float | None = None
@@ -57,6 +61,8 @@ class ImportOptions:
     quat_order: str = "wxyz"
     quat_tol: float = 1e-3
     ignore_unknown: bool = False
+    t0: float | None = None
+    t1: float | None = None
 
     def __post_init__(self):
         if self.dt is not None:
@@ -85,6 +91,14 @@ class ImportOptions:
         for name in ("derive_velocities", "ignore_unknown"):
             if not isinstance(getattr(self, name), bool):
                 _opt_fail(name, f"expected true or false, got {getattr(self, name)!r}")
+        for name in ("t0", "t1"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, _REAL) or not math.isfinite(v)):
+                _opt_fail(name, f"expected a finite number of seconds, got {v!r}")
+            if v is not None:
+                object.__setattr__(self, name, float(v))
+        if self.t0 is not None and self.t1 is not None and not self.t0 < self.t1:
+            _opt_fail("t1", f"must be after t0 = {self.t0:.9g} s, got {self.t1:.9g} s (an empty time span)")
         # plain Python numbers (NumPy scalars would not serialise to the dataset's JSON)
         object.__setattr__(self, "dt", None if self.dt is None else float(self.dt))
         object.__setattr__(self, "quat_tol", float(self.quat_tol))
