@@ -174,3 +174,40 @@ def test_loss_section_validation(records):
         _cfg(data={"cable_shape": "guess"})
     with pytest.raises(ValueError, match="loss.scale: 'prior' needs a hybrid"):
         Trainer(_cfg(model={"physics": "none", "output": "vector"}, loss={"scale": "prior"}), records)
+
+
+def test_bead_corrections_act_on_the_cables_own_dynamics(tmp_path):
+    """`model.bead_correction`: with the correction zero the hybrid is the link chain
+    exactly; a non-zero bead network changes the beads' accelerations (the cable's own
+    dynamics) and, through the link solve, the end forces; the model saves and loads."""
+    import equinox as eqx
+
+    from udeslung.cables import RigidChainCable
+    from udeslung.ude import ModelSpec, Normalisation, TensionNetwork, load_model, save_model, zero_correction
+    from udeslung.ude.models import bead_features
+
+    with pytest.raises(ValueError, match="model.bead_correction: acts on a chain's beads"):
+        ModelSpec(kind="massive", output="structured", physics="rigid", bead_correction=True)
+    spec = ModelSpec(kind="massive", output="structured", physics="chain", beads=3, width=5,
+                     bead_correction=True, cable_start="static")
+    net = TensionNetwork(spec, Normalisation.identity(spec.in_size, 1.5), key=jax.random.PRNGKey(0))
+    p = u.presets.seed(cable_mass=0.15)
+    drones = u.BodyState.at_rest(jnp.asarray(p.attach) + jnp.array([[0.2, 0.0, 0.95], [0.0, 0.2, 0.95],
+                                                                     [-0.2, 0.1, 0.95]]))
+    load = u.BodyState.at_rest(jnp.zeros(3))
+    state = u.SystemState(drones=drones, load=load, cable=net.init_state(p, drones, load))
+    assert bead_features(p, state).shape == (3, 3, 11)
+    ext = u.external_wrenches(p, state, jnp.full(3, 8.0), jnp.zeros((3, 3)))
+    chain = RigidChainCable(beads=3, start="static")(0.0, state, p, ext)
+    zero = zero_correction(net)(0.0, state, p, ext)
+    for a, b in ((zero.on_drone, chain.on_drone), (zero.on_load, chain.on_load),
+                 (zero.state_dot.vel, chain.state_dot.vel)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
+    bumped = eqx.tree_at(lambda m: m.bead_mlp.layers[-1].bias, zero_correction(net),
+                         jnp.array([0.0, 0.0, 0.5]))
+    out = bumped(0.0, state, p, ext)
+    assert np.max(np.abs(np.asarray(out.state_dot.vel - chain.state_dot.vel))) > 1e-3
+    assert np.max(np.abs(np.asarray(out.on_drone - chain.on_drone))) > 1e-4
+    save_model(str(tmp_path / "model"), bumped, 3)
+    back, _ = load_model(str(tmp_path))
+    np.testing.assert_array_equal(np.asarray(back.bead_mlp.layers[-1].bias), [0.0, 0.0, 0.5])

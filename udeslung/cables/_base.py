@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, PyTree
 
+from ..errors import ConfigError
 from ..system.kinematics import Wrenches, add_cable_forces
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
@@ -47,12 +48,16 @@ class Correction(eqx.Module):
       a tension law (`ElasticCable`); constraint priors solve their tension instead.
     - `smoothing`: N, the width ε of the soft clamp `soft_plus` that keeps a corrected
       tension ≥ 0.
+    - `on_beads`: (n, N, 3) N, world frame, or None: extra forces on the beads of a
+      model with beads (`RigidChainCable`), acting on the cable's own dynamics; models
+      without beads must be given None.
     """
 
     on_drone: Float[Array, "n 3"]
     on_load: Float[Array, "n 3"]
     tension: Float[Array, " n"]
     smoothing: Float[Array, ""]
+    on_beads: Float[Array, "n N 3"] | None = None
 
 
 def soft_plus(x, eps):
@@ -105,7 +110,11 @@ class AbstractCableModel(eqx.Module):
         evaluated with `correction.on_drone` and `correction.on_load` acting as known
         extra forces (a constraint model solves its tensions with them, so the cables
         keep their length), then those forces added. `correction.tension` is not
-        used here (models with a tension law override this)."""
+        used here (models with a tension law override this), nor `correction.on_beads`
+        (models with beads override this)."""
+        if correction.on_beads is not None:
+            raise ConfigError(f"{type(self).__name__}.corrected: Correction.on_beads given, but the model "
+                              "has no beads; expected None")
         ext_c = add_cable_forces(params, state.load, ext, correction.on_drone, correction.on_load)
         cf = self(t, state, params, ext_c)
         return CableForces(on_drone=cf.on_drone + correction.on_drone,

@@ -60,7 +60,7 @@ from ..system.kinematics import (
 )
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
-from ._base import AbstractCableModel, CableForces
+from ._base import AbstractCableModel, CableForces, Correction
 from .lumped import (
     LumpedCableState,
     bead_loads,
@@ -149,10 +149,12 @@ class RigidChainCable(AbstractCableModel):
         ch = _chain(self, state, params)
         return _residual(ch, self.alpha, params, state, ext, f)
 
-    def solve(self, state: SystemState, params: SystemParams, ext: Wrenches) -> ChainSolution:
+    def solve(self, state: SystemState, params: SystemParams, ext: Wrenches,
+              bead_forces=None) -> ChainSolution:
         """Link forces of every chain under the non-cable wrenches `ext`, in O(n N)
-        (`_solve_links`)."""
-        ch = _chain(self, state, params)
+        (`_solve_links`); `bead_forces` (n, N, 3) N world: extra known forces on the
+        beads (a learned correction), or None."""
+        ch = _chain(self, state, params, bead_forces)
         r0 = _residual(ch, self.alpha, params, state, ext, jnp.zeros_like(ch.rest))
         f = _solve_links(params, state.load, ch, r0 / ch.length)
         on_drone, _, on_load = _forces(ch, f)
@@ -160,9 +162,24 @@ class RigidChainCable(AbstractCableModel):
         return ChainSolution(segment=f, on_drone=on_drone, on_load=on_load, bead_acc=bead_acc)
 
     def __call__(self, t, state, params, ext) -> CableForces:
-        sol = self.solve(state, params, ext)
+        return self._forces(state, params, ext, None)
+
+    def _forces(self, state, params, ext, bead_forces) -> CableForces:
+        sol = self.solve(state, params, ext, bead_forces)
         return CableForces(on_drone=sol.on_drone, on_load=sol.on_load, tension=sol.segment[:, 0],
                            state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
+
+    def corrected(self, t, state, params, ext, correction: Correction) -> CableForces:
+        """`AbstractCableModel.corrected`, and `correction.on_beads` (n, N, 3) N world
+        acting on the beads while the link forces are solved (a learned force on the
+        cable's own dynamics: drag, stiffness, the waves a few beads cannot hold)."""
+        if correction.on_beads is None:
+            return super().corrected(t, state, params, ext, correction)
+        ext_c = add_cable_forces(params, state.load, ext, correction.on_drone, correction.on_load)
+        cf = self._forces(state, params, ext_c, correction.on_beads)
+        c = correction
+        return CableForces(on_drone=cf.on_drone + c.on_drone, on_load=cf.on_load + c.on_load,
+                           tension=cf.tension, state_dot=cf.state_dot)
 
     def kinetic_energy(self, params: SystemParams, state: SystemState):
         """Σ ½ m v² of the beads (inertial mass), J."""
@@ -192,7 +209,7 @@ class _Chain(NamedTuple):
     loads: jax.Array
 
 
-def _chain(cable: RigidChainCable, state: SystemState, params: SystemParams) -> _Chain:
+def _chain(cable: RigidChainCable, state: SystemState, params: SystemParams, bead_forces=None) -> _Chain:
     drones, load, beads = state.drones, state.load, state.cable
     p, pdot = attachment_points(params, load)
     x = jnp.concatenate([drones.pos[:, None], beads.pos, p[:, None]], axis=1)  # (n, N+2, 3)
@@ -204,6 +221,8 @@ def _chain(cable: RigidChainCable, state: SystemState, params: SystemParams) -> 
     m_g, m_i = cable.bead_mass(params)
     loads = bead_loads(params, beads, m_g, cable.drag_linear / cable.beads,
                        cable.drag_quadratic / cable.beads)
+    if bead_forces is not None:
+        loads = loads + bead_forces
     mu = jnp.concatenate([params.drone_mass[:, None],
                           jnp.broadcast_to(m_i[:, None], (m_i.shape[0], cable.beads))], axis=1)
     return _Chain(d=d, dv=dv, length=length, u=d / length[..., None], rest=rest,

@@ -73,6 +73,10 @@ class ModelSpec:
     - `cable_start`: where the chain's beads start a window whose record carries no
       cable shape: `"static"` (the chain's static shape between the window's first
       drone and attachment positions) or `"straight"` (the chord).
+    - `bead_correction`: a second network, shared by every bead of every cable, adds a
+      learned force on each bead (`bead_features` → 3 outputs in units of
+      `force_scale / beads`, load frame), acting on the cable's own dynamics
+      (`Correction.on_beads`); `physics = "chain"` only.
     """
 
     kind: str = "massless"
@@ -87,6 +91,7 @@ class ModelSpec:
     beads: int = 1
     min_bead_mass: float = 1e-3
     cable_start: str = "static"
+    bead_correction: bool = False
 
     def __post_init__(self):
         for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
@@ -104,6 +109,10 @@ class ModelSpec:
             raise ConfigError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")
         integer("model.beads", self.beads, 1)
+        flag("model.bead_correction", self.bead_correction)
+        if self.bead_correction and self.physics != "chain":
+            raise ConfigError(f"model.bead_correction: acts on a chain's beads; needs physics = 'chain', got "
+                              f"{self.physics!r}")
         if self.cable_start not in STARTS:
             raise ConfigError(f"model.cable_start: expected one of {STARTS}, got {self.cable_start!r}")
         number("model.min_bead_mass", self.min_bead_mass, above=0, unit=" kg")
@@ -198,9 +207,10 @@ class TensionNetwork(AbstractCableModel):
     norm: Normalisation
     spec: ModelSpec = eqx.field(static=True)
     dense: str = eqx.field(static=True, default="dot")
+    bead_mlp: eqx.nn.MLP | None = None
 
     def __init__(self, spec: ModelSpec, norm: Normalisation, *, key=None, mlp: eqx.nn.MLP | None = None,
-                 dense: str = "dot"):
+                 dense: str = "dot", bead_mlp: eqx.nn.MLP | None = None):
         """A new network from PRNG `key`, or the given `mlp` (then `key` is not used).
 
         `dense`: how the layers are computed, the same numbers either way (to
@@ -219,10 +229,19 @@ class TensionNetwork(AbstractCableModel):
             last = mlp.layers[-1]
             mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), mlp,
                               (last.weight * spec.final_init, jnp.zeros_like(last.bias)))
+        if spec.bead_correction and bead_mlp is None:
+            if key is None:
+                raise ConfigError("TensionNetwork: needs a PRNG `key` (or a `bead_mlp`)")
+            bead_mlp = eqx.nn.MLP(BEAD_FEATURES, 3, spec.width, spec.depth,
+                                  activation=ACTIVATIONS[spec.activation], key=jax.random.fold_in(key, 1))
+            last = bead_mlp.layers[-1]
+            bead_mlp = eqx.tree_at(lambda m: (m.layers[-1].weight, m.layers[-1].bias), bead_mlp,
+                                   (last.weight * spec.final_init, jnp.zeros_like(last.bias)))
         self.mlp = mlp
         self.norm = norm
         self.spec = spec
         self.dense = dense
+        self.bead_mlp = bead_mlp if spec.bead_correction else None
 
     @property
     def prior(self) -> AbstractCableModel | None:
@@ -272,13 +291,47 @@ class TensionNetwork(AbstractCableModel):
         c_d = to_world(s * z[:, 1:4])
         c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
         if self.prior is not None:
+            on_beads = None
+            if self.bead_mlp is not None:
+                zb = jax.vmap(jax.vmap(self.bead_mlp))(bead_features(params, state))  # (n, N, 3) load frame
+                on_beads = jnp.einsum("ij,nbj->nbi", rot, (s / spec.beads) * zb)
             return self.prior.corrected(t, state, params, ext,
                                         Correction(on_drone=c_d, on_load=c_l, tension=s * z[:, 0],
-                                                   smoothing=0.01 * s))
+                                                   smoothing=0.01 * s, on_beads=on_beads))
         _, _, _, q = cable_geometry(params, state)
         tension = soft_plus(s * (1.0 + z[:, 0]), 0.01 * s)
         return CableForces(on_drone=tension[:, None] * q + c_d, on_load=-tension[:, None] * q + c_l,
                            tension=tension)
+
+
+BEAD_FEATURES = 11
+BEAD_POSITION_SCALE = 0.1
+"""Bead offsets from the chord are divided by this fraction of the cable length."""
+BEAD_SPEED_SCALE = 0.5
+"""m/s: bead velocities relative to the ends' interpolated velocity are divided by it."""
+
+
+def bead_features(params, state):
+    """Inputs (n, N, 11) of the bead-correction network, load frame: each bead's offset
+    from its station on the chord drone → attachment point (over `BEAD_POSITION_SCALE`
+    · L), its velocity relative to the velocity interpolated linearly between the
+    ends (over `BEAD_SPEED_SCALE` m/s), the chord over L, the cable's mass (kg) and
+    length (m)."""
+    from ..system.kinematics import attachment_points
+
+    beads = state.cable
+    n, nb = beads.pos.shape[0], beads.pos.shape[1]
+    p, pdot = attachment_points(params, state.load)
+    x, v = state.drones.pos, state.drones.vel
+    frac = ((jnp.arange(nb, dtype=p.dtype) + 0.5) / nb)[None, :, None]
+    length = params.cable_length[:, None, None]
+    station = x[:, None] + frac * (p - x)[:, None]
+    vel = v[:, None] + frac * (pdot - v)[:, None]
+    to_load = lambda w: jnp.einsum("ji,nbj->nbi", state.load.rot, w)  # world → load frame (Rᵀ w)
+    chord = jnp.broadcast_to(((p - x) / params.cable_length[:, None])[:, None], (n, nb, 3))
+    extra = jnp.broadcast_to(jnp.stack([params.cable_mass, params.cable_length], -1)[:, None], (n, nb, 2))
+    return jnp.concatenate([to_load(beads.pos - station) / (BEAD_POSITION_SCALE * length),
+                            to_load(beads.vel - vel) / BEAD_SPEED_SCALE, to_load(chord), extra], axis=-1)
 
 
 def with_dense(model, dense: str, windows: int | None = None):
