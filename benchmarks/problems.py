@@ -222,13 +222,14 @@ def lumped_setup(duration: float, beads: int = 2, dt: float = 1e-3):
     """The sweeps' closed-loop pieces for the paper circle over `duration` s: `(params,
     ref, cable, state0, solver)`, a `LumpedCable` of `beads` beads under the geometric
     controller, RK4 at `dt` s, the beads at the explicit-stability mass floor."""
+    from udeslung.cables.lumped import rk4_bead_mass_floor
     from udeslung.control.trajectories import Circle
-    from udeslung.studies.sweep import closed_loop_setup, explicit_bead_mass_floor
+    from udeslung.studies.sweep import closed_loop_setup
     from udeslung.system.presets import seed
 
     params = seed()
     solver = SolverConfig(method="rk4", dt=dt)
-    floor = explicit_bead_mass_floor(params, beads, dt)
+    floor = rk4_bead_mass_floor(params, beads, dt)
     _, ref, cable, state0 = closed_loop_setup(
         params, Circle(radius=2.0, speed=5.0), beads=beads, duration=duration, min_bead_mass=floor
     )

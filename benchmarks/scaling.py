@@ -60,9 +60,8 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
     row per bead count), `drone_exponents` (per model), `bead_exponent`, and the timing
     plan: `cfg.repeats` rounds of 5 calls of every point (`rounds`, `burst`)."""
     from udeslung.cables import ElasticCable, RigidCable
-    from udeslung.cables.lumped import LumpedCable
+    from udeslung.cables.lumped import LumpedCable, rk4_bead_mass_floor
     from udeslung.scenarios import hover, lumped_hover
-    from udeslung.studies.sweep import explicit_bead_mass_floor
     from udeslung.system.presets import ring, seed
 
     dur = cfg.scaling_duration
@@ -83,7 +82,7 @@ def bench_scaling(cfg: BenchConfig, progress=print) -> dict:
             s0, inputs, _ = hover(params, elastic=True)
             cable = ElasticCable()
         else:
-            cable = LumpedCable(beads=nb, min_bead_mass=explicit_bead_mass_floor(params, nb, 1e-3))
+            cable = LumpedCable(beads=nb, min_bead_mass=rk4_bead_mass_floor(params, nb, 1e-3))
             s0, inputs, _, _ = lumped_hover(params, cable)
         keys.append(("beads", nb, None))
         cases.append((SlungLoadSystem(params=params, cable=cable, inputs=inputs), s0))

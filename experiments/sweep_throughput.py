@@ -23,10 +23,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import udeslung as u
+from udeslung.cables.lumped import rk4_bead_mass_floor
 from udeslung.control.geometric import ControllerGains, GeometricController
 from udeslung.control.trajectories import Circle
 from udeslung.dynamics import SlungLoadSystem
-from udeslung.studies.sweep import cable_mass_sweep, closed_loop_setup, explicit_bead_mass_floor, run_members
+from udeslung.studies.sweep import cable_mass_sweep, closed_loop_setup, run_members
 
 
 def best(fn, repeat):
@@ -73,7 +74,7 @@ def sweep_throughput(duration, members, batches, repeat):
     traj = Circle(radius=2.0, speed=5.0)
     masses = np.linspace(0.0, 0.3, members)
     solver = u.SolverConfig("rk4", dt=1e-3, max_steps=10**7)
-    floor = explicit_bead_mass_floor(p, 2, 1e-3)
+    floor = rk4_bead_mass_floor(p, 2, 1e-3)
     fm, ref, cable, s0 = closed_loop_setup(p, traj, beads=2, duration=duration,
                                            min_bead_mass=jnp.asarray(floor))
     ts = jnp.asarray(np.arange(0.0, duration + 0.005, 0.01))

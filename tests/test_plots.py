@@ -39,11 +39,11 @@ def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver
     `duration` s. Returns a real `SweepResult`; `udeslung sweep` does the rest."""
     import equinox as eqx
 
-    from udeslung.cables.lumped import LumpedCable
-    from udeslung.studies.sweep import SweepResult, explicit_bead_mass_floor
+    from udeslung.cables.lumped import LumpedCable, rk4_bead_mass_floor
+    from udeslung.studies.sweep import SweepResult
 
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
-    cable = LumpedCable(beads=beads, min_bead_mass=explicit_bead_mass_floor(params, beads, 1e-3))
+    cable = LumpedCable(beads=beads, min_bead_mass=rk4_bead_mass_floor(params, beads, 1e-3))
     s0, inputs, _ = u.hover(params, elastic=True)
     sols = []
     for m in masses:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung.cables.lumped import LumpedCableState, chain_forces
+from udeslung.cables.lumped import LumpedCableState, chain_forces, rk4_bead_mass_floor
 from udeslung.cli import main
 from udeslung.cli._common import parse_grid
 from udeslung.control.trajectories import Circle
@@ -19,7 +19,6 @@ from udeslung.studies.sweep import (
     _member,
     cable_mass_sweep,
     closed_loop_setup,
-    explicit_bead_mass_floor,
     fixed_substeps,
 )
 
@@ -44,12 +43,13 @@ def test_sweep_cli_solver_keeps_the_default_step_budget_where_it_suffices():
     assert (ts5.method, ts5.rtol, ts5.max_steps) == ("tsit5", 1e-6, 10**6)
 
 
-def test_bead_floor_puts_fastest_mode_on_the_stability_bound():
+def test_bead_floor_keeps_the_fixed_end_modes_inside_the_stability_bound():
     # Independent check: eigenvalues of the linearised bead dynamics (fixed ends, taut
-    # chain) at the floor mass, from the Jacobian of the actual force law.
+    # chain) at the sweep's floor mass (`rk4_bead_mass_floor`, whose bound also covers the
+    # free ends), from the Jacobian of the actual force law.
     p = u.presets.seed()
     n_beads, dt = 3, 1e-3
-    m = explicit_bead_mass_floor(p, n_beads, dt)
+    m = rk4_bead_mass_floor(p, n_beads, dt)
     cab = u.cables.LumpedCable(beads=n_beads, min_bead_mass=m)
     p0 = u.presets.seed(cable_mass=0.0)  # inertia = the floor, no gravity sag
     rest = cab.segment_rest(p0)
@@ -69,7 +69,7 @@ def test_bead_floor_puts_fastest_mode_on_the_stability_bound():
 
     y0 = jnp.concatenate([x0, jnp.zeros(3 * n_beads)])
     lam = np.linalg.eigvals(np.asarray(jax.jit(jax.jacfwd(f))(y0)))
-    np.testing.assert_allclose(np.max(np.abs(lam)) * dt, 2.5, rtol=1e-6)
+    assert 1.5 < np.max(np.abs(lam)) * dt <= 2.5 * (1 + 1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,8 @@ def test_end_forces_differ_by_cable_weight_and_momentum(small_sweep):
         m_b = max(m / 2, r.settings["min_bead_mass"])  # inertia of each of the 2 beads
         pz = m_b * r.bead_vel[b][..., 2].sum(-1)  # (T, n)
         np.testing.assert_allclose(mean_f, m * 9.81 + (pz[-1] - pz[0]) / span, rtol=5e-3, atol=5e-3)
-        np.testing.assert_allclose(mean_f, m * 9.81, rtol=0.03, atol=5e-3)  # mostly the weight
+        # mostly the weight; the rest is the momentum of the beads (of the inertia floor for m = 0)
+        np.testing.assert_allclose(mean_f, m * 9.81, rtol=0.03, atol=1e-2)
     rows = r.summary()
     d = [row["end_difference_mean"] for row in rows]
     assert d[0] < d[1] < d[2]

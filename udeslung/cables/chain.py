@@ -165,7 +165,8 @@ class RigidChainCable(AbstractCableModel):
         return self._forces(state, params, ext, None)
 
     def _forces(self, state, params, ext, bead_forces) -> CableForces:
-        sol = self.solve(state, params, ext, bead_forces)
+        sol = (self.solve(state, params, ext) if bead_forces is None
+               else self.solve(state, params, ext, bead_forces=bead_forces))
         return CableForces(on_drone=sol.on_drone, on_load=sol.on_load, tension=sol.segment[:, 0],
                            state_dot=LumpedCableState(pos=state.cable.vel, vel=sol.bead_acc))
 

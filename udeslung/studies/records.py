@@ -10,7 +10,7 @@ Writes, in the dataset format (see `docs/ude.md` for what each is for):
   with massless elastic cables (`ElasticCable`: the preset's EA and damping, so the
   cables stretch), recorded with the controller's reference and gains. Not the
   lumped simulator at zero mass: with explicit RK4 its beads need an inertia floor
-  (2 × 0.013 kg per cable here), which makes the two end forces differ by 9 %, and a
+  (2 × 0.016 kg per cable here), which makes the two end forces differ by about 10 %, and a
   massless model cannot fit that.
 - `family_*.npz` (training family) and `test_*.npz` (never seen in training):
   circles of several radii and speeds and hover with perturbations (small

@@ -9,8 +9,8 @@ chunks after the first can run several at a time on threads (`threads`).
 
 With a fixed-step explicit solver (the default: RK4, dt = 1 ms) the lightest cables
 set the stiffest axial mode, so each bead's inertia is floored at the smallest mass
-that keeps that mode inside RK4's stability region at this step
-(`explicit_bead_mass_floor`); gravity always uses the true mass. The floor used is
+that keeps every axial mode inside RK4's stability region at this step, damped
+(`udeslung.cables.lumped.rk4_bead_mass_floor`); gravity always uses the true mass. The floor used is
 recorded in every dataset's settings.
 """
 
@@ -26,7 +26,7 @@ import numpy as np
 from .._threads import map_in_order
 from .._validate import integer
 from ..cables.elastic import ElasticCable
-from ..cables.lumped import LumpedCable, segment_rest
+from ..cables.lumped import LumpedCable, rk4_bead_mass_floor
 from ..control.flatness import FlatnessMap, _settings_of
 from ..control.geometric import ControllerGains, GeometricController, SampledReference, sample_reference
 from ..data.dataset import Dataset, dataset_from_solution, make_meta
@@ -38,43 +38,6 @@ from ..solve.solvers import SolverConfig
 from ..system.params import SystemParams
 from ..system.rotations import rot_to_quat, vee
 from ..system.state import BodyState, SystemState
-
-RK4_STABILITY = 2.5
-"""|λ| dt allowed for RK4 (its stability region reaches 2.78 on the negative real
-axis and 2.83 on the imaginary axis)."""
-
-
-def explicit_bead_mass_floor(params: SystemParams, beads: int, dt: float,
-                             stability: float = RK4_STABILITY) -> float:
-    """Smallest bead inertia (kg) for which every axial mode of every cable, with
-    fixed ends, has |λ| dt ≤ `stability`.
-
-    Stiffness and damping matrices are both proportional to the segment graph
-    Laplacian K̃ (k_j = EA/l_j, c_j = C/l_j), so each mode σ of K̃ obeys
-    `m λ² + C σ λ + EA σ = 0`; the largest σ gives the largest |λ|. Bisection on m.
-    """
-    if not (np.isfinite(dt) and dt > 0):
-        raise ConfigError(f"explicit_bead_mass_floor.dt: must be > 0 s, got {dt}")
-    rest = np.asarray(segment_rest(params.cable_length, beads))  # (n, N+1)
-    worst = 0.0
-    for i in range(params.n):
-        inv = 1.0 / rest[i]
-        lap = np.diag(inv[:-1] + inv[1:]) - np.diag(inv[1:-1], 1) - np.diag(inv[1:-1], -1)
-        sigma = float(np.max(np.linalg.eigvalsh(lap)))
-        ea, c = float(params.cable_ea[i]), float(params.cable_damping[i])
-
-        def lam(m, c=c, ea=ea, sigma=sigma):
-            return float(np.max(np.abs(np.roots([m, c * sigma, ea * sigma]))))
-
-        lo, hi = 1e-12, 1e3
-        for _ in range(200):
-            mid = np.sqrt(lo * hi)
-            if lam(mid) * dt > stability:
-                lo = mid
-            else:
-                hi = mid
-        worst = max(worst, hi)
-    return worst
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,7 +228,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     - `pad`: run every chunk at `batch` members (the last padded with copies of
       its last member, discarded), so sweeps of any size over the same setup (system,
       trajectory type, duration, solver) share one compiled program.
-    - `min_bead_mass`: bead inertia floor, kg; default: `explicit_bead_mass_floor`
+    - `min_bead_mass`: bead inertia floor, kg; default: `rk4_bead_mass_floor`
       for a fixed-step RK4 solver, 1e-3 kg otherwise.
     - `gains`: controller gains; default `ControllerGains.default` per member.
     - `threads`: chunks solved at a time, on threads of this process (XLA releases
@@ -290,7 +253,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     if not (duration > 0 and save_dt > 0):
         raise ConfigError(f"cable_mass_sweep.duration/save_dt: must be > 0 s, got {duration}, {save_dt}")
     if min_bead_mass is None:
-        min_bead_mass = (explicit_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
+        min_bead_mass = (rk4_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
                          else 1e-3)
     batch = int(batch) if pad else int(min(batch, masses.size))
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
