@@ -104,16 +104,7 @@ def record_forces(model, ds: Dataset, windows: Windows, pred):
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
                       inputs: str = "recorded", cable_shape: str = "auto"):
     """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
-    T = ds.t.shape[0]
-    if horizon_s is None:
-        k = T - 1
-    else:
-        dt = float(np.median(np.diff(ds.t)))
-        k = int(round(horizon_s / dt))
-        if k < 1:
-            raise ConfigError(f"horizon: {horizon_s} s is shorter than one sample interval ({dt:.3g} s)",
-                              field="horizon")
-        k = min(k, T - 1)
+    k = _horizon_samples(ds, horizon_s)
     w = make_windows([ds], k, k, inputs=inputs, cable_shape=cable_shape)
     sub = substeps_for(solver, float(np.median(np.diff(ds.t))))
     pred, ok = rollout_windows(model, w, solver, sub)

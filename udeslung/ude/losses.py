@@ -217,19 +217,26 @@ def combine_errors(errs: dict, scales: ChannelScales):
     return sum(w[k] * v for k, v in errs.items()) / total
 
 
-def trajectory_loss_terms(params, static: LossStatic, batch: Windows):
-    """Per-window loss (B,) and success flags (B,) (failed windows give NaN/inf loss)."""
-    model = with_dense(eqx.combine(params, static.model), static.dense, windows=batch.ts.shape[0])
-    forces = static.scales.has_forces and batch.tension is not None
+def batch_errors(model, batch: Windows, solver: SolverConfig, substeps: int, scales: ChannelScales):
+    """Per-group errors (`window_errors`: dict name → (B,)) and success flags (B,) of
+    `model`'s rollouts of every window of `batch`; the end-force groups where `scales`
+    has them and the windows carry tension labels."""
+    forces = scales.has_forces and batch.tension is not None
 
     def one(ts, target, inputs, p, cable, tension):
         state0 = jax.tree_util.tree_map(lambda x: x[0], target)
-        pred, ok = rollout(model, p, ts, state0, inputs, static.solver, static.substeps, cable)
+        pred, ok = rollout(model, p, ts, state0, inputs, solver, substeps, cable)
         f = rollout_forces_along(model, p, ts, pred, inputs) if forces else None
-        errs = window_errors(pred, target, static.scales, f, tension)
-        return combine_errors(errs, static.scales), ok
+        return window_errors(pred, target, scales, f, tension), ok
 
     return jax.vmap(one)(batch.ts, batch.target, batch.inputs, batch.params, batch.cable, batch.tension)
+
+
+def trajectory_loss_terms(params, static: LossStatic, batch: Windows):
+    """Per-window loss (B,) and success flags (B,) (failed windows give NaN/inf loss)."""
+    model = with_dense(eqx.combine(params, static.model), static.dense, windows=batch.ts.shape[0])
+    errs, ok = batch_errors(model, batch, static.solver, static.substeps, static.scales)
+    return combine_errors(errs, static.scales), ok
 
 
 def correction_penalty(params, static: LossStatic):
@@ -310,15 +317,7 @@ def _prior_errors(model, windows: Windows, solver: SolverConfig, substeps: int, 
                   forces: bool):
     """Per-group mean squared errors (B,) and success flags (B,) of `model`'s rollouts."""
     unit = ChannelScales(scales={c: jnp.ones(()) for c in channels + (FORCE_GROUPS if forces else ())})
-
-    def one(ts, target, inputs, p, cable, tension):
-        state0 = jax.tree_util.tree_map(lambda x: x[0], target)
-        pred, ok = rollout(model, p, ts, state0, inputs, solver, substeps, cable)
-        f = rollout_forces_along(model, p, ts, pred, inputs) if forces else None
-        return window_errors(pred, target, unit, f, tension), ok
-
-    return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params, windows.cable,
-                         windows.tension)
+    return batch_errors(model, windows, solver, substeps, unit)
 
 
 def fit_prior_scales(prior, windows: Windows, solver: SolverConfig, substeps: int, channels=DEFAULT_CHANNELS,
