@@ -35,6 +35,7 @@ nav:
   - Data:
       - Dataset format: dataset.md
       - Importing records: import.md
+      - What udeslung promises about your files: promises.md
   - The study:
       - Reproducing it: reproduce.md
       - The latest full study (generated): study.md

@@ -738,7 +738,7 @@ def test_an_output_path_that_is_a_file_is_a_user_error(files, capsys):
     blocker = files["dir"] / "taken"
     blocker.write_text("")
     line = cli_error(capsys, ["train", str(files["dir"] / "train.toml"), "--out", str(blocker)])
-    assert "File exists" in line and "taken" in line and "a file is where the output needs a folder" in line
+    assert "--out" in line and "taken" in line and "exists and is not a folder" in line
 
 
 @pytest.mark.parametrize("command", [

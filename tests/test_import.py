@@ -215,9 +215,11 @@ def record(n=3, T=40, dt=0.02, seed=0):
     c = rng.normal(size=(4, n + 1, 3))
     wave = lambda k, i: np.sin(np.outer(t, c[k, i]) + c[(k + 1) % 4, i])
     bodies = []
-    for i in range(n + 1):
+    seed_attach = np.array([[-0.42, -0.27, 0.0], [0.48, -0.27, 0.0], [-0.06, 0.55, 0.0]])
+    for i in range(n + 1):  # the load at 1 m, each drone 0.9 m above an attachment point of the seed preset
         rpy = 0.3 * wave(0, i)
-        bodies.append(dict(pos=wave(1, i) + [0, 0, 1.0 + i], vel=wave(2, i),
+        above = [0.0, 0.0, 1.0] if i == 0 else seed_attach[(i - 1) % 3] + [0.0, 0.0, 1.9]
+        bodies.append(dict(pos=0.1 * wave(1, i) + above, vel=0.1 * wave(2, i),
                            quat=np.asarray(rot_to_quat(np.asarray(rpy_to_rot(rpy)))),
                            omega=wave(3, i), rpy=rpy))
     d = {"t": t}

@@ -263,3 +263,43 @@ def test_beads_start_on_a_recorded_cable_shape():
     bump = 0.1 * np.sin(np.pi * s)[None, :, None] * np.array([1.0, 0.0, 0.0])
     np.testing.assert_allclose(np.asarray(beads.pos), curve + bump, atol=2e-3)  # linear interpolation
     np.testing.assert_allclose(np.asarray(beads.vel), np.broadcast_to(bump, (3, 3, 3)), atol=2e-3)
+
+
+def test_bead_nodes_put_the_beads_on_the_datasets_node_convention():
+    # Beads at (b - 1/2)/N on a straight cable → nodes exactly on the chord at k/(K+1);
+    # on a sagging hover, resampling the nodes back to the beads' stations returns the
+    # beads to within the linear interpolation's error (sag curvature times spacing²).
+    from udeslung.cables.lumped import bead_nodes
+
+    p = u.presets.seed()
+    cab = LumpedCable(beads=4)
+    state, _, _, _ = lumped_hover(p, cab)
+    drones, load = state.drones, state.load
+    x0, x1 = np.asarray(drones.pos), np.asarray(p.attach)
+    straight = cab.init_state(p, drones, load)
+    pos, vel = bead_nodes(p, drones, load, straight, nodes=7)
+    frac = np.arange(1, 8) / 8.0
+    chord = x0[:, None] + frac[None, :, None] * (x1 - x0)[:, None]
+    np.testing.assert_allclose(np.asarray(pos), chord, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(vel), 0.0, atol=1e-12)
+    heavy = eqx.tree_at(lambda q: q.cable_mass, p, jnp.full((3,), 0.2))
+    state, _, _, _ = lumped_hover(heavy, cab)
+    pos, vel = bead_nodes(heavy, state.drones, state.load, state.cable)
+    back = cab.state_from_nodes(heavy, state.drones, state.load, pos, vel)
+    err = float(np.max(np.abs(np.asarray(back.pos) - np.asarray(state.cable.pos))))
+    s = (np.arange(4) + 0.5) / 4
+    x0, x1 = np.asarray(state.drones.pos), np.asarray(heavy.attach)
+    on_chord = x0[:, None] + s[None, :, None] * (x1 - x0)[:, None]
+    sag = float(np.max(np.abs(np.asarray(state.cable.pos) - on_chord)))
+    assert sag > 1e-4 and err < 0.15 * sag, (err, sag)  # linear interpolation of a near-vertical, taut cable
+
+
+def test_sweep_records_carry_their_cable_shape():
+    from udeslung.control.trajectories import Hover
+    from udeslung.studies.sweep import cable_mass_sweep
+
+    ds = cable_mass_sweep(u.presets.seed(), Hover(), [0.2], duration=0.05, beads=3).dataset(0)
+    assert ds.has_cable_shape and ds.cable_pos.shape == (ds.t.size, 3, 3, 3)
+    # nodes at 1/4, 1/2, 3/4 of the arc, beads at 1/6, 1/2, 5/6: the middle node is the middle bead
+    np.testing.assert_allclose(ds.cable_pos[:, :, 1], ds.extras["cable_bead_pos"][:, :, 1], atol=1e-12)
+    np.testing.assert_allclose(ds.cable_vel[:, :, 1], ds.extras["cable_bead_vel"][:, :, 1], atol=1e-12)

@@ -253,7 +253,10 @@ def test_every_figure_labels_its_axes_with_units_and_draws_nothing_outside(runs,
     checked = {}
 
     def checking_savefig(fig, path, *args, **kwargs):
-        checked[os.path.basename(os.fspath(path))] = _figure_problems(fig)
+        # figures are written atomically: into a file `.NAME.XXXX.tmp`, renamed to NAME
+        name = os.path.basename(getattr(path, "name", path))
+        name = re.sub(r"^\.(.+)\.[^.]+\.tmp$", r"\1", name)
+        checked[name] = _figure_problems(fig)
         return savefig(fig, path, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", checking_savefig)

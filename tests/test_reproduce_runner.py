@@ -2,12 +2,14 @@
 test_reproduce.py)."""
 
 import json
+import os
+import sys
 
 import numpy as np
 import pytest
 
 import udeslung as u
-from udeslung.cli import main
+from udeslung.cli import cmd_reproduce, main
 from udeslung.data.dataset import Dataset, make_meta, save_dataset
 
 
@@ -361,3 +363,253 @@ def test_a_step_that_needs_an_absent_extra_is_reported_skipped(tmp_path):
     (step,) = json.loads((out / "summary.json").read_text())["steps"]
     assert step["status"] == ("skipped: needs the optional extra no_such_extra_module "
                               "(pip install 'udeslung[no_such_extra_module]')")
+
+
+def _files(*folders):
+    """Every file under `folders`, path → bytes (to check that nothing was written)."""
+    return {str(p): p.read_bytes() for d in folders if d.exists()
+            for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["../escape", "logs/../../escape", "a/b", "/abs", "", ".hidden", "_worker0", "a..b", "-x", "a b", 5],
+)
+def test_a_step_name_that_could_leave_its_folder_is_refused_before_anything_is_written(tmp_path, capsys,
+                                                                                         name):
+    # a step's name is the name of its log (OUT/logs/NAME.log): a bad one is a one-line
+    # plan error, before the output folder or any log is touched
+    plan = tmp_path / "plan.toml"
+    plan.write_text(f"[[step]]\nname = {json.dumps(name)}\nrun = ['simulate', '--help']\n")
+    out = tmp_path / "out"
+    (out / "logs").mkdir(parents=True)
+    (out / "logs" / "old.log").write_text("kept\n")
+    (out / "summary.json").write_text('{"old": true}\n')
+    (tmp_path / "escape.log").write_text("outside\n")
+    before = _files(tmp_path)
+    for jobs in ("1", "2"):
+        assert main(["--quiet", "reproduce", "--jobs", jobs, "--plan", str(plan), "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert err.startswith(f"udeslung reproduce: error: plan {plan}: step {name!r}: ")
+        assert "a step name must match [A-Za-z0-9][A-Za-z0-9_.-]*" in err and "no '..'" in err
+        assert _files(tmp_path) == before
+
+
+def test_two_steps_of_one_name_are_refused(tmp_path, capsys):
+    plan = tmp_path / "plan.toml"
+    plan.write_text("[[step]]\nname = 'a'\nrun = ['simulate', '--help']\n" * 2)
+    out = tmp_path / "out"
+    assert main(["reproduce", "--plan", str(plan), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"udeslung reproduce: error: plan {plan}: step 'a': two steps have this name; "
+                   "step names must be unique")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("figure", ["{out}/../outside.png", "{out}/fig/../../outside.png", "/elsewhere/x.png",
+                                    "{out}", "{configs}/x.png"])
+def test_docs_refuses_a_figure_whose_copy_would_leave_docs_study(tmp_path, capsys, figure):
+    # the copy of a figure is DOCS/study/<its path under OUT>: a figure outside OUT would be
+    # copied outside DOCS/study, so the plan is refused before any step runs
+    plan = tmp_path / "plan.toml"
+    plan.write_text(f'[[step]]\nname = "f"\nrun = ["python", "{{out}}/fig.py", "{{out}}"]\n'
+                    f"figures = [{json.dumps(figure)}]\n")
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "fig").mkdir(parents=True)
+    (out / "fig.py").write_text(FIGURE_STEP)
+    (docs / "study").mkdir(parents=True)
+    (docs / "study.md").write_text(cmd_reproduce.GENERATED + "\n# an earlier study\n")
+    (docs / "study" / "old.png").write_bytes(b"old figure")
+    (tmp_path / "outside.png").write_bytes(b"not a copy")
+    before = _files(tmp_path)
+    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
+            "--docs", str(docs)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"udeslung reproduce: error: plan {plan}: step 'f': figure ")
+    assert "is not inside --out" in err
+    assert _files(tmp_path) == before  # the step did not run (it would write fig/a.png)
+
+
+def test_publish_checks_every_copy_before_it_removes_the_old_figures(tmp_path):
+    # the same check in `publish` itself, given a summary whose figure lies outside OUT
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "fig").mkdir(parents=True)
+    (out / "fig" / "a.png").write_bytes(b"a")
+    (docs / "study").mkdir(parents=True)
+    (docs / "study.md").write_text(cmd_reproduce.GENERATED + "\n")
+    (docs / "study" / "old.png").write_bytes(b"old")
+    (tmp_path / "x.png").write_bytes(b"x")
+    before = _files(tmp_path)
+    summary = {"plan": str(tmp_path / "plan.toml"),
+               "steps": [{"name": "s", "figures": [str(out / "fig" / "a.png"), str(tmp_path / "x.png")]}]}
+    with pytest.raises(u.ConfigError, match=r"step 's': figure .*x.png is not inside --out"):
+        cmd_reproduce.publish(summary, str(out), str(docs))
+    assert _files(tmp_path) == before
+
+
+def test_docs_refuses_a_study_folder_that_is_a_link(tmp_path, capsys):
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "f"\nrun = ["simulate", "--help"]\n')
+    docs, elsewhere = tmp_path / "docs", tmp_path / "elsewhere"
+    docs.mkdir()
+    elsewhere.mkdir()
+    (elsewhere / "keep.png").write_bytes(b"keep")
+    (docs / "study.md").write_text(cmd_reproduce.GENERATED + "\n")
+    (docs / "study").symlink_to(elsewhere, target_is_directory=True)
+    before = _files(docs, elsewhere)
+    assert main(["reproduce", "--plan", str(plan), "--out", str(tmp_path / "out"), "--docs", str(docs)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"udeslung reproduce: error: --docs: {docs / 'study'} is a link, not the folder "
+                   "reproduce --docs writes; move it away or choose another folder")
+    assert _files(docs, elsewhere) == before and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("fails", ["report.md", "summary.json", "study.md", "a.png"])
+def test_the_runners_files_are_replaced_whole_or_not_at_all(tmp_path, capsys, monkeypatch, fails):
+    # the last step of each atomic write (the rename over the final name) fails: the earlier
+    # file is still there, byte for byte, and no temporary file is left behind
+    import os
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
+                    'figures = ["{out}/fig/a.png"]\n')
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "fig").mkdir(parents=True)
+    docs.mkdir()
+    (out / "fig.py").write_text(FIGURE_STEP)
+    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
+            "--docs", str(docs)]
+    assert main(args) == 0
+    (out / "fig.py").write_text(FIGURE_STEP.replace("[0, 1]", "[1, 0]"))  # the rerun's figure differs
+    kept = [p for p in (out / "report.md", out / "summary.json", docs / "study.md") if p.name == fails]
+    before = {p: p.read_bytes() for p in kept}
+    real = os.replace
+
+    def replace(src, dst, *a, **k):
+        if os.path.basename(dst) == fails:
+            raise OSError(5, "Input/output error (simulated)", dst)
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", replace)
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "simulated" in err and fails in err
+    assert {p: p.read_bytes() for p in kept} == before
+    assert not [p for p in tmp_path.rglob("*.tmp")]
+    if fails == "a.png":
+        assert not (docs / "study" / "fig" / "a.png").exists()
+
+
+def test_a_first_publish_cut_short_does_not_block_the_next_one(tmp_path, capsys, monkeypatch):
+    # killed (here: failing) while it copies the figures of its first page: the page is
+    # written first, so the next run owns docs/study and replaces it
+    import os
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
+                    'figures = ["{out}/fig/a.png"]\n')
+    out, docs = tmp_path / "out", tmp_path / "docs"
+    (out / "fig").mkdir(parents=True)
+    docs.mkdir()
+    (out / "fig.py").write_text(FIGURE_STEP)
+    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
+            "--docs", str(docs)]
+    real = os.replace
+
+    def replace(src, dst, *a, **k):
+        if os.path.basename(dst) == "a.png":
+            raise OSError(5, "Input/output error (simulated)", dst)
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", replace)
+    assert main(args) == 2
+    assert "simulated" in capsys.readouterr().err
+    assert (docs / "study.md").read_text().startswith(cmd_reproduce.GENERATED)
+    monkeypatch.undo()
+    assert main(args) == 0
+    assert (docs / "study" / "fig" / "a.png").read_bytes() == (out / "fig" / "a.png").read_bytes()
+
+
+FAILING_PLAN = """
+[[step]]
+name = "bad"
+run = ["simulate", "--data", "{out}/no_such.npz", "--out", "{out}/sim.npz"]
+
+[[step]]
+name = "after"
+needs = ["bad"]
+run = ["simulate", "--help"]
+
+[[step]]
+name = "good"
+run = ["simulate", "--help"]
+"""
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_failed_and_skipped_steps_are_reported_under_quiet(tmp_path, capsys, jobs):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(FAILING_PLAN)
+    out = tmp_path / "out"
+    assert main(["--quiet", "reproduce", "--jobs", jobs, "--plan", str(plan), "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    why = f"udeslung simulate: error: dataset {out}/no_such.npz"
+    failed = [ln for ln in lines if ln.startswith("[1/3] bad: failed (exit 2) in ")]
+    assert len(failed) == 1, lines
+    if jobs == "2":  # the step's own error line is in its log, and repeated here
+        assert f"(log {out}/logs/bad.log: {why}" in failed[0]
+    else:  # the step ran in this process and printed it itself
+        assert any(ln.startswith(why) for ln in lines), lines
+    assert "[2/3] after: skipped (needs failed step(s) ['bad'])" in lines
+    assert lines[-1].startswith(f"wrote {out}/summary.json and report.md: 0/0 targets met, "
+                                "2 step(s) failed (bad, after), ")
+    assert not any("good" in ln for ln in lines)  # progress stays quiet
+    # and a bad plan under --quiet: one line, exit status 2
+    plan.write_text("[[step]]\nname = 'a/b'\nrun = []\n")
+    assert main(["--quiet", "reproduce", "--jobs", jobs, "--plan", str(plan), "--out", str(out)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_worker_dies_with_the_reproduce_process_that_started_it(tmp_path):
+    # The parent starts a worker and gives it a long step, then is SIGKILLed: the worker
+    # must not run on (and write) after it; without the request it would wait 60 s.
+    import signal
+    import subprocess
+    import textwrap
+    import time
+
+    log = tmp_path / "step.log"
+    parent = textwrap.dedent(f"""
+        import json, subprocess, sys, time
+        w = subprocess.Popen([sys.executable, "-m", "udeslung.cli._worker"], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+        w.stdin.write(json.dumps({{"argv": ["python", "-c", "import time; time.sleep(60)"],
+                                   "log": {str(log)!r}}}) + "\\n")
+        w.stdin.flush()
+        print(w.pid, flush=True)
+        time.sleep(120)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True)
+    worker = int(proc.stdout.readline())
+    deadline = time.monotonic() + 60
+    while not log.exists() and time.monotonic() < deadline:  # the worker has taken the step
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    deadline = time.monotonic() + 10
+    alive = True
+    while alive and time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+            with open(f"/proc/{worker}/stat") as f:
+                alive = f.read().split(")")[1].split()[0] != "Z"
+        except (ProcessLookupError, FileNotFoundError):
+            alive = False
+        time.sleep(0.1)
+    assert not alive, "the worker outlived the process that started it"

@@ -3,6 +3,8 @@
 evaluation on a spring-bead truth record, gradients against finite differences,
 save/load."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -134,3 +136,48 @@ def test_chain_model_save_load_round_trip(tmp_path, getkey):
     state = _state(p, m, getkey())
     ext = u.external_wrenches(p, state, jnp.full(3, 7.0), jnp.zeros((3, 3)))
     assert eqx.tree_equal(m(0.0, state, p, ext), m2(0.0, state, p, ext))
+
+
+def test_the_bead_count_is_chosen_by_convergence_on_the_data():
+    """Truth: a 16-bead chain of 0.2 kg cables swinging under wiggling moments, recorded
+    with its cable shape. The physics chain's error falls with beads; the count chosen is
+    the fewest within `rtol` of the most beads' error in every figure (each floored at
+    1 % of the one-bead error), and a heavy swinging cable needs more than one bead."""
+    import jax.numpy as jnp
+
+    from udeslung.cables.lumped import bead_nodes
+    from udeslung.data.dataset import dataset_from_solution
+    from udeslung.scenarios import hanging_chains
+    from udeslung.ude import converged_beads
+
+    class Wiggle(u.AbstractInputs):
+        thrust: jnp.ndarray
+
+        def __call__(self, t, state, params):
+            m = 0.02 * jnp.stack([jnp.sin(9 * t + jnp.arange(3.0)), jnp.cos(7 * t + jnp.arange(3.0)),
+                                  jnp.zeros(3)], -1)
+            return self.thrust, m
+
+    p = u.presets.seed(cable_mass=0.2)
+    state, hold = hanging_chains(p, 16)
+    truth = u.RigidChainCable(beads=16, min_bead_mass=1e-4)
+    system = u.SlungLoadSystem(params=p, cable=truth, inputs=Wiggle(thrust=hold.thrust))
+    sol = u.simulate(system, state, jnp.linspace(0.0, 1.0, 101), u.SolverConfig(method="rk4", dt=1e-3))
+    sol.raise_if_failed()
+    ds = dataset_from_solution(sol, p, "test_ude_chain")
+    pos, vel = jax.vmap(lambda d, lo, c: bead_nodes(p, d, lo, c))(sol.states.drones, sol.states.load,
+                                                                  sol.states.cable)
+    ds = dataclasses.replace(ds, cable_pos=np.asarray(pos), cable_vel=np.asarray(vel))
+    cands = (1, 2, 4, 8, 16)
+    got = converged_beads([ds], u.SolverConfig(method="rk4", dt=0.01), 0.5, candidates=cands, rtol=0.5)
+    errs = got["errors"]
+    keys = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
+            "tension_load_rel_rmse")
+    assert all(errs[c]["failed"] == 0 for c in cands)
+    assert errs[1]["tension_load_rel_rmse"] > 2 * errs[16]["tension_load_rel_rmse"], errs
+    bound = {k: 1.5 * max(errs[16][k], 0.01 * errs[1][k]) for k in keys}
+    n = got["beads"]
+    assert n > 1 and all(errs[n][k] <= bound[k] for k in keys), (n, errs)
+    for c in cands:
+        if c < n:
+            assert any(errs[c][k] > bound[k] for k in keys), (c, errs)

@@ -77,6 +77,7 @@ from .dynamics import total_energy as total_energy  # noqa: E402
 from .dynamics import vector_field as vector_field  # noqa: E402
 from .errors import ConfigError as ConfigError  # noqa: E402
 from .errors import DataError as DataError  # noqa: E402
+from .errors import DataWarning as DataWarning  # noqa: E402
 from .errors import SolverError as SolverError  # noqa: E402
 from .errors import UdeslungError as UdeslungError  # noqa: E402
 from .scenarios import hanging_chains as hanging_chains  # noqa: E402

@@ -14,7 +14,8 @@ All three derive from `UdeslungError`, whose `field` names the value at fault wh
 there is one. The library's messages name fields and files, never command-line
 options: the command line adds the option of a field. It reports the first two as
 bad input (exit status 2) and a `SolverError` with exit status 3, each in one line;
-any other exception is a fault of udeslung's (exit status 1).
+any other exception is a fault of udeslung's (exit status 1). `DataWarning`: a doubtful
+but readable record, a warning, not an error.
 """
 
 
@@ -39,3 +40,9 @@ class DataError(UdeslungError, ValueError):
 class SolverError(UdeslungError, RuntimeError):
     """A numerical failure: divergence, a step budget spent, a slack rigid cable, a
     non-finite training loss."""
+
+
+class DataWarning(UserWarning):
+    """A record that is readable but doubtful (a sample rate outside 1 Hz–100 kHz, a
+    quantity near the edge of what is physical): issued with `warnings.warn`; the
+    command line prints it as one line and goes on."""

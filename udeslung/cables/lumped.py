@@ -468,3 +468,20 @@ def static_chain(a, b, length, mass, ea, beads: int, g=9.81, guess=None, iterati
             raise ConfigError("static_chain: a segment is compressed at equilibrium "
                              "(the chain would go slack)")
     return x.reshape(beads, 3), f
+
+
+def bead_nodes(params: SystemParams, drones, load, state: LumpedCableState, nodes: int | None = None):
+    """The cable shape of a bead state in the dataset's node convention
+    (`udeslung.data.dataset.CABLE_SHAPE`): `(pos, vel)`, each (n, K, 3) m and m/s,
+    world, the K = `nodes` (default N) interior nodes at unstretched arc fractions
+    k/(K + 1), interpolated linearly along the arc through drone i (fraction 0), the
+    beads at their stations (b − ½)/N and attachment point ρ_i (fraction 1).
+    `drones`, `load`: `BodyState`s. Traceable; `jax.vmap` it over time."""
+    p, pdot = attachment_points(params, load)
+    n_beads = state.pos.shape[1]
+    k = n_beads if nodes is None else nodes
+    stations = jnp.concatenate([jnp.zeros(1), (jnp.arange(n_beads) + 0.5) / n_beads, jnp.ones(1)])
+    frac = jnp.arange(1, k + 1, dtype=float) / (k + 1)
+    poly = lambda a, beads, b: jnp.concatenate([a[:, None], beads, b[:, None]], axis=1)
+    interp = jax.vmap(jax.vmap(lambda y: jnp.interp(frac, stations, y), in_axes=-1, out_axes=-1))
+    return interp(poly(drones.pos, state.pos, p)), interp(poly(drones.vel, state.vel, pdot))

@@ -15,8 +15,9 @@ import errno
 import importlib
 import pkgutil
 import sys
+import warnings
 
-from ..errors import ConfigError, DataError, SolverError, UdeslungError
+from ..errors import ConfigError, DataError, DataWarning, SolverError, UdeslungError
 
 
 class UserError(ConfigError):
@@ -67,7 +68,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = lambda message, category, *a, **k: _warn(args.command, message)
+            warnings.simplefilter("always", DataWarning)
+            return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("udeslung: interrupted", file=sys.stderr)
         return 130
@@ -75,6 +79,11 @@ def main(argv=None) -> int:
         if args.debug:
             raise
         return _report(e, args.command, _subparser(parser, args.command))
+
+
+def _warn(command: str, message) -> None:
+    """A warning as one line on stderr (printed under --quiet too: it is about the user's data)."""
+    print(f"udeslung {command}: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
 
 EXIT_BAD_INPUT = 2

@@ -39,10 +39,10 @@ def count_or_auto(value, auto) -> int:
     return v
 
 
-def make_parent(flag: str, path: str) -> None:
+def make_parent(flag: str, path: str, create: bool = True) -> None:
     """Make the folder that will hold the output file `path` now, before the work, so
     that an output path that cannot be written fails at once: a `UserError` naming
-    `flag` when a file is where a folder must go."""
+    `flag` when a file is where a folder must go. `create=False`: only check."""
     from . import UserError
 
     parent = os.path.dirname(os.path.abspath(path))
@@ -51,7 +51,53 @@ def make_parent(flag: str, path: str) -> None:
         there = os.path.dirname(there)
     if not os.path.isdir(there):
         raise UserError(f"{flag}: cannot make the folder {parent}: {there} is a file")
-    os.makedirs(parent, exist_ok=True)
+    if create:
+        os.makedirs(parent, exist_ok=True)
+
+
+def prepare_output(flag: str, path: str | None, *, inputs=(), suffix: str | None = None,
+                   folder: bool = False) -> None:
+    """Check an output before any work, so that a command that cannot write its result
+    fails at once and writes nothing: `path` (None: not given, nothing to check) ends
+    with `suffix`, is a folder (`folder=True`; made by the work) or not one, its folder can be
+    made, and it is none of the command's `inputs` (pairs `(option, path)`) nor a run
+    folder's own file (`udeslung.files.check_outputs`; a folder output: none of the run
+    files it would hold is an input). A `UserError` naming `flag` otherwise."""
+    from ..files import RUN_FILES, check_outputs
+    from . import UserError
+
+    if path is None:
+        return
+    if suffix is not None and not path.endswith(suffix):
+        raise UserError(f"{flag}: expected a {suffix} path, got {path!r}")
+    if folder:
+        if os.path.exists(path) and not os.path.isdir(path):
+            raise UserError(f"{flag}: {path} exists and is not a folder")
+        for name in RUN_FILES:  # the files a run writes there must not be inputs
+            check_outputs({flag: os.path.join(path, name)}, inputs, run_folder_ok=[flag])
+        make_parent(flag, os.path.join(path, "x"), create=False)  # made when the work writes
+        return
+    if os.path.isdir(path):
+        raise UserError(f"{flag}: {path} is a folder, expected a file path")
+    check_outputs({flag: path}, inputs)
+    make_parent(flag, path)
+
+
+def run_inputs(run_dir: str) -> list[tuple[str, str]]:
+    """The files of a run folder (or a model's `.json`/`.eqx` pair) that a command reading
+    the run takes as inputs, as `(option, path)` pairs."""
+    from ..files import RUN_FILES
+
+    if os.path.isdir(run_dir):
+        return [("RUN_DIR", os.path.join(run_dir, name)) for name in RUN_FILES]
+    stem = run_dir[:-5] if run_dir.endswith(".json") else run_dir
+    return [("RUN_DIR", stem + ".json"), ("RUN_DIR", stem + ".eqx")]
+
+
+def warn(args, msg: str) -> None:
+    """A warning or a failure the user must see: printed even under `--quiet`."""
+    print(f"udeslung {getattr(args, 'command', '')}: {msg}".replace("udeslung : ", "udeslung: "),
+          file=sys.stderr, flush=True)
 
 
 def add_format_argument(p) -> None:
@@ -73,12 +119,25 @@ def progress(args, msg: str) -> None:
 
 
 def write_json(path, obj) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
+    """Write `obj` as strict JSON (non-finite numbers as `null`), atomically."""
+    from ..files import atomic_write
+
+    atomic_write(path, json.dumps(strict_json(obj), indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def strict_json(obj):
+    """`obj` with every non-finite float replaced by None (JSON `null`): Python's `NaN`
+    and `Infinity` are not JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if hasattr(obj, "dtype") and getattr(obj, "shape", None) == () and obj.dtype.kind == "f":
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
 
 
 CACHE_ENV = "UDESLUNG_CACHE"

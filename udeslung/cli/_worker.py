@@ -44,7 +44,24 @@ def _run_logged(argv, log_path) -> int:
             os.close(saved[1])
 
 
+def _die_with_parent() -> None:
+    """On Linux, have the kernel kill this worker when the `reproduce` process that
+    started it dies (SIGKILL included), so that no step goes on writing after it."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the parent died before the request took hold
+        os._exit(1)
+
+
 def main() -> None:
+    _die_with_parent()
     answers = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # stray output must not reach the answer channel
     for line in sys.stdin:

@@ -4,7 +4,7 @@ controller, reference and start."""
 
 import numpy as np
 
-from ._common import progress, write_json
+from ._common import prepare_output, progress, write_json
 
 HELP = ("fly one trajectory in the MuJoCo scene and in udeslung (link chain and spring beads) and "
         "compare end forces and positions (needs the mujoco extra)")
@@ -33,6 +33,7 @@ def run(args) -> int:
                           field="cable_mass")
     if args.beads < 1:
         raise ConfigError(f"--beads: must be an integer >= 1, got {args.beads}", field="beads")
+    prepare_output("--out", args.out, suffix=".json")
     params = u.presets.seed(cable_mass=args.cable_mass)
     traj = HoverThenCircle(radius=args.radius, speed=args.speed, ramp=args.ramp)
     progress(args, f"MuJoCo: {args.links} links per cable, {args.duration:g} s ...")

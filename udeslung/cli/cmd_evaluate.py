@@ -21,7 +21,6 @@ Rollouts that fail or go non-finite are counted and named, and left out of the
 figures (never averaged in as NaN).
 """
 
-import json
 import os
 
 import numpy as np
@@ -101,6 +100,30 @@ def baseline_builder(name: str, solver, beads: int):
     return lumped
 
 
+def data_against_training(paths, header) -> list[dict]:
+    """Each evaluated file's identity (path, size, SHA-256) and how it stands to the
+    records the model was trained and selected on (`header`: the model file's, with
+    `trained_on_files`/`validated_on_files` as `udeslung train` writes them): `role`
+    "train", "validation" or None (unseen); `note`: a warning where a file has a training
+    record's path but other content."""
+    from ..files import file_identity
+
+    known = [(role, f) for role, key in (("train", "trained_on_files"), ("validation", "validated_on_files"))
+             for f in header.get(key) or [] if isinstance(f, dict)]
+    out = []
+    for p in paths:
+        ident = file_identity(p)
+        role = next((r for r, f in known if f.get("sha256") == ident["sha256"]), None)
+        note = None
+        same_path = next((f for _, f in known if f.get("path") == ident["path"]), None)
+        if role is None and same_path is not None:
+            now, then = ident["sha256"][:12], str(same_path.get("sha256"))[:12]
+            note = (f"this file has changed since the model was trained on it (SHA-256 {now}…, at training "
+                    f"{then}…): the figures are not those of the training data")
+        out.append({**ident, "role": role, "note": note})
+    return out
+
+
 def _summary(name, fig) -> dict:
     return {"model": name, **{k: fig[k] for k in FIGURES},
             **{k: fig[k] for k in ("windows", "failed", "failed_windows", "tensions_along", "records")}}
@@ -108,13 +131,15 @@ def _summary(name, fig) -> dict:
 
 def run(args) -> int:
     from ..solve.solvers import SolverConfig
+    from ..ude.config import RUN_CONFIG, load_run_config
     from ..ude.data import check_compatible
     from ..ude.evaluation import evaluate_model
     from ..ude.models import zero_correction
     from ..ude.serialization import load_model
-    from ._common import compile_cache, make_parent
+    from ._common import compile_cache, prepare_output, run_inputs, warn
 
-    make_parent("--out", args.out)
+    prepare_output("--out", args.out, suffix=".json",
+                   inputs=run_inputs(args.run_dir) + [("--data", d) for d in args.data])
     model, header = load_model(args.run_dir)
     physics = getattr(getattr(model, "spec", None), "physics", "none")
     if args.prior:
@@ -132,12 +157,10 @@ def run(args) -> int:
         beads = model.spec.beads if physics == "chain" else DEFAULT_BEADS
     solver_kw = {"method": "rk4", "dt": 0.01}
     inputs = "recorded"
-    cfg_path = os.path.join(args.run_dir, "config.json")
-    if os.path.isdir(args.run_dir) and os.path.exists(cfg_path):
-        with open(cfg_path) as f:
-            cfg = json.load(f)
-        solver_kw.update(cfg.get("solver", {}))
-        inputs = cfg.get("data", {}).get("inputs", inputs)
+    if os.path.isdir(args.run_dir) and os.path.exists(os.path.join(args.run_dir, RUN_CONFIG)):
+        cfg, _ = load_run_config(args.run_dir)
+        solver_kw.update(cfg.solver.to_dict())
+        inputs = cfg.inputs
     inputs = args.inputs or inputs
     if args.solver:
         solver_kw["method"] = args.solver
@@ -147,6 +170,10 @@ def run(args) -> int:
         solver_kw["dt"] = args.dt
     solver = SolverConfig(**solver_kw)
     datasets = [load_dataset(p) for p in args.data]
+    data = data_against_training(args.data, header)
+    for d in data:
+        if d["note"]:
+            warn(args, f"warning: --data {d['path']}: {d['note']}")
     try:
         check_compatible(datasets, header["n"])
     except ValueError as e:
@@ -171,6 +198,8 @@ def run(args) -> int:
     out["model"] = os.path.abspath(args.run_dir)
     out["prior_only"] = bool(args.prior)
     out["solver"] = solver_kw
+    out["data"] = data
+    out["trained_on"] = header.get("trained_on_files") or header.get("trained_on", [])
     if physics != "none" and not args.prior:
         progress(args, f"evaluating the model's physics prior alone ({physics}) ...")
         out["prior"] = _summary(physics, figures(lambda ds: (zero_correction(model), solver), "the prior"))

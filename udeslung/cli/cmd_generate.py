@@ -10,7 +10,7 @@ from ..control.trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
 from ..data.dataset import MAX_SAMPLES
 from ..system.presets import PRESETS, get_preset
 from . import UserError
-from ._common import make_parent, positive_float, progress
+from ._common import positive_float, prepare_output, progress
 
 HELP = "generate an exact dataset for a load trajectory by differential flatness"
 
@@ -192,14 +192,12 @@ def run(args) -> int:
     from ..control.flatness import generate_dataset
     from ..data.dataset import save_dataset
 
-    if not args.out.endswith(".npz"):
-        raise UserError(f"--out must name a .npz file, got {args.out!r}")
+    prepare_output("--out", args.out, suffix=".npz", inputs=[("--params", getattr(args, "params", None))])
     lumped = getattr(args, "cable_model", "rigid") == "lumped"
     _check_applicable(args, lumped)
     params, system = system_params(args)
     traj = trajectory_from_args(args)
     ts = sample_times(args.duration or default_duration(traj), args.dt)
-    make_parent("--out", args.out)
     progress(args, f"generating {args.trajectory} on {system}: {ts.size} samples, "
                    f"t = 0 … {ts[-1]:.6g} s ...")
     settings = {"cli": {k: v for k, v in vars(args).items() if not k.startswith("_")},

@@ -1,8 +1,8 @@
 """`udeslung gradcheck [CONFIG] --out REPORT.json` (+ REPORT.md, REPORT.png): the
 gradient-check study (`udeslung.studies.gradcheck`)."""
 
-from . import UserError
-from ._common import make_parent, progress, write_json
+from ..files import atomic_write
+from ._common import prepare_output, progress, write_json
 
 HELP = ("gradient accuracy of the paper network's UDE trajectory loss: reverse mode, forward mode "
         "and finite differences against a reference (JSON + Markdown + PNG)")
@@ -25,9 +25,10 @@ def run(args) -> int:
 
     cfg = load_gradcheck_config(args.config)
     out = args.out
-    if not out.endswith(".json"):
-        raise UserError(f"--out: expected a .json path, got {out!r}")
-    make_parent("--out", out)
+    inputs = [("CONFIG", args.config), ("--data", args.data)]
+    prepare_output("--out", out, suffix=".json", inputs=inputs)
+    for extra in (".md", ".png"):
+        prepare_output("--out", out[:-5] + extra, inputs=inputs)
     from ..plots.gradcheck import plot_fd_sweeps
     from ._common import compile_cache
 
@@ -41,8 +42,7 @@ def run(args) -> int:
                                    on_case=lambda partial: write_json(out, partial))
     write_json(out, report)
     stem = out[:-5]
-    with open(stem + ".md", "w") as f:
-        f.write(markdown_report(report))
+    atomic_write(stem + ".md", markdown_report(report))
     if panels:
         plot_fd_sweeps(panels, stem + ".png")
     progress(args, f"wrote {out}, {stem}.md" + (f", {stem}.png" if panels else "")

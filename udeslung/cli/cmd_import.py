@@ -5,7 +5,7 @@ import os
 from ..data.dataset import save_dataset
 from ..data.importing import FORMATS, ImportOptions, import_record
 from . import UserError
-from ._common import make_parent, progress
+from ._common import prepare_output, progress
 
 HELP = "convert external records (CSV, or NPZ/HDF5 with a key mapping) into the dataset format"
 
@@ -66,7 +66,9 @@ def run(args) -> int:
         raise UserError("--out is required: the output dataset file (.npz)")
     if not args.out.endswith(".npz") or os.path.isdir(args.out):
         raise UserError(f"--out must name a .npz file, got {args.out!r}")
-    make_parent("--out", args.out)
+    prepare_output("--out", args.out, suffix=".npz",
+                   inputs=[("SOURCE", s) for s in args.sources] + [("--params", args.params),
+                                                                   ("--map", args.mapping)])
     options = ImportOptions(
         dt=args.dt, interp=args.interp, derive_velocities=args.derive_velocities, window=args.window,
         order=args.order, world_frame=args.world_frame, body_frame=args.body_frame,

@@ -16,6 +16,13 @@ one-job runner does (`udeslung.cli._worker`), with each step's output in
 runs with nothing beside it. With one job the steps run one after another in this
 process. The default, `--jobs auto`, is `auto_jobs()`: the CPUs this process may use, at
 most `MAX_AUTO_JOBS`.
+
+Paths: a step's name becomes a file name (its log), so it must match `STEP_NAME`; the
+figures `--docs` copies must lie inside `--out`, their copies inside `DIR/study/`. The
+runner's own files (`summary.json`, `report.md`, the page and its figure copies) are
+written atomically (`udeslung.files`): a run killed at any moment leaves the previous
+file or the new one under each name, never a partial one. A failed step is reported
+on stderr under `--quiet` too.
 """
 
 import importlib.util
@@ -34,6 +41,7 @@ import time
 from .._threads import usable_cpus
 from .._toml import check_keys, read_toml
 from ..errors import ConfigError
+from ..files import atomic_open, atomic_write
 from . import UserError
 from ._common import count_or_auto, progress, write_json
 
@@ -45,6 +53,9 @@ MAX_AUTO_JOBS = 4  # each worker is a JAX process of its own; the plan is rarely
 _STEP_KEYS = {"name", "title", "run", "quick", "smoke", "quick_run", "smoke_run", "targets", "figures",
               "needs", "exclusive", "skip_in", "requires"}
 _TARGET_KEYS = {"name", "file", "key", "over", "max", "min", "note"}
+#: A step's name: it names the step's log file (`logs/NAME.log`), so no path separators and no `..`.
+STEP_NAME = "[A-Za-z0-9][A-Za-z0-9_.-]*"
+_STEP_NAME = re.compile(STEP_NAME)
 
 
 def default_plan() -> str:
@@ -88,6 +99,16 @@ def parse_jobs(value) -> int:
         raise UserError(f"--jobs: {e}") from None
 
 
+def check_step_name(plan: str, name, seen=()) -> None:
+    """A `ConfigError` (one line naming the plan file and the step) unless `name` is a
+    step name (`STEP_NAME`, no `..`) that is not in `seen`."""
+    if not isinstance(name, str) or not _STEP_NAME.fullmatch(name) or ".." in name:
+        raise ConfigError(f"plan {plan}: step {name!r}: a step name must match {STEP_NAME} (letters, digits, "
+                          "'_', '.', '-'; no '..', no path separators): it names the step's log file")
+    if name in seen:
+        raise ConfigError(f"plan {plan}: step {name!r}: two steps have this name; step names must be unique")
+
+
 def load_plan(path: str) -> list[dict]:
     plan = check_keys(f"plan {path}", read_toml(path, "plan"), {"step"})
     steps = plan.get("step", [])
@@ -96,6 +117,7 @@ def load_plan(path: str) -> list[dict]:
         check_keys(f"plan {path}: step {s.get('name')!r}", s, _STEP_KEYS)
         if "name" not in s or "run" not in s:
             raise ConfigError(f"plan {path}: every step needs 'name' and 'run'")
+        check_step_name(path, s["name"], names)
         for need in s.get("needs", []):
             if need not in names:
                 raise ConfigError(f"plan {path}: step {s['name']!r} needs {need!r}, "
@@ -237,8 +259,12 @@ def run(args) -> int:
                             f"the plan has {[s['name'] for s in steps]}")
         steps = [s for s in steps if s["name"] in args.only]
     out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
     subs = {"out": out, "configs": os.path.dirname(os.path.abspath(plan_path))}
+    if docs is not None:  # before any step runs: a figure that cannot be published fails now
+        for s in steps:
+            for fig in _fmt(s.get("figures", []), subs):
+                published_path(fig, out, docs, f"plan {plan_path}: step {s['name']!r}")
+    os.makedirs(out, exist_ok=True)
     t_all = time.perf_counter()
     revision = _git_revision()  # of the code that runs, not of a checkout changed meanwhile
     quiet = getattr(args, "quiet", False)
@@ -278,25 +304,57 @@ def run(args) -> int:
         "targets_total": len(targets),
     }
     write_json(os.path.join(out, "summary.json"), summary)
-    with open(os.path.join(out, "report.md"), "w") as f:
-        f.write(report_markdown(summary, out))
-    progress(args, f"wrote {out}/summary.json and report.md: {summary['targets_passed']}/"
-                   f"{summary['targets_total']} targets met, {len(failed)} step(s) failed, "
-                   f"{summary['wall_s']} s")
+    atomic_write(os.path.join(out, "report.md"), report_markdown(summary, out))
+    _say(args, f"wrote {out}/summary.json and report.md: {summary['targets_passed']}/"
+               f"{summary['targets_total']} targets met, {len(failed)} step(s) failed"
+               + (f" ({', '.join(r['name'] for r in results if r['name'] in failed)})" if failed else "")
+               + f", {summary['wall_s']} s", error=bool(failed))
     if docs is not None:
         written = publish(summary, out, docs)
         progress(args, f"wrote {written[0]} and {len(written) - 1} figure(s) in {os.path.join(docs, STUDY)}/")
     return 1 if failed else 0
 
 
+def _say(args, msg: str, error: bool = False) -> None:
+    """A line on stderr: progress (not under `--quiet`), or, `error`, a failed or skipped
+    step (always)."""
+    if error:
+        print(msg, file=sys.stderr, flush=True)
+    else:
+        progress(args, msg)
+
+
 STUDY = "study"
 GENERATED = "<!-- generated by `udeslung reproduce --docs`: rerun it rather than editing this page -->"
+
+
+def _inside(path: str, folder: str) -> bool:
+    """`path` is `folder` or lies under it (both absolute and normalised)."""
+    return os.path.commonpath([path, folder]) == folder
+
+
+def published_path(fig: str, out: str, docs: str, what: str) -> str:
+    """The copy `publish` writes of the figure `fig`: `DOCS/study/<fig's path under out>`.
+    A `ConfigError` naming `what` (the plan and step) unless `fig` lies inside `out` and
+    the copy, links resolved, inside `DOCS/study`."""
+    out = os.path.abspath(out)
+    rel = os.path.relpath(os.path.abspath(fig), out)
+    root = os.path.join(os.path.realpath(docs), STUDY)
+    dest = os.path.normpath(os.path.join(root, rel))
+    if rel.split(os.sep)[0] in (os.curdir, os.pardir) or not _inside(os.path.realpath(dest), root):
+        raise ConfigError(f"{what}: figure {fig} is not inside --out {out}; --docs copies each figure to "
+                          f"{os.path.join(docs, STUDY)}/<its path under --out>, so it must lie inside --out")
+    return dest
 
 
 def _check_publishable(docs: str) -> None:
     page = os.path.join(docs, f"{STUDY}.md")
     if not os.path.isdir(docs):
         raise UserError(f"--docs: {docs} is not a folder")
+    study = os.path.join(docs, STUDY)
+    if os.path.islink(study) or (os.path.exists(study) and not os.path.isdir(study)):
+        raise UserError(f"--docs: {study} is {'a link' if os.path.islink(study) else 'a file'}, not the "
+                        "folder reproduce --docs writes; move it away or choose another folder")
     if os.path.exists(page):
         with open(page) as f:
             if f.readline().rstrip("\n") != GENERATED:
@@ -311,20 +369,16 @@ def publish(summary: dict, out: str, docs: str) -> list[str]:
     """The study's report as a documentation page: `docs/study.md` (the report of
     `report_markdown`, run folder paths shown as `OUT/` and the plan's folder as
     `experiments/`, figures linked under `study/`) and copies of its figures in
-    `docs/study/` (replacing that folder, which this function owns). Returns the page
-    and the figures written."""
+    `docs/study/` (replacing that folder, which this function owns). Every figure must
+    lie inside `out` and every copy inside `docs/study/` (`published_path`: checked for
+    all before anything is written); each file is written atomically, the page first, so
+    that a run killed at any moment leaves a `docs/study/` that the next run may replace
+    (`_check_publishable`: never one without its page). Returns the page and the figures
+    written."""
     _check_publishable(docs)
     docs_dir = os.path.join(docs, STUDY)
-    if os.path.isdir(docs_dir):
-        shutil.rmtree(docs_dir)
-    written = []
-    for r in summary["steps"]:
-        for fig in r.get("figures", []):
-            if os.path.isfile(fig):
-                dest = os.path.join(docs_dir, os.path.relpath(fig, out))
-                os.makedirs(os.path.dirname(dest), exist_ok=True)
-                shutil.copyfile(fig, dest)
-                written.append(dest)
+    copies = [(fig, published_path(fig, out, docs, f"plan {summary['plan']}: step {r['name']!r}"))
+              for r in summary["steps"] for fig in r.get("figures", []) if os.path.isfile(fig)]
     text = report_markdown(summary, out, link_prefix=f"{STUDY}/")
     for path, shown in ((os.path.abspath(out), "OUT"),
                         (os.path.dirname(os.path.abspath(summary["plan"])), "experiments")):
@@ -333,8 +387,18 @@ def publish(summary: dict, out: str, docs: str) -> list[str]:
     lines[1:1] = ["", "`OUT` is the run's output folder (`--out`). The figures are copies of the run's; "
                   "`udeslung reproduce --docs DIR` rewrites this page and them."]
     page = os.path.join(docs, f"{STUDY}.md")
-    with open(page, "w") as f:
-        f.write(GENERATED + "\n" + "\n".join(lines) + "\n")
+    atomic_write(page, GENERATED + "\n" + "\n".join(lines) + "\n")
+    if os.path.isdir(docs_dir):
+        shutil.rmtree(docs_dir)
+    root = os.path.realpath(docs_dir)
+    written = []
+    for fig, dest in copies:
+        os.makedirs(os.path.dirname(dest), exist_ok=True)
+        if not _inside(os.path.realpath(os.path.dirname(dest)), root):  # a link made meanwhile
+            raise ConfigError(f"--docs: {dest} would be written outside {docs_dir}; not written")
+        with open(fig, "rb") as src, atomic_open(dest, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        written.append(dest)
     return [page, *written]
 
 
@@ -356,7 +420,7 @@ def _run_sequential(args, steps, mode, subs, quiet):
             rec.update(status="skipped", reason=f"needs failed step(s) {missing}")
             failed.add(name)
             results.append(rec)
-            progress(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})")
+            _say(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})", error=True)
             continue
         progress(args, f"[{k}/{len(steps)}] {name}: {rec['command']}")
         t0 = time.perf_counter()
@@ -365,7 +429,7 @@ def _run_sequential(args, steps, mode, subs, quiet):
         if code != 0:
             failed.add(name)
         results.append(rec)
-        progress(args, f"[{k}/{len(steps)}] {name}: {rec['status']} in {rec['wall_s']} s")
+        _say(args, f"[{k}/{len(steps)}] {name}: {rec['status']} in {rec['wall_s']} s", error=code != 0)
     return results, failed
 
 
@@ -438,7 +502,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                                               status="skipped", reason=f"needs failed step(s) {missing}")
                     failed.add(step["name"])
                     pending.remove(step)
-                    progress(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})")
+                    _say(args, f"{tag(step['name'])}: skipped ({recs[step['name']]['reason']})", error=True)
             for step in list(pending):
                 if not idle or any(r["exclusive"] for r in running.values()):
                     break
@@ -482,11 +546,28 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
             relay.stop(name)
             _finish(recs[name], r["step"], code, time.perf_counter() - r["t0"], subs)
             (done if code == 0 else failed).add(name)
-            progress(args, f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s")
+            said = f"{tag(name)}: {recs[name]['status']} in {recs[name]['wall_s']} s"
+            if code != 0:  # its own error line is in its log
+                last = _last_line(recs[name]["log"])
+                said += f" (log {recs[name]['log']}" + (f": {last}" if last else "") + ")"
+            _say(args, said, error=code != 0)
     finally:
         for w in workers:
             w.close(kill=bool(running))
     return [recs[s["name"]] for s in steps], failed
+
+
+def _last_line(path: str, limit: int = 300) -> str:
+    """The last non-empty line of the text file at `path` (at most `limit` characters;
+    "" if none or unreadable)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, os.path.getsize(path) - 8192))
+            text = f.read().decode(errors="replace").replace("\r", "\n")
+    except OSError:
+        return ""
+    lines = [ln.strip() for ln in text.split("\n") if ln.strip()]
+    return lines[-1][:limit] if lines else ""
 
 
 def _check_target(t, subs):

@@ -57,9 +57,9 @@ def _times(duration, dt):
 
 
 def run(args) -> int:
-    from ._common import compile_cache, make_parent
+    from ._common import compile_cache, prepare_output
 
-    make_parent("--out", args.out)
+    prepare_output("--out", args.out, inputs=[("--data", args.data)], suffix=".npz")
     compile_cache(True)
     cable = CABLE_MODELS[args.cable_model]()
     solver = SolverConfig(method=args.solver, rtol=args.rtol, atol=args.atol,

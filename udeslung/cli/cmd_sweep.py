@@ -8,10 +8,20 @@ import os
 
 from .._threads import usable_cpus
 from ..control.trajectories import TRAJECTORIES
+from ..errors import SolverError
+from ..files import atomic_open
 from ..solve.solvers import SolverConfig
 from ..system.presets import PRESETS, get_preset
-from . import UserError
-from ._common import add_format_argument, count_or_auto, figure_formats, positive_float, progress, write_json
+from ._common import (
+    add_format_argument,
+    count_or_auto,
+    figure_formats,
+    positive_float,
+    prepare_output,
+    progress,
+    warn,
+    write_json,
+)
 
 HELP = "sweep cable mass: closed-loop lumped-cable simulations as one jitted vmap, one dataset each"
 
@@ -106,9 +116,7 @@ def run(args) -> int:
         setattr(args, k, None)
     args.yaw_rate, args.tilt, args.tilt_freq = 0.0, 0.0, 1.0
     traj = trajectory_from_args(args)
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise UserError(f"--out {args.out!r} exists and is not a folder")
-    os.makedirs(args.out, exist_ok=True)
+    prepare_output("--out", args.out, folder=True)
     solver = sweep_solver(args)
     progress(args, f"sweep: {masses.size} cable masses {masses.min():.4g}–{masses.max():.4g} kg, "
                    f"{args.trajectory} on {args.preset}, {args.duration:g} s, {args.beads} beads, "
@@ -127,7 +135,7 @@ def run(args) -> int:
 
             save_dataset(os.path.join(args.out, name), res.dataset(b))
             row["dataset"] = name
-    with open(os.path.join(args.out, "summary.csv"), "w", newline="") as f:
+    with atomic_open(os.path.join(args.out, "summary.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=[*COLUMNS, "dataset"])
         w.writeheader()
         w.writerows(rows)
@@ -143,9 +151,12 @@ def run(args) -> int:
 
         plot_sweep(args.out, formats=formats)
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished sweep
-        progress(args, f"warning: sweep figures not written ({type(e).__name__}: {e})")
-    for r in failed:
-        progress(args, f"sweep: member with cable mass {r['cable_mass']:.6g} kg FAILED (not written)")
+        warn(args, f"warning: sweep figures not written ({type(e).__name__}: {e})")
+    for r in failed:  # failures are printed under --quiet too
+        warn(args, f"member with cable mass {r['cable_mass']:.6g} kg FAILED (not written)")
+    if len(failed) == len(rows):
+        raise SolverError(f"every one of the {len(rows)} members failed (diverged or ran out of steps); "
+                          f"{args.out}/summary.json lists them; try a smaller --step or fewer beads")
     progress(args, f"sweep: {len(rows) - len(failed)}/{len(rows)} members ok, {res.wall_s:.1f} s wall "
                    f"(incl. compile), {sim_s / res.wall_s:.1f} simulated s per wall s; wrote {args.out}")
-    return 1 if len(failed) == len(rows) else 0
+    return 0

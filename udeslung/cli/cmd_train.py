@@ -1,10 +1,12 @@
 """`udeslung train CONFIG.toml --out RUN_DIR`.
 
-RUN_DIR receives: `config.json` (the resolved configuration), `checkpoint.ckpt`
-(atomic; model, optimiser and PRNG state, counters, loss history), `model.json` +
-`model.eqx` (the trained network), `history.json` (loss per iteration),
-`metrics.json` and `loss.png`, `rollout.png`. SIGINT saves a checkpoint and stops
-(exit 130); `--resume` continues from the checkpoint bit-identically.
+RUN_DIR receives: `config.json` (the resolved configuration, and under `inputs` the
+path, size and SHA-256 of every file read), `checkpoint.ckpt` (model, optimiser and PRNG
+state, counters, loss history, the records' SHA-256), `model.json` + `model.eqx` (the
+trained network), `history.json` and `history.csv` (loss per iteration), `metrics.json`
+and `loss.png`, `rollout.png`; every file written atomically (`udeslung.files`). SIGINT
+saves a checkpoint and stops (exit 130); `--resume` continues from the checkpoint
+bit-identically.
 """
 
 import json
@@ -22,6 +24,9 @@ def add_arguments(p):
     p.add_argument("config", help="training configuration (.toml)")
     p.add_argument("--out", required=True, help="run directory")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.ckpt")
+    p.add_argument("--allow-data-change", action="store_true",
+                   help="with --resume: go on although a training record's content (SHA-256) differs from "
+                        "what the run recorded in config.json (a warning names it)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set training.iterations=50 (repeatable)")
     p.add_argument("--iterations", type=int, help="= --set training.iterations=N")
@@ -46,35 +51,91 @@ def _normalised(cfg) -> dict:
     return json.loads(json.dumps(cfg.to_dict()))
 
 
-def run(args) -> int:
-    from ..ude.config import config_from_dict
-    from ..ude.training import CHECKPOINT, Trainer
+def write_history_csv(path: str, history: list[dict]) -> None:
+    """The loss history as CSV, one row per iteration (columns: every key any row has,
+    `iteration` first; empty where a row lacks one), for spreadsheets and plotting tools."""
+    import csv
 
+    from ..files import atomic_open
+
+    keys = sorted({k for h in history for k in h}, key=lambda k: (k != "iteration", k))
+    with atomic_open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, restval="")
+        w.writeheader()
+        w.writerows({k: ("" if v is None else v) for k, v in h.items()} for h in history)
+
+
+def _identities(cfg, config_path) -> dict:
+    """The identity (path, size, SHA-256) of every file the run reads."""
+    from ..files import file_identity
+
+    return {"config": file_identity(config_path), "train": [file_identity(p) for p in cfg.train],
+            "validation": [file_identity(p) for p in cfg.validation_data]}
+
+
+def _changed_inputs(saved: dict, ours: dict) -> list[str]:
+    """The data files whose content differs from what the run recorded (by SHA-256)."""
+    out = []
+    for part in ("train", "validation"):
+        was, now = saved.get(part, []), ours[part]
+        if [w.get("sha256") for w in was] != [n["sha256"] for n in now]:
+            if len(was) != len(now):
+                out.append(f"{len(was)} {part} file(s) then, {len(now)} now")
+                continue
+            out += [f"{n['path']} (SHA-256 {n['sha256'][:12]}…, recorded {w.get('sha256', '?')[:12]}…)"
+                    for w, n in zip(was, now, strict=True) if w.get("sha256") != n["sha256"]]
+    return out
+
+
+def run(args) -> int:
+    from ..ude.config import RUN_INPUTS, load_run_config
+    from ..ude.training import CHECKPOINT, Trainer
+    from ._common import prepare_output, warn
+
+    # Everything is checked before anything is written: the config, the options, the
+    # output folder, every record; the run folder is made only when training starts.
     cfg = _resolved(args)
     figure_formats(args)  # a bad --format fails before training, not after it
     if args.progress_every < 1:
         raise UserError(f"--progress-every: must be >= 1, got {args.progress_every}")
     run_dir = args.out
+    inputs = ([("CONFIG", args.config)] + [("data.train", p) for p in cfg.train]
+              + [("data.validation", p) for p in cfg.validation_data])
+    prepare_output("--out", run_dir, folder=True, inputs=inputs)
     cfg_path = os.path.join(run_dir, "config.json")
     ckpt = os.path.join(run_dir, CHECKPOINT)
+    datasets = [load_dataset(p) for p in cfg.train]
+    validation = [load_dataset(p) for p in cfg.validation_data]
+    identities = _identities(cfg, args.config)
     if args.resume:
         if not os.path.exists(ckpt):
             raise UserError(f"--resume: no checkpoint in {run_dir} ({ckpt} not found)")
-        with open(cfg_path) as f:
-            saved = _normalised(config_from_dict(json.load(f)))  # any version of the file's layout
-        ours = _normalised(cfg)
+        saved_cfg, saved_inputs = load_run_config(run_dir)
+        saved, ours = _normalised(saved_cfg), _normalised(cfg)
         if saved != ours:
             diff = sorted(k for k in set(saved) | set(ours) if saved.get(k) != ours.get(k))
             raise UserError(f"--resume: the configuration differs from the run's {cfg_path} "
                             f"in section(s) {diff}")
+        changed = _changed_inputs(saved_inputs, identities) if saved_inputs else []
+        if changed and not args.allow_data_change:
+            raise UserError(f"--resume: the training data changed since the run began: {'; '.join(changed)}; "
+                            "resume on the same files, or pass --allow-data-change to go on anyway")
+        if changed:
+            warn(args, "warning: resuming on changed data (--allow-data-change): " + "; ".join(changed))
     elif os.path.exists(ckpt):
         raise UserError(f"--out: {run_dir} already holds a run; use --resume to continue it "
                         "or choose another directory")
-    os.makedirs(run_dir, exist_ok=True)
-    write_json(cfg_path, cfg.to_dict())
-    datasets = [load_dataset(p) for p in cfg.train]
-    validation = [load_dataset(p) for p in cfg.validation_data]
+    elif os.path.exists(cfg_path):
+        try:  # a run stopped before its first checkpoint may start again; any other file is kept
+            same = _normalised(load_run_config(run_dir)[0]) == _normalised(cfg)
+        except Exception:  # noqa: BLE001 - not a run's config.json: the user's file, never overwritten
+            same = False
+        if not same:
+            raise UserError(f"--out: {cfg_path} exists and is not this run's configuration; choose "
+                            "another directory (udeslung never writes over it)")
     compile_cache(True)
+    if not args.resume:
+        write_json(cfg_path, {**cfg.to_dict(), RUN_INPUTS: identities})
 
     stop = {"flag": False}
 
@@ -91,10 +152,11 @@ def run(args) -> int:
                           validation=validation)
         progress(args, f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/"
                        f"{cfg.model.physics}) on {len(datasets)} record(s), {trainer.total} iterations")
-        result = trainer.run(resume=args.resume)
+        result = trainer.run(resume=args.resume, allow_data_change=args.allow_data_change)
     finally:
         signal.signal(signal.SIGINT, old)
     write_json(os.path.join(run_dir, "history.json"), result.history)
+    write_history_csv(os.path.join(run_dir, "history.csv"), result.history)
     if result.interrupted:
         progress(args, f"continue with: udeslung train {args.config} --out {run_dir} --resume")
         return 130
@@ -111,12 +173,17 @@ def _trained_horizons(cfg, history) -> list:
 def finish(cfg, result, trainer, run_dir, args) -> dict:
     """Save the model; score it, its physics prior alone and the massless cables on the
     selection records at the horizons trained; write metrics and plots."""
+    from ..ude.config import load_run_config
     from ..ude.evaluation import compare_with_baselines
     from ..ude.models import num_parameters
     from ..ude.serialization import save_model
+    from ._common import warn
 
+    recorded = load_run_config(run_dir)[1]
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
-               extra={"trained_on": list(cfg.train), "seed": cfg.seed})
+               extra={"trained_on": list(cfg.train), "seed": cfg.seed,
+                      "trained_on_files": recorded.get("train", []),
+                      "validated_on_files": recorded.get("validation", [])})
     held_out = trainer.validation is not None
     data = trainer.validation if held_out else trainer.datasets
     horizons = _trained_horizons(cfg, result.history)
@@ -147,7 +214,7 @@ def finish(cfg, result, trainer, run_dir, args) -> dict:
         train_figures(run_dir, result.history, result.model, data[:1], solver,
                       inputs=getattr(cfg, "inputs", "recorded"), formats=figure_formats(args))
     except Exception as e:  # noqa: BLE001 - a figure must never lose a finished run
-        progress(args, f"warning: plots not written ({type(e).__name__}: {e})")
+        warn(args, f"warning: plots not written ({type(e).__name__}: {e})")
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
     for h, row in table.items():
         for name, e in row.items():

@@ -11,6 +11,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import ConfigError
+from ..files import atomic_open
 
 FORMATS = ("png", "pdf")
 """Formats `save` writes by default."""
@@ -51,14 +52,16 @@ def stem_of(path: str) -> str:
 
 def save(fig: Figure, path_stem: str, formats=FORMATS) -> list[str]:
     """Write `fig` as `path_stem.png` and/or `path_stem.pdf` (a `.png`/`.pdf` suffix on
-    `path_stem` is dropped); creates the folder. Returns the paths written."""
+    `path_stem` is dropped), each atomically (`udeslung.files.atomic_open`); creates the
+    folder. Returns the paths written."""
     stem = stem_of(path_stem)
     folder = os.path.dirname(os.path.abspath(stem))
     os.makedirs(folder, exist_ok=True)
     written = []
     for fmt in check_formats(formats):
         path = f"{stem}.{fmt}"
-        fig.savefig(path, format=fmt, dpi=DPI)
+        with atomic_open(path, "wb") as f:  # a killed run never leaves a partial figure
+            fig.savefig(f, format=fmt, dpi=DPI)
         written.append(path)
     return written
 

@@ -285,13 +285,13 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     skipped."""
     from ..data.dataset import load_dataset
     from ..solve.solvers import SolverConfig
-    from ..ude.config import config_from_dict
+    from ..ude.config import load_run_config
     from ..ude.serialization import load_model
 
     say = progress or (lambda m: None)
     out_dir = out_dir or run_dir
     model, _ = load_model(run_dir)
-    cfg = config_from_dict(_read_json(os.path.join(run_dir, "config.json")) or {})
+    cfg = load_run_config(run_dir)[0]
     solver = cfg.solver
     history = _read_json(os.path.join(run_dir, "history.json"))
     if not isinstance(history, list):

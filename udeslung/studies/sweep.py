@@ -26,7 +26,7 @@ import numpy as np
 from .._threads import map_in_order
 from .._validate import integer
 from ..cables.elastic import ElasticCable
-from ..cables.lumped import LumpedCable, rk4_bead_mass_floor
+from ..cables.lumped import LumpedCable, LumpedCableState, bead_nodes, rk4_bead_mass_floor
 from ..control.flatness import FlatnessMap, _settings_of
 from ..control.geometric import ControllerGains, GeometricController, SampledReference, sample_reference
 from ..data.dataset import Dataset, dataset_from_solution, make_meta
@@ -104,7 +104,9 @@ class SweepResult:
         return rows
 
     def dataset(self, b: int, settings: dict | None = None) -> Dataset:
-        """Member `b` in the dataset format, with the extras `cable_bead_pos`,
+        """Member `b` in the dataset format, with the cable shape `cable_pos`, `cable_vel`
+        (T, n, N, 3) world, the beads in the dataset's node convention (`bead_nodes`), and
+        the extras `cable_bead_pos`,
         `cable_bead_vel` (T, n, N, 3) world, `tension_drone_end`, `tension_load_end`
         (T, n) N, `ref_drone_pos` (T, n, 3) and the controller's reference
         `reference_<field>` (see `SweepResult.reference`); the controller gains used
@@ -125,6 +127,7 @@ class SweepResult:
             **{f"load_{k}": a[f"load_{k}"] for k in ("pos", "vel", "quat", "omega")},
             thrust=a["thrust"], moment=a["moment"],
             tension_drone=a["on_drone"], tension_load=a["on_load"],
+            **dict(zip(("cable_pos", "cable_vel"), _nodes(p, a), strict=True)),
             meta=make_meta(p, "udeslung sweep", settings),
             extras={"cable_bead_pos": a["bead_pos"], "cable_bead_vel": a["bead_vel"],
                     "tension_drone_end": np.linalg.norm(a["on_drone"], axis=-1),
@@ -132,6 +135,21 @@ class SweepResult:
                     "ref_drone_pos": self.ref_drone_pos,
                     **{f"reference_{f}": v for f, v in self.reference.items()}},
         )
+
+
+@jax.jit
+def _bead_nodes(params, a):
+    body = lambda who: BodyState(**{k: a[f"{who}_{k}"] for k in ("pos", "vel", "quat", "omega")})
+    return jax.vmap(lambda d, l, bp, bv: bead_nodes(params, d, l, LumpedCableState(pos=bp, vel=bv)))(
+        body("drone"), body("load"), a["bead_pos"], a["bead_vel"])
+
+
+def _nodes(params, a) -> tuple[np.ndarray, np.ndarray]:
+    """The record's cable shape (T, n, N, 3), world: the beads in the dataset's node
+    convention (`bead_nodes`)."""
+    keys = [f"{w}_{k}" for w in ("drone", "load") for k in ("pos", "vel", "quat", "omega")]
+    pos, vel = _bead_nodes(params, {k: jnp.asarray(a[k]) for k in keys + ["bead_pos", "bead_vel"]})
+    return np.asarray(pos), np.asarray(vel)
 
 
 @eqx.filter_jit

@@ -5,11 +5,13 @@ from .checkpoint import CheckpointError as CheckpointError
 from .config import TrainConfig as TrainConfig
 from .config import config_from_dict as config_from_dict
 from .config import load_config as load_config
+from .config import load_run_config as load_run_config
 from .data import Samples as Samples
 from .data import Windows as Windows
 from .data import make_samples as make_samples
 from .data import make_windows as make_windows
 from .evaluation import compare_with_baselines as compare_with_baselines
+from .evaluation import converged_beads as converged_beads
 from .evaluation import evaluate_model as evaluate_model
 from .features import Normalisation as Normalisation
 from .features import cable_features as cable_features

@@ -3,8 +3,9 @@
 Layout: the 8 bytes `b"UDSLCKP1"`, an 8-byte little-endian length, a UTF-8 JSON
 header (format version, iteration counters, curriculum stage, loss history, and a
 SHA-256 of the payload), then the payload: `equinox.tree_serialise_leaves` of
-`(model, optimiser state, PRNG key, best model so far)`. It is written to `PATH.tmp`, flushed, fsynced
-and renamed over `PATH`, so a run killed at any moment leaves either the previous
+`(model, optimiser state, PRNG key, best model so far)`. It is written atomically and durably
+(`udeslung.files.atomic_write`: a temporary file fsynced, renamed over `PATH`, the folder
+fsynced), so a run killed at any moment leaves either the previous
 or the new checkpoint, never a torn one.
 """
 
@@ -17,6 +18,7 @@ import struct
 import equinox as eqx
 
 from ..errors import DataError
+from ..files import atomic_write
 
 MAGIC = b"UDSLCKP1"
 CHECKPOINT_VERSION = 2
@@ -32,12 +34,7 @@ def save_checkpoint(path: str, tree, header: dict) -> None:
     payload = buf.getvalue()
     head = json.dumps({**header, "version": CHECKPOINT_VERSION,
                        "sha256": hashlib.sha256(payload).hexdigest()}).encode()
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(MAGIC + struct.pack("<Q", len(head)) + head + payload)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, MAGIC + struct.pack("<Q", len(head)) + head + payload)
 
 
 def read_header(path: str) -> tuple[dict, bytes]:

@@ -229,6 +229,8 @@ class TrainConfig:
 def config_from_dict(d: dict, base_dir: str | None = None) -> TrainConfig:
     """Validate a config dict (as from TOML or `TrainConfig.to_dict`). Relative data
     paths are resolved against `base_dir`."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"config: expected a table of sections, got a {type(d).__name__}")
     check_keys("config top level", d, {"seed", "data", "model", "training", "optimizer", "loss", "solver"})
     data = check_keys("config data", d.get("data", {}), {"train", "validation", "inputs", "cable_shape"})
 
@@ -292,3 +294,34 @@ def load_config(path: str, overrides: list[str] = ()) -> TrainConfig:
     if not cfg.train:
         _bad("data.train", f"{path} must list at least one dataset file")
     return cfg
+
+
+RUN_CONFIG = "config.json"
+RUN_INPUTS = "inputs"
+"""Key of a run's `config.json` beside the configuration's sections: the identity (path,
+size, SHA-256) of each file the run read (`udeslung.files.file_identity`)."""
+
+
+def load_run_config(run_dir: str) -> tuple[TrainConfig, dict]:
+    """`(config, inputs)` of a run folder's `config.json` (as `udeslung train` writes
+    it): the validated configuration and the identity of the files the run read
+    (`RUN_INPUTS`; `{}` where the file records none). Errors name the file."""
+    import json
+
+    path = os.path.join(run_dir, RUN_CONFIG)
+    try:
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found (not a run folder written by udeslung train?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(d, dict):
+        raise ConfigError(f"{path}: expected a JSON object of configuration sections, got a "
+                          f"{type(d).__name__}")
+    d = dict(d)
+    inputs = d.pop(RUN_INPUTS, {})
+    try:
+        return config_from_dict(d), inputs if isinstance(inputs, dict) else {}
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}", field=e.field) from None

@@ -185,8 +185,9 @@ def evaluate_model(model, datasets: list[Dataset], solver: SolverConfig | None,
         if massless:
             w = _with_lengths(w, massless_lengths(ds, starts, massless))
         pred, ok = rollout_windows(m, w, sv, substeps_for(sv, float(np.median(np.diff(ds.t)))))
-        el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
-        ed = np.sum((np.asarray(pred.drones.pos) - np.asarray(w.target.drones.pos))[:, 1:] ** 2, -1)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged rollout is counted below
+            el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
+            ed = np.sum((np.asarray(pred.drones.pos) - np.asarray(w.target.drones.pos))[:, 1:] ** 2, -1)
         ok = np.asarray(ok) & np.all(np.isfinite(el), axis=1) & np.all(np.isfinite(ed), axis=(1, 2))
         total += ok.size
         for b in np.nonzero(~ok)[0]:
@@ -254,3 +255,54 @@ def compare_with_baselines(model: TensionNetwork, datasets: list[Dataset], solve
         out[label] = {name: evaluate_model(m, datasets, solver, hs, inputs, cable_shape)
                       for name, m in models.items()}
     return out
+
+
+BEAD_CANDIDATES = (1, 2, 3, 4, 6, 8, 12, 16)
+
+
+def converged_beads(datasets: list[Dataset], solver: SolverConfig, horizon_s: float | None = 1.0, *,
+                    candidates=BEAD_CANDIDATES, rtol: float = 0.25, inputs: str = "recorded",
+                    cable_shape: str = "auto", min_bead_mass: float = 1e-4) -> dict:
+    """The bead count of the physics chain (`RigidChainCable`) chosen by convergence on
+    the data: the fewest of `candidates` whose error on `datasets` (windows of
+    `horizon_s`) is within `rtol` of the most beads' error, in every figure that the
+    records carry (load and drone position RMSE; drone- and load-end force with
+    tensions), each floored at 1 % of its value at one bead (round-off and the
+    records' own resolution bound what more beads can gain).
+
+    Returns `{"beads": N, "rtol": rtol, "errors": {count: figures}}` (figures as
+    `evaluate_model`'s). Every candidate is solved with `solver`; choose candidates
+    whose RK4 step `solver.dt` resolves (a chain of inextensible links has no axial
+    modes to bound it)."""
+    from ..cables.chain import RigidChainCable
+
+    cands = sorted({int(c) for c in candidates})
+    if not cands or cands[0] < 1:
+        raise ConfigError(f"converged_beads: candidates must be bead counts >= 1, got {candidates!r}")
+    if not (isinstance(rtol, int | float) and rtol > 0):
+        raise ConfigError(f"converged_beads: rtol must be a number > 0, got {rtol!r}")
+    keys = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
+            "tension_load_rel_rmse")
+    errors = {}
+    for n in cands:
+        fig = evaluate_model(RigidChainCable(beads=n, min_bead_mass=min_bead_mass), datasets, solver,
+                             horizon_s, inputs, cable_shape)
+        errors[n] = {k: fig[k] for k in keys + ("failed",)}
+    best = errors[cands[-1]]
+    first = errors[cands[0]]
+
+    def converged(e):
+        if e["failed"]:
+            return False
+        for k in keys:
+            if best[k] is None or e[k] is None:
+                if best[k] is not None:
+                    return False
+                continue
+            floor = 0.01 * (first[k] or 0.0)
+            if e[k] > (1 + rtol) * max(best[k], floor):
+                return False
+        return True
+
+    beads = next(n for n in cands if converged(errors[n]))
+    return {"beads": beads, "rtol": rtol, "horizon_s": horizon_s, "errors": errors}

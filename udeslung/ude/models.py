@@ -77,6 +77,15 @@ class ModelSpec:
       learned force on each bead (`bead_features` → 3 outputs in units of
       `force_scale / beads`, load frame), acting on the cable's own dynamics
       (`Correction.on_beads`); `physics = "chain"` only.
+    - `at_rest`: `"free"` or `"zero"` (hybrids): each correction is `g(x) − g(x₀)`,
+      `x₀` the same inputs with the velocities relative to the ends set to zero (the
+      drone relative to its attachment point; each bead relative to the velocity
+      interpolated between the ends), so the corrections vanish on cables at rest
+      relative to their ends, where the prior's statics hold (for a chain,
+      `static_links`), and act on the cables' motion only.
+    - `end_correction`: whether the first network corrects the end forces and the
+      tension (the hybrids); False leaves a chain hybrid's corrections to the beads
+      (its end forces then follow from the corrected bead dynamics).
     """
 
     kind: str = "massless"
@@ -92,6 +101,8 @@ class ModelSpec:
     min_bead_mass: float = 1e-3
     cable_start: str = "static"
     bead_correction: bool = False
+    at_rest: str = "free"
+    end_correction: bool = True
 
     def __post_init__(self):
         for name, allowed in (("kind", KINDS), ("output", OUTPUTS), ("physics", PHYSICS),
@@ -113,6 +124,15 @@ class ModelSpec:
         if self.bead_correction and self.physics != "chain":
             raise ConfigError(f"model.bead_correction: acts on a chain's beads; needs physics = 'chain', got "
                               f"{self.physics!r}")
+        if self.at_rest not in AT_REST:
+            raise ConfigError(f"model.at_rest: expected one of {AT_REST}, got {self.at_rest!r}")
+        if self.at_rest == "zero" and self.physics == "none":
+            raise ConfigError("model.at_rest: 'zero' makes the correction of a physics prior vanish at rest; "
+                              "needs model.physics other than 'none'")
+        flag("model.end_correction", self.end_correction)
+        if not self.end_correction and not self.bead_correction:
+            raise ConfigError("model.end_correction: false leaves nothing to learn without "
+                              "model.bead_correction = true")
         if self.cable_start not in STARTS:
             raise ConfigError(f"model.cable_start: expected one of {STARTS}, got {self.cable_start!r}")
         number("model.min_bead_mass", self.min_bead_mass, above=0, unit=" kg")
@@ -273,8 +293,11 @@ class TensionNetwork(AbstractCableModel):
         """Network outputs (n, out_size), dimensionless, for every cable."""
         x = cable_features(params, state, ext, use_accel=self.spec.use_accel,
                            cable_inputs=self.spec.massive)
-        x = self.norm(x)
-        return apply_mlp(self.mlp, x) if self.dense == "elementwise" else jax.vmap(self.mlp)(x)
+        net = lambda x: apply_mlp(self.mlp, x) if self.dense == "elementwise" else jax.vmap(self.mlp)(x)
+        z = net(self.norm(x))
+        if self.spec.at_rest == "zero":  # minus the same cables at rest relative to their ends
+            z = z - net(self.norm(x.at[:, 3:6].set(0.0)))
+        return z
 
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         spec = self.spec
@@ -288,12 +311,17 @@ class TensionNetwork(AbstractCableModel):
             tension = jnp.linalg.norm(on_drone, axis=-1)
             return CableForces(on_drone=on_drone, on_load=on_load, tension=tension)
 
+        if not spec.end_correction:
+            z = jnp.zeros_like(z)
         c_d = to_world(s * z[:, 1:4])
         c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
         if self.prior is not None:
             on_beads = None
             if self.bead_mlp is not None:
-                zb = jax.vmap(jax.vmap(self.bead_mlp))(bead_features(params, state))  # (n, N, 3) load frame
+                x = bead_features(params, state)
+                zb = jax.vmap(jax.vmap(self.bead_mlp))(x)  # (n, N, 3) load frame
+                if spec.at_rest == "zero":  # minus the same cable at rest relative to its ends
+                    zb = zb - jax.vmap(jax.vmap(self.bead_mlp))(x.at[..., 3:6].set(0.0))
                 on_beads = jnp.einsum("ij,nbj->nbi", rot, (s / spec.beads) * zb)
             return self.prior.corrected(t, state, params, ext,
                                         Correction(on_drone=c_d, on_load=c_l, tension=s * z[:, 0],
@@ -305,6 +333,7 @@ class TensionNetwork(AbstractCableModel):
 
 
 BEAD_FEATURES = 11
+AT_REST = ("free", "zero")
 BEAD_POSITION_SCALE = 0.1
 """Bead offsets from the chord are divided by this fraction of the cable length."""
 BEAD_SPEED_SCALE = 0.5

@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from ..errors import DataError
+from ..files import atomic_write
 from .features import Normalisation
 from .models import ModelSpec, TensionNetwork
 
@@ -28,15 +29,6 @@ MODEL_VERSION = 1
 
 class ModelFileError(DataError):
     """A model file that is missing, corrupted or from another format version."""
-
-
-def _atomic_write(path: str, data: bytes) -> None:
-    tmp = f"{path}.tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _paths(path) -> tuple[str, str]:
@@ -63,8 +55,8 @@ def save_model(path, model: TensionNetwork, n: int, extra: dict | None = None) -
               "normalisation": model.norm.to_dict(), "n": int(n),
               "weights": os.path.basename(wpath), "sha256": hashlib.sha256(weights).hexdigest(),
               **(extra or {})}
-    _atomic_write(wpath, weights)
-    _atomic_write(jpath, (json.dumps(header, indent=2) + "\n").encode())
+    atomic_write(wpath, weights)
+    atomic_write(jpath, (json.dumps(header, indent=2) + "\n").encode())
     return jpath
 
 

@@ -46,6 +46,7 @@ import numpy as np
 import optax
 
 from ..data.dataset import Dataset
+from ..data.identity import dataset_sha256
 from ..dynamics import external_wrenches
 from ..errors import ConfigError, DataError, SolverError
 from .checkpoint import load_checkpoint, read_header, save_checkpoint
@@ -275,6 +276,8 @@ class Trainer:
         self.init_model = init_model
         self.cfg = cfg
         self.datasets = list(datasets)
+        self.data_sha256 = {"train": [dataset_sha256(ds) for ds in self.datasets],
+                            "validation": [dataset_sha256(ds) for ds in validation or []]}
         self.n = check_compatible(self.datasets)
         if validation:
             self.validation, self.selection_on = list(validation), "validation records"
@@ -284,9 +287,7 @@ class Trainer:
             self.selection_on = f"the last {cfg.training.validation:g} of every training record (held out)"
         else:
             self.validation, self.selection_on = None, "the training windows of the last horizon"
-        self.run_dir = run_dir
-        if run_dir is not None:
-            os.makedirs(run_dir, exist_ok=True)
+        self.run_dir = run_dir  # made when the run starts (`run`)
         self.progress = progress or (lambda msg: None)
         self.should_stop = should_stop or (lambda: False)
         self.progress_every = progress_every
@@ -340,7 +341,7 @@ class Trainer:
             return
         save_checkpoint(self.checkpoint_path, (model, opt_state, key, best_model),
                         {**counters, "history": history, "wall_s": wall, "seed": self.cfg.seed,
-                         "selection": selection})
+                         "selection": selection, "data_sha256": self.data_sha256})
 
     # -- model selection -------------------------------------------------------------------
 
@@ -414,8 +415,37 @@ class Trainer:
         state = dataclasses.replace(samples.state, cable=cable)
         return dataclasses.replace(samples, state=state)
 
-    def run(self, resume: bool = False) -> TrainResult:
+    def _check_same_data(self, header, allow_data_change):
+        """Refuse to resume on other data than the checkpoint's (`run`)."""
+        saved = header.get("data_sha256")
+        if saved is None or saved == self.data_sha256:
+            return
+        for part in ("train", "validation"):
+            was, now = saved.get(part, []), self.data_sha256[part]
+            if was == now:
+                continue
+            if len(was) != len(now):
+                what = f"{len(was)} {part} record(s) then, {len(now)} now"
+            else:
+                k = next(i for i, (a, b) in enumerate(zip(was, now, strict=True)) if a != b)
+                src = (self.datasets if part == "train" else []) or []
+                name = f" '{src[k].source}'" if k < len(src) else ""
+                what = f"{part} record {k}{name} has SHA-256 {now[:12]}…, the checkpoint's {was[:12]}…"
+            if allow_data_change:
+                self.progress(f"warning: resuming on other data than {self.checkpoint_path} was written "
+                              f"for ({what}), as asked (allow_data_change)")
+                return
+            raise DataError(f"checkpoint {self.checkpoint_path}: written for other data ({what}); resume on "
+                            "the records it was trained on, or allow the change explicitly "
+                            "(allow_data_change=True; command line: --allow-data-change)")
+
+    def run(self, resume: bool = False, allow_data_change: bool = False) -> TrainResult:
+        """Train; `resume`: continue from the run folder's checkpoint, which must have been
+        written for the same records (by content, `udeslung.data.identity.dataset_sha256`)
+        unless `allow_data_change`."""
         cfg, tr = self.cfg, self.cfg.training
+        if self.run_dir is not None:
+            os.makedirs(self.run_dir, exist_ok=True)
         t_start = time.perf_counter()
         key = jax.random.PRNGKey(cfg.seed)
         init_key, batch_key = jax.random.split(key)
@@ -426,6 +456,7 @@ class Trainer:
         selection = None
         if resume:
             header, _ = read_header(self.checkpoint_path)
+            self._check_same_data(header, allow_data_change)
             k = dict(self.phases).get(header.get("opt_phase"), self.phases[0][1])
             opt = make_optimizer(cfg, k)
             like = (model, init_opt_state(opt, split(model)[0]), key, model)
@@ -727,4 +758,5 @@ def _check_finite_model(model):
 def train(cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None, resume: bool = False,
           **kw) -> TrainResult:
     """Train per `cfg` (see `Trainer`; `validation=` held-out records)."""
-    return Trainer(cfg, datasets, run_dir=run_dir, **kw).run(resume=resume)
+    allow = kw.pop("allow_data_change", False)
+    return Trainer(cfg, datasets, run_dir=run_dir, **kw).run(resume=resume, allow_data_change=allow)

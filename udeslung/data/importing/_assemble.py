@@ -1,6 +1,7 @@
 """From arrays read out of a record (`Channel`s, each on its own timestamps) to a
 validated `Dataset` on one time base."""
 
+import bisect
 import dataclasses
 
 import numpy as np
@@ -28,6 +29,11 @@ class Channel:
     - `drone`: 0-based drone index for a one-drone part; None for a whole array.
     - `omega_frame`: "body" or "world" (angular velocities only).
     - `lines`: (T,) int, the file line of each sample (CSV), for error messages.
+    - `offset`: the index in the source of sample 0 here (a part of a large record read
+      in slices), for error messages.
+
+    `t` and `values` may be `LazyArray`s (a large source, read in slices by the
+    streamed import); `assemble` then reads them a time span at a time.
     """
 
     name: str
@@ -37,10 +43,43 @@ class Channel:
     drone: int | None = None
     omega_frame: str = "body"
     lines: np.ndarray | None = None
+    offset: int = 0
 
     def where(self, i: int) -> str:
         line = f" (line {int(self.lines[i])})" if self.lines is not None else ""
-        return f"sample {i}{line}"
+        return f"sample {i + self.offset}{line}"
+
+
+class LazyArray:
+    """A source array read in slices along its first (time) axis, never whole:
+    `reader(lo, hi)` returns rows lo..hi-1 as stored, `transform` takes them to SI
+    (units, quaternion order); `shape` is that of the transformed array."""
+
+    def __init__(self, shape: tuple[int, ...], reader, transform=None):
+        self.shape = tuple(int(s) for s in shape)
+        self._reader = reader
+        self._transform = transform
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def read(self, lo: int, hi: int) -> np.ndarray:
+        lo, hi = max(0, lo), min(self.shape[0], hi)
+        x = np.asarray(self._reader(lo, hi), dtype=np.float64)
+        return x if self._transform is None else np.asarray(self._transform(x), dtype=np.float64)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            lo, hi, step = i.indices(self.shape[0])
+            if step != 1:
+                raise IndexError("a LazyArray is read in contiguous slices")
+            return self.read(lo, hi)
+        i = int(i) + (self.shape[0] if int(i) < 0 else 0)
+        return self.read(i, i + 1)[0]
 
 
 def trailing_shape(name: str, n: int) -> tuple[int, ...]:
@@ -145,12 +184,26 @@ def _time_base(parts: dict[Key, Channel], first: Channel, opts: ImportOptions) -
         base = t0 + opts.dt * np.arange(count)
     else:
         tol = 1e-9 * max(abs(t1), 1.0)
-        base = first.t[(first.t >= t0 - tol) & (first.t <= t1 + tol)]
+        i0, i1 = _index(first.t, t0 - tol, "left"), _index(first.t, t1 + tol, "right")
+        if i1 - i0 > MAX_SAMPLES:
+            raise DatasetError(f"import: the time base, the timestamps of {first.origin} over "
+                               f"[{t0:.9g}, {t1:.9g}] s, holds {i1 - i0:,} samples, more than a dataset "
+                               f"holds ({MAX_SAMPLES:,}, MAX_SAMPLES); import a shorter span with 't0' and "
+                               "'t1', or decimate it onto a uniform grid with 'dt'", field="t0")
+        base = np.asarray(first.t[i0:i1])
     if base.shape[0] < 2:
         raise DatasetError(f"import: the {'common ' if (t0, t1) == common else ''}time span [{t0:.9g}, "
                            f"{t1:.9g}] s holds fewer than 2 samples of the time base (dt = {opts.dt})",
                            field=None if (t0, t1) == common else "t0")
     return base
+
+
+def _index(t, x: float, side: str) -> int:
+    """`np.searchsorted(t, x, side)` of increasing timestamps `t`, an array or a
+    `LazyArray` (bisected: a few single reads)."""
+    if isinstance(t, LazyArray):
+        return (bisect.bisect_left if side == "left" else bisect.bisect_right)(t, x)
+    return int(np.searchsorted(t, x, side=side))
 
 
 def _bound(t: float | None) -> str:
@@ -185,18 +238,9 @@ def _to_body_omega(parts: dict[Key, Channel]) -> None:
         parts[key] = dataclasses.replace(om, t=om.t[keep], values=w_body, omega_frame="body", lines=lines)
 
 
-def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions, settings: dict,
-             source: str) -> Dataset:
-    """Check, convert (frames, world→body angular velocity), derive missing velocities,
-    resample onto one time base, and build the validated `Dataset`.
-
-    The time base is `opts.dt`'s uniform grid, or the timestamps of `channels[0]`,
-    restricted to the span every array covers (no extrapolation). `settings` go into
-    the dataset's `params` JSON with the conversion settings added.
-    """
-    if not channels:
-        raise DatasetError(f"import {source}: the sources hold no arrays of the dataset format")
-    n = params.n
+def _prepare(channels: list[Channel], n: int, opts: ImportOptions, source: str):
+    """Check, convert frames, take world angular velocities to the body frame and derive
+    missing velocities: `(parts, derived, given tensions, first part)`."""
     parts: dict[Key, Channel] = {}
     for ch in channels:
         for key, part in _split(ch, n, opts.quat_tol).items():
@@ -210,13 +254,10 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
             ch, values=convert_frames(key[0], ch.values, opts.world_frame, opts.body, ch.omega_frame))
     _to_body_omega(parts)
 
-    def keys_of(name):
-        return [(name, None)] if name.startswith("load_") else [(name, i) for i in range(n)]
-
     derived = {}
     missing = []
     for name in REQUIRED[1:]:
-        for key in keys_of(name):
+        for key in _keys_of(name, n):
             if key in parts:
                 continue
             src = (_VEL_SOURCE.get(name), key[1])
@@ -232,7 +273,7 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
             except ValueError as e:
                 raise DatasetError(f"{sch.origin}: cannot derive '{_label(key)}': {e}") from None
             parts[key] = Channel(name, sch.t, values, f"{_label(key)} derived from {sch.origin}",
-                                 drone=key[1], lines=sch.lines)
+                                 drone=key[1], lines=sch.lines, offset=sch.offset)
             derived[name] = _describe_differentiator(src[0], opts)
     if missing:
         hint = ""
@@ -241,29 +282,41 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
                     "'derive_velocities')")
         raise DatasetError(f"import {source}: missing required array(s) {missing}{hint}",
                            field="derive_velocities" if hint else None)
-    tension_keys = [k for name in OPTIONAL for k in keys_of(name)]
+    tension_keys = [k for name in OPTIONAL for k in _keys_of(name, n)]
     given = [k for k in tension_keys if k in parts]
     if given and len(given) != len(tension_keys):
         absent = [_label(k) for k in tension_keys if k not in parts]
         raise DatasetError(f"import {source}: tensions are incomplete, missing {absent}; give "
                            "'tension_drone' and 'tension_load' (world frame, N) for every drone, or none")
+    return parts, derived, given, first
 
-    base = _time_base(parts, first, opts)
+
+def _keys_of(name: str, n: int) -> list[Key]:
+    return [(name, None)] if name.startswith("load_") else [(name, i) for i in range(n)]
+
+
+def _output(parts: dict[Key, Channel], base: np.ndarray, interp: str, n: int) -> dict[str, np.ndarray | None]:
+    """Every dataset array (None for absent tensions) resampled onto `base`."""
     out = {}
     for key, ch in parts.items():
         try:
-            out[key] = _resample(ch, base, opts.interp)
+            out[key] = _resample(ch, base, interp)
         except ValueError as e:
             raise DatasetError(f"{ch.origin}: cannot resample '{_label(key)}': {e}") from None
 
     def array(name):
-        keys = keys_of(name)
+        keys = _keys_of(name, n)
         if keys[0] not in out:
             return None
         if name.startswith("load_"):
             return out[keys[0]]
         return np.stack([out[k] for k in keys], axis=1)
 
+    return {k: array(k) for k in REQUIRED[1:] + OPTIONAL}
+
+
+def _dataset(arrays: dict, base: np.ndarray, params: SystemParams, opts: ImportOptions, settings: dict,
+             source: str, first: Channel, derived: dict, given: list) -> Dataset:
     meta_settings = {
         **settings,
         "time_base": (f"uniform, dt = {opts.dt} s" if opts.dt is not None
@@ -276,10 +329,101 @@ def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions,
         "derived": derived,
         "has_tensions": bool(given),
     }
-    return Dataset(
-        t=base,
-        **{k: array(k) for k in REQUIRED[1:]},
-        **{k: array(k) for k in OPTIONAL},
-        meta=make_meta(params, "udeslung import", meta_settings),
-        source=source,
-    )
+    return Dataset(t=base, **arrays, meta=make_meta(params, "udeslung import", meta_settings), source=source)
+
+
+def assemble(channels: list[Channel], params: SystemParams, opts: ImportOptions, settings: dict,
+             source: str) -> Dataset:
+    """Check, convert (frames, world→body angular velocity), derive missing velocities,
+    resample onto one time base, and build the validated `Dataset`.
+
+    The time base is `opts.dt`'s uniform grid, or the timestamps of `channels[0]`,
+    restricted to the span every array covers (no extrapolation). `settings` go into
+    the dataset's `params` JSON with the conversion settings added. Channels of
+    `LazyArray`s are streamed (`_assemble_streamed`).
+    """
+    if not channels:
+        raise DatasetError(f"import {source}: the sources hold no arrays of the dataset format")
+    if any(isinstance(c.t, LazyArray) or isinstance(c.values, LazyArray) for c in channels):
+        return _assemble_streamed(channels, params, opts, settings, source)
+    n = params.n
+    parts, derived, given, first = _prepare(channels, n, opts, source)
+    base = _time_base(parts, first, opts)
+    return _dataset(_output(parts, base, opts.interp, n), base, params, opts, settings, source, first,
+                    derived, given)
+
+
+CHUNK = 1 << 16
+"""Source samples per channel that a streamed import reads at once (about)."""
+
+
+def _margin(opts: ImportOptions) -> int:
+    """Source samples read beyond each end of a chunk: the differentiator's window and
+    enough knots that the not-a-knot spline of the slice equals the whole record's
+    (its end effects decay by about 0.27 per knot: 0.27^64 ≈ 1e-36)."""
+    return 64 + opts.window
+
+
+def _check_ends(ch: Channel) -> None:
+    """What a streamed channel's first and last timestamps must be (its other
+    timestamps are checked slice by slice as they are read)."""
+    T = len(ch.t)
+    if ch.t.ndim != 1 or T < 2:
+        raise DatasetError(f"{ch.origin}: timestamps must have shape (T,) with T >= 2, got {ch.t.shape}")
+    for i in (0, T - 1):
+        if not np.isfinite(ch.t[i]):
+            raise DatasetError(f"{ch.origin}: timestamp at {ch.where(i)} is {ch.t[i]}; timestamps must be "
+                               "finite")
+    if not ch.t[T - 1] > ch.t[0]:
+        raise DatasetError(f"{ch.origin}: timestamps must be strictly increasing, got t = {ch.t[0]:.9g} s at "
+                           f"{ch.where(0)} and t = {ch.t[T - 1]:.9g} s at {ch.where(T - 1)}")
+
+
+def _align_signs(q: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """`q` (k, ..., 4) with each quaternion track's sign flipped where its first sample
+    is in the other hemisphere from `previous` (..., 4): the same rotations, continuous
+    across a chunk boundary."""
+    s = np.where(np.sum(q[0] * previous, axis=-1) < 0, -1.0, 1.0)
+    return q * s[None, ..., None]
+
+
+def _assemble_streamed(channels: list[Channel], params: SystemParams, opts: ImportOptions, settings: dict,
+                       source: str) -> Dataset:
+    """`assemble` of a record too large to hold: the time base from the timestamps'
+    ends (and, without `dt`, the first channel's timestamps in the span), then one
+    chunk of about `CHUNK` source samples at a time: every channel's slice over the
+    chunk's span with `_margin` samples either side, checked, converted and resampled
+    as `assemble` does the whole, into the output arrays (at most `MAX_SAMPLES`)."""
+    n = params.n
+    keyed: dict[Key, Channel] = {}
+    for ch in channels:
+        _check_ends(ch)
+        keyed.setdefault((ch.name, ch.drone), ch)
+    first = channels[0]
+    base = _time_base(keyed, first, opts)
+    margin = _margin(opts)
+    step = min((float(c.t[len(c.t) - 1]) - float(c.t[0])) / (len(c.t) - 1) for c in channels)
+    span = CHUNK * step
+    out: dict[str, np.ndarray | None] | None = None
+    j = 0
+    while j < base.shape[0]:
+        k = max(int(np.searchsorted(base, base[j] + span, side="left")), j + 1)
+        cut = []
+        for ch in channels:
+            lo = max(0, _index(ch.t, float(base[j]), "left") - margin)
+            hi = min(len(ch.t), _index(ch.t, float(base[k - 1]), "right") + margin)
+            cut.append(dataclasses.replace(ch, t=np.asarray(ch.t[lo:hi]), values=np.asarray(ch.values[lo:hi]),
+                                           offset=ch.offset + lo))
+        parts, derived, given, first_part = _prepare(cut, n, opts, source)
+        arrays = _output(parts, base[j:k], opts.interp, n)
+        if out is None:
+            out = {name: None if a is None else np.empty((base.shape[0], *a.shape[1:]))
+                   for name, a in arrays.items()}
+        for name, a in arrays.items():
+            if a is None:
+                continue
+            if name.endswith("_quat") and j > 0:
+                a = _align_signs(a, out[name][j - 1])
+            out[name][j:k] = a
+        j = k
+    return _dataset(out, base, params, opts, settings, source, first_part, derived, given)

@@ -1,7 +1,8 @@
 """The CSV record layout (see `docs/import.md`).
 
-One or more comma-separated files; in each, lines starting with `#` and blank lines
-are ignored, the first other line is the header, each header cell is `name[unit]`.
+One or more comma-separated UTF-8 files (a byte-order mark is skipped); in each, lines
+starting with `#` and blank lines are ignored, the first other line is the header,
+each header cell is `name[unit]`. A file holds at most `MAX_SAMPLES` data lines.
 Every file has a time column `t` ([s], [ms] or [us]) giving the timestamps of the
 columns beside it, so files may have different sample rates.
 
@@ -28,7 +29,7 @@ import re
 import numpy as np
 
 from ...system.rotations import rpy_to_quat
-from ..dataset import DatasetError
+from ..dataset import MAX_SAMPLES, DatasetError
 from ._assemble import Channel
 from ._conventions import ARRAY_KINDS, UNITS, unit_factor
 
@@ -107,35 +108,115 @@ def _group_columns(array: str, drone: int | None) -> list[str]:
     return [f"drone{drone + 1}_{s}" for s in sfx]
 
 
-def _read_lines(path: str) -> list[str]:
+_SNIFF_BYTES = 1 << 16
+_DELIMITERS = {",": "commas (',')", ";": "semicolons (';')", "\t": "tabs"}
+
+
+def _check_file(path: str) -> None:
+    """A readable file of a plausible size: refused before it is read if its size implies
+    far more data lines (over 2 `MAX_SAMPLES`) than one import reads."""
     if not os.path.exists(path):
         raise DatasetError(f"CSV {path}: file not found")
     if os.path.isdir(path):
         raise DatasetError(f"CSV {path}: is a directory, not a file")
     try:
-        with open(path, encoding="utf-8") as f:
-            return f.read().splitlines()
+        size = os.path.getsize(path)
+        with open(path, "rb") as f:
+            head = f.read(_SNIFF_BYTES)
+    except OSError as e:
+        raise DatasetError(f"CSV {path}: cannot read the file ({e.strerror})") from None
+    if size > len(head) and head.count(b"\n"):
+        lines = head.count(b"\n") * size / len(head)
+        if lines > 2 * MAX_SAMPLES:
+            raise DatasetError(
+                f"CSV {path}: {size / 1e9:.3g} GB, about {lines:.2g} lines, far more than one import reads "
+                f"from a CSV file ({MAX_SAMPLES:,} data lines, MAX_SAMPLES); split it by time into files of "
+                f"at most {MAX_SAMPLES:,} lines and import each part")
+
+
+def _too_many(path: str) -> str:
+    return (f"CSV {path}: more than {MAX_SAMPLES:,} data lines, more than one import reads from a CSV file "
+            "(MAX_SAMPLES); split it by time into files of at most that many lines and import each part")
+
+
+class _Rows:
+    """The data lines of a CSV file, streamed: comment and blank lines skipped, the
+    file line of each kept (`lines`), at most `MAX_SAMPLES` of them."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.lines: list[int] = []
+
+    def __iter__(self):
+        self.lines = []
+        try:
+            with open(self.path, encoding="utf-8-sig") as f:
+                header = False
+                for i, s in enumerate(f, start=1):
+                    if not s.strip() or s.lstrip().startswith("#"):
+                        continue
+                    if not header:
+                        header = True
+                        continue
+                    if len(self.lines) == MAX_SAMPLES:
+                        raise DatasetError(_too_many(self.path))
+                    self.lines.append(i)
+                    yield s.rstrip("\r\n")
+        except UnicodeDecodeError:
+            raise DatasetError(f"CSV {self.path}: not a UTF-8 text file (is it a CSV file?)") from None
+        except OSError as e:
+            raise DatasetError(f"CSV {self.path}: cannot read the file ({e.strerror})") from None
+
+
+def _header(path: str) -> tuple[int, str]:
+    """(line number, text) of the header: the first line that is neither blank nor a
+    comment. A UTF-8 byte-order mark is skipped."""
+    try:
+        with open(path, encoding="utf-8-sig") as f:
+            for i, s in enumerate(f, start=1):
+                if s.strip() and not s.lstrip().startswith("#"):
+                    return i, s.rstrip("\r\n")
     except UnicodeDecodeError:
         raise DatasetError(f"CSV {path}: not a UTF-8 text file (is it a CSV file?)") from None
     except OSError as e:
         raise DatasetError(f"CSV {path}: cannot read the file ({e.strerror})") from None
+    raise DatasetError(f"CSV {path}: the file is empty (no header line)")
 
 
-def _parse_numbers(path: str, header: list[str], rows: list[str], lines: np.ndarray) -> np.ndarray:
+def _delimiter_hint(text: str) -> str | None:
+    """The delimiter a line seems to use where it is not the comma: a description."""
+    counts = {d: text.count(d) for d in _DELIMITERS}
+    best = max(counts, key=counts.get)
+    if best != "," and counts[best] > counts[","]:
+        return _DELIMITERS[best]
+    return None
+
+
+def _short(cell: str) -> str:
+    cell = cell.strip()
+    return repr(cell if len(cell) <= 40 else cell[:37] + "...")
+
+
+def _parse_numbers(path: str, header: list[str], rows: _Rows) -> tuple[np.ndarray, np.ndarray]:
+    """The numbers of the data lines (rows, columns) and each one's file line."""
     try:
-        return np.loadtxt(rows, delimiter=",", dtype=np.float64, ndmin=2, comments=None)
+        data = np.loadtxt(iter(rows), delimiter=",", dtype=np.float64, ndmin=2, comments=None)
+        return data, np.array(rows.lines, dtype=int)
     except ValueError:
         pass
-    for row, line in zip(rows, lines, strict=True):
+    for row in rows:
+        line = rows.lines[-1]
         cells = row.split(",")
         if len(cells) != len(header):
+            seems = _delimiter_hint(row)
+            hint = f"; it seems to use {seems} where udeslung expects commas (',')" if seems else ""
             raise DatasetError(f"CSV {path}: line {line} has {len(cells)} fields, the header has "
-                               f"{len(header)}")
+                               f"{len(header)}{hint}")
         for cell, col in zip(cells, header, strict=True):
             try:
                 float(cell)
             except ValueError:
-                raise DatasetError(f"CSV {path}: line {line}, column '{col}': {cell.strip()!r} is not a "
+                raise DatasetError(f"CSV {path}: line {line}, column '{col}': {_short(cell)} is not a "
                                    "number") from None
     raise DatasetError(f"CSV {path}: cannot parse the numbers")  # pragma: no cover
 
@@ -143,19 +224,23 @@ def _parse_numbers(path: str, header: list[str], rows: list[str], lines: np.ndar
 def read_csv(path: str | os.PathLike, n: int, ignore_unknown: bool = False,
              omega_frame: str = "body") -> list[Channel]:
     """The `Channel`s of one CSV file of the layout above (SI units, record's frames;
-    angular velocities in `omega_frame`)."""
+    angular velocities in `omega_frame`). The file is read as UTF-8 (a byte-order mark
+    is skipped) and streamed: at most `MAX_SAMPLES` data lines, a larger file is refused
+    (early, from its size, when it is far larger)."""
     path = os.fspath(path)
-    text = _read_lines(path)
-    numbered = [(i + 1, s) for i, s in enumerate(text) if s.strip() and not s.lstrip().startswith("#")]
-    if not numbered:
-        raise DatasetError(f"CSV {path}: the file is empty (no header line)")
-    header_line, header_text = numbered[0]
+    _check_file(path)
+    header_line, header_text = _header(path)
+    seems = _delimiter_hint(header_text)
+    if seems:
+        raise DatasetError(f"CSV {path}: the header (line {header_line}) seems to use {seems} between its "
+                           "columns; udeslung reads comma-separated values (',', and '.' as the decimal "
+                           "point): write the file with commas")
     cells = header_text.split(",")
     names, units = [], []
     for j, cell in enumerate(cells):
         m = _CELL.match(cell)
         if not m:
-            raise DatasetError(f"CSV {path}: header column {j + 1} {cell.strip()!r} is not of the form "
+            raise DatasetError(f"CSV {path}: header column {j + 1} {_short(cell)} is not of the form "
                                f"name[unit] (line {header_line})")
         names.append(m.group(1))
         units.append(m.group(2))
@@ -166,11 +251,11 @@ def read_csv(path: str | os.PathLike, n: int, ignore_unknown: bool = False,
         seen.add(nm)
     if "t" not in names:
         raise DatasetError(f"CSV {path}: missing the time column 't' (give it a unit: t[s], t[ms] or t[us])")
-    rows = [s for _, s in numbered[1:]]
-    lines = np.array([ln for ln, _ in numbered[1:]], dtype=int)
-    if len(rows) < 2:
-        raise DatasetError(f"CSV {path}: need at least 2 data lines, got {len(rows)}")
-    data = _parse_numbers(path, names, rows, lines)
+    rows = _Rows(path)
+    count = sum(1 for _ in rows)
+    if count < 2:
+        raise DatasetError(f"CSV {path}: need at least 2 data lines, got {count}")
+    data, lines = _parse_numbers(path, names, rows)
     if data.shape[1] != len(names):
         raise DatasetError(f"CSV {path}: the data lines have {data.shape[1]} fields, the header has "
                            f"{len(names)}")

@@ -30,8 +30,8 @@ import numpy as np
 
 from ..._toml import read_config_file
 from ...errors import ConfigError
-from ..dataset import DatasetError
-from ._assemble import Channel
+from ..dataset import MAX_SAMPLES, DatasetError, NpyHeader, npz_headers
+from ._assemble import Channel, LazyArray
 from ._conventions import ARRAY_KINDS, OMEGA_FRAMES, QUAT_ORDERS, UNITS, reorder_quat, unit_factor
 
 _ENTRY_KEYS = ("key", "keys", "time", "unit", "time_unit", "order", "frame")
@@ -119,12 +119,39 @@ def parse_mapping(mapping: dict | str | os.PathLike) -> tuple[MappingEntry, ...]
     return tuple(_entry(a, spec, where) for a, spec in mapping.items())
 
 
+STREAM_BYTES = 256 * 2**20
+"""Above this many bytes (as float64) of the source arrays a mapping names, or with a
+source array of more than `MAX_SAMPLES` samples, the import is streamed: every array is
+read a slice at a time (`LazyArray`), never whole."""
+
+WHOLE_BYTES = 64 * 2**20
+"""A compressed `.npz` member (which cannot be read in slices) of at most this many
+bytes (as float64) is read whole by a streamed import; a larger one is refused."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Info:
+    """A source array as its header describes it (no data read)."""
+
+    path: str
+    key: str
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    npy: NpyHeader | None = None  # NPZ members
+
+    @property
+    def nbytes(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64)) * 8
+
+
 class _Store:
-    """Named arrays of one or more NPZ/HDF5 files, read on demand."""
+    """Named arrays of one or more NPZ/HDF5 files: their shapes and dtypes from the
+    headers first, their data read on demand (whole, or in slices)."""
 
     def __init__(self, fmt: str):
         self.fmt = fmt
         self.files: dict[str, list[str]] = {}
+        self.headers: dict[str, dict] = {}
         self.handles = []
 
     def open_all(self, paths) -> None:
@@ -145,12 +172,13 @@ class _Store:
                     single = f.read(6) == b"\x93NUMPY"
                 raise DatasetError(f"NPZ {path}: " + ("is a single .npy array, not an .npz archive of named "
                                    "arrays" if single else "not a readable .npz file (not a zip archive)"))
+            self.headers[path] = npz_headers(path, f"NPZ {path}")
             try:
                 z = np.load(path, allow_pickle=False)
             except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
                 raise DatasetError(f"NPZ {path}: not a readable .npz file ({e})") from None
             self.handles.append((path, z))
-            return list(z.files)
+            return list(self.headers[path])
         try:
             import h5py
         except ImportError:
@@ -168,7 +196,9 @@ class _Store:
         for _, h in self.handles:
             h.close()
 
-    def get(self, key: str, needed_for: str) -> tuple[np.ndarray, str]:
+    def info(self, key: str, needed_for: str) -> _Info:
+        """Where `key` is and its shape and dtype, from the header; the errors of a
+        missing, ambiguous or non-numeric array."""
         k = key.lstrip("/") if self.fmt == "hdf5" else key
         where = self.files.get(k)
         if not where:
@@ -178,27 +208,86 @@ class _Store:
             raise DatasetError(f"array '{key}' is in several sources ({', '.join(where)}); keys must be "
                                "unique across the sources")
         path = where[0]
-        h = dict(self.handles)[path]
-        try:
-            a = np.asarray(h[k][()] if self.fmt == "hdf5" else h[k])
-        except (ValueError, OSError, zipfile.BadZipFile) as e:
-            raise DatasetError(f"{self.fmt.upper()} {path}: cannot read array '{key}' ({e})") from None
-        if a.dtype.kind not in "iuf":
-            raise DatasetError(f"{self.fmt.upper()} {path}: array '{key}' has dtype {a.dtype}; expected a "
+        if self.fmt == "npz":
+            h = self.headers[path][k]
+            shape, dtype, npy = h.shape, h.dtype, h
+        else:
+            d = dict(self.handles)[path][k]
+            shape, dtype, npy = tuple(int(s) for s in d.shape), d.dtype, None
+        if dtype.kind not in "iuf":
+            raise DatasetError(f"{self.fmt.upper()} {path}: array '{key}' has dtype {dtype}; expected a "
                                f"real numeric (float or integer) array (needed for {needed_for})")
-        return a.astype(np.float64), f"{self.fmt.upper()} {path} array '{key}'"
+        return _Info(path, k, shape, dtype, npy)
+
+    def origin(self, info: _Info) -> str:
+        return f"{self.fmt.upper()} {info.path} array '{info.key}'"
+
+    def read(self, info: _Info) -> np.ndarray:
+        """The whole array, as float64."""
+        h = dict(self.handles)[info.path]
+        try:
+            a = np.asarray(h[info.key][()] if self.fmt == "hdf5" else h[info.key])
+        except (ValueError, OSError, zipfile.BadZipFile) as e:
+            raise DatasetError(f"{self.fmt.upper()} {info.path}: cannot read array '{info.key}' "
+                               f"({e})") from None
+        return a.astype(np.float64)
+
+    def reader(self, info: _Info):
+        """`reader(lo, hi)`: rows lo..hi-1 of the array, read from the file alone (an
+        uncompressed NPZ member mapped at its data offset and unmapped after each read;
+        an HDF5 dataset sliced); a small compressed NPZ member is read whole once."""
+        path, key = info.path, info.key
+        if self.fmt == "hdf5":
+            import h5py
+
+            def read_hdf5(lo, hi):
+                try:
+                    with h5py.File(path, "r") as f:
+                        return f[key][lo:hi]
+                except OSError as e:
+                    raise DatasetError(f"HDF5 {path}: cannot read array '{key}' ({e})") from None
+
+            return read_hdf5
+        h = info.npy
+        if h.offset is None:
+            if info.nbytes > WHOLE_BYTES:
+                raise DatasetError(
+                    f"NPZ {path}: array '{key}' ({info.shape[0]:,} samples, {info.nbytes / 2**30:.3g} GiB) "
+                    "is compressed, and a compressed array that large is not read; store it uncompressed "
+                    "(np.savez, not np.savez_compressed) so that the span the import needs is read alone")
+            whole = self.read(info)
+            return lambda lo, hi: whole[lo:hi]
+
+        def read_npz(lo, hi):
+            if hi <= lo:
+                return np.empty((0, *h.shape[1:]), dtype=h.dtype)
+            try:
+                m = np.memmap(path, dtype=h.dtype, mode="r", offset=h.offset, shape=h.shape,
+                              order="F" if h.fortran_order else "C")
+            except (ValueError, OSError) as e:  # e.g. a file shorter than its headers say
+                raise DatasetError(f"NPZ {path}: cannot read array '{key}' ({e})") from None
+            try:
+                return np.array(m[lo:hi])
+            finally:
+                del m
+
+        return read_npz
 
 
 def read_mapped(paths, mapping, fmt: str, quat_order: str = "wxyz",
                 omega_frame: str = "body") -> list[Channel]:
     """The `Channel`s that `mapping` picks out of the NPZ (`fmt="npz"`) or HDF5
     (`fmt="hdf5"`) files `paths`, in SI units (record's frames). `quat_order` and
-    `omega_frame` are the defaults for entries that set no `order` / `frame`."""
+    `omega_frame` are the defaults for entries that set no `order` / `frame`.
+
+    Every array's shape and dtype is checked from the file headers before any data is
+    read. A large record (`STREAM_BYTES`, `MAX_SAMPLES`) gives channels of `LazyArray`s,
+    which `assemble` reads a span at a time."""
     entries = parse_mapping(mapping)
     store = _Store(fmt)
     try:
         store.open_all(paths)
-        channels = []
+        plan = []
         for e in entries:
             rpy = e.order == "rpy" or (e.order is None and quat_order == "rpy")
             quantity = "angle" if rpy and e.array.endswith("_quat") else ARRAY_KINDS[e.array]
@@ -206,23 +295,40 @@ def read_mapped(paths, mapping, fmt: str, quat_order: str = "wxyz",
             tfactor = unit_factor("time", e.time_unit, e.array)
             for i, key in enumerate(e.keys):
                 label = f"{e.array} (drone {i + 1})" if e.per_drone else e.array
-                x, origin = store.get(key, label)
+                x = store.info(key, label)
+                origin = store.origin(x)
                 tkey = e.time[i] if len(e.time) > 1 else e.time[0]
-                t, torigin = store.get(tkey, f"the timestamps of {label}")
-                if t.ndim != 1:
-                    raise DatasetError(f"{torigin}: timestamps must have shape (T,), got {t.shape}")
-                if x.ndim == 0 or x.shape[0] != t.shape[0]:
+                t = store.info(tkey, f"the timestamps of {label}")
+                if len(t.shape) != 1:
+                    raise DatasetError(f"{store.origin(t)}: timestamps must have shape (T,), got {t.shape}")
+                if not x.shape or x.shape[0] != t.shape[0]:
                     raise DatasetError(f"{origin}: has shape {x.shape}, but its timestamps '{tkey}' have "
                                        f"T={t.shape[0]} samples (the first axis must be time)")
-                x = x * factor
+                order = None
                 if e.array.endswith("_quat"):
                     k = 3 if rpy else 4
                     if x.shape[-1] != k:
                         what = "roll-pitch-yaw angles" if rpy else "quaternions"
                         raise DatasetError(f"{origin}: {what} need a last axis of {k}, got shape {x.shape}")
-                    x = reorder_quat(x, e.order or quat_order)
-                channels.append(Channel(e.array, t * tfactor, x, origin, drone=i if e.per_drone else None,
-                                        omega_frame=e.frame or omega_frame))
+                    order = e.order or quat_order
+                plan.append((e, i, x, t, factor, tfactor, order, origin))
+        needed = {(i.path, i.key): i for _, _, x, t, *_ in plan for i in (x, t)}
+        streamed = (sum(i.nbytes for i in needed.values()) > STREAM_BYTES
+                    or any(i.shape[0] > MAX_SAMPLES for i in needed.values()))
+        channels = []
+        for e, i, x, t, factor, tfactor, order, origin in plan:
+            def convert(a, factor=factor, order=order):
+                a = a * factor
+                return a if order is None else reorder_quat(a, order)
+
+            if streamed:
+                shape = x.shape if order != "rpy" else (*x.shape[:-1], 4)
+                values = LazyArray(shape, store.reader(x), convert)
+                times = LazyArray(t.shape, store.reader(t), lambda a, f=tfactor: a * f)
+            else:
+                values, times = convert(store.read(x)), store.read(t) * tfactor
+            channels.append(Channel(e.array, times, values, origin, drone=i if e.per_drone else None,
+                                    omega_frame=e.frame or omega_frame))
         return channels
     finally:
         store.close()

@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from ..._toml import read_config_file
+from ..._validate import describe, json_array
 from ...errors import ConfigError
 from ...system.params import _FIELDS, SystemParams
 from ...system.presets import get_preset
@@ -116,32 +117,35 @@ class ImportOptions:
 def params_from_config(d: dict, where: str = "params") -> SystemParams:
     """`SystemParams` from a config dict: the SystemParams fields (SI units, udeslung
     frames: `attach` in the load body frame, x forward, z up), optionally with
-    `preset = "<name>"`, whose fields the others then override."""
+    `preset = "<name>"`, whose fields the others then override.
+
+    Every field is a number or a (nested) list of numbers: a boolean (`true`), a string
+    (`"0.225"`), null or a table is an error naming the field, never converted. The
+    result must lie within the wide physical bounds of `udeslung.data.dataset.BOUNDS`
+    (a unit mistake otherwise)."""
+    from ..dataset import check_bounds
+
     d = dict(d)
     preset = d.pop("preset", None)
     unknown = sorted(set(d) - set(_FIELDS))
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: preset, {', '.join(_FIELDS)}")
-    values = {}
-    for k, v in d.items():
-        try:
-            a = np.asarray(v, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: field '{k}' must be a number or a (nested) list of numbers, "
-                             f"got {v!r}") from None
-        values[k] = a
+    values = {k: json_array(f"{where}: field '{k}'", v) for k, v in d.items()}
     try:
         if preset is not None:
             if not isinstance(preset, str):
-                raise ConfigError(f"preset must be a preset name (a string), got {preset!r}")
-            return get_preset(preset, **values)
-        missing = [k for k in ("drone_mass", "drone_inertia", "load_mass", "load_inertia", "attach",
-                               "cable_length") if k not in values]
-        if missing:
-            raise ConfigError(f"missing field(s) {missing} (or give preset = \"<name>\")")
-        return SystemParams(**values)
+                raise ConfigError(f"preset must be a preset name (a string), got {describe(preset)}")
+            p = get_preset(preset, **values)
+        else:
+            missing = [k for k in ("drone_mass", "drone_inertia", "load_mass", "load_inertia", "attach",
+                                   "cable_length") if k not in values]
+            if missing:
+                raise ConfigError(f"missing field(s) {missing} (or give preset = \"<name>\")")
+            p = SystemParams(**values)
     except ValueError as e:
         raise ConfigError(f"{where}: {e}") from None
+    check_bounds(p, where)
+    return p
 
 
 def load_params_file(path: str | os.PathLike) -> SystemParams:
