@@ -90,11 +90,11 @@ def _records(out, spec, duration, links, engine="mujoco", truth_beads=8):
 
 
 def _config(beads, iterations, optimizer="adam", mode="ude", bead_correction=False, validation=0.2,
-            penalty=0.0, at_rest="free", end_correction=True):
+            penalty=0.0, at_rest="free", end_correction=True, inputs="recorded"):
     adam = optimizer == "adam"
     return config_from_dict({
         "seed": 0,
-        "data": {"train": ["<memory>"], "inputs": "recorded", "cable_shape": "auto"},
+        "data": {"train": ["<memory>"], "inputs": inputs, "cable_shape": "auto"},
         "model": {"kind": "massive", "output": "structured", "physics": "chain", "beads": beads,
                   "width": 24, "depth": 1, "final_init": 0.0, "min_bead_mass": 1e-3,
                   "bead_correction": bead_correction, "at_rest": at_rest,
@@ -173,6 +173,7 @@ def _doc(res, path):
         + (f"--at-rest {res['at_rest']} " if res.get("at_rest", "free") != "free" else "")
         + ("--no-end-correction " if not res.get("end_correction", True) else "")
         + (f"--engine lumped --truth-beads {res['truth_beads']} " if res.get("engine") == "lumped" else "")
+        + (f"--inputs {res['inputs']} " if res.get("inputs", "recorded") != "recorded" else "")
         + f"--doc {path}` on {res['machine']}, {res['date']} (JAX {res['jax']}; "
         + (f"records from MuJoCo {res.get('mujoco', '')}, {res['links']} rigid links per cable)."
            if res.get("engine", "mujoco") == "mujoco" else
@@ -184,7 +185,10 @@ def _doc(res, path):
         + f". Test records: {', '.join(res['test'])} (an unseen trajectory and an unseen cable mass)."
         f" The model is a chain hybrid with {res['beads']} beads per cable; its prior is "
         "the same chain with the correction zero, started the same way (the recorded cable shape, "
-        "resampled to the beads). Open-loop windows replay the recorded thrusts and moments.", "",
+        "resampled to the beads). "
+        + ("Open-loop windows replay the recorded thrusts and moments."
+           if res.get("inputs", "recorded") == "recorded"
+           else "Closed-loop windows fly the records' own controller on the predicted state."), "",
         verdict, "", *rows, "",
         f"Cost of one 1 s open-loop rollout (median of 5, compile apart): the trained model "
         f"{1000 * cost['model']:.1f} ms, the {res['reference_beads']}-bead physics chain "
@@ -205,6 +209,9 @@ def main(argv=None):
                     help="the records' engine: MuJoCo (--links rigid links per cable) or the project's own "
                          "truth, closed-loop LumpedCable spring beads (--truth-beads per cable)")
     ap.add_argument("--truth-beads", type=int, default=8)
+    ap.add_argument("--inputs", choices=("recorded", "controller"), default="recorded",
+                    help="data.inputs of training and testing: the recorded thrusts and moments (open loop) "
+                         "or the records' controller on the predicted state (closed loop)")
     ap.add_argument("--optimizer", choices=("adam", "lbfgs"), default="adam")
     ap.add_argument("--mode", choices=("ude", "direct", "direct+ude"), default="ude",
                     help="training.mode (direct: the end forces at the recorded states and cable shapes)")
@@ -229,13 +236,14 @@ def main(argv=None):
     held = rec(VALIDATE) if args.wide else None
     test = rec(TEST)
     cfg = _config(args.beads, args.iterations, args.optimizer, args.mode, args.bead_correction,
-                  0.0 if args.wide else 0.2, args.penalty, args.at_rest, not args.no_end_correction)
+                  0.0 if args.wide else 0.2, args.penalty, args.at_rest, not args.no_end_correction,
+                  args.inputs)
     t0 = time.perf_counter()
     result = Trainer(cfg, train, run_dir=os.path.join(args.out, "run"),
                      progress=lambda m: print(m, flush=True), progress_every=10, validation=held).run()
     wall = time.perf_counter() - t0
     reference = RigidChainCable(beads=args.reference_beads, min_bead_mass=1e-4)
-    table = compare_with_baselines(result.model, test, cfg.solver, [1.0, 2.5], inputs="recorded",
+    table = compare_with_baselines(result.model, test, cfg.solver, [1.0, 2.5], inputs=args.inputs,
                                    cable_shape="auto", baselines={"reference": reference})
     save_model(os.path.join(args.out, "run", "model"), result.model, result.n)
     keys = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
@@ -249,7 +257,7 @@ def main(argv=None):
         "reference_beads": args.reference_beads, "links": args.links, "optimizer": args.optimizer,
         "mode": args.mode, "bead_correction": args.bead_correction, "mujoco": _mujoco_version(),
         "at_rest": args.at_rest, "end_correction": not args.no_end_correction,
-        "engine": args.engine, "truth_beads": args.truth_beads,
+        "engine": args.engine, "truth_beads": args.truth_beads, "inputs": args.inputs,
         "iterations": result.iterations, "train_wall_s": wall,
         "selection": result.selection,
         "labels": {"model": "trained chain hybrid",

@@ -14,6 +14,7 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
+from _checks import cli_refused
 
 import udeslung as u
 from udeslung.cli import main
@@ -59,30 +60,6 @@ def write_npz(path, arrays, m=None, compressed=False) -> str:
 
 def params_with(**changes) -> dict:
     return {**SEED.to_dict(), **changes}
-
-
-def snapshot(folder) -> dict:
-    out = {}
-    for root, _, names in os.walk(folder):
-        for nm in names:
-            p = os.path.join(root, nm)
-            with open(p, "rb") as f:
-                out[p] = f.read()
-    return out
-
-
-def cli_error(capsys, argv, folder) -> str:
-    """The one stderr line of a command that fails with exit status 2; it leaves every
-    file in `folder` as it was and writes none."""
-    before = snapshot(folder)
-    rc = main(argv)
-    err = capsys.readouterr().err
-    assert rc == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err and "internal error" not in err
-    assert snapshot(folder) == before
-    return lines[0]
 
 
 def library_error(fn, cls=DataError) -> str:
@@ -191,7 +168,7 @@ def test_a_chord_that_a_cable_cannot_span_names_the_unit_mistake(tmp_path, capsy
     assert msg.startswith(f"dataset {path}: cable ")
     for w in words:
         assert w in msg, (w, msg)
-    line = cli_error(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "out.npz")], tmp_path)
+    line = cli_refused(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "out.npz")], tmp_path)
     assert line == f"udeslung simulate: error: {msg}"
 
 
@@ -201,7 +178,7 @@ def test_the_importer_refuses_positions_in_mm_labelled_metres(tmp_path, capsys, 
     csv = write_csv(tmp_path / "mm.csv", d)
     msg = library_error(lambda: import_record("csv", csv, SEED))
     assert "drone_pos and load_pos in mm where metres are expected?" in msg and csv in msg
-    line = cli_error(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
     assert "in mm where metres are expected?" in line
     # the same file with its units said is imported
     ok = write_csv(tmp_path / "ok.csv", d, pos_unit="mm", vel_unit="mm/s")
@@ -247,7 +224,7 @@ def test_a_time_unit_mistake_shows_between_positions_and_velocities(tmp_path, ca
     csv = write_csv(tmp_path / "s.csv", d, t_unit="ms")
     msg = library_error(lambda: import_record("csv", csv, SEED))
     assert "a ratio of 1e+03" in msg and "seconds labelled ms, e.g. a CSV header t[ms] on seconds?" in msg
-    line = cli_error(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
     assert "t[ms] on seconds" in line
     # recorded velocities of zero while the load moves
     still = {**d, "load_vel": np.zeros_like(d["load_vel"])}
@@ -278,7 +255,7 @@ def test_values_outside_wide_physical_bounds(tmp_path, capsys, field, value, wor
     msg = library_error(lambda: load_params_file(pfile), ConfigError)
     assert msg.startswith(f"params file {pfile}: field '{field}'")
     csv = write_csv(tmp_path / "r.csv", record())
-    line = cli_error(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
     assert f"field '{field}'" in line
 
 
@@ -308,9 +285,9 @@ def test_wrong_json_types_are_errors_by_field_name(tmp_path, capsys, params_file
     for w in words:
         assert w in msg, (w, msg)
     csv = write_csv(tmp_path / "r.csv", record())
-    line = cli_error(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
     assert words[0] in line
-    line = cli_error(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "o.npz")], tmp_path)
+    line = cli_refused(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "o.npz")], tmp_path)
     assert words[-1] in line
 
 
@@ -360,7 +337,7 @@ def test_load_dataset_refuses_a_record_over_the_limits_from_its_headers(tmp_path
                                                           key=jax.random.PRNGKey(0)), n=N)
     for command in (["simulate", "--data", path, "--out", str(tmp_path / "o.npz")],
                     ["evaluate", model, "--data", path, "--out", str(tmp_path / "o.json")]):
-        line = cli_error(capsys, command, tmp_path)
+        line = cli_refused(capsys, command, tmp_path)
         assert f"error: dataset {path}: array 't' has 1,000,001 samples" in line
     wide = _claiming(tmp_path / "wide.npz", {"t": (10,), "notes": (10, 30_000_000)})
     msg = library_error(lambda: load_dataset(wide), DatasetError)
@@ -458,7 +435,7 @@ def test_the_importer_refuses_early_what_it_cannot_stream(tmp_path, capsys, monk
     assert "'t0' and 't1'" in msg and "'dt'" in msg
     argv = ["import", "npz", path, "--map", str(mfile), "--params", params_file,
             "--out", str(tmp_path / "o.npz")]
-    line = cli_error(capsys, argv, tmp_path)
+    line = cli_refused(capsys, argv, tmp_path)
     assert "'t0' (--t0)" in line
     assert main([*argv, "--t0", "0.5", "--t1", "0.9"]) == 0 and capsys.readouterr()
     os.remove(tmp_path / "o.npz")
@@ -482,7 +459,7 @@ def test_a_csv_file_far_over_the_limit_is_refused_before_it_is_read(tmp_path, ca
     monkeypatch.setattr(_csv, "_SNIFF_BYTES", 4096)
     msg = library_error(lambda: import_record("csv", csv, SEED))
     assert "far more than one import reads from a CSV file (50 data lines, MAX_SAMPLES)" in msg
-    line = cli_error(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
     assert "split it by time" in line
     monkeypatch.setattr(_csv, "MAX_SAMPLES", 150)  # not far over: streamed, and stopped at the limit
     msg = library_error(lambda: import_record("csv", csv, SEED))
@@ -499,7 +476,7 @@ def test_a_transposed_array_is_reported_against_n_from_the_params(tmp_path, caps
     assert ("array 'drone_pos' has shape (3, 8, 3), expected (8, 3, 3) (T=8 samples from 't', n=3 drones "
             "from the params (attach has 3 rows)); transposed?") in msg
     assert "(8, 8, 3)" not in msg
-    line = cli_error(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "o.npz")], tmp_path)
+    line = cli_refused(capsys, ["simulate", "--data", path, "--out", str(tmp_path / "o.npz")], tmp_path)
     assert "expected (8, 3, 3)" in line
 
 
@@ -518,7 +495,7 @@ def test_truncated_json_names_the_file(tmp_path, capsys, params_file):
     msg = library_error(lambda: load_params_file(pfile), ConfigError)
     assert msg.startswith(f"params file {pfile}: not valid JSON")
     csv = write_csv(tmp_path / "r.csv", record())
-    line = cli_error(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, pfile, tmp_path), tmp_path)
     assert str(pfile) in line and "not valid JSON" in line
     m = json.dumps(meta())
     path = tmp_path / "r.npz"
@@ -528,7 +505,7 @@ def test_truncated_json_names_the_file(tmp_path, capsys, params_file):
     data = (tmp_path / "r.npz").read_bytes()
     (tmp_path / "half.npz").write_bytes(data[: len(data) // 2])
     half = str(tmp_path / "half.npz")
-    line = cli_error(capsys, ["simulate", "--data", half, "--out", str(tmp_path / "o.npz")], tmp_path)
+    line = cli_refused(capsys, ["simulate", "--data", half, "--out", str(tmp_path / "o.npz")], tmp_path)
     assert f"dataset {tmp_path / 'half.npz'}: not a readable .npz file" in line
 
 
@@ -544,7 +521,7 @@ def test_csv_with_another_delimiter_says_which(tmp_path, capsys, params_file, se
     msg = library_error(lambda: import_record("csv", csv, SEED))
     assert msg == (f"CSV {csv}: the header (line 1) seems to use {name} between its columns; udeslung reads "
                    "comma-separated values (',', and '.' as the decimal point): write the file with commas")
-    line = cli_error(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
+    line = cli_refused(capsys, import_csv(csv, params_file, tmp_path), tmp_path)
     assert "drone3" not in line and len(line) < 300
     # a comma header over semicolon-separated data lines
     with open(write_csv(tmp_path / "mixed.csv", record())) as f:

@@ -47,11 +47,10 @@ import textwrap
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+from _checks import hover_dataset
 
-import udeslung as u
-from udeslung.data.dataset import Dataset, load_dataset, make_meta, save_dataset
+from udeslung.data.dataset import load_dataset
 from udeslung.ude.checkpoint import read_header
 
 SEED = 11
@@ -126,22 +125,6 @@ with open(os.path.join(folder, ".m.json.tmp"), "w") as f:
     json.dump({"x": 0.5}, f)
 os.replace(os.path.join(folder, ".m.json.tmp"), os.path.join(folder, "m.json"))
 """
-
-
-def _hover_dataset(path, samples=5):
-    """A constant hover record built from the equilibrium (no solver)."""
-    params = u.presets.seed()
-    state, inputs, tension = u.hover(params)
-    rep = lambda x: np.repeat(np.asarray(x, float)[None], samples, axis=0)
-    on_drone = -tension[:, None] * np.array([0.0, 0.0, 1.0])
-    save_dataset(path, Dataset(
-        t=np.linspace(0.0, 0.2, samples),
-        **{f"drone_{k}": rep(getattr(state.drones, k)) for k in ("pos", "vel", "quat", "omega")},
-        **{f"load_{k}": rep(getattr(state.load, k)) for k in ("pos", "vel", "quat", "omega")},
-        thrust=rep(inputs.thrust), moment=rep(inputs.moment),
-        tension_drone=rep(on_drone), tension_load=rep(-on_drone),
-        meta=make_meta(params, "test_fault_injection"),
-    ))
 
 
 def _temporary(path: Path) -> bool:
@@ -336,7 +319,7 @@ def chains(tmp_path_factory):
     inputs = root / "inputs"
     inputs.mkdir()
     env = {**os.environ, "UDESLUNG_CACHE": str(root / "cache"), "JAX_PLATFORMS": "cpu"}
-    _hover_dataset(inputs / "hover.npz")
+    hover_dataset(inputs / "hover.npz", 5, "test_fault_injection")
     (inputs / "fig.py").write_text(textwrap.dedent(FIGURE_SCRIPT))
     (inputs / "plan.toml").write_text(PLAN)
     record = inputs / "circle.npz"

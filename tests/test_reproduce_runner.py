@@ -5,28 +5,11 @@ import json
 import os
 import sys
 
-import numpy as np
 import pytest
+from _checks import hover_dataset
 
 import udeslung as u
 from udeslung.cli import cmd_reproduce, main
-from udeslung.data.dataset import Dataset, make_meta, save_dataset
-
-
-def _hover_dataset(path, samples=3):
-    """A constant hover record built directly from the equilibrium (no solver)."""
-    params = u.presets.seed()
-    state, inputs, tension = u.hover(params)
-    rep = lambda x: np.repeat(np.asarray(x, float)[None], samples, axis=0)
-    on_drone = -tension[:, None] * np.array([0.0, 0.0, 1.0])
-    save_dataset(path, Dataset(
-        t=np.linspace(0.0, 0.2, samples),
-        **{f"drone_{k}": rep(getattr(state.drones, k)) for k in ("pos", "vel", "quat", "omega")},
-        **{f"load_{k}": rep(getattr(state.load, k)) for k in ("pos", "vel", "quat", "omega")},
-        thrust=rep(inputs.thrust), moment=rep(inputs.moment),
-        tension_drone=rep(on_drone), tension_load=rep(-on_drone),
-        meta=make_meta(params, "test"),
-    ))
 
 PLAN = """
 [[step]]
@@ -66,7 +49,7 @@ def test_runner_writes_summary_and_report(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "m.json").write_text(json.dumps({"a": {"b": [0.0, 0.5]}}))
-    _hover_dataset(out / "hover.npz")
+    hover_dataset(out / "hover.npz", 3, "test")
     args = ["--quiet", "reproduce", "--smoke", "--jobs", "1", "--plan", str(plan), "--out", str(out)]
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())

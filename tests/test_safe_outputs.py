@@ -2,13 +2,15 @@
 run's own files, training validates before it writes, a run knows its data by content,
 JSON is strict, failures speak under --quiet, and every file is written atomically."""
 
-import hashlib
 import json
 import os
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _checks import cli_refused, file_digests
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import udeslung as u
 from udeslung.cli import main
@@ -53,52 +55,27 @@ def folder(tmp_path_factory):
     return d
 
 
-def _digests(root) -> dict:
-    """SHA-256 of every file under `root` (relative path → hex)."""
-    out = {}
-    for base, _, names in os.walk(root):
-        for name in names:
-            path = os.path.join(base, name)
-            with open(path, "rb") as f:
-                out[os.path.relpath(path, root)] = hashlib.sha256(f.read()).hexdigest()
-    return out
-
-
-def _refused(capsys, argv, root, *words, status=2) -> str:
-    """`argv` exits with `status` and one line containing `words`; every file under `root`
-    is byte-identical afterwards and none is added."""
-    before = _digests(root)
-    rc = main(argv)
-    err = capsys.readouterr().err
-    assert rc == status, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err and "internal error" not in err, err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    assert _digests(root) == before
-    return lines[0]
-
-
 # --- an output is never an input ------------------------------------------------------------
 
 
-def test_an_output_equal_to_an_input_is_refused(folder, capsys, tmp_path):
+def test_an_output_equal_to_an_input_iscli_refused(folder, capsys, tmp_path):
     run = str(folder / "run")
     data = str(folder / "a.npz")
-    _refused(capsys, ["simulate", "--data", data, "--out", data], folder, "--out", "also an input", "--data")
-    _refused(capsys, ["evaluate", run, "--data", data, "--out", os.path.join(run, "model.json")], folder,
+    cli_refused(capsys, ["simulate", "--data", data, "--out", data], folder, "--out", "also an input",
+                "--data")
+    cli_refused(capsys, ["evaluate", run, "--data", data, "--out", os.path.join(run, "model.json")], folder,
              "--out", "model.json")
-    _refused(capsys, ["evaluate", run, "--data", data, "--out", os.path.join(run, "config.json")], folder,
+    cli_refused(capsys, ["evaluate", run, "--data", data, "--out", os.path.join(run, "config.json")], folder,
              "--out", "config.json")
     (folder / "x.json").write_text("{}")
-    _refused(capsys, ["evaluate", run, "--data", str(folder / "x.json"), "--out", str(folder / "x.json")],
+    cli_refused(capsys, ["evaluate", run, "--data", str(folder / "x.json"), "--out", str(folder / "x.json")],
              folder, "--out", "also an input")
     # the same file under another name (a link) is the same file
     link = tmp_path / "link.npz"
     os.symlink(data, link)
-    _refused(capsys, ["simulate", "--data", data, "--out", str(link)], folder, "also an input")
+    cli_refused(capsys, ["simulate", "--data", data, "--out", str(link)], folder, "also an input")
     (folder / "map.toml").write_text('t = "t"\n')
-    _refused(capsys, ["import", "npz", data, "--params", str(folder / "p.json"), "--map",
+    cli_refused(capsys, ["import", "npz", data, "--params", str(folder / "p.json"), "--map",
                       str(folder / "map.toml"), "--out", data], folder, "--out", "also an input", "SOURCE")
 
 
@@ -114,7 +91,7 @@ def test_check_outputs_through_the_library(folder):
 
 def test_generate_checks_its_output_before_the_work(folder, capsys, tmp_path):
     (tmp_path / "taken.npz").mkdir()
-    _refused(capsys, ["generate", "hover", "--duration", "0.1", "--out", str(tmp_path / "taken.npz")],
+    cli_refused(capsys, ["generate", "hover", "--duration", "0.1", "--out", str(tmp_path / "taken.npz")],
              tmp_path, "--out", "is a folder")
     assert os.listdir(tmp_path / "taken.npz") == []
 
@@ -127,14 +104,15 @@ def test_train_writes_nothing_before_it_validates(folder, capsys, tmp_path):
     existing = tmp_path / "mine"
     existing.mkdir()
     (existing / "config.json").write_text('{"the user": "file"}\n')
-    _refused(capsys, ["train", str(tmp_path / "bad.toml"), "--out", str(existing)], tmp_path, "missing.npz")
-    _refused(capsys, ["train", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "new")], tmp_path,
+    cli_refused(capsys, ["train", str(tmp_path / "bad.toml"), "--out", str(existing)], tmp_path,
+                "missing.npz")
+    cli_refused(capsys, ["train", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "new")], tmp_path,
              "missing.npz")
     assert not (tmp_path / "new").exists()
     # a valid config never writes over a config.json that is not this run's
     good = tmp_path / "good.toml"
     good.write_text((folder / "train.toml").read_text().replace('"a.npz"', f'"{folder / "a.npz"}"'))
-    _refused(capsys, ["train", str(good), "--out", str(existing)], tmp_path, "config.json", "exists")
+    cli_refused(capsys, ["train", str(good), "--out", str(existing)], tmp_path, "config.json", "exists")
 
 
 # --- a run knows its data ------------------------------------------------------------------
@@ -159,7 +137,7 @@ def test_the_run_records_its_inputs_and_resume_refuses_other_data(folder, capsys
     assert model["trained_on_files"][0]["sha256"] == file_identity(data)["sha256"]
     # the record replaced under the same name: resume refuses, naming the file
     save_dataset(data, load_dataset(folder / "b.npz"))
-    _refused(capsys, ["train", str(cfg), "--out", str(run), "--resume"], tmp_path, "--resume",
+    cli_refused(capsys, ["train", str(cfg), "--out", str(run), "--resume"], tmp_path, "--resume",
              "changed", "a.npz", "--allow-data-change")
     # evaluate names the data it was given against the data the model was trained on
     out = tmp_path / "eval.json"
@@ -203,7 +181,7 @@ def test_a_bad_run_config_is_a_user_file_error(folder, capsys, tmp_path, text, w
         (run / name).write_bytes((folder / "run" / name).read_bytes())
     (run / "config.json").write_text(text)
     argv = ["evaluate", str(run), "--data", str(folder / "a.npz"), "--out", str(tmp_path / "e.json")]
-    _refused(capsys, argv, tmp_path, *words)
+    cli_refused(capsys, argv, tmp_path, *words)
 
 
 # --- failure speaks; JSON is strict --------------------------------------------------------------
@@ -261,7 +239,7 @@ def test_dataset_json_and_checkpoint_writers_are_atomic(tmp_path, monkeypatch):
     save_dataset(paths["ds"], ds)
     write_json(paths["js"], {"a": 1})
     save_checkpoint(str(paths["ck"]), (jnp.zeros(2),), {"next_iteration": 0})
-    before = _digests(tmp_path)
+    before = file_digests(tmp_path)
 
     def broken(*a, **k):
         raise OSError(28, "No space left on device")
@@ -271,4 +249,37 @@ def test_dataset_json_and_checkpoint_writers_are_atomic(tmp_path, monkeypatch):
                   lambda: save_checkpoint(str(paths["ck"]), (jnp.ones(2),), {"next_iteration": 1})):
         with pytest.raises(OSError):
             write()
-    assert _digests(tmp_path) == before
+    assert file_digests(tmp_path) == before
+
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(obj=_json_values)
+def test_any_value_is_written_as_strict_json(tmp_path, obj):
+    """Property: whatever nested value a command writes, the file is strict JSON (no
+    NaN / Infinity), reads back with every non-finite float as null and every other
+    value as it was, and no temporary file is left beside it."""
+    import math
+
+    from udeslung.cli._common import write_json
+
+    def expect(v):
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        if isinstance(v, list):
+            return [expect(x) for x in v]
+        if isinstance(v, dict):
+            return {k: expect(x) for k, x in v.items()}
+        return v
+
+    path = tmp_path / "out.json"
+    write_json(path, obj)
+    text = path.read_text()
+    back = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert back == expect(obj)
+    assert os.listdir(tmp_path) == ["out.json"]
