@@ -450,12 +450,9 @@ def test_docs_refuses_a_study_folder_that_is_a_link(tmp_path, capsys):
     assert _files(docs, elsewhere) == before and not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("fails", ["report.md", "summary.json", "study.md", "a.png"])
-def test_the_runners_files_are_replaced_whole_or_not_at_all(tmp_path, capsys, monkeypatch, fails):
-    # the last step of each atomic write (the rename over the final name) fails: the earlier
-    # file is still there, byte for byte, and no temporary file is left behind
-    import os
-
+def _figure_study(tmp_path):
+    """A one-step plan whose step draws `OUT/fig/a.png` (`FIGURE_STEP`), published with
+    `--docs`: `(out, docs, argv)`."""
     plan = tmp_path / "plan.toml"
     plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
                     'figures = ["{out}/fig/a.png"]\n')
@@ -465,6 +462,16 @@ def test_the_runners_files_are_replaced_whole_or_not_at_all(tmp_path, capsys, mo
     (out / "fig.py").write_text(FIGURE_STEP)
     args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
             "--docs", str(docs)]
+    return out, docs, args
+
+
+@pytest.mark.parametrize("fails", ["report.md", "summary.json", "study.md", "a.png"])
+def test_the_runners_files_are_replaced_whole_or_not_at_all(tmp_path, capsys, monkeypatch, fails):
+    # the last step of each atomic write (the rename over the final name) fails: the earlier
+    # file is still there, byte for byte, and no temporary file is left behind
+    import os
+
+    out, docs, args = _figure_study(tmp_path)
     assert main(args) == 0
     (out / "fig.py").write_text(FIGURE_STEP.replace("[0, 1]", "[1, 0]"))  # the rerun's figure differs
     kept = [p for p in (out / "report.md", out / "summary.json", docs / "study.md") if p.name == fails]
@@ -491,15 +498,7 @@ def test_a_first_publish_cut_short_does_not_block_the_next_one(tmp_path, capsys,
     # written first, so the next run owns docs/study and replaces it
     import os
 
-    plan = tmp_path / "plan.toml"
-    plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
-                    'figures = ["{out}/fig/a.png"]\n')
-    out, docs = tmp_path / "out", tmp_path / "docs"
-    (out / "fig").mkdir(parents=True)
-    docs.mkdir()
-    (out / "fig.py").write_text(FIGURE_STEP)
-    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
-            "--docs", str(docs)]
+    out, docs, args = _figure_study(tmp_path)
     real = os.replace
 
     def replace(src, dst, *a, **k):
