@@ -42,6 +42,9 @@ nav:
       - Learning on another engine's records (generated): external.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
+  - Past one machine:
+      - Devices, processes, hosts, ensembles: scale.md
+      - Measured scaling (generated): scale-measured.md
   - Benchmarks: benchmarks.md
   - CLI reference: cli.md
   - Changelog: changelog.md

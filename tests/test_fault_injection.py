@@ -1,6 +1,7 @@
 """Fault injection: `udeslung train`, `udeslung sweep` and `udeslung reproduce` killed
 with SIGKILL at seeded random moments, then resumed (`train --resume`) or run again
-(sweep and reproduce have no resume: a rerun redoes every member and every step).
+(a sweep rerun into its folder resumes from its members' completion markers; reproduce
+has no resume: a rerun redoes every step).
 
 Each command first runs once uninterrupted (the baseline, which also gives its wall
 time T); its folder is then moved aside, so that the chain that follows writes the same
@@ -54,13 +55,14 @@ from udeslung.data.dataset import load_dataset
 from udeslung.ude.checkpoint import read_header
 
 SEED = 11
-KILLS = {"train": 4, "sweep": 4, "reproduce": 12}  # 20 in all: the study is the quickest to run
+KILLS = {"train": 2, "sweep": 3, "reproduce": 15}  # 20 in all: the study is the quickest to run
 MAX_STARTS = 40  # per chain: starts that end before their kill time do not count as kills
 TIMEOUT_S = 300  # any one process
 
 # Fields that hold wall-clock times: left out of every comparison (they differ from run to run).
-# metrics.json and a checkpoint's header: wall_s; the sweep's summary.json: wall_s and
-# throughput_sim_s_per_wall_s; the study's summary.json: wall_s (of the study and of each
+# metrics.json and a checkpoint's header: wall_s; the sweep's summary.json: its "run" (the
+# wall time, throughput and how many members this run solved, which a resumed run lowers);
+# the study's summary.json: wall_s (of the study and of each
 # step) and started_s; report.md and study.md: "total wall time X s" and "in X s".
 TIMINGS = {"wall_s", "started_s", "throughput_sim_s_per_wall_s"}
 MD_TIMINGS = (re.compile(r"total wall time [0-9.]+ s"), re.compile(r" in [0-9.]+ s\b"))
@@ -160,6 +162,9 @@ def _comparable(path: Path):
         load_dataset(path)
     elif path.suffix == ".json":
         data = json.loads(raw)
+        if isinstance(data, dict) and "sweep" in data:  # a sweep's summary.json
+            data = {k: v for k, v in data.items() if k != "run"}
+            return json.dumps(_strip(data), sort_keys=True)
         if _strip(data) != data:
             return json.dumps(_strip(data), sort_keys=True)
     elif path.suffix == ".md":

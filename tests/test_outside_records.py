@@ -223,8 +223,8 @@ def test_evaluate_counts_and_names_non_finite_rollouts(tmp_path, capsys, monkeyp
     clean = json.loads((tmp_path / "clean.json").read_text())
     real = evaluation.rollout_windows
 
-    def poisoned(model, windows, solver, substeps=1):
-        pred, ok = real(model, windows, solver, substeps)
+    def poisoned(model, windows, solver, substeps=1, devices=None):
+        pred, ok = real(model, windows, solver, substeps, devices)
         pred = jax.tree_util.tree_map(lambda x: x.at[1, -1].set(np.nan) if x.ndim >= 2 else x, pred)
         return pred, ok
 

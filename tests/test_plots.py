@@ -32,11 +32,12 @@ def _assert_figures(folder, stems, formats=("png", "pdf")):
 
 
 def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver, batch, min_bead_mass,
-                 threads, progress):
+                 threads, progress, devices=None, chunks=None, on_round=None, collect=True):
     """Stands in for `udeslung.studies.sweep.cable_mass_sweep` (whose closed-loop flatness
     reference and controller take most of a minute to compile): every member hovers
     at the massless hover thrust with lumped cables of its mass, RK4 at 1 ms, for
-    `duration` s. Returns a real `SweepResult`; `udeslung sweep` does the rest."""
+    `duration` s, all of them as one round (`on_round`). Returns a real `SweepResult`;
+    `udeslung sweep` does the rest."""
     import equinox as eqx
 
     from udeslung.cables.lumped import LumpedCable, rk4_bead_mass_floor
@@ -59,11 +60,14 @@ def _hover_sweep(params, trajectory, masses, *, duration, save_dt, beads, solver
               "on_drone": cat(lambda s: s.cable.on_drone), "on_load": cat(lambda s: s.cable.on_load),
               "bead_pos": cat(lambda s: s.states.cable.pos), "bead_vel": cat(lambda s: s.states.cable.vel)}
     T = ts.shape[0]
-    return SweepResult(
+    res = SweepResult(
         masses=np.asarray(masses, float), ts=ts, success=cat(lambda s: s.success), arrays=arrays,
         ref_drone_pos=np.broadcast_to(np.asarray(s0.drones.pos), (T, params.n, 3)),
         ref_load_pos=np.broadcast_to(np.asarray(s0.load.pos), (T, 3)), num_steps=cat(lambda s: s.num_steps),
         wall_s=1.0, params=params, settings={"cable_model": "lumped", "beads": beads, "test": "hover"})
+    if on_round is not None:
+        on_round(res)
+    return res
 
 
 @pytest.fixture(scope="module")

@@ -108,7 +108,7 @@ def test_padded_sweeps_of_any_size_and_trajectory_share_one_program(small_sweep,
     finally:
         jax.config.update("jax_log_compiles", False)
     compiles = [m.getMessage() for m in caplog.records]
-    assert not [m for m in compiles if m.startswith("Compiling jit(run_members)")]
+    assert not [m for m in compiles if m.startswith("Compiling jit(members_on_devices)")]
     assert one.masses.shape == (1,) and one.drone_pos.shape[0] == 1 and np.all(fig8.success)
     np.testing.assert_allclose(one.drone_pos[0], r.drone_pos[1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(one.on_drone[0], r.on_drone[1], rtol=1e-10, atol=1e-10)
@@ -131,6 +131,23 @@ def test_threads_change_no_number_and_progress_stays_in_order(small_sweep):
         np.testing.assert_array_equal(two.arrays[k], one.arrays[k], err_msg=k)
     np.testing.assert_array_equal(two.num_steps, one.num_steps)
     assert [m.split(" (")[0] for m in said[2]] == [f"sweep: {k}/5 members" for k in (2, 4, 5)]
+    # a part of the sweep (chunks 2 and 0, as a process's share or a resumed sweep's rest):
+    # those chunks' members, named by `index`, each round handed over as it is solved
+    rounds = []
+    part = cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, save_dt=0.05, beads=2,
+                            batch=2, chunks=[2, 0], on_round=rounds.append)
+    np.testing.assert_array_equal(part.index, [4, 0, 1])
+    assert part.member(0) == 4 and part.dataset(0).meta["settings"]["member"] == 4
+    for k in one.arrays:
+        np.testing.assert_array_equal(part.arrays[k], one.arrays[k][[4, 0, 1]], err_msg=k)
+    assert [r.index.tolist() for r in rounds] == [[4], [0, 1]]
+    np.testing.assert_array_equal(rounds[1].on_drone, one.on_drone[:2])
+    kept = []
+    assert cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, save_dt=0.05, beads=2,
+                            batch=2, chunks=[1], on_round=kept.append, collect=False) is None
+    np.testing.assert_array_equal(kept[0].load_pos, one.load_pos[2:4])
+    with pytest.raises(ValueError, match=r"expected distinct chunk indices 0 \.\. 2"):
+        cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, batch=2, chunks=[3])
     with pytest.raises(ValueError, match=r"cable_mass_sweep.threads: must be an integer >= 1, got True"):
         cable_mass_sweep(p, Circle(radius=2.0, speed=5.0), masses, duration=0.3, threads=True)
 

@@ -20,6 +20,8 @@ The layers, from the ground up (`docs/architecture.md`):
 - `udeslung.ude`: the learned tension networks, their losses, training, evaluation.
 - `udeslung.gradcheck`: a generic gradient checker (reverse, forward, finite differences).
 - `udeslung.studies`: cable-mass sweeps, the gradient-check study, the study's records.
+- `udeslung.distributed`: a study's members over devices and processes (JAX's mesh
+  and distributed runtime).
 
 Every name below is also importable from its layer.
 """
@@ -31,6 +33,7 @@ _jax.config.update("jax_enable_x64", True)
 from . import cables as cables  # noqa: E402
 from . import control as control  # noqa: E402
 from . import data as data  # noqa: E402
+from . import distributed as distributed  # noqa: E402
 from . import gradcheck as gradcheck  # noqa: E402
 from . import scenarios as scenarios  # noqa: E402
 from . import solve as solve  # noqa: E402
@@ -75,6 +78,7 @@ from .dynamics import kinetic_energy as kinetic_energy  # noqa: E402
 from .dynamics import momenta as momenta  # noqa: E402
 from .dynamics import total_energy as total_energy  # noqa: E402
 from .dynamics import vector_field as vector_field  # noqa: E402
+from .errors import ClusterError as ClusterError  # noqa: E402
 from .errors import ConfigError as ConfigError  # noqa: E402
 from .errors import DataError as DataError  # noqa: E402
 from .errors import DataWarning as DataWarning  # noqa: E402

@@ -9,11 +9,15 @@
 - `SolverError`: a numerical failure of a correct request: a solve ran out of steps
   or went non-finite, a rigid cable went slack, a training loss or gradient became
   non-finite. The message says what diverged and what to try. A `RuntimeError`.
+- `ClusterError`: a multi-process run lost one of its processes, or could not reach
+  it (`udeslung.distributed`). The message says what is kept and how to go on. A
+  `RuntimeError`.
 
-All three derive from `UdeslungError`, whose `field` names the value at fault where
+All four derive from `UdeslungError`, whose `field` names the value at fault where
 there is one. The library's messages name fields and files, never command-line
 options: the command line adds the option of a field. It reports the first two as
-bad input (exit status 2) and a `SolverError` with exit status 3, each in one line;
+bad input (exit status 2) and a `SolverError` or a `ClusterError` with exit status 3,
+each in one line;
 any other exception is a fault of udeslung's (exit status 1). `DataWarning`: a doubtful
 but readable record, a warning, not an error.
 """
@@ -40,6 +44,10 @@ class DataError(UdeslungError, ValueError):
 class SolverError(UdeslungError, RuntimeError):
     """A numerical failure: divergence, a step budget spent, a slack rigid cable, a
     non-finite training loss."""
+
+
+class ClusterError(UdeslungError, RuntimeError):
+    """A multi-process run that lost a process, or could not reach one."""
 
 
 class DataWarning(UserWarning):

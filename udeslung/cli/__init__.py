@@ -5,19 +5,21 @@ Exit status and message (`udeslung.errors`): bad input (a missing or unwritable 
 a bad value, an invalid dataset or config: `ConfigError`, `DataError`, a path
 `OSError`) exits with status 2 and one line naming the problem, the option of the
 field at fault added where the library names a field; a numerical failure
-(`SolverError`: a diverged or failed solve, a non-finite training loss) with status 3
-and one line; anything else is a fault of udeslung's, status 1. `--debug` shows the
-traceback instead.
+(`SolverError`: a diverged or failed solve, a non-finite training loss) and a lost
+process of a multi-process run (`ClusterError`, after which the process exits at once
+rather than wait for the lost one) with status 3 and one line; anything else is a
+fault of udeslung's, status 1. `--debug` shows the traceback instead.
 """
 
 import argparse
 import errno
 import importlib
+import os
 import pkgutil
 import sys
 import warnings
 
-from ..errors import ConfigError, DataError, DataWarning, SolverError, UdeslungError
+from ..errors import ClusterError, ConfigError, DataError, DataWarning, SolverError, UdeslungError
 
 
 class UserError(ConfigError):
@@ -78,7 +80,12 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - translated to a one-line message below
         if args.debug:
             raise
-        return _report(e, args.command, _subparser(parser, args.command))
+        code = _report(e, args.command, _subparser(parser, args.command))
+        if isinstance(e, ClusterError):  # JAX's runtime would wait for the lost process at exit, then abort
+            sys.stderr.flush()
+            sys.stdout.flush()
+            os._exit(code)
+        return code
 
 
 def _warn(command: str, message) -> None:
@@ -122,7 +129,7 @@ def _report(e: Exception, command: str, parser) -> int:
     if path_error or isinstance(e, ConfigError | DataError | FileNotFoundError):
         print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if isinstance(e, SolverError):  # the run failed, reported as such: not a bug, not bad input
+    if isinstance(e, SolverError | ClusterError):  # the run failed, as such: not a bug, not bad input
         print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
         return EXIT_SOLVER
     print(f"udeslung {command}: internal error: {type(e).__name__}: {e} "

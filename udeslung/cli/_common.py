@@ -25,6 +25,48 @@ def positive_float(name):
     return parse
 
 
+def whole_number(name, minimum: int = 1):
+    """argparse `type` of `--name`: a whole number >= `minimum` (errors as `positive_float`'s)."""
+
+    def parse(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {s!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {v}")
+        return v
+
+    return parse
+
+
+def add_cluster_arguments(p, what: str = "members") -> None:
+    """`--devices`, `--coordinator`, `--num-processes`, `--process-id`, `--distributed`
+    (`start_cluster`; docs/scale.md)."""
+    g = p.add_argument_group("devices and processes (docs/scale.md)")
+    g.add_argument("--devices", type=whole_number("devices"),
+                   help=f"devices this process spreads its {what} over (default: all it has); on a CPU, "
+                        "that many host devices are made")
+    g.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="join a multi-process run whose process 0 serves HOST:PORT (with --num-processes "
+                        "and --process-id); every process gets the same command")
+    g.add_argument("--num-processes", type=whole_number("num-processes"), help="processes in the run")
+    g.add_argument("--process-id", type=whole_number("process-id", 0), help="this process: 0 .. N-1")
+    g.add_argument("--distributed", choices=("auto",),
+                   help="auto: join the run a cluster launcher set up (SLURM, Open MPI, Cloud TPU), "
+                        "as jax.distributed.initialize() detects it")
+
+
+def start_cluster(args):
+    """Ask for `--devices` and join the run of `--coordinator` … (or `--distributed auto`)
+    before JAX starts its backend; the `udeslung.distributed.Cluster` this process is in."""
+    from ..distributed import initialize, use_devices
+
+    use_devices(args.devices)
+    return initialize(args.coordinator, args.num_processes, args.process_id,
+                      auto=args.distributed == "auto")
+
+
 def count_or_auto(value, auto) -> int:
     """A count option (`--jobs`, `--threads`): a whole number >= 1, or `auto` (any case,
     spaces ignored), which returns `auto()`. Raises `ValueError` with a one-line reason."""

@@ -19,6 +19,12 @@ physics baselines asked for:
 
 Rollouts that fail or go non-finite are counted and named, and left out of the
 figures (never averaged in as NaN).
+
+RUN_DIR may be an ensemble's folder (`udeslung train --seeds ...`, docs/scale.md): every
+finished member is evaluated on the same windows, and the output holds each member's
+figures and their spread over the members (`spread`: mean, standard deviation, min,
+max), the model's uncertainty as the ensemble states it; the prior and the baselines,
+which do not depend on the member, are evaluated once.
 """
 
 import os
@@ -28,7 +34,7 @@ import numpy as np
 from ..data.dataset import load_dataset
 from ..solve.solvers import METHODS
 from . import UserError
-from ._common import positive_float, progress, write_json
+from ._common import positive_float, progress, whole_number, write_json
 
 HELP = "roll a trained UDE out on datasets (whole record or every --horizon window) and report errors"
 
@@ -39,7 +45,9 @@ FIGURES = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_r
 
 
 def add_arguments(p):
-    p.add_argument("run_dir", help="a run directory written by `udeslung train` (or a model .json)")
+    p.add_argument("run_dir", help="a run directory written by `udeslung train` (or a model .json), or "
+                                   "an ensemble's folder (`udeslung train --seeds`): every member evaluated, "
+                                   "with the spread of their figures")
     p.add_argument("--data", action="append", required=True, metavar="FILE.npz",
                    help="dataset(s) in the udeslung format (repeatable)")
     p.add_argument("--horizon", type=positive_float("horizon"),
@@ -64,6 +72,9 @@ def add_arguments(p):
                    help="evaluate the hybrid's physics prior alone: the model with its learned correction "
                         "set to zero (models with model.physics other than 'none'); without it a hybrid's "
                         "prior is reported beside the model (key 'prior')")
+    p.add_argument("--devices", type=whole_number("devices"),
+                   help="devices the windows are spread over (default: all this process has); on a CPU, "
+                        "that many host devices are made (docs/scale.md)")
     p.add_argument("--out", required=True, help="output JSON")
 
 
@@ -130,26 +141,89 @@ def _summary(name, fig) -> dict:
 
 
 def run(args) -> int:
+    from ..distributed import use_devices
+    from ._common import prepare_output, run_inputs
+    from ._ensemble import SUMMARY
+
+    use_devices(args.devices)  # before anything starts JAX's backend
+    ensemble = os.path.isdir(args.run_dir) and os.path.exists(os.path.join(args.run_dir, SUMMARY))
+    runs = ensemble_runs(args.run_dir) if ensemble else [args.run_dir]
+    prepare_output("--out", args.out, suffix=".json",
+                   inputs=[i for r in runs for i in run_inputs(r)] + [("--data", d) for d in args.data])
+    if not ensemble:
+        out = evaluate_run(args, args.run_dir)
+        write_json(args.out, out)
+        progress(args, f"{_line(out)} -> {args.out}")
+        return 0
+    from ..ude.ensemble import FIGURES as SPREAD_FIGURES
+    from ..ude.ensemble import ensemble_spread
+
+    members = []
+    for k, r in enumerate(runs):
+        progress(args, f"ensemble member {k + 1}/{len(runs)}: {r}")
+        members.append(evaluate_run(args, r, baselines=k == 0))
+    first = members[0]
+    out = {"ensemble": os.path.abspath(args.run_dir), "members": [_summary(m["model"], m) for m in members],
+           "spread": ensemble_spread(members, [f for f in SPREAD_FIGURES if f in FIGURES]),
+           **{k: first[k] for k in ("prior_only", "solver", "data") if k in first}}
+    for key in ("baseline", "baselines"):
+        if key in first:
+            out[key] = first[key]
+    if "prior" in first:
+        out["prior"] = first["prior"]
+    write_json(args.out, out)
+    fmt = lambda s: ("n/a" if s["mean"] is None
+                     else f"{s['mean']:.4g} ± {s['std']:.2g} (min {s['min']:.4g}, max {s['max']:.4g})")
+    for k, v in out["spread"].items():
+        progress(args, f"  {k:>24}: {fmt(v)} over {v['n']} members")
+    progress(args, f"ensemble of {len(runs)}: the spread of its members' figures -> {args.out}")
+    return 0
+
+
+def ensemble_runs(path: str) -> list[str]:
+    """The finished members' run folders of the ensemble in `path` (its `ensemble.json`)."""
+    import json
+
+    from ._ensemble import SUMMARY
+
+    with open(os.path.join(path, SUMMARY)) as f:
+        summary = json.load(f)
+    runs = [os.path.join(path, m["run_dir"]) for m in summary.get("members", []) if m.get("finished")]
+    if not runs:
+        raise UserError(f"{path}: its {SUMMARY} lists no finished member")
+    return runs
+
+
+def _line(f) -> str:
+    fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
+    return (f"load RMSE {fmt(f['load_position_rmse_m'])} m, drone RMSE "
+            f"{fmt(f['drone_position_rmse_m'])} m, tension rel RMSE drone "
+            f"{fmt(f['tension_drone_rel_rmse'])} load {fmt(f['tension_load_rel_rmse'])}"
+            + (f", {f['failed']} of {f['windows']} rollouts non-finite" if f["failed"] else ""))
+
+
+def evaluate_run(args, run_dir: str, baselines: bool = True) -> dict:
+    """The figures of the model in `run_dir` (and, with `baselines`, of its prior and
+    the baselines asked for) on `args.data`: the JSON-ready result."""
+    from ..distributed import cluster
     from ..solve.solvers import SolverConfig
     from ..ude.config import RUN_CONFIG, load_run_config
     from ..ude.data import check_compatible
     from ..ude.evaluation import evaluate_model
     from ..ude.models import zero_correction
     from ..ude.serialization import load_model
-    from ._common import compile_cache, prepare_output, run_inputs, warn
+    from ._common import compile_cache, warn
 
-    prepare_output("--out", args.out, suffix=".json",
-                   inputs=run_inputs(args.run_dir) + [("--data", d) for d in args.data])
-    model, header = load_model(args.run_dir)
+    model, header = load_model(run_dir)
     physics = getattr(getattr(model, "spec", None), "physics", "none")
     if args.prior:
         if physics == "none":
-            raise UserError(f"--prior: {args.run_dir} has no physics prior (model.physics = 'none')")
+            raise UserError(f"--prior: {run_dir} has no physics prior (model.physics = 'none')")
         model = zero_correction(model)
-    baselines = [b for b in dict.fromkeys(args.baseline or []) if b != "none"]
+    names = [b for b in dict.fromkeys(args.baseline or []) if b != "none"] if baselines else []
     beads = args.baseline_beads
     if beads is not None:
-        if not {"chain", "lumped"} & set(baselines):
+        if not {"chain", "lumped"} & set(args.baseline or []):
             raise UserError("--baseline-beads applies to --baseline chain or lumped only")
         if beads < 1:
             raise UserError(f"--baseline-beads: must be an integer >= 1, got {beads}")
@@ -157,8 +231,8 @@ def run(args) -> int:
         beads = model.spec.beads if physics == "chain" else DEFAULT_BEADS
     solver_kw = {"method": "rk4", "dt": 0.01}
     inputs = "recorded"
-    if os.path.isdir(args.run_dir) and os.path.exists(os.path.join(args.run_dir, RUN_CONFIG)):
-        cfg, _ = load_run_config(args.run_dir)
+    if os.path.isdir(run_dir) and os.path.exists(os.path.join(run_dir, RUN_CONFIG)):
+        cfg, _ = load_run_config(run_dir)
         solver_kw.update(cfg.solver.to_dict())
         inputs = cfg.inputs
     inputs = args.inputs or inputs
@@ -180,12 +254,14 @@ def run(args) -> int:
         raise UserError(str(e)) from None
     compile_cache(True)
     what = "whole records" if args.horizon is None else f"every {args.horizon:g} s window"
-    progress(args, f"evaluating {args.run_dir} on {len(datasets)} record(s), {what}, {solver.method}, "
-                   f"{inputs} inputs ...")
+    devices = cluster().devices
+    progress(args, f"evaluating {run_dir} on {len(datasets)} record(s), {what}, {solver.method}, "
+                   f"{inputs} inputs, {len(devices)} device(s) ...")
 
     def figures(build, label, massless=None):
         try:
-            fig = evaluate_model(None, datasets, None, args.horizon, inputs, massless=massless, build=build)
+            fig = evaluate_model(None, datasets, None, args.horizon, inputs, massless=massless, build=build,
+                                 devices=devices)
         except ValueError as e:
             raise UserError(str(e)) from None
         if fig["failed"]:
@@ -195,16 +271,16 @@ def run(args) -> int:
         return fig
 
     out = figures(lambda ds: (model, solver), "the model")
-    out["model"] = os.path.abspath(args.run_dir)
+    out["model"] = os.path.abspath(run_dir)
     out["prior_only"] = bool(args.prior)
     out["solver"] = solver_kw
     out["data"] = data
     out["trained_on"] = header.get("trained_on_files") or header.get("trained_on", [])
-    if physics != "none" and not args.prior:
+    if physics != "none" and not args.prior and baselines:
         progress(args, f"evaluating the model's physics prior alone ({physics}) ...")
         out["prior"] = _summary(physics, figures(lambda ds: (zero_correction(model), solver), "the prior"))
     summaries = {}
-    for name in baselines:
+    for name in names:
         extra = f", {beads} beads per cable" if name in ("chain", "lumped") else ""
         progress(args, f"evaluating the physics baseline ({name}{extra}) ...")
         fig = figures(baseline_builder(name, solver, beads), f"baseline {name}",
@@ -215,16 +291,9 @@ def run(args) -> int:
         if name in MASSLESS:
             summaries[name]["cable_length"] = "min(L, the chord at each window's start)"
     if summaries:
-        out["baseline"] = summaries[baselines[0]]
+        out["baseline"] = summaries[names[0]]
         out["baselines"] = summaries
-    write_json(args.out, out)
-    fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
-    line = lambda f: (f"load RMSE {fmt(f['load_position_rmse_m'])} m, drone RMSE "
-                      f"{fmt(f['drone_position_rmse_m'])} m, tension rel RMSE drone "
-                      f"{fmt(f['tension_drone_rel_rmse'])} load {fmt(f['tension_load_rel_rmse'])}"
-                      + (f", {f['failed']} of {f['windows']} rollouts non-finite" if f["failed"] else ""))
     for label, f in [("prior", out.get("prior"))] + [(f"baseline {k}", v) for k, v in summaries.items()]:
         if f is not None:
-            progress(args, f"{label}: {line(f)}")
-    progress(args, f"{line(out)} -> {args.out}")
-    return 0
+            progress(args, f"{label}: {_line(f)}")
+    return out

@@ -7,6 +7,10 @@ trained network), `history.json` and `history.csv` (loss per iteration), `metric
 and `loss.png`, `rollout.png`; every file written atomically (`udeslung.files`). SIGINT
 saves a checkpoint and stops (exit 130); `--resume` continues from the checkpoint
 bit-identically.
+
+`--seeds A-B` and/or `--grid KEY=V1,V2,...` train an ensemble instead: one such run
+folder per member under RUN_DIR and one summary of their spread (`_ensemble`,
+docs/scale.md).
 """
 
 import json
@@ -33,6 +37,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, help="= --set seed=S")
     p.add_argument("--progress-every", type=int, default=10, help="progress line every K iterations")
     add_format_argument(p)
+    from ._ensemble import add_ensemble_arguments
+
+    add_ensemble_arguments(p)
 
 
 def _resolved(args):
@@ -88,26 +95,58 @@ def _changed_inputs(saved: dict, ours: dict) -> list[str]:
 
 
 def run(args) -> int:
-    from ..ude.config import RUN_INPUTS, load_run_config
-    from ..ude.training import CHECKPOINT, Trainer
+    if args.seeds is not None or args.grid:
+        from ._ensemble import run_ensemble
+
+        return run_ensemble(args)
+    given = [f"--{k.replace('_', '-')}" for k in ("devices", "coordinator", "num_processes", "process_id",
+                                                  "distributed") if getattr(args, k) is not None]
+    if given:
+        raise UserError(f"{', '.join(given)}: apply to an ensemble (--seeds or --grid); one run trains in "
+                        "one process on its default device")
+    cfg = _resolved(args)
+    check_run(args, cfg, args.out, args.resume)
+    compile_cache(True)
+    stop = {"flag": False}
+
+    def on_sigint(signum, frame):
+        if stop["flag"]:
+            raise KeyboardInterrupt
+        stop["flag"] = True
+        progress(args, "SIGINT: stopping after this iteration (press again to abort) ...")
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        metrics = train_run(args, cfg, args.out, args.resume, lambda: stop["flag"],
+                            lambda m: progress(args, m))
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if metrics is None:
+        progress(args, f"continue with: udeslung train {args.config} --out {args.out} --resume")
+        return 130
+    return 0
+
+
+def check_run(args, cfg, run_dir: str, resume: bool) -> None:
+    """Everything checked before anything is written: the options, the output folder,
+    every record, and against a run already in `run_dir` its configuration and data
+    (`UserError`, one line). The run folder is made only when training starts."""
+    from ..ude.config import load_run_config
+    from ..ude.training import CHECKPOINT
     from ._common import prepare_output, warn
 
-    # Everything is checked before anything is written: the config, the options, the
-    # output folder, every record; the run folder is made only when training starts.
-    cfg = _resolved(args)
     figure_formats(args)  # a bad --format fails before training, not after it
     if args.progress_every < 1:
         raise UserError(f"--progress-every: must be >= 1, got {args.progress_every}")
-    run_dir = args.out
     inputs = ([("CONFIG", args.config)] + [("data.train", p) for p in cfg.train]
               + [("data.validation", p) for p in cfg.validation_data])
     prepare_output("--out", run_dir, folder=True, inputs=inputs)
     cfg_path = os.path.join(run_dir, "config.json")
     ckpt = os.path.join(run_dir, CHECKPOINT)
-    datasets = [load_dataset(p) for p in cfg.train]
-    validation = [load_dataset(p) for p in cfg.validation_data]
+    for p in [*cfg.train, *cfg.validation_data]:
+        load_dataset(p)
     identities = _identities(cfg, args.config)
-    if args.resume:
+    if resume:
         if not os.path.exists(ckpt):
             raise UserError(f"--resume: no checkpoint in {run_dir} ({ckpt} not found)")
         saved_cfg, saved_inputs = load_run_config(run_dir)
@@ -133,35 +172,29 @@ def run(args) -> int:
         if not same:
             raise UserError(f"--out: {cfg_path} exists and is not this run's configuration; choose "
                             "another directory (udeslung never writes over it)")
-    compile_cache(True)
-    if not args.resume:
-        write_json(cfg_path, {**cfg.to_dict(), RUN_INPUTS: identities})
 
-    stop = {"flag": False}
 
-    def on_sigint(signum, frame):
-        if stop["flag"]:
-            raise KeyboardInterrupt
-        stop["flag"] = True
-        progress(args, "SIGINT: stopping after this iteration (press again to abort) ...")
+def train_run(args, cfg, run_dir: str, resume: bool, should_stop, say) -> dict | None:
+    """Train the run `cfg` in `run_dir` (checked by `check_run`), `say` its progress;
+    its metrics, or None where `should_stop()` stopped it (a checkpoint saved)."""
+    from ..ude.config import RUN_INPUTS
+    from ..ude.training import Trainer
 
-    old = signal.signal(signal.SIGINT, on_sigint)
-    try:
-        trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=lambda m: progress(args, m),
-                          should_stop=lambda: stop["flag"], progress_every=args.progress_every,
-                          validation=validation)
-        progress(args, f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/"
-                       f"{cfg.model.physics}) on {len(datasets)} record(s), {trainer.total} iterations")
-        result = trainer.run(resume=args.resume, allow_data_change=args.allow_data_change)
-    finally:
-        signal.signal(signal.SIGINT, old)
+    datasets = [load_dataset(p) for p in cfg.train]
+    validation = [load_dataset(p) for p in cfg.validation_data]
+    if not resume:
+        write_json(os.path.join(run_dir, "config.json"),
+                   {**cfg.to_dict(), RUN_INPUTS: _identities(cfg, args.config)})
+    trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=say, should_stop=should_stop,
+                      progress_every=args.progress_every, validation=validation)
+    say(f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/{cfg.model.physics}) on "
+        f"{len(datasets)} record(s), {trainer.total} iterations")
+    result = trainer.run(resume=resume, allow_data_change=args.allow_data_change)
     write_json(os.path.join(run_dir, "history.json"), result.history)
     write_history_csv(os.path.join(run_dir, "history.csv"), result.history)
     if result.interrupted:
-        progress(args, f"continue with: udeslung train {args.config} --out {run_dir} --resume")
-        return 130
-    finish(cfg, result, trainer, run_dir, args)
-    return 0
+        return None
+    return finish(cfg, result, trainer, run_dir, args, say)
 
 
 def _trained_horizons(cfg, history) -> list:
@@ -170,7 +203,7 @@ def _trained_horizons(cfg, history) -> list:
     return [cfg.training.horizons[k] for k in stages] or [cfg.training.horizons[-1]]
 
 
-def finish(cfg, result, trainer, run_dir, args) -> dict:
+def finish(cfg, result, trainer, run_dir, args, say=None) -> dict:
     """Save the model; score it, its physics prior alone and the massless cables on the
     selection records at the horizons trained; write metrics and plots."""
     from ..ude.config import load_run_config
@@ -179,6 +212,7 @@ def finish(cfg, result, trainer, run_dir, args) -> dict:
     from ..ude.serialization import save_model
     from ._common import warn
 
+    say = say or (lambda m: progress(args, m))
     recorded = load_run_config(run_dir)[1]
     save_model(os.path.join(run_dir, "model"), result.model, result.n,
                extra={"trained_on": list(cfg.train), "seed": cfg.seed,
@@ -188,7 +222,7 @@ def finish(cfg, result, trainer, run_dir, args) -> dict:
     data = trainer.validation if held_out else trainer.datasets
     horizons = _trained_horizons(cfg, result.history)
     where = trainer.selection_on if held_out else "the training records"
-    progress(args, f"evaluating the model, its physics prior and massless cables on {where} at "
+    say(f"evaluating the model, its physics prior and massless cables on {where} at "
                    f"horizon(s) {horizons} ({cfg.inputs} inputs) ...")
     solver = cfg.solver
     table = compare_with_baselines(result.model, data, solver, horizons, inputs=cfg.inputs,
@@ -218,10 +252,10 @@ def finish(cfg, result, trainer, run_dir, args) -> dict:
     fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
     for h, row in table.items():
         for name, e in row.items():
-            progress(args, f"  {h:>6} {name:>9}: load {fmt(e['load_position_rmse_m'])} m, drone "
+            say(f"  {h:>6} {name:>9}: load {fmt(e['load_position_rmse_m'])} m, drone "
                            f"{fmt(e['drone_position_rmse_m'])} m, end forces "
                            f"{fmt(e['tension_drone_rel_rmse'])} / {fmt(e['tension_load_rel_rmse'])}")
-    progress(args, f"done: {result.iterations} iterations in {result.wall_s:.1f} s, final loss "
+    say(f"done: {result.iterations} iterations in {result.wall_s:.1f} s, final loss "
                    f"{result.final_loss:.3e}; load RMSE {fmt(metrics['load_position_rmse_m'])} m, drone RMSE "
                    f"{fmt(metrics['drone_position_rmse_m'])} m, tension rel RMSE drone "
                    f"{fmt(metrics['tension_drone_rel_rmse'])} load {fmt(metrics['tension_load_rel_rmse'])}"

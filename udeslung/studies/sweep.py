@@ -60,6 +60,8 @@ class SweepResult:
       each member's parameters).
     - `num_steps` (B,); `wall_s`: wall time of the solves, s (the first chunk's compile
       included); `settings`: dict.
+    - `index` (B,): each member's index in the whole sweep, when only some of its chunks
+      were solved (`cable_mass_sweep(chunks=...)`); None: the members are 0 … B-1.
     """
 
     masses: np.ndarray
@@ -74,6 +76,11 @@ class SweepResult:
     settings: dict
     reference: dict = dataclasses.field(default_factory=dict)
     gains: ControllerGains | None = None
+    index: np.ndarray | None = None  # (B,) each member's index in the whole sweep (None: 0 .. B-1)
+
+    def member(self, b: int) -> int:
+        """Member `b`'s index in the whole sweep (`cable_mass_sweep(chunks=...)` solves a part)."""
+        return int(b if self.index is None else self.index[b])
 
     def __getattr__(self, name):
         arrays = self.__dict__.get("arrays", {})
@@ -114,12 +121,13 @@ class SweepResult:
         rebuilt from the record (`udeslung.ude.data.make_windows(inputs="controller")`).
         Raises `SolverError` for a failed member."""
         if not self.success[b]:
-            raise SolverError(f"sweep member {b} (cable mass {self.masses[b]:.6g} kg) failed: no dataset")
+            raise SolverError(f"sweep member {self.member(b)} (cable mass {self.masses[b]:.6g} kg) failed: "
+                              "no dataset")
         a = {k: v[b] for k, v in self.arrays.items()}
         p = eqx.tree_at(lambda q: q.cable_mass, self.params,
                         jnp.full((self.params.n,), float(self.masses[b])))
         k = ControllerGains.default(p) if self.gains is None else self.gains
-        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=int(b),
+        settings = dict(self.settings, cable_mass=float(self.masses[b]), member=self.member(b),
                         controller_gains=_gains_settings(k), **(settings or {}))
         return Dataset(
             t=self.ts,
@@ -200,11 +208,17 @@ def fixed_substeps(save_dt: float, solver: SolverConfig) -> int | None:
     return max(1, math.ceil(save_dt / solver.dt - 1e-9)) if solver.method == "rk4" else None
 
 
-@eqx.filter_jit
-def run_members(masses, params, ref, cable, state0, ts, solver, gains=None, substeps=None):
-    """`vmap` of `_member` over `masses` (B,) kg, compiled once per shape and solver."""
+def _members(masses, params, ref, cable, state0, ts, solver, gains=None, substeps=None):
+    """`vmap` of `_member` over `masses` (B,) kg."""
     return jax.vmap(_member, in_axes=(0, None, None, None, None, None, None, None, None))(
         masses, params, ref, cable, state0, ts, solver, gains, substeps)
+
+
+@eqx.filter_jit
+def run_members(masses, params, ref, cable, state0, ts, solver, gains=None, substeps=None):
+    """`vmap` of `_member` over `masses` (B,) kg on one device, compiled once per shape and
+    solver (`cable_mass_sweep` runs `_members` once per device of its mesh)."""
+    return _members(masses, params, ref, cable, state0, ts, solver, gains, substeps)
 
 
 def _member(mass, params, ref, cable, state0, ts, solver, gains, substeps=None):
@@ -226,7 +240,9 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                      solver: SolverConfig = SolverConfig(method="rk4", dt=1e-3),
                      batch: int = 64, min_bead_mass: float | None = None,
                      gains: ControllerGains | None = None, pad: bool = False, threads: int = 1,
-                     progress: Callable[[str], None] | None = None) -> SweepResult:
+                     devices=None, chunks=None, on_round: Callable[["SweepResult"], None] | None = None,
+                     collect: bool = True,
+                     progress: Callable[[str], None] | None = None) -> "SweepResult | None":
     """Closed-loop lumped-cable simulations for every cable mass in `masses` (kg,
     the same for every cable).
 
@@ -255,7 +271,21 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
       `threads` at a time, with memory for that many chunks. Every number is the
       same as with `threads=1`. On a CPU with idle cores a sweep of several chunks
       is up to `threads`× faster; on a GPU the chunks share the device.
-    - `progress`: called with a one-line message after each chunk, in order.
+    - `devices`: the devices the chunks are spread over (default: this process's,
+      `udeslung.distributed.cluster().devices`), D of them. Each device solves whole
+      chunks, D at a time (the last round padded with a copy of its last chunk), with the
+      per-device program of one chunk (`udeslung.distributed.map_members`, mesh axis
+      `"members"`); the chunks are the same whatever the device count, so every member's
+      numbers are too.
+    - `chunks`: which chunks to solve (indices into `sweep_chunks(masses.size, batch)`;
+      default all): a process's share of a multi-process sweep, or the unfinished part of
+      a resumed one. The result holds those chunks' members, `index` naming them.
+    - `on_round`: called after each round of chunks, in order, with a `SweepResult` of
+      that round's members (`index` naming them): to write each member as soon as it is
+      solved, so that a killed sweep keeps its finished members.
+    - `collect`: False (with `on_round`): the rounds are handed to `on_round` and not
+      kept, so that memory holds `threads` rounds however large the sweep; returns None.
+    - `progress`: called with a one-line message after each round of chunks, in order.
 
     Failed members (solver failure or non-finite state) are flagged in `success`,
     never raised.
@@ -274,40 +304,34 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
         min_bead_mass = (rk4_bead_mass_floor(params, beads, solver.dt) if solver.method == "rk4"
                          else 1e-3)
     batch = int(batch) if pad else int(min(batch, masses.size))
+    from ..distributed import cluster, map_members, member_mesh
+
+    devices = tuple(cluster().devices if devices is None else devices)
+    every = sweep_chunks(masses.size, batch)
+    chunks = list(range(len(every))) if chunks is None else [int(c) for c in chunks]
+    if not chunks or any(not 0 <= c < len(every) for c in chunks) or len(set(chunks)) != len(chunks):
+        raise ConfigError(f"cable_mass_sweep.chunks: expected distinct chunk indices 0 .. {len(every) - 1}, "
+                          f"got {chunks}")
+    index = np.concatenate([every[c] for c in chunks]) if chunks else np.zeros(0, dtype=int)
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
     substeps = fixed_substeps(save_dt, solver)
     fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
                                                min_bead_mass=jnp.asarray(min_bead_mass, dtype=float))
     out = []
     t_wall = time.perf_counter()
-    nchunks = -(-masses.size // batch)
-    chunks = [masses[c * batch:(c + 1) * batch] for c in range(nchunks)]
+    D = len(devices)
+    rounds = [chunks[r:r + D] for r in range(0, len(chunks), D)]
+    solve_blocks = map_members(_members, member_mesh(devices))
 
-    def solve(chunk):
-        padded = np.concatenate([chunk, np.full(batch - chunk.size, chunk[-1])])
-        sol = run_members(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains,
-                          substeps)
-        return jax.tree_util.tree_map(lambda x: np.asarray(x)[:chunk.size], jax.block_until_ready(sol))
+    def solve(round_):
+        blocks = [masses[every[c]] for c in round_] + [masses[every[round_[-1]]]] * (D - len(round_))
+        padded = np.concatenate([np.concatenate([b, np.full(batch - b.size, b[-1])]) for b in blocks])
+        sol = solve_blocks(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains,
+                           substeps)
+        sol = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(sol))
+        keep = np.concatenate([np.arange(k * batch, k * batch + every[c].size) for k, c in enumerate(round_)])
+        return jax.tree_util.tree_map(lambda x: x[keep], sol)
 
-    for c, sol in enumerate(map_in_order(solve, chunks, threads, "udeslung-sweep")):
-        out.append(sol)
-        if progress is not None:
-            done = min((c + 1) * batch, masses.size)
-            el = time.perf_counter() - t_wall
-            progress(f"sweep: {done}/{masses.size} members ({c + 1}/{nchunks} chunks), {el:.1f} s")
-    wall = time.perf_counter() - t_wall
-    cat = lambda f: np.concatenate([f(s) for s in out], axis=0)
-    body = ("pos", "vel", "quat", "omega")
-    arrays = {
-        **{f"drone_{k}": cat(lambda s, k=k: getattr(s.states.drones, k)) for k in body},
-        **{f"load_{k}": cat(lambda s, k=k: getattr(s.states.load, k)) for k in body},
-        "thrust": cat(lambda s: s.thrust), "moment": cat(lambda s: s.moment),
-        "on_drone": cat(lambda s: s.cable.on_drone), "on_load": cat(lambda s: s.cable.on_load),
-        "bead_pos": cat(lambda s: s.states.cable.pos), "bead_vel": cat(lambda s: s.states.cable.vel),
-    }
-    success = cat(lambda s: s.success)
-    finite = np.all(np.stack([np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
-                              for v in arrays.values()]), axis=0)
     refs = sample_reference(ref, jnp.asarray(ts))
     settings = {
         "cable_model": "lumped", "beads": int(beads), "min_bead_mass": float(min_bead_mass),
@@ -317,13 +341,51 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
         "duration": float(duration), "save_dt": float(save_dt), "controller": "geometric SE(3) (Lee 2010)",
         "trajectory": _settings_of(trajectory),
     }
-    return SweepResult(masses=masses, ts=ts, success=success & finite, arrays=arrays,
-                       ref_drone_pos=np.asarray(refs.pos),
-                       ref_load_pos=np.asarray(_positions(trajectory, jnp.asarray(ts))),
-                       num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params, settings=settings,
-                       reference={f.name: np.asarray(getattr(refs, f.name))
-                                  for f in dataclasses.fields(refs)},
-                       gains=gains)
+    reference = {f.name: np.asarray(getattr(refs, f.name)) for f in dataclasses.fields(refs)}
+    ref_load_pos = np.asarray(_positions(trajectory, jnp.asarray(ts)))
+
+    def assemble(sols, idx, wall, whole=False):
+        cat = lambda f: np.concatenate([f(s) for s in sols], axis=0)
+        body = ("pos", "vel", "quat", "omega")
+        arrays = {
+            **{f"drone_{k}": cat(lambda s, k=k: getattr(s.states.drones, k)) for k in body},
+            **{f"load_{k}": cat(lambda s, k=k: getattr(s.states.load, k)) for k in body},
+            "thrust": cat(lambda s: s.thrust), "moment": cat(lambda s: s.moment),
+            "on_drone": cat(lambda s: s.cable.on_drone), "on_load": cat(lambda s: s.cable.on_load),
+            "bead_pos": cat(lambda s: s.states.cable.pos), "bead_vel": cat(lambda s: s.states.cable.vel),
+        }
+        success = cat(lambda s: s.success)
+        finite = np.all(np.stack([np.all(np.isfinite(v.reshape(v.shape[0], -1)), axis=1)
+                                  for v in arrays.values()]), axis=0)
+        return SweepResult(masses=masses[idx], ts=ts, success=success & finite, arrays=arrays,
+                           ref_drone_pos=reference["pos"], ref_load_pos=ref_load_pos,
+                           num_steps=cat(lambda s: s.num_steps), wall_s=wall, params=params,
+                           settings=settings, reference=reference, gains=gains,
+                           index=None if whole else idx)
+
+    done = 0
+    if not collect and on_round is None:
+        raise ConfigError("cable_mass_sweep: collect=False needs on_round (else nothing is kept)")
+    for r, sol in enumerate(map_in_order(solve, rounds, threads, "udeslung-sweep")):
+        if collect:
+            out.append(sol)
+        done += sum(every[c].size for c in rounds[r])
+        if on_round is not None:
+            on_round(assemble([sol], np.concatenate([every[c] for c in rounds[r]]),
+                              time.perf_counter() - t_wall))
+        if progress is not None:
+            el = time.perf_counter() - t_wall
+            progress(f"sweep: {done}/{index.size} members ({r + 1}/{len(rounds)} rounds of {D} "
+                     f"chunk{'s' if D > 1 else ''}), {el:.1f} s")
+    if not collect:
+        return None
+    return assemble(out, index, time.perf_counter() - t_wall, whole=chunks == list(range(len(every))))
+
+
+def sweep_chunks(members: int, batch: int) -> list[np.ndarray]:
+    """The chunks of a sweep of `members` members: consecutive blocks of `batch` member
+    indices (the last one shorter), the unit each device solves."""
+    return [np.arange(c, min(c + batch, members)) for c in range(0, members, batch)]
 
 
 def controller_record(ts, reference, gains: ControllerGains) -> tuple[dict, dict]:

@@ -34,16 +34,37 @@ from .losses import predict_forces, rollout, substeps_for
 from .models import TensionNetwork, with_dense
 
 
-@eqx.filter_jit
-def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfig, substeps: int = 1):
-    """Predicted states (B, H+1, …) and success flags (B,) for every window."""
-    model = with_dense(model, "auto", windows=windows.ts.shape[0])
-
+def _rollout_block(windows, model, solver, substeps):
+    """`rollout` vmapped over a block of windows `(ts, target, inputs, params, cable)`."""
     def one(ts, target, inputs, p, cable):
         s0 = jax.tree_util.tree_map(lambda x: x[0], target)
         return rollout(model, p, ts, s0, inputs, solver, substeps, cable)
 
-    return jax.vmap(one)(windows.ts, windows.target, windows.inputs, windows.params, windows.cable)
+    return jax.vmap(one)(*windows)
+
+
+_rollout_one_device = eqx.filter_jit(_rollout_block)
+
+
+def rollout_windows(model: TensionNetwork, windows: Windows, solver: SolverConfig, substeps: int = 1,
+                    devices=None):
+    """Predicted states (B, H+1, …) and success flags (B,) for every window.
+
+    `devices`: spread the windows over these devices, one block of ⌈B/D⌉ per device
+    (`udeslung.distributed.map_members`, mesh axis `"members"`; the last block padded
+    with copies of the last window, dropped from the result). None or one device: all
+    on the default device. Compiled once per shape."""
+    model = with_dense(model, "auto", windows=windows.ts.shape[0])
+    parts = (windows.ts, windows.target, windows.inputs, windows.params, windows.cable)
+    if devices is None or len(devices) < 2:
+        return _rollout_one_device(parts, model, solver, substeps)
+    from ..distributed import map_members, member_mesh
+
+    b = windows.ts.shape[0]
+    take = np.minimum(np.arange(len(devices) * -(-b // len(devices))), b - 1)
+    padded = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[take], parts)
+    out = map_members(_rollout_block, member_mesh(devices))(padded, model, solver, substeps)
+    return jax.tree_util.tree_map(lambda x: x[:b], out)
 
 
 _predict_forces = eqx.filter_jit(predict_forces)
@@ -158,7 +179,7 @@ def _rel_or_none(err: float, ref: float) -> float | None:
 
 def evaluate_model(model, datasets: list[Dataset], solver: SolverConfig | None,
                    horizon_s: float | None = None, inputs: str = "recorded", cable_shape: str = "auto",
-                   massless: str | None = None, build=None) -> dict:
+                   massless: str | None = None, build=None, devices=None) -> dict:
     """Figures over all `datasets` (see the module docstring), plus per record, on
     back-to-back windows of `horizon_s` (None: whole records). Failed or non-finite
     rollouts are counted (`windows`, `failed`), named (`failed_windows`) and left out
@@ -168,7 +189,8 @@ def evaluate_model(model, datasets: list[Dataset], solver: SolverConfig | None,
     `solver`; or `build(ds) -> (model, solver)` for a model and solver per record (then
     `model` and `solver` are not used). `cable_shape`: where a model with beads starts
     each window (`data.uses_cable_shape`). `massless`: `"elastic"` / `"rigid"` for a
-    massless model whose cable length is set per window (`massless_lengths`)."""
+    massless model whose cable length is set per window (`massless_lengths`). `devices`:
+    the windows of each record spread over these devices (`rollout_windows`)."""
     if build is None:
         build = lambda ds: (model, solver)
     forces_at = _predict_forces
@@ -184,7 +206,7 @@ def evaluate_model(model, datasets: list[Dataset], solver: SolverConfig | None,
         starts = np.asarray(w.start)
         if massless:
             w = _with_lengths(w, massless_lengths(ds, starts, massless))
-        pred, ok = rollout_windows(m, w, sv, substeps_for(sv, float(np.median(np.diff(ds.t)))))
+        pred, ok = rollout_windows(m, w, sv, substeps_for(sv, float(np.median(np.diff(ds.t)))), devices)
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged rollout is counted below
             el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
             ed = np.sum((np.asarray(pred.drones.pos) - np.asarray(w.target.drones.pos))[:, 1:] ** 2, -1)
