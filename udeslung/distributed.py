@@ -10,7 +10,9 @@ the barriers and gathers.
 The unit of work is a **chunk**: a fixed number of consecutive members, the same
 chunks whatever runs them. Each device solves whole chunks with one compiled
 per-device program, and each process its share of the chunks (`share`), so a
-member's result does not depend on how many devices or processes ran it.
+member's result does not depend on how many processes ran it (on several devices of
+one process it agrees with one device's to rounding: XLA compiles the multi-device
+program apart, docs/scale.md).
 
 - `use_devices(n)`: this process's device count. On CPU it forces `n` host devices
   (`jax_num_cpu_devices`), which must happen before JAX starts its backend; on a GPU
@@ -159,7 +161,8 @@ def map_members(fn: Callable, mesh: jax.sharding.Mesh) -> Callable:
     leaves have a leading axis of that block's length. The result: those leaves joined
     along the leading axis (sharded over `MESH_AXIS`), the other leaves as `fn` returned
     them. Compiled once per shape (`equinox.filter_jit`); each device runs the program
-    `fn` gives for one block of c, so a block's numbers do not depend on D."""
+    `fn` gives for one block of c (with D > 1 one multi-device program, which XLA may
+    compile differently from D = 1 in the last bits)."""
     statics = []
 
     @eqx.filter_jit

@@ -16,7 +16,8 @@ round robin) and trained `--jobs` at a time in each process, on threads: the mem
 one process share their compiled programs, which is what makes an ensemble faster than
 as many separate commands. With several local devices (GPUs, or `--devices` on a CPU),
 the threads take turns over them (`jax.default_device`). A member's result does not
-depend on which process, thread or device trained it.
+depend on which process or thread trained it: its run folder is the one `udeslung
+train --seed S` writes.
 """
 
 import argparse

@@ -275,8 +275,10 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
       `udeslung.distributed.cluster().devices`), D of them. Each device solves whole
       chunks, D at a time (the last round padded with a copy of its last chunk), with the
       per-device program of one chunk (`udeslung.distributed.map_members`, mesh axis
-      `"members"`); the chunks are the same whatever the device count, so every member's
-      numbers are too.
+      `"members"`). The chunks are the same whatever runs them, so a member's numbers do
+      not depend on which process or thread solved it; on several devices they agree with
+      one device's to rounding (XLA:CPU compiles the multi-device program apart,
+      docs/scale.md).
     - `chunks`: which chunks to solve (indices into `sweep_chunks(masses.size, batch)`;
       default all): a process's share of a multi-process sweep, or the unfinished part of
       a resumed one. The result holds those chunks' members, `index` naming them.
