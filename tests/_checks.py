@@ -84,3 +84,24 @@ def hover_dataset(path, samples: int = 3, generator: str = "test"):
         tension_drone=rep(on_drone), tension_load=rep(-on_drone),
         meta=make_meta(params, generator),
     ))
+
+
+TINY_TRAIN_CONFIG = """seed = 1
+[data]
+train = ["{data}"]
+[model]
+width = 6
+[training]
+mode = "direct"
+iterations = {iterations}
+checkpoint_every = 1
+validation = 0.0
+horizons = [0.1]
+[optimizer]
+learning_rate = 0.01
+[solver]
+method = "rk4"
+dt = 0.025
+"""
+"""A 6-wide network trained directly (`{data}`: the record, `{iterations}`), a checkpoint
+every iteration: the smallest training the command-line tests run."""

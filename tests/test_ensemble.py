@@ -12,28 +12,13 @@ import time
 
 import numpy as np
 import pytest
+from _checks import TINY_TRAIN_CONFIG
 
 from udeslung.cli import main
 from udeslung.ude.checkpoint import read_header
 from udeslung.ude.ensemble import Member, ensemble_spread, members, spread
 
-CONFIG = """seed = 1
-[data]
-train = ["{data}"]
-[model]
-width = 6
-[training]
-mode = "direct"
-iterations = {iterations}
-checkpoint_every = 1
-validation = 0.0
-horizons = [0.1]
-[optimizer]
-learning_rate = 0.01
-[solver]
-method = "rk4"
-dt = 0.025
-"""
+CONFIG = TINY_TRAIN_CONFIG
 
 
 @pytest.fixture(scope="module")

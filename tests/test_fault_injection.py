@@ -49,7 +49,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _checks import hover_dataset
+from _checks import TINY_TRAIN_CONFIG, hover_dataset
 
 from udeslung.data.dataset import load_dataset
 from udeslung.ude.checkpoint import read_header
@@ -67,23 +67,7 @@ TIMEOUT_S = 300  # any one process
 TIMINGS = {"wall_s", "started_s", "throughput_sim_s_per_wall_s"}
 MD_TIMINGS = (re.compile(r"total wall time [0-9.]+ s"), re.compile(r" in [0-9.]+ s\b"))
 
-TRAIN_CONFIG = """seed = 1
-[data]
-train = ["{data}"]
-[model]
-width = 6
-[training]
-mode = "direct"
-iterations = 40
-checkpoint_every = 1
-validation = 0.0
-horizons = [0.1]
-[optimizer]
-learning_rate = 0.01
-[solver]
-method = "rk4"
-dt = 0.025
-"""
+TRAIN_CONFIG = TINY_TRAIN_CONFIG.replace("{iterations}", "40")
 
 SWEEP = ["sweep", "--trajectory", "circle", "--cable-mass", "0:0.3:3", "--duration", "0.3", "--dt", "0.05",
          "--batch", "2", "--threads", "1", "--format", "png"]
