@@ -34,6 +34,9 @@ from jax.sharding import PartitionSpec as P
 
 from .errors import ClusterError, ConfigError
 
+__all__ = ["Cluster", "MESH_AXIS", "allgather", "barrier", "cluster", "initialize", "map_members",
+           "member_mesh", "share", "use_devices"]
+
 MESH_AXIS = "members"
 
 

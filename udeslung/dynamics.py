@@ -21,6 +21,9 @@ from .system.params import SystemParams
 from .system.rotations import quat_derivative
 from .system.state import BodyState, SystemState
 
+__all__ = ["E3", "SlungLoadSystem", "external_wrenches", "forces_and_accelerations", "gravity_energy",
+           "kinetic_energy", "momenta", "total_energy", "vector_field"]
+
 E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 

@@ -22,6 +22,8 @@ any other exception is a fault of udeslung's (exit status 1). `DataWarning`: a d
 but readable record, a warning, not an error.
 """
 
+__all__ = ["ClusterError", "ConfigError", "DataError", "DataWarning", "SolverError", "UdeslungError"]
+
 
 class UdeslungError(Exception):
     """Base of the errors udeslung raises on purpose. `field`: the name of the value

@@ -19,6 +19,9 @@ from collections.abc import Iterable, Mapping
 
 from .errors import ConfigError, DataError
 
+__all__ = ["RUN_FILES", "RUN_MARKERS", "atomic_open", "atomic_write", "check_outputs", "file_identity",
+           "fsync_dir", "is_run_folder", "same_file"]
+
 #: Files with a fixed meaning in a run folder (written by `udeslung train`): no other
 #: command writes over them.
 RUN_FILES = ("config.json", "checkpoint.ckpt", "model.json", "model.eqx", "history.json",

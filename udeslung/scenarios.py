@@ -22,6 +22,9 @@ from .system.kinematics import Wrenches, attachment_points
 from .system.params import SystemParams
 from .system.state import BodyState, SystemState
 
+__all__ = ["hanging_chains", "hover", "hover_tensions", "lumped_hover", "prestretched_start",
+           "pretensioned_start"]
+
 
 def hover_tensions(params: SystemParams) -> np.ndarray:
     """Vertical cable tensions (n,) N holding the load level at rest.

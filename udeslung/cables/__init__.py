@@ -9,3 +9,6 @@ from .lumped import LumpedCable as LumpedCable
 from .lumped import LumpedCableState as LumpedCableState
 from .rigid import RigidCable as RigidCable
 from .rigid import rigid_tension_formula as rigid_tension_formula
+
+__all__ = ["AbstractCableModel", "CableForces", "ElasticCable", "LumpedCable", "LumpedCableState",
+           "RigidCable", "RigidChainCable", "rigid_tension_formula", "solve_catenary"]

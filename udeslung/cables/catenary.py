@@ -25,6 +25,8 @@ from jaxtyping import Array, Float
 
 from ..errors import ConfigError, SolverError
 
+__all__ = ["Catenary", "solve_catenary"]
+
 
 class Catenary(eqx.Module):
     """Solution of `solve_catenary` (SI units, world frame).

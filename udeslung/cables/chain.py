@@ -71,6 +71,9 @@ from .lumped import (
 )
 from .rigid import through_load
 
+__all__ = ["ChainSolution", "RigidChainCable", "STARTS", "resample_nodes", "static_chain_state",
+           "static_links"]
+
 STARTS = ("straight", "static")
 
 

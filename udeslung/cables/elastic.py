@@ -6,6 +6,8 @@ from ._base import AbstractCableModel, CableForces, Correction, soft_plus
 from ._spring import axial_force, tension_only
 from .rigid import cable_geometry
 
+__all__ = ["ElasticCable"]
+
 
 class ElasticCable(AbstractCableModel):
     """Massless, tension-only spring–damper cables.

@@ -54,6 +54,11 @@ from ._base import AbstractCableModel, CableForces
 from ._spring import axial_force
 from ._spring import tension_only as tension_only_force
 
+__all__ = ["CHAIN_FIELDS", "ChainForces", "LumpedCable", "LumpedCableState", "RK4_MAX_Z", "axial_eigenvalues",
+           "bead_loads", "bead_mass", "bead_nodes", "chain_forces", "check_chain_fields", "end_force_balance",
+           "rk4_amplification", "rk4_bead_mass_floor", "rk4_damps", "rk4_max_step", "rk4_resolves",
+           "rk4_step_and_floor", "segment_rest", "static_chain", "straight_chain"]
+
 _E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 

@@ -14,6 +14,8 @@ from ..system.params import _concrete
 from ..system.rotations import matvec, rmatvec
 from ._base import AbstractCableModel, CableForces
 
+__all__ = ["RigidCable", "cable_geometry", "constraint_residual", "rigid_tension_formula", "through_load"]
+
 
 def cable_geometry(params, state):
     p, pdot = attachment_points(params, state.load)

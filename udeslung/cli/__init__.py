@@ -16,6 +16,7 @@ import errno
 import importlib
 import os
 import pkgutil
+import re
 import sys
 import warnings
 
@@ -27,7 +28,15 @@ class UserError(ConfigError):
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with its usage errors in one line (exit status 2), like every other error."""
+    """argparse with its usage errors in one line (exit status 2), like every other error.
+
+    A value that starts with a minus sign and a digit (`-0.1`, `-0.1:0.3:4`, `-1,2`) is a
+    value, not an option: no option of udeslung's starts so, and a range with a negative
+    end then gets its own message (`parse_grid`), not "expected one argument"."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")  # argparse's hook for negative values
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -39,6 +48,16 @@ def _commands():
     return {n[4:].replace("_", "-"): f"{__name__}.{n}" for n in names}
 
 
+def _version() -> str:
+    """The installed distribution's version (the source tree's when not installed)."""
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("udeslung")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="udeslung",
@@ -46,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    parser.add_argument("--version", action="version", version=f"udeslung {_version()}",
+                        help="print udeslung's version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
     for name, modname in _commands().items():
         mod = importlib.import_module(modname)
         p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)

@@ -11,3 +11,6 @@ from .flatness import generate_dataset as generate_dataset
 from .geometric import ControllerGains as ControllerGains
 from .geometric import GeometricController as GeometricController
 from .geometric import SampledReference as SampledReference
+
+__all__ = ["ControllerGains", "DroneReference", "FlatSample", "FlatnessMap", "GeometricController",
+           "SampledReference", "flatness", "generate_dataset", "trajectories"]

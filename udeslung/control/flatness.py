@@ -35,6 +35,9 @@ from ..system.rotations import rot_to_quat, vee
 from ..system.state import BodyState, SystemState
 from .trajectories import AbstractTrajectory
 
+__all__ = ["DroneReference", "E3", "FlatSample", "FlatnessMap", "POLICIES", "generate_dataset",
+           "internal_force_pattern", "min_tension_pretension", "sample", "thrust_attitude"]
+
 POLICIES = ("min-norm", "pretension", "min-tension")
 """Internal-force policies. `FlatnessMap` takes the first two; `generate` also
 takes `"min-tension"` (which picks the pretension)."""

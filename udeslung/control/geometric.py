@@ -35,6 +35,9 @@ from ..system.rotations import hat, vee
 from .flatness import DroneReference, FlatnessMap
 from .flatness import sample as flat_sample
 
+__all__ = ["ConstantReference", "ControllerGains", "GeometricController", "SampledReference",
+           "hover_reference", "sample_reference"]
+
 _E3 = np.array([0.0, 0.0, 1.0])  # world z (up); NumPy, so that importing starts no JAX backend
 
 

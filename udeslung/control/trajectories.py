@@ -31,6 +31,10 @@ from ..errors import ConfigError
 from ..system.params import _concrete
 from ..system.rotations import rpy_to_rot, vee
 
+__all__ = ["AbstractTrajectory", "BLEND_ORDER", "Circle", "Figure8", "Hover", "HoverThenCircle", "Lissajous",
+           "LoadAttitude", "RestToRest", "TRAJECTORIES", "angular_velocity", "derivatives", "make_trajectory",
+           "smoothstep", "smoothstep_integral", "taylor"]
+
 BLEND_ORDER = 7
 """Polynomial blends have vanishing derivatives of orders 1…BLEND_ORDER at both ends."""
 

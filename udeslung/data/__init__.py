@@ -12,3 +12,6 @@ from .dataset import save_dataset as save_dataset
 from .importing import ImportOptions as ImportOptions
 from .importing import import_record as import_record
 from .importing import load_params_file as load_params_file
+
+__all__ = ["Dataset", "DatasetError", "ImportOptions", "dataset_from_solution", "import_record", "importing",
+           "initial_state", "load_dataset", "load_params_file", "make_meta", "save_dataset"]

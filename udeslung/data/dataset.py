@@ -69,6 +69,12 @@ from ..errors import ConfigError, DataError, DataWarning
 from ..files import atomic_open
 from ..system.params import _FIELDS, SystemParams
 
+__all__ = ["BOUNDS", "CABLE_SHAPE", "CHORD_MAX_FACTOR", "CHORD_MAX_SLACK", "CHORD_MIN_FACTOR", "Dataset",
+           "DatasetError", "FORMAT_VERSION", "MAX_BYTES", "MAX_SAMPLES", "MOVING_M", "NpyHeader", "OPTIONAL",
+           "QUAT_NORM_TOL", "RATE_HZ", "REQUIRED", "RESOLVED", "VELOCITY_RATIO", "VELOCITY_STRIDE_S",
+           "check_bounds", "check_plausible", "dataset_from_solution", "initial_state", "load_dataset",
+           "make_meta", "npz_headers", "save_dataset", "too_large_hint"]
+
 FORMAT_VERSION = 1
 
 _BODY = ("pos", "vel", "quat", "omega")

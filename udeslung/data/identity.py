@@ -13,6 +13,8 @@ import numpy as np
 
 from .dataset import CABLE_SHAPE, OPTIONAL, REQUIRED, Dataset
 
+__all__ = ["dataset_sha256"]
+
 
 def dataset_sha256(ds: Dataset) -> str:
     """Hex SHA-256 of every array of `ds` (name, dtype, shape and little-endian bytes,

@@ -12,3 +12,6 @@ from .mujoco_scene import closed_loop_reference as closed_loop_reference
 from .mujoco_scene import mujoco_record as mujoco_record
 from .mujoco_scene import start_state as start_state
 from .mujoco_scene import udeslung_counterpart as udeslung_counterpart
+
+__all__ = ["agreement", "build_scene", "closed_loop_reference", "mujoco_record", "start_state",
+           "udeslung_counterpart"]

@@ -58,6 +58,9 @@ from ..system.params import SystemParams
 from ..system.rotations import quat_to_rot, rot_to_quat
 from ..system.state import BodyState, SystemState
 
+__all__ = ["INTEGRATORS", "LINK_RADIUS", "LOOP_IMPEDANCE", "LOOP_SOLIMP", "SOLVER_TOLERANCE", "agreement",
+           "build_scene", "closed_loop_reference", "mujoco_record", "start_state", "udeslung_counterpart"]
+
 INTEGRATORS = ("Euler", "implicitfast", "RK4")
 LOOP_IMPEDANCE = 0.9999
 """Impedance of the loop-closing constraints (MuJoCo's largest): nearly hard."""

@@ -8,6 +8,8 @@ import math
 
 from ._style import FORMATS, new_figure, save
 
+__all__ = ["gradcheck_panels", "plot_fd_sweeps"]
+
 _STYLE = {"forward": ("o", "tab:blue"), "central": ("s", "tab:orange"), "five_point": ("^", "tab:green")}
 _DTYPE_LINE = {"float64": "-", "float32": "--"}
 

@@ -37,6 +37,10 @@ from .tensions import plot_end_tensions, plot_relative_motion, plot_tension_vs_m
 from .training import plot_loss
 from .trajectories import plot_position_error, plot_trajectories
 
+__all__ = ["KINDS", "MAX_DEPTH", "RecordFigureData", "RunFolderError", "folder_kind", "plot_folder",
+           "plot_gradcheck", "plot_sweep", "plot_train_run", "record_figure_data", "record_figures",
+           "train_figures"]
+
 KINDS = ("train", "sweep", "gradcheck", "collection")
 
 

@@ -9,6 +9,8 @@ import numpy as np
 
 from ._style import FORMATS, colour, finite_or_nan, new_figure, save
 
+__all__ = ["pick_instants", "plot_scene"]
+
 
 def pick_instants(t, count: int = 4) -> np.ndarray:
     """Indices of `count` samples of `t` (T,) at fractions 1/count, 2/count, …, 1 of the

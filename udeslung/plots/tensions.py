@@ -12,6 +12,8 @@ import numpy as np
 from ..errors import DataError
 from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_figure, save, windows
 
+__all__ = ["plot_end_tensions", "plot_relative_motion", "plot_tension_vs_mass"]
+
 
 def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=None,
                          model_tension=None, title: str = "", formats=FORMATS) -> list[str]:

@@ -6,6 +6,8 @@ import numpy as np
 from ..errors import DataError
 from ._style import FORMATS, new_figure, positive_or_nan, save
 
+__all__ = ["plot_loss", "stage_label"]
+
 
 def stage_label(phase: str, stage: int, horizon_s: float) -> str:
     """`direct` or `UDE stage k, horizon h s` for one history entry."""

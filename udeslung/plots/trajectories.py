@@ -10,6 +10,8 @@ import numpy as np
 
 from ._style import DATA, FORMATS, MODEL, colour, legend, new_figure, positive_or_nan, save, windows
 
+__all__ = ["plot_position_error", "plot_trajectories"]
+
 
 def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_pos=None,
                       pred_drone_pos=None, title: str = "", formats=FORMATS) -> list[str]:

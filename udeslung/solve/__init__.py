@@ -12,3 +12,6 @@ from .simulate import Solution as Solution
 from .simulate import simulate as simulate
 from .solvers import RK4 as RK4
 from .solvers import SolverConfig as SolverConfig
+
+__all__ = ["Integration", "RK4", "Solution", "SolverConfig", "StepGrid", "flat_term", "integrate", "rk4_step",
+           "simulate", "substep_grid"]

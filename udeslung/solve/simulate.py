@@ -15,6 +15,8 @@ from ..system.state import SystemState
 from ._integrate import check_substeps, integrate
 from .solvers import SolverConfig
 
+__all__ = ["Solution", "simulate"]
+
 
 class Solution(eqx.Module):
     """Result of `simulate` (arrays gain leading batch axes under `vmap`).

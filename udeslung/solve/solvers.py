@@ -21,6 +21,8 @@ from diffrax._solver.runge_kutta import AbstractERK, ButcherTableau
 from .._validate import integer, number
 from ..errors import ConfigError
 
+__all__ = ["ADJOINTS", "LOOPS", "METHODS", "RK4", "SolverConfig"]
+
 _RK4_TABLEAU = ButcherTableau(
     a_lower=(np.array([0.5]), np.array([0.0, 0.5]), np.array([0.0, 0.0, 1.0])),
     b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),

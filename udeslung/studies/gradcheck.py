@@ -35,6 +35,10 @@ from ..solve.solvers import METHODS, SolverConfig
 from ..system.presets import PRESETS
 from ..ude.problem import UDEProblem, adjoint_options, paper_ude_problem, train_direct
 
+__all__ = ["ADJOINT_NAMES", "Case", "CheckSettings", "DTYPES", "GradcheckConfig", "MAX_DEPTH", "MAX_SAMPLES",
+           "MAX_SEED", "MAX_STEPS", "MAX_WIDTH", "MIN_SAMPLES", "POINTS", "ProblemSettings",
+           "gradcheck_config", "load_gradcheck_config", "markdown_report", "run_gradcheck", "summary"]
+
 ADJOINT_NAMES = {"recursive": "reverse-checkpoint", "backsolve": "reverse-backsolve", "forward": "forward"}
 POINTS = ("random", "trained")
 DTYPES = ("float64", "float32")

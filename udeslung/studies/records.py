@@ -38,6 +38,9 @@ from ..solve.solvers import SolverConfig
 from ..system import presets
 from .sweep import cable_mass_sweep, closed_loop_record
 
+__all__ = ["DT", "DURATION", "FINE", "FLAT", "GROUPS", "MASS_TEST", "MASS_TRAIN", "SWEEP_BATCH",
+           "closed_loop", "flat", "group_names", "hover_wiggle", "ts", "write_records"]
+
 DT = 0.02
 DURATION = 2.5
 SWEEP_BATCH = 16

@@ -39,6 +39,10 @@ from ..system.params import SystemParams
 from ..system.rotations import rot_to_quat, vee
 from ..system.state import BodyState, SystemState
 
+__all__ = ["SweepResult", "cable_mass_sweep", "closed_loop_dataset", "closed_loop_record",
+           "closed_loop_setup", "controller_record", "fixed_substeps", "load_state", "run_members",
+           "sweep_chunks"]
+
 
 @dataclasses.dataclass(frozen=True)
 class SweepResult:

@@ -18,3 +18,7 @@ from .params import wrench_map as wrench_map
 from .presets import get_preset as get_preset
 from .state import BodyState as BodyState
 from .state import SystemState as SystemState
+
+__all__ = ["AbstractInputs", "Accelerations", "BodyState", "ConstantInputs", "FunctionInputs",
+           "SampledInputs", "SystemParams", "SystemState", "Wrenches", "attachment_points", "get_preset",
+           "presets", "rotations", "wrench_map"]

@@ -16,6 +16,9 @@ from jaxtyping import Array, Float
 from ..errors import ConfigError
 from .params import _concrete
 
+__all__ = ["AbstractInputs", "ConstantInputs", "FunctionInputs", "SampledInputs", "cubic_evaluate",
+           "hermite_coefficients", "not_a_knot_slopes", "spline_coefficients"]
+
 
 def _fail(cls: str, field: str, msg: str) -> None:
     raise ConfigError(" ".join(f"{cls}.{field}: {msg}".split()))  # one line (array reprs)

@@ -8,6 +8,9 @@ from .params import SystemParams
 from .rotations import matvec, rmatvec
 from .state import BodyState
 
+__all__ = ["Accelerations", "Wrenches", "add_cable_forces", "attachment_acceleration", "attachment_points",
+           "body_accelerations", "cable_wrench_on_load", "solve_spd3"]
+
 
 class Wrenches(eqx.Module):
     """Forces on the bodies, all in the **world** frame except moments (body frames).

@@ -14,6 +14,8 @@ from jaxtyping import Array, Float
 from ..errors import ConfigError
 from .rotations import hat
 
+__all__ = ["SystemParams", "wrench_map"]
+
 
 def _concrete(x) -> np.ndarray | None:
     """The value of `x` as NumPy, or None when it is traced (then we cannot check)."""

@@ -16,6 +16,8 @@ import numpy as np
 from ..errors import ConfigError
 from .params import SystemParams
 
+__all__ = ["PRESETS", "SEED_ATTACH", "get_preset", "ring", "rotortm", "seed", "x500"]
+
 SEED_ATTACH = np.array([[-0.42, -0.27, 0.0], [0.48, -0.27, 0.0], [-0.06, 0.55, 0.0]])
 
 

@@ -14,6 +14,9 @@ All functions broadcast over leading batch axes.
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+__all__ = ["hat", "matvec", "quat_derivative", "quat_mul", "quat_normalize", "quat_to_rot", "quat_to_rpy",
+           "rmatvec", "rot_to_quat", "rot_to_rpy", "rpy_to_quat", "rpy_to_rot", "vee"]
+
 
 def matvec(m: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
     """`m @ v` for (broadcast batches of) 3×3 matrices, as an elementwise product and

@@ -11,6 +11,8 @@ from jaxtyping import Array, Float, PyTree
 
 from .rotations import quat_to_rot
 
+__all__ = ["BodyState", "SystemState"]
+
 
 class BodyState(eqx.Module):
     """One rigid body, or a stack of them along leading axes.

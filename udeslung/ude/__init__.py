@@ -46,3 +46,13 @@ from .training import TrainingError as TrainingError
 from .training import TrainResult as TrainResult
 from .training import build_model as build_model
 from .training import train as train
+
+__all__ = ["ChannelScales", "CheckpointError", "LossStatic", "ModelFileError", "ModelSpec", "Normalisation",
+           "Samples", "TensionNetwork", "TrainConfig", "TrainResult", "Trainer", "TrainingError",
+           "UDEProblem", "Windows", "adjoint_options", "apply_mlp", "build_model", "cable_features",
+           "compare_with_baselines", "config_from_dict", "converged_beads", "evaluate_model",
+           "fit_channel_scales", "load_config", "load_model", "load_run_config", "make_samples",
+           "make_windows", "num_parameters", "paper_ude_problem", "predict_forces", "relative_motion",
+           "save_model", "split", "state_error", "state_error_loss", "tension_loss", "train", "train_direct",
+           "trainable_filter", "trajectory_loss", "trajectory_loss_terms", "ude_loss", "with_dense",
+           "zero_correction"]

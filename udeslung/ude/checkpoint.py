@@ -20,6 +20,9 @@ import equinox as eqx
 from ..errors import DataError
 from ..files import atomic_write
 
+__all__ = ["CHECKPOINT_VERSION", "CheckpointError", "MAGIC", "load_checkpoint", "read_header",
+           "save_checkpoint"]
+
 MAGIC = b"UDSLCKP1"
 CHECKPOINT_VERSION = 2
 

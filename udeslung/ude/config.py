@@ -68,6 +68,10 @@ from ..solve.solvers import SolverConfig
 from .data import CABLE_SHAPES, CHANNELS, INPUTS
 from .models import ModelSpec
 
+__all__ = ["DEFAULT_SOLVER", "FAILURE_POLICIES", "LossSection", "MODES", "OPTIMIZERS", "OptimizerSection",
+           "RUN_CONFIG", "RUN_INPUTS", "SCALES", "SCHEDULES", "TrainConfig", "TrainingSection",
+           "apply_overrides", "config_from_dict", "load_config", "load_run_config", "parse_override"]
+
 SCALES = ("auto", "prior", "spread")
 
 DEFAULT_SOLVER = {"method": "rk4", "dt": 0.01}

@@ -26,6 +26,10 @@ from ..system.inputs import AbstractInputs, cubic_evaluate, spline_coefficients
 from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
 
+__all__ = ["CABLE_SHAPES", "CHANNELS", "INPUTS", "Samples", "WindowController", "WindowInputs", "Windows",
+           "check_compatible", "has_cable_shape", "has_controller", "make_samples", "make_windows",
+           "record_states", "stack", "uses_cable_shape"]
+
 _BODY = ("pos", "vel", "quat", "omega")
 CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
 """State channels of a record: `load_pos`, …, `drone_omega` (dataset array names)."""

@@ -12,6 +12,8 @@ import dataclasses
 import itertools
 import math
 
+__all__ = ["FIGURES", "Member", "ensemble_spread", "members", "spread"]
+
 FIGURES = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse", "tension_load_rel_rmse",
            "final_loss")
 """The figures of a member's `metrics.json` an ensemble's spread is reported for."""

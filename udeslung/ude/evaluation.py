@@ -33,6 +33,10 @@ from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
 from .models import TensionNetwork, with_dense
 
+__all__ = ["BEAD_CANDIDATES", "compare_with_baselines", "converged_beads", "evaluate_model", "is_stateful",
+           "massless_lengths", "record_forces", "rollout_forces", "rollout_windows", "trajectory_errors",
+           "window_indices"]
+
 
 def _rollout_block(windows, model, solver, substeps):
     """`rollout` vmapped over a block of windows `(ts, target, inputs, params, cable)`."""

@@ -26,6 +26,9 @@ from ..system.params import SystemParams
 from ..system.rotations import matvec, rmatvec
 from ..system.state import SystemState
 
+__all__ = ["GROUPS", "Normalisation", "cable_features", "feature_names", "fit_normalisation",
+           "free_load_accelerations", "relative_motion"]
+
 GROUPS = ("r", "v", "a")
 
 

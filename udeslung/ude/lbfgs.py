@@ -30,6 +30,8 @@ import optax
 
 from ..errors import ConfigError
 
+__all__ = ["Evaluation", "LineSearchSettings", "StepInfo", "lbfgs_optimizer", "lbfgs_step", "strong_state"]
+
 
 @dataclasses.dataclass(frozen=True)
 class Evaluation:

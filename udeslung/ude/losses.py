@@ -45,6 +45,12 @@ from ..system.state import SystemState
 from .data import CHANNELS, Samples, Windows
 from .models import DENSE, TensionNetwork, with_dense
 
+__all__ = ["ChannelScales", "DEFAULT_CHANNELS", "DEFAULT_FLOORS", "FORCE_FLOOR", "FORCE_GROUPS", "LossStatic",
+           "TensionStatic", "batch_errors", "combine_errors", "correction_penalty", "fit_channel_scales",
+           "fit_prior_scales", "penalised_loss", "predict_forces", "resolved_weights", "rollout",
+           "rollout_forces_along", "start_cable", "substeps_for", "tension_loss", "tension_static",
+           "trajectory_loss", "trajectory_loss_terms", "window_errors", "with_forces"]
+
 DEFAULT_CHANNELS = CHANNELS
 
 

@@ -51,6 +51,11 @@ from ..system.kinematics import Wrenches
 from ..system.rotations import matvec
 from .features import Normalisation, cable_features
 
+__all__ = ["ACTIVATIONS", "AT_REST", "BEAD_FEATURES", "BEAD_POSITION_SCALE", "BEAD_SPEED_SCALE", "DENSE",
+           "ELEMENTWISE_MAX_WINDOWS", "KINDS", "ModelSpec", "OUTPUTS", "PHYSICS", "TensionNetwork",
+           "apply_mlp", "bead_features", "num_parameters", "split", "trainable_filter", "with_dense",
+           "zero_correction"]
+
 KINDS = ("massless", "massive")
 OUTPUTS = ("vector", "structured")
 PHYSICS = ("none", "elastic", "rigid", "chain")

@@ -36,6 +36,9 @@ from .losses import (
 )
 from .models import ModelSpec, TensionNetwork, split
 
+__all__ = ["UDEProblem", "adjoint_options", "paper_ude_problem", "state_error", "state_error_loss",
+           "train_direct", "ude_loss"]
+
 
 def state_error(pred: SystemState, target: SystemState):
     """Mean squared error over saved times and every drone and load state entry

@@ -23,6 +23,9 @@ from ..files import atomic_write
 from .features import Normalisation
 from .models import ModelSpec, TensionNetwork
 
+__all__ = ["MODEL_FORMAT", "MODEL_VERSION", "ModelFileError", "load_model", "model_to_bytes", "save_model",
+           "skeleton"]
+
 MODEL_FORMAT = "udeslung-tension-model"
 MODEL_VERSION = 1
 

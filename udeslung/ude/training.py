@@ -70,6 +70,9 @@ from .losses import (
 )
 from .models import TensionNetwork, split, zero_correction
 
+__all__ = ["CHECKPOINT", "TrainResult", "Trainer", "TrainingError", "build_model", "force_scale",
+           "init_opt_state", "make_optimizer", "split_in_time", "train", "training_features"]
+
 CHECKPOINT = "checkpoint.ckpt"
 
 

@@ -31,6 +31,11 @@ from ._signal import resample_linear as resample_linear
 from ._signal import slerp as slerp
 from ._signal import smooth_derivative as smooth_derivative
 
+__all__ = ["Channel", "FORMATS", "ImportOptions", "MappingEntry", "UNITS", "assemble", "column_names",
+           "convert_frames", "import_record", "load_params_file", "omega_from_quats", "params_from_config",
+           "parse_mapping", "read_csv", "read_mapped", "resample_cubic", "resample_linear", "slerp",
+           "smooth_derivative"]
+
 FORMATS = ("csv", "npz", "hdf5")
 
 
