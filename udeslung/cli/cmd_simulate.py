@@ -29,15 +29,20 @@ CABLE_MODELS = {"rigid": RigidCable, "elastic": ElasticCable}
 
 
 def add_arguments(p):
-    p.add_argument("--preset", choices=sorted(PRESETS), default="seed")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="seed",
+                   help="the system: drones, load and cables (default seed: the paper's)")
     p.add_argument("--trajectory", choices=sorted(TRAJECTORIES), default="hover-then-circle",
                    help="load reference flown with its exact flatness inputs (rigid cables; "
                         "elastic cables: hover only). Default hover-then-circle: r = 2 m, 5 m/s, 2 s ramp")
-    p.add_argument("--cable-model", choices=sorted(CABLE_MODELS), default="rigid")
+    p.add_argument("--cable-model", choices=sorted(CABLE_MODELS), default="rigid",
+                   help="rigid: inextensible massless cables (default); elastic: massless springs")
     p.add_argument("--data", help="replay this dataset's inputs (cubic interpolation) from its first state")
-    p.add_argument("--solver", choices=METHODS, default="tsit5")
-    p.add_argument("--rtol", type=positive_float("rtol"), default=1e-8)
-    p.add_argument("--atol", type=positive_float("atol"), default=1e-10)
+    p.add_argument("--solver", choices=METHODS, default="tsit5",
+                   help="tsit5: adaptive (default); rk4: fixed step (--step)")
+    p.add_argument("--rtol", type=positive_float("rtol"), default=1e-8,
+                   help="tsit5's relative tolerance (default 1e-8)")
+    p.add_argument("--atol", type=positive_float("atol"), default=1e-10,
+                   help="tsit5's absolute tolerance (default 1e-10)")
     p.add_argument("--step", type=positive_float("step"), default=1e-3,
                    help="fixed step for --solver rk4 (s)")
     p.add_argument("--duration", type=positive_float("duration"), default=None,

@@ -52,7 +52,8 @@ def add_arguments(p):
                    help="load trajectory (default circle: the paper's, r = 2 m at 5 m/s)")
     p.add_argument("--cable-mass", required=True,
                    help="kg per cable: START:STOP:COUNT (inclusive) or a comma list, e.g. 0:0.3:64")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="seed")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="seed",
+                   help="the system: drones, load and cables (default seed: the paper's)")
     p.add_argument("--radius", type=positive_float("radius"), help="circle radius, m")
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed", type=positive_float("speed"), help="circle speed, m/s")
@@ -64,8 +65,10 @@ def add_arguments(p):
     p.add_argument("--solver", choices=("rk4", "tsit5"), default="rk4",
                    help="rk4: fixed step (default, fastest under vmap); tsit5: adaptive")
     p.add_argument("--step", type=positive_float("step"), default=1e-3, help="rk4 step, s (default 1e-3)")
-    p.add_argument("--rtol", type=positive_float("rtol"), default=1e-6)
-    p.add_argument("--atol", type=positive_float("atol"), default=1e-8)
+    p.add_argument("--rtol", type=positive_float("rtol"), default=1e-6,
+                   help="tsit5's relative tolerance (default 1e-6)")
+    p.add_argument("--atol", type=positive_float("atol"), default=1e-8,
+                   help="tsit5's absolute tolerance (default 1e-8)")
     p.add_argument("--min-bead-mass", type=positive_float("min-bead-mass"),
                    help="bead inertia floor, kg (default: the RK4 stability floor for --step, "
                         "1e-3 for tsit5)")
