@@ -5,6 +5,7 @@ import dataclasses
 import json
 import logging
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -168,6 +169,17 @@ def test_an_update_to_non_finite_parameters_stops_training(records, tmp_path, mo
     with pytest.raises(TrainingError, match=r"iteration 0: the update made the parameters non-finite"):
         train(_cfg(mode="direct", iterations=1, checkpoint_every=1), records, run_dir=str(tmp_path / "r"))
     assert not os.path.exists(tmp_path / "r" / "model.eqx")
+
+
+def test_progress_states_the_rate_the_time_so_far_and_the_time_to_go(records):
+    said = []
+    train(_cfg(mode="direct", iterations=4, checkpoint_every=4), records, progress=said.append,
+          progress_every=2)
+    lines = [m for m in said if m.startswith("iteration ")]
+    assert len(lines) == 2, said
+    head = r"^iteration {}/4 \[direct\] loss \S+  \([0-9.]+ s/it, \d+ s elapsed"
+    assert re.search(head.format(2) + r", about \d+ s to go\)$", lines[0]), lines[0]
+    assert re.search(head.format(4) + r"\)$", lines[1]), lines[1]
 
 
 def test_nan_in_data_or_parameters_is_a_clear_error(records, tmp_path):

@@ -488,7 +488,7 @@ class Trainer:
         restored = (opt_state, header.get("opt_phase")) if resume else None
         step_ctx = None
         last_loss = history[-1]["loss"] if history else float("nan")
-        t_iter = time.perf_counter()
+        t_iter, it_said = time.perf_counter(), it
         lbfgs = _is_lbfgs(cfg)
         current = None  # L-BFGS: the loss and gradient at `params` (recomputed after a change of problem)
         while it < self.total:
@@ -580,10 +580,12 @@ class Trainer:
                     best_params = params
             if it % self.progress_every == 0 or it == self.total:
                 now = time.perf_counter()
+                per = (now - t_iter) / max(1, it - it_said)  # the recent rate (s per iteration)
+                to_go = f", about {(self.total - it) * per:.0f} s to go" if it < self.total else ""
                 self.progress(f"iteration {it}/{self.total} [{phase}"
                               + (f", horizon {entry['horizon_s']:.3g} s" if phase == "ude" else "")
-                              + f"] loss {loss:.4e}  ({(now - t_iter) / self.progress_every:.3f} s/it)")
-                t_iter = now
+                              + f"] loss {loss:.4e}  ({per:.3f} s/it, {now - t_start:.0f} s elapsed{to_go})")
+                t_iter, it_said = now, it
             stop = self.should_stop()
             if it % tr.checkpoint_every == 0 or it == self.total or stop:
                 if not _is_finite(params):  # the last update is checked by no later loss
