@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -131,6 +132,10 @@ def test_threads_change_no_number_and_progress_stays_in_order(small_sweep):
         np.testing.assert_array_equal(two.arrays[k], one.arrays[k], err_msg=k)
     np.testing.assert_array_equal(two.num_steps, one.num_steps)
     assert [m.split(" (")[0] for m in said[2]] == [f"sweep: {k}/5 members" for k in (2, 4, 5)]
+    # the rate and the time to go, from the rounds after the first (which compiles)
+    assert "members/s" not in said[1][0], said[1]
+    assert re.search(r", [0-9.]+ members/s, about \d+ s to go$", said[1][1]), said[1]
+    assert re.search(r", [0-9.]+ members/s$", said[1][2]), said[1]
     # a part of the sweep (chunks 2 and 0, as a process's share or a resumed sweep's rest):
     # those chunks' members, named by `index`, each round handed over as it is solved
     rounds = []

@@ -369,7 +369,7 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                            settings=settings, reference=reference, gains=gains,
                            index=None if whole else idx)
 
-    done = 0
+    done, first, t_first = 0, 0, 0.0
     if not collect and on_round is None:
         raise ConfigError("cable_mass_sweep: collect=False needs on_round (else nothing is kept)")
     for r, sol in enumerate(map_in_order(solve, rounds, threads, "udeslung-sweep")):
@@ -381,8 +381,13 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                               time.perf_counter() - t_wall))
         if progress is not None:
             el = time.perf_counter() - t_wall
+            rate = (done - first) / (el - t_first) if r > 0 and el > t_first else None  # after the compile
+            to_go = f", about {(index.size - done) / rate:.0f} s to go" if rate and done < index.size else ""
             progress(f"sweep: {done}/{index.size} members ({r + 1}/{len(rounds)} rounds of {D} "
-                     f"chunk{'s' if D > 1 else ''}), {el:.1f} s")
+                     f"chunk{'s' if D > 1 else ''}), {el:.1f} s"
+                     + (f", {rate:.1f} members/s{to_go}" if rate else ""))
+        if r == 0:
+            first, t_first = done, time.perf_counter() - t_wall
     if not collect:
         return None
     return assemble(out, index, time.perf_counter() - t_wall, whole=chunks == list(range(len(every))))
