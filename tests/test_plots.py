@@ -189,6 +189,24 @@ def test_windowed_predictions(tmp_path):
     np.testing.assert_array_equal(k, [0, 3, 5, 3, 5])
 
 
+def test_without_a_path_a_plot_returns_its_figure_and_writes_nothing(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from udeslung.plots import plot_loss, plot_position_error, plot_trajectories, save
+
+    monkeypatch.chdir(tmp_path)
+    t = np.linspace(0.0, 1.0, 11)
+    load = np.stack([np.cos(t), np.sin(t), 0 * t], -1)
+    drones = load[:, None, :] + np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 1.0]])[None]
+    hist = [{"iteration": i, "loss": 1.0 / (i + 1), "phase": "direct", "stage": -1, "horizon_s": 0.0}
+            for i in range(3)]
+    figs = [plot_loss(hist), plot_trajectories(t, load, drones),
+            plot_position_error(t[None, 1:], np.full((1, 10), 1e-3), np.full((1, 10, 2), 2e-3))]
+    assert all(isinstance(f, Figure) and f.axes for f in figs)
+    assert os.listdir(tmp_path) == []
+    assert save(figs[0], str(tmp_path / "later"), ("png",)) == [str(tmp_path / "later.png")]
+
+
 def test_loss_figure_with_stages_and_a_skipped_batch(tmp_path):
     from udeslung.plots import plot_loss
 

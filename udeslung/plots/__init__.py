@@ -1,9 +1,12 @@
 """Figures (matplotlib; PNG and PDF): the presentation layer used by the CLI.
 
-The library core never imports this package. Every function takes arrays or plain
-data (shapes and units in its docstring) and a path stem, and writes
-`stem.png` / `stem.pdf` through `_style.save`; `run.plot_folder` regenerates every
-figure of a run folder (`udeslung plot RUN_DIR`).
+The library core never imports this package. Every `plot_*` function takes arrays or
+plain data (shapes and units in its docstring) and a path stem: given one, it writes
+`stem.png` / `stem.pdf` through `_style.save` and returns the paths written; without
+one (`path=None`, the default) it writes nothing and returns the
+`matplotlib.figure.Figure`, to show in a notebook or restyle (`save(fig, stem)` writes
+it later). `run.plot_folder` regenerates every figure of a run folder (`udeslung plot
+RUN_DIR`).
 """
 
 from ._style import FORMATS as FORMATS

@@ -6,6 +6,8 @@ Takes the JSON-ready dicts of `udeslung.gradcheck.check_gradients` (the report
 
 import math
 
+from matplotlib.figure import Figure
+
 from ._style import FORMATS, new_figure, save
 
 __all__ = ["gradcheck_panels", "plot_fd_sweeps"]
@@ -25,7 +27,8 @@ def gradcheck_panels(report: dict) -> list[tuple[str, dict, list[dict]]]:
     return panels
 
 
-def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str, formats=FORMATS) -> list[str]:
+def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None = None,
+                   formats=FORMATS) -> list[str] | Figure:
     """One panel per `(title, fd_sweep, ad_rows)`: relative L2 error of each FD
     scheme against the reference versus the step h (log–log, dimensionless h in the
     flattened parameter space), float64 solid and float32 dashed, the best step of
@@ -65,4 +68,4 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str, format
     handles, labels = axes.flat[0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), 2 * cols), fontsize=8)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)

@@ -6,6 +6,7 @@ Arrays in (world frame, metres, z up), file out. Axes have equal scale.
 """
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from ._style import FORMATS, colour, finite_or_nan, new_figure, save
 
@@ -21,9 +22,9 @@ def pick_instants(t, count: int = 4) -> np.ndarray:
     return np.unique(np.round(np.arange(1, count + 1) / count * (T - 1)).astype(int))
 
 
-def plot_scene(times, load_pos, attach_pos, drone_pos, path, *, beads=None, load_path=None,
+def plot_scene(times, load_pos, attach_pos, drone_pos, path=None, *, beads=None, load_path=None,
                drone_path=None, pred_attach_pos=None, pred_drone_pos=None, title: str = "",
-               formats=FORMATS) -> list[str]:
+               formats=FORMATS) -> list[str] | Figure:
     """The system at K instants in one 3-D view.
 
     - `times` (K,) s (labels); `load_pos` (K, 3) m; `attach_pos` (K, n, 3) m (the
@@ -88,4 +89,4 @@ def plot_scene(times, load_pos, attach_pos, drone_pos, path, *, beads=None, load
     ax.set_zlabel("z (m)")
     ax.legend(fontsize=7, loc="upper left")
     ax.set_title((title + "\n" if title else "") + "world frame, z up, equal axis scale", fontsize=9)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)

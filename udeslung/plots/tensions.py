@@ -8,6 +8,7 @@ load, in the **load body frame** (`r_i = R_Lᵀ (x_i − p_i)`, the network's in
 """
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from ..errors import DataError
 from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_figure, save, windows
@@ -15,8 +16,8 @@ from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_fig
 __all__ = ["plot_end_tensions", "plot_relative_motion", "plot_tension_vs_mass"]
 
 
-def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=None,
-                         model_tension=None, title: str = "", formats=FORMATS) -> list[str]:
+def plot_relative_motion(t, rel, path=None, *, tension=None, pred_t=None, pred_rel=None,
+                         model_tension=None, title: str = "", formats=FORMATS) -> list[str] | Figure:
     """Relative position x/y/z (three rows) and cable tension (bottom row), data as
     points and model as lines, one colour per cable.
 
@@ -55,11 +56,11 @@ def plot_relative_motion(t, rel, path, *, tension=None, pred_t=None, pred_rel=No
     legend(fig, n, model=", ".join(models) or None)
     fig.suptitle((title + "\n" if title else "")
                  + "drone minus attachment point (load frame) and cable tension", fontsize=10)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)
 
 
-def plot_end_tensions(t, drone_end, load_end, path, *, model_t=None, model_drone_end=None,
-                      model_load_end=None, title: str = "", formats=FORMATS) -> list[str]:
+def plot_end_tensions(t, drone_end, load_end, path=None, *, model_t=None, model_drone_end=None,
+                      model_load_end=None, title: str = "", formats=FORMATS) -> list[str] | Figure:
     """Drone-end and load-end force magnitudes of every cable and their difference
     (which is zero for a massless cable): data as points, model as lines.
 
@@ -90,10 +91,11 @@ def plot_end_tensions(t, drone_end, load_end, path, *, model_t=None, model_drone
     axes[-1].set_xlabel("t (s)")
     fig.suptitle((title + "\n" if title else "") + "cable force at both ends (cables with mass)",
                  fontsize=10)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)
 
 
-def plot_tension_vs_mass(members: list[dict], path, *, title: str = "", formats=FORMATS) -> list[str]:
+def plot_tension_vs_mass(members: list[dict], path=None, *, title: str = "",
+                         formats=FORMATS) -> list[str] | Figure:
     """Tension against cable mass from a sweep (`udeslung sweep`'s `summary.json`
     `members` rows: `cable_mass` kg, `success`, `drone_end_mean`/`_max`,
     `load_end_mean`/`_max` N over time and cables, `end_difference_mean` N,
@@ -137,4 +139,4 @@ def plot_tension_vs_mass(members: list[dict], path, *, title: str = "", formats=
         axes[0].legend(fontsize=7, ncol=2, loc="best")
     fig.suptitle((title + "\n" if title else "") + "closed-loop lumped-cable sweep over cable mass",
                  fontsize=10)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)

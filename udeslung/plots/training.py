@@ -2,6 +2,7 @@
 (paper Fig. 6, 7)."""
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from ..errors import DataError
 from ._style import FORMATS, new_figure, positive_or_nan, save
@@ -16,7 +17,7 @@ def stage_label(phase: str, stage: int, horizon_s: float) -> str:
     return f"UDE stage {stage}, horizon {horizon_s:.3g} s"
 
 
-def plot_loss(history: list[dict], path, *, title: str = "", formats=FORMATS) -> list[str]:
+def plot_loss(history: list[dict], path=None, *, title: str = "", formats=FORMATS) -> list[str] | Figure:
     """Loss against iteration (log scale), one colour per phase / curriculum stage,
     dashed vertical lines where a new stage starts.
 
@@ -49,4 +50,4 @@ def plot_loss(history: list[dict], path, *, title: str = "", formats=FORMATS) ->
     final = loss[np.isfinite(loss)]
     ax.set_title(title or (f"loss history: {len(history)} iterations"
                            + (f", final {final[-1]:.3g}" if final.size else "")), fontsize=9)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)

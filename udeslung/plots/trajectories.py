@@ -7,14 +7,15 @@ windows (`(W, H+1, …)` with times `(W, H+1)`), drawn as separate line pieces.
 """
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from ._style import DATA, FORMATS, MODEL, colour, legend, new_figure, positive_or_nan, save, windows
 
 __all__ = ["plot_position_error", "plot_trajectories"]
 
 
-def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_pos=None,
-                      pred_drone_pos=None, title: str = "", formats=FORMATS) -> list[str]:
+def plot_trajectories(t, load_pos, drone_pos, path=None, *, pred_t=None, pred_load_pos=None,
+                      pred_drone_pos=None, title: str = "", formats=FORMATS) -> list[str] | Figure:
     """Load (left) and drone (right) positions per component x/y/z (rows): data as
     points, prediction as lines.
 
@@ -53,11 +54,11 @@ def plot_trajectories(t, load_pos, drone_pos, path, *, pred_t=None, pred_load_po
     legend(fig, n, "drone", model="model rollout" if has_pred else None)
     if title:
         fig.suptitle(title, fontsize=10)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)
 
 
-def plot_position_error(t, load_err, drone_err, path, *, title: str = "",
-                        formats=FORMATS) -> list[str]:
+def plot_position_error(t, load_err, drone_err, path=None, *, title: str = "",
+                        formats=FORMATS) -> list[str] | Figure:
     """Euclidean position error of the prediction over time, log scale.
 
     - `t` (T,) or (W, H) s; `load_err` (T,) or (W, H) m (|x̂_L − x_L|);
@@ -81,4 +82,4 @@ def plot_position_error(t, load_err, drone_err, path, *, title: str = "",
     ax.grid(True, which="both", alpha=0.3)
     fig.legend(fontsize=7, ncol=n + 1, loc="outside lower center")
     ax.set_title(title or "prediction error (world frame, Euclidean)", fontsize=9)
-    return save(fig, path, formats)
+    return fig if path is None else save(fig, path, formats)
