@@ -4,7 +4,9 @@ RUN_DIR receives: `config.json` (the resolved configuration, and under `inputs` 
 path, size and SHA-256 of every file read), `checkpoint.ckpt` (model, optimiser and PRNG
 state, counters, loss history, the records' SHA-256), `model.json` + `model.eqx` (the
 trained network), `history.json` and `history.csv` (loss per iteration), `metrics.json`
-and `loss.png`, `rollout.png`; every file written atomically (`udeslung.files`). SIGINT
+and `loss.png`, `rollout.png`, every one written atomically (`udeslung.files`); with
+`--tensorboard` also TensorBoard event files in `tensorboard/`, appended as training
+goes (a view of `history.csv` for TensorBoard, not a record to resume from). SIGINT
 saves a checkpoint and stops (exit 130); `--resume` continues from the checkpoint
 bit-identically.
 
@@ -36,6 +38,10 @@ def add_arguments(p):
     p.add_argument("--iterations", type=int, help="= --set training.iterations=N")
     p.add_argument("--seed", type=int, help="= --set seed=S")
     p.add_argument("--progress-every", type=int, default=10, help="progress line every K iterations")
+    p.add_argument("--tensorboard", action="store_true",
+                   help="also log every iteration's loss (and selection score) as TensorBoard event files in "
+                        "RUN_DIR/tensorboard/ (the optional extra tensorboard: pip install "
+                        "'udeslung[tensorboard]'); the run's history.csv holds the same numbers")
     add_format_argument(p)
     from ._ensemble import add_ensemble_arguments
 
@@ -136,6 +142,12 @@ def check_run(args, cfg, run_dir: str, resume: bool) -> None:
     from ._common import prepare_output, warn
 
     figure_formats(args)  # a bad --format fails before training, not after it
+    if args.tensorboard:
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboardX") is None:
+            raise UserError("--tensorboard: needs the optional extra tensorboard (pip install "
+                            "'udeslung[tensorboard]', which brings tensorboardX)")
     if args.progress_every < 1:
         raise UserError(f"--progress-every: must be >= 1, got {args.progress_every}")
     inputs = ([("CONFIG", args.config)] + [("data.train", p) for p in cfg.train]
@@ -185,11 +197,20 @@ def train_run(args, cfg, run_dir: str, resume: bool, should_stop, say) -> dict |
     if not resume:
         write_json(os.path.join(run_dir, "config.json"),
                    {**cfg.to_dict(), RUN_INPUTS: _identities(cfg, args.config)})
+    log = None
+    if args.tensorboard:
+        from ..ude.tensorboard import TensorBoardLog
+
+        log = TensorBoardLog(os.path.join(run_dir, "tensorboard"))
     trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=say, should_stop=should_stop,
-                      progress_every=args.progress_every, validation=validation)
+                      progress_every=args.progress_every, validation=validation, on_iteration=log)
     say(f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/{cfg.model.physics}) on "
         f"{len(datasets)} record(s), {trainer.total} iterations")
-    result = trainer.run(resume=resume, allow_data_change=args.allow_data_change)
+    try:
+        result = trainer.run(resume=resume, allow_data_change=args.allow_data_change)
+    finally:
+        if log is not None:
+            log.close()
     write_json(os.path.join(run_dir, "history.json"), result.history)
     write_history_csv(os.path.join(run_dir, "history.csv"), result.history)
     if result.interrupted:

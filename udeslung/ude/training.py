@@ -268,12 +268,16 @@ class Trainer:
     every iteration (SIGINT): the run then saves a checkpoint and returns with
     `interrupted=True`. `init_model`: the network to start from (its `spec` must be
     `cfg.model`) instead of a fresh one from `cfg.seed` (`build_model`).
+    `on_iteration(entry)` is called after every iteration with its history entry (a
+    dict: `iteration`, `phase`, `stage`, `horizon_s`, `loss`, and `selection` where the
+    selection set was scored), e.g. `udeslung.ude.tensorboard.TensorBoardLog`.
     """
 
     def __init__(self, cfg: TrainConfig, datasets: list[Dataset], run_dir: str | None = None,
                  progress: Callable[[str], None] | None = None,
                  should_stop: Callable[[], bool] | None = None, progress_every: int = 10,
-                 init_model: TensionNetwork | None = None, validation: list[Dataset] | None = None):
+                 init_model: TensionNetwork | None = None, validation: list[Dataset] | None = None,
+                 on_iteration: Callable[[dict], None] | None = None):
         if init_model is not None and init_model.spec != cfg.model:
             raise ConfigError(f"init_model: its spec {init_model.spec} is not the config's model {cfg.model}")
         self.init_model = init_model
@@ -292,6 +296,7 @@ class Trainer:
             self.validation, self.selection_on = None, "the training windows of the last horizon"
         self.run_dir = run_dir  # made when the run starts (`run`)
         self.progress = progress or (lambda msg: None)
+        self.on_iteration = on_iteration or (lambda entry: None)
         self.should_stop = should_stop or (lambda: False)
         self.progress_every = progress_every
         tr = cfg.training
@@ -578,6 +583,7 @@ class Trainer:
                 if score < selection["best"]:
                     selection.update(best=score, best_iteration=it)
                     best_params = params
+            self.on_iteration(entry)
             if it % self.progress_every == 0 or it == self.total:
                 now = time.perf_counter()
                 per = (now - t_iter) / max(1, it - it_said)  # the recent rate (s per iteration)
