@@ -595,3 +595,12 @@ def test_a_worker_dies_with_the_reproduce_process_that_started_it(tmp_path):
             alive = False
         time.sleep(0.1)
     assert not alive, "the worker outlived the process that started it"
+
+
+def test_a_step_is_shown_as_the_user_would_type_it():
+    from udeslung.cli.cmd_reproduce import shown_command
+
+    subs = {"out": "/abs/runs/x", "configs": "/site/udeslung/studies/configs"}
+    ran = "udeslung --quiet train /site/udeslung/studies/configs/a.toml --out /abs/runs/x/a --set 'k=[1, 2]'"
+    shown = shown_command(ran, subs, "runs/x")
+    assert shown == "udeslung train CONFIGS/a.toml --out runs/x/a --set 'k=[1, 2]'"

@@ -171,6 +171,14 @@ def _step_argv(step, mode, subs, quiet: bool) -> tuple[list[str], str]:
     return argv, command
 
 
+def shown_command(command: str, subs: dict, out_as_given: str) -> str:
+    """A step's command as its progress line shows it: the output folder as the user gave
+    it, the plan's folder as `CONFIGS`, without the `--quiet` the runner adds
+    (`summary.json` and `report.md` keep the command as it ran)."""
+    shown = command.replace(subs["out"], out_as_given).replace(subs["configs"], "CONFIGS")
+    return shown.replace("udeslung --quiet ", "udeslung ", 1)
+
+
 def _script_env() -> dict:
     """The environment of a `python SCRIPT` step: the persistent compilation cache of
     the `udeslung` commands (`_common.cache_dir`), through JAX's environment variables."""
@@ -265,6 +273,7 @@ def run(args) -> int:
             for fig in _fmt(s.get("figures", []), subs):
                 published_path(fig, out, docs, f"plan {plan_path}: step {s['name']!r}")
     os.makedirs(out, exist_ok=True)
+    progress(args, f"the plan {plan_path}; its configurations (CONFIGS below): {subs['configs']}")
     t_all = time.perf_counter()
     revision = _git_revision()  # of the code that runs, not of a checkout changed meanwhile
     quiet = getattr(args, "quiet", False)
@@ -422,7 +431,7 @@ def _run_sequential(args, steps, mode, subs, quiet):
             results.append(rec)
             _say(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})", error=True)
             continue
-        progress(args, f"[{k}/{len(steps)}] {name}: {rec['command']}")
+        progress(args, f"[{k}/{len(steps)}] {name}: {shown_command(rec['command'], subs, args.out)}")
         t0 = time.perf_counter()
         code = _run_here(argv)
         _finish(rec, step, code, time.perf_counter() - t0, subs)
@@ -521,7 +530,8 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 worker.submit(name, argv, log_path)
                 relay.start(name, log_path)
                 pending.remove(step)
-                progress(args, f"{tag(name)}: started ({command}; log {log_path})")
+                progress(args, f"{tag(name)}: started ({shown_command(command, subs, args.out)}; log "
+                               f"{os.path.join(args.out, os.path.relpath(log_path, out))})")
             if not running:
                 continue
             try:
