@@ -207,6 +207,27 @@ def test_without_a_path_a_plot_returns_its_figure_and_writes_nothing(tmp_path, m
     assert save(figs[0], str(tmp_path / "later"), ("png",)) == [str(tmp_path / "later.png")]
 
 
+def test_a_near_constant_panel_spans_its_physical_floor_and_a_moving_one_its_motion():
+    from udeslung.plots import plot_end_tensions, plot_trajectories
+    from udeslung.plots._style import FORCE_FLOOR_N, POSITION_FLOOR_M
+
+    t = np.linspace(0.0, 1.0, 11)
+    load = np.stack([np.cos(t), np.sin(t), 1e-11 * np.sin(40 * t)], -1)  # z: rounding jitter only
+    drones = load[:, None, :] + np.array([[0.0, 0.0, 1.0], [0.5, 0.0, 1.0]])[None]
+    axes = plot_trajectories(t, load, drones).axes[:6]
+    spans = [np.ptp(ax.get_ylim()) for ax in axes]
+    assert min(spans) >= POSITION_FLOOR_M * (1 - 1e-9), spans
+    z_load = axes[4]  # row z, load column
+    assert np.ptp(z_load.get_ylim()) == pytest.approx(POSITION_FLOOR_M)
+    assert not z_load.yaxis.get_major_formatter().get_useOffset()  # no "1e-11 + ..." label
+    assert 0.4 < np.ptp(axes[0].get_ylim()) < 1.0  # load x moves 0.46 m: its own range
+    force = np.full((11, 2), 2.0) + 1e-12 * np.arange(11)[:, None]
+    diff = plot_end_tensions(t, force, force).axes[2]  # drone end − load end: zero
+    assert FORCE_FLOOR_N * (1 - 1e-9) <= np.ptp(diff.get_ylim()) <= 2 * FORCE_FLOOR_N
+    drone_end = plot_end_tensions(t, force, force).axes[0]  # 2 N with 1e-11 N of rounding
+    assert np.ptp(drone_end.get_ylim()) == pytest.approx(FORCE_FLOOR_N)
+
+
 def test_loss_figure_with_stages_and_a_skipped_batch(tmp_path):
     from udeslung.plots import plot_loss
 

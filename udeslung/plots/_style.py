@@ -66,6 +66,24 @@ def save(fig: Figure, path_stem: str, formats=FORMATS) -> list[str]:
     return written
 
 
+POSITION_FLOOR_M = 0.1
+"""The smallest y-range of a position panel, m: a component that hardly moves is drawn
+flat over 10 cm, not autoscaled until its last bits look like motion."""
+FORCE_FLOOR_N = 0.1
+"""The smallest y-range of a force panel, N."""
+
+
+def span_at_least(ax, floor: float) -> None:
+    """Widen the y-range of `ax` (linear scale) to at least `floor` about its centre,
+    with no offset label: a near-constant series reads as constant."""
+    lo, hi = ax.get_ylim()
+    if not (np.isfinite(lo) and np.isfinite(hi)) or hi - lo >= floor:
+        return
+    mid = 0.5 * (lo + hi)
+    ax.set_ylim(mid - 0.5 * floor, mid + 0.5 * floor)
+    ax.ticklabel_format(axis="y", useOffset=False)
+
+
 def finite_or_nan(x) -> np.ndarray:
     """`x` as a float array with every non-finite value replaced by NaN (a gap)."""
     x = np.array(x, dtype=float)

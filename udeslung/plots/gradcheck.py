@@ -33,8 +33,9 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None 
     scheme against the reference versus the step h (log–log, dimensionless h in the
     flattened parameter space), float64 solid and float32 dashed, the best step of
     each curve circled; AD methods as horizontal lines (float64). `fd_sweep` is
-    `report["fd_sweep"]`, `ad_rows` the report's method rows. Writes `path` as PNG
-    and PDF (a `.png` suffix on `path` is kept for the PNG); returns the paths."""
+    `report["fd_sweep"]`, `ad_rows` the report's method rows. With `path`, writes it
+    as PNG and PDF (a `.png` suffix on `path` is dropped) and returns the paths; without,
+    returns the `Figure`."""
     n = max(1, len(panels))
     cols = min(3, n)
     rows = math.ceil(n / cols)

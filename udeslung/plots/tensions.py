@@ -11,7 +11,20 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import DataError
-from ._style import DATA, FORMATS, MODEL, colour, finite_or_nan, legend, new_figure, save, windows
+from ._style import (
+    DATA,
+    FORCE_FLOOR_N,
+    FORMATS,
+    MODEL,
+    POSITION_FLOOR_M,
+    colour,
+    finite_or_nan,
+    legend,
+    new_figure,
+    save,
+    span_at_least,
+    windows,
+)
 
 __all__ = ["plot_end_tensions", "plot_relative_motion", "plot_tension_vs_mass"]
 
@@ -42,6 +55,7 @@ def plot_relative_motion(t, rel, path=None, *, tension=None, pred_t=None, pred_r
                     ax.plot(tw, rw[:, i, c], color=colour(i), **MODEL)
         ax.set_ylabel(f"r {'xyz'[c]} (m)")
         ax.grid(True, alpha=0.3)
+        span_at_least(ax, POSITION_FLOOR_M)
     ax = axes[3]
     for i in range(n):
         if tension is not None:
@@ -51,6 +65,7 @@ def plot_relative_motion(t, rel, path=None, *, tension=None, pred_t=None, pred_r
     ax.set_ylabel("tension at drone (N)")
     ax.set_xlabel("t (s)")
     ax.grid(True, alpha=0.3)
+    span_at_least(ax, FORCE_FLOOR_N)
     models = [m for m, on in (("model rollout (r)", pred_t is not None),
                               ("model at recorded states (tension)", model_tension is not None)) if on]
     legend(fig, n, model=", ".join(models) or None)
@@ -87,6 +102,7 @@ def plot_end_tensions(t, drone_end, load_end, path=None, *, model_t=None, model_
                 ax.plot(mt, model[:, i], color=colour(i), **MODEL)
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
+        span_at_least(ax, FORCE_FLOOR_N)
     legend(fig, n, model="model" if has_model else None)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle((title + "\n" if title else "") + "cable force at both ends (cables with mass)",

@@ -9,7 +9,19 @@ windows (`(W, H+1, …)` with times `(W, H+1)`), drawn as separate line pieces.
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._style import DATA, FORMATS, MODEL, colour, legend, new_figure, positive_or_nan, save, windows
+from ._style import (
+    DATA,
+    FORMATS,
+    MODEL,
+    POSITION_FLOOR_M,
+    colour,
+    legend,
+    new_figure,
+    positive_or_nan,
+    save,
+    span_at_least,
+    windows,
+)
 
 __all__ = ["plot_position_error", "plot_trajectories"]
 
@@ -22,7 +34,8 @@ def plot_trajectories(t, load_pos, drone_pos, path=None, *, pred_t=None, pred_lo
     - `t` (T,) s; `load_pos` (T, 3) m; `drone_pos` (T, n, 3) m (world frame).
     - `pred_t` (T',) or (W, H+1) s; `pred_load_pos` (…, 3) m; `pred_drone_pos` (…, n, 3) m.
 
-    Writes `path.png` / `path.pdf`; returns the paths written.
+    With `path`, writes `path.png` / `path.pdf` and returns the paths written; without,
+    returns the `Figure` (the package docstring).
     """
     t = np.asarray(t, dtype=float)
     load_pos, drone_pos = np.asarray(load_pos), np.asarray(drone_pos)
@@ -47,6 +60,7 @@ def plot_trajectories(t, load_pos, drone_pos, path=None, *, pred_t=None, pred_lo
         ax_d.set_ylabel(f"drone {'xyz'[c]} (m)")
         for ax in (ax_l, ax_d):
             ax.grid(True, alpha=0.3)
+            span_at_least(ax, POSITION_FLOOR_M)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     axes[0, 0].set_title("load centre of mass (world frame)", fontsize=9)
