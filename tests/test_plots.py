@@ -204,6 +204,9 @@ def test_without_a_path_a_plot_returns_its_figure_and_writes_nothing(tmp_path, m
             plot_position_error(t[None, 1:], np.full((1, 10), 1e-3), np.full((1, 10, 2), 2e-3))]
     assert all(isinstance(f, Figure) and f.axes for f in figs)
     assert os.listdir(tmp_path) == []
+    # drones numbered 1 … n, as in the messages and the import columns
+    labels = [t.get_text() for f in figs[1:] for lg in f.legends for t in lg.get_texts()]
+    assert {"drone 1", "drone 2"} <= set(labels) and "drone 0" not in labels, labels
     assert save(figs[0], str(tmp_path / "later"), ("png",)) == [str(tmp_path / "later.png")]
 
 

@@ -6,7 +6,8 @@ plain data (shapes and units in its docstring) and a path stem: given one, it wr
 one (`path=None`, the default) it writes nothing and returns the
 `matplotlib.figure.Figure`, to show in a notebook or restyle (`save(fig, stem)` writes
 it later). `run.plot_folder` regenerates every figure of a run folder (`udeslung plot
-RUN_DIR`).
+RUN_DIR`). Drones and cables are numbered 1 … n in every figure, as in the messages and
+the import columns (`drone1_x`, docs/import.md): array index i is drone i + 1.
 """
 
 from ._style import FORMATS as FORMATS

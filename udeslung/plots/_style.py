@@ -114,7 +114,7 @@ def legend(fig: Figure, n: int, what: str = "cable", *, data: str | None = "data
     drone / cable (`what i`), then the styles of data (points) and model (lines)."""
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=colour(i), lw=2.5, label=f"{what} {i}") for i in range(n)]
+    handles = [Line2D([], [], color=colour(i), lw=2.5, label=f"{what} {i + 1}") for i in range(n)]
     if data:
         handles.append(Line2D([], [], color="k", label=data, **DATA))
     if model:

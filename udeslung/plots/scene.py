@@ -65,7 +65,7 @@ def plot_scene(times, load_pos, attach_pos, drone_pos, path=None, *, beads=None,
             ax.plot(line[:, 0], line[:, 1], line[:, 2], color=colour(i), lw=1.0,
                     marker="." if beads is not None else None, ms=3)
             ax.scatter(*drones[k, i], color=colour(i), s=28, marker="o", depthshade=False,
-                       label=f"drone {i}" if k == 0 else None)
+                       label=f"drone {i + 1}" if k == 0 else None)
         if pred_drone_pos is not None and pred_attach_pos is not None:
             pa, pd = finite_or_nan(pred_attach_pos), finite_or_nan(pred_drone_pos)
             ring = np.concatenate([pa[k], pa[k][:1]]) if n > 2 else pa[k]

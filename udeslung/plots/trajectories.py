@@ -88,7 +88,7 @@ def plot_position_error(t, load_err, drone_err, path=None, *, title: str = "",
         ax.plot(tw, positive_or_nan(lw), color="k", lw=1.4, label="load" if k == 0 else None)
         for i in range(n):
             ax.plot(tw, positive_or_nan(dw[:, i]), color=colour(i), lw=1.0,
-                    label=f"drone {i}" if k == 0 else None)
+                    label=f"drone {i + 1}" if k == 0 else None)
     if any(np.any(positive_or_nan(e) > 0) for e in (*pl, *pd)):
         ax.set_yscale("log")
     ax.set_xlabel("t (s)")
