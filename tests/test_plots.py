@@ -231,6 +231,18 @@ def test_a_near_constant_panel_spans_its_physical_floor_and_a_moving_one_its_mot
     assert np.ptp(drone_end.get_ylim()) == pytest.approx(FORCE_FLOOR_N)
 
 
+def test_the_sweep_figure_explains_the_massless_members_end_difference():
+    from udeslung.plots import plot_tension_vs_mass
+
+    members = [{"cable_mass": m, "success": True, "drone_end_mean": 3.0 + m, "drone_end_max": 3.5 + m,
+                "load_end_mean": 3.0, "load_end_max": 3.5, "end_difference_mean": 0.2 + 9 * m}
+               for m in (0.0, 0.1)]
+    fig = plot_tension_vs_mass(members, beads=2, bead_floor=0.05, title="the seed preset, circle trajectory")
+    notes = [t.get_text() for t in fig.axes[1].texts]
+    assert len(notes) == 1 and "0.05 kg × 2 beads" in notes[0] and "lighter than 0.1 kg" in notes[0]
+    assert not plot_tension_vs_mass(members).axes[1].texts  # without the floor, no claim
+
+
 def test_loss_figure_with_stages_and_a_skipped_batch(tmp_path):
     from udeslung.plots import plot_loss
 

@@ -333,9 +333,12 @@ def plot_sweep(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     summary = _read_json(os.path.join(run_dir, "summary.json"))
     members = summary["members"]
     preset = summary.get("preset", "")
-    traj = summary.get("settings", {}).get("trajectory", {}).get("type", "")
-    out = plot_tension_vs_mass(members, os.path.join(out_dir, "tension_vs_mass"),
-                               title=" ".join(x for x in (f"preset {preset}" if preset else "", traj) if x),
+    settings = summary.get("settings", {})
+    traj = settings.get("trajectory", {}).get("type", "")
+    title = ", ".join(x for x in (f"the {preset} preset" if preset else "",
+                                  f"{traj.lower()} trajectory" if traj else "") if x)
+    out = plot_tension_vs_mass(members, os.path.join(out_dir, "tension_vs_mass"), title=title,
+                               beads=settings.get("beads"), bead_floor=settings.get("min_bead_mass"),
                                formats=formats)
     with_data = [(float(r["cable_mass"]), k, r["dataset"]) for k, r in enumerate(members)
                  if r.get("success") and r.get("dataset")

@@ -105,18 +105,20 @@ def plot_end_tensions(t, drone_end, load_end, path=None, *, model_t=None, model_
         span_at_least(ax, FORCE_FLOOR_N)
     legend(fig, n, model="model" if has_model else None)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle((title + "\n" if title else "") + "cable force at both ends (cables with mass)",
-                 fontsize=10)
+    fig.suptitle((title + "\n" if title else "") + "cable force at both ends", fontsize=10)
     return fig if path is None else save(fig, path, formats)
 
 
-def plot_tension_vs_mass(members: list[dict], path=None, *, title: str = "",
-                         formats=FORMATS) -> list[str] | Figure:
+def plot_tension_vs_mass(members: list[dict], path=None, *, title: str = "", beads: int | None = None,
+                         bead_floor: float | None = None, formats=FORMATS) -> list[str] | Figure:
     """Tension against cable mass from a sweep (`udeslung sweep`'s `summary.json`
     `members` rows: `cable_mass` kg, `success`, `drone_end_mean`/`_max`,
     `load_end_mean`/`_max` N over time and cables, `end_difference_mean` N,
     `drone_tracking_max`, `load_tracking_max` m). Failed members are marked on the
-    mass axis and left out of the curves."""
+    mass axis and left out of the curves. `beads` per cable and `bead_floor` (kg, the
+    simulator's bead inertia floor, `min_bead_mass`): where given, the end-difference
+    panel says that a cable lighter than `beads × bead_floor` is simulated with that
+    much inertia, which is why even a massless cable's ends differ there."""
     if not members:
         raise DataError("sweep summary: no members to plot")
     m = np.array([float(r["cable_mass"]) for r in members])
@@ -139,6 +141,10 @@ def plot_tension_vs_mass(members: list[dict], path=None, *, title: str = "",
                      label="max |drone end − load end|")
     axes[1].set_ylabel("end difference (N)")
     axes[1].legend(fontsize=7, loc="best")
+    if beads and bead_floor:
+        note = (f"bead inertia floor {bead_floor:.3g} kg × {beads} beads: a cable lighter than "
+                f"{beads * bead_floor:.3g} kg\nmoves with that much inertia (its ends differ at 0 kg)")
+        axes[1].text(0.01, 0.97, note, transform=axes[1].transAxes, fontsize=6.5, va="top", color="0.3")
     for key, lab, c in (("load_tracking_max", "load", "k"), ("drone_tracking_max", "drones", "C3")):
         if any(key in r for r in members):
             axes[2].plot(m[ok], col(key)[ok], "-", marker="o", ms=3, color=c, label=f"{lab}, max")
