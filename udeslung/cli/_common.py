@@ -2,6 +2,7 @@
 compilation cache)."""
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -156,8 +157,48 @@ def figure_formats(args) -> tuple[str, ...]:
 
 
 def progress(args, msg: str) -> None:
-    if not getattr(args, "quiet", False):
+    """A progress line on stderr (none under `--quiet`), above the live bar if one is
+    drawn (`live_bar`)."""
+    if getattr(args, "quiet", False):
+        return
+    if _BARS:
+        _BARS[-1].write(msg, file=sys.stderr)
+    else:
         print(msg, file=sys.stderr, flush=True)
+
+
+_BARS: list = []  # the live bars drawn now, innermost last
+
+
+@contextlib.contextmanager
+def live_bar(args, total: int, unit: str, desc: str, initial: int = 0):
+    """A live progress bar on stderr (tqdm: done/total, rate, elapsed, time to go) while
+    the block runs, when stderr is a terminal and not `--quiet`; else nothing (the
+    progress lines alone). Yields `update(done, **postfix)` (done: the count reached)."""
+    if getattr(args, "quiet", False) or not sys.stderr.isatty():
+        yield lambda done, **postfix: None
+        return
+    import shutil
+
+    from tqdm import tqdm
+
+    size = shutil.get_terminal_size((100, 24))  # a terminal of unknown size: 100 × 24
+    bar = tqdm(total=total, initial=initial, unit=unit, desc=desc, file=sys.stderr,
+               ncols=min(size.columns if size.columns > 0 else 100, 120),
+               nrows=size.lines if size.lines > 0 else 24, leave=True, smoothing=0.3)
+    _BARS.append(bar)
+
+    def update(done, **postfix):
+        bar.n = min(int(done), total)
+        if postfix:
+            bar.set_postfix(postfix, refresh=False)
+        bar.refresh()
+
+    try:
+        yield update
+    finally:
+        _BARS.remove(bar)
+        bar.close()
 
 
 def write_json(path, obj) -> None:

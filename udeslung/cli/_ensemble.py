@@ -208,7 +208,7 @@ def run_ensemble(args) -> int:
         say = lambda msg: progress(args, label + msg)
         with jax.default_device(cluster.devices[slot % len(cluster.devices)]):
             try:
-                metrics = train_run(args, cfg, run_dir, resume, stop.is_set, say)
+                metrics = train_run(args, cfg, run_dir, resume, stop.is_set, say, bar=False)
             except SolverError as e:  # the member failed as a training: the others go on
                 warn(args, f"{label}FAILED: {e}")
                 return m, {"failed": str(e)}

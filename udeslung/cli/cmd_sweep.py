@@ -20,6 +20,7 @@ from ._common import (
     add_format_argument,
     count_or_auto,
     figure_formats,
+    live_bar,
     positive_float,
     prepare_output,
     progress,
@@ -202,10 +203,19 @@ def run(args) -> int:
     wall = 0.0
     if mine:  # each round written as it comes, none kept: memory holds --threads rounds
         t0 = time.perf_counter()
-        cable_mass_sweep(params, traj, masses, duration=args.duration, save_dt=args.dt, beads=args.beads,
-                         solver=solver, batch=batch, min_bead_mass=args.min_bead_mass, threads=args.threads,
-                         devices=cluster.devices, chunks=mine, on_round=write_members, collect=False,
-                         progress=say)
+        here = sum(chunks[c].size for c in mine)
+        with live_bar(args, here, "members", "sweep") as update:
+            solved_here = [0]
+
+            def on_round(res):
+                write_members(res)
+                solved_here[0] += res.masses.size
+                update(solved_here[0])
+
+            cable_mass_sweep(params, traj, masses, duration=args.duration, save_dt=args.dt, beads=args.beads,
+                             solver=solver, batch=batch, min_bead_mass=args.min_bead_mass,
+                             threads=args.threads, devices=cluster.devices, chunks=mine, on_round=on_round,
+                             collect=False, progress=say)
         wall = time.perf_counter() - t0
     counts = allgather(np.asarray([solved, wall]))  # every process's share, in process order
     barrier("udeslung-sweep-solved")

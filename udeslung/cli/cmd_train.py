@@ -21,7 +21,7 @@ import signal
 
 from ..data.dataset import load_dataset
 from . import UserError
-from ._common import add_format_argument, compile_cache, figure_formats, progress, write_json
+from ._common import add_format_argument, compile_cache, figure_formats, live_bar, progress, write_json
 
 HELP = "train a tension network (direct, UDE, or UDE warm-started from direct) from a TOML config"
 
@@ -186,9 +186,13 @@ def check_run(args, cfg, run_dir: str, resume: bool) -> None:
                             "another directory (udeslung never writes over it)")
 
 
-def train_run(args, cfg, run_dir: str, resume: bool, should_stop, say) -> dict | None:
-    """Train the run `cfg` in `run_dir` (checked by `check_run`), `say` its progress;
-    its metrics, or None where `should_stop()` stopped it (a checkpoint saved)."""
+_QUIET = type("Quiet", (), {"quiet": True})()  # no live bar
+
+
+def train_run(args, cfg, run_dir: str, resume: bool, should_stop, say, bar: bool = True) -> dict | None:
+    """Train the run `cfg` in `run_dir` (checked by `check_run`), `say` its progress (and
+    with `bar`, a live bar on a terminal); its metrics, or None where `should_stop()`
+    stopped it (a checkpoint saved)."""
     from ..ude.config import RUN_INPUTS
     from ..ude.training import Trainer
 
@@ -202,12 +206,16 @@ def train_run(args, cfg, run_dir: str, resume: bool, should_stop, say) -> dict |
         from ..ude.tensorboard import TensorBoardLog
 
         log = TensorBoardLog(os.path.join(run_dir, "tensorboard"))
+    hooks = [log] if log is not None else []
     trainer = Trainer(cfg, datasets, run_dir=run_dir, progress=say, should_stop=should_stop,
-                      progress_every=args.progress_every, validation=validation, on_iteration=log)
+                      progress_every=args.progress_every, validation=validation,
+                      on_iteration=lambda entry: [h(entry) for h in hooks])
     say(f"training ({cfg.training.mode}, {cfg.model.kind}/{cfg.model.output}/{cfg.model.physics}) on "
         f"{len(datasets)} record(s), {trainer.total} iterations")
     try:
-        result = trainer.run(resume=resume, allow_data_change=args.allow_data_change)
+        with live_bar(args if bar else _QUIET, trainer.total, "it", "training") as update:
+            hooks.append(lambda e: update(e["iteration"] + 1, loss=f"{e['loss']:.3e}"))
+            result = trainer.run(resume=resume, allow_data_change=args.allow_data_change)
     finally:
         if log is not None:
             log.close()
