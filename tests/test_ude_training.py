@@ -20,6 +20,7 @@ from _checks import assert_matches_central_differences
 
 import udeslung as u
 from udeslung.data.dataset import DatasetError, dataset_from_solution, make_meta, save_dataset
+from udeslung.errors import ConfigError
 from udeslung.ude import (
     LossStatic,
     config_from_dict,
@@ -171,10 +172,16 @@ def test_an_update_to_non_finite_parameters_stops_training(records, tmp_path, mo
     assert not os.path.exists(tmp_path / "r" / "model.eqx")
 
 
-def test_progress_states_the_rate_the_time_so_far_and_the_time_to_go(records):
+def test_progress_states_the_rate_the_time_so_far_and_the_time_to_go(records, tmp_path):
     said = []
-    train(_cfg(mode="direct", iterations=4, checkpoint_every=4), records, progress=said.append,
-          progress_every=2)
+    res = train(_cfg(mode="direct", iterations=4, checkpoint_every=4), records, progress=said.append,
+                progress_every=2)
+    # the result saves itself: it knows its drone count
+    from udeslung.ude import load_model, save_model
+
+    assert load_model(save_model(tmp_path / "m", res))[1]["n"] == res.n == 3
+    with pytest.raises(ConfigError, match="n .the number of drones"):
+        save_model(tmp_path / "bare", res.model)
     lines = [m for m in said if m.startswith("iteration ")]
     assert len(lines) == 2, said
     head = r"^iteration {}/4 \[direct\] loss \S+  \([0-9.]+ s/it, \d+ s elapsed"

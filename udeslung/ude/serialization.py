@@ -18,7 +18,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ..errors import DataError
+from ..errors import ConfigError, DataError
 from ..files import atomic_write
 from .features import Normalisation
 from .models import ModelSpec, TensionNetwork
@@ -48,9 +48,19 @@ def model_to_bytes(model: TensionNetwork) -> bytes:
     return buf.getvalue()
 
 
-def save_model(path, model: TensionNetwork, n: int, extra: dict | None = None) -> str:
+def save_model(path, model, n: int | None = None, extra: dict | None = None) -> str:
     """Write `path.json` and `path.eqx` (`path` may be a directory: `path/model.*`).
-    `n` is the number of drones of the training data. Returns the JSON path."""
+
+    `model`: a `TensionNetwork`, with `n` the number of drones of its training data; or
+    a `TrainResult` (`udeslung.ude.train`'s), which knows both (`n` then may be left
+    out). Returns the JSON path."""
+    if not isinstance(model, TensionNetwork) and hasattr(model, "model") and hasattr(model, "n"):
+        if n is not None and int(n) != int(model.n):
+            raise ConfigError(f"save_model: n = {n} given, the training result has n = {model.n}", field="n")
+        model, n = model.model, model.n
+    if n is None:
+        raise ConfigError("save_model: n (the number of drones of the training data) is needed with a bare "
+                          "TensionNetwork; pass the TrainResult instead, which knows it", field="n")
     jpath, wpath = _paths(path)
     os.makedirs(os.path.dirname(os.path.abspath(jpath)), exist_ok=True)
     weights = model_to_bytes(model)
