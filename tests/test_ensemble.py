@@ -84,6 +84,10 @@ def test_evaluate_reports_an_ensembles_spread(setup, ensemble, tmp_path):
     s = e["spread"]["tension_drone_rel_rmse"]
     assert s["n"] == 4 and s["mean"] == pytest.approx(np.mean(figures)) and s["max"] == max(figures)
     assert len({m["model"] for m in e["members"]}) == 4
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "ensemble.json").write_text("{not json")
+    assert main(["--quiet", "evaluate", str(bad), "--data", str(data), "--out", str(tmp_path / "b.json")]) == 2
 
 
 def test_a_killed_ensemble_continues_on_two_processes_to_the_same_result(setup, ensemble, tmp_path):

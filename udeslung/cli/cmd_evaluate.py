@@ -23,8 +23,8 @@ figures (never averaged in as NaN).
 RUN_DIR may be an ensemble's folder (`udeslung train --seeds ...`, docs/scale.md): every
 finished member is evaluated on the same windows, and the output holds each member's
 figures and their spread over the members (`spread`: mean, standard deviation, min,
-max), the model's uncertainty as the ensemble states it; the prior and the baselines,
-which do not depend on the member, are evaluated once.
+max), the model's uncertainty as the ensemble states it; the baselines, and a hybrid's
+prior, are evaluated once, with the first member (they depend on no seed).
 """
 
 import os
@@ -186,9 +186,13 @@ def ensemble_runs(path: str) -> list[str]:
 
     from ._ensemble import SUMMARY
 
-    with open(os.path.join(path, SUMMARY)) as f:
-        summary = json.load(f)
-    runs = [os.path.join(path, m["run_dir"]) for m in summary.get("members", []) if m.get("finished")]
+    where = os.path.join(path, SUMMARY)
+    try:
+        with open(where) as f:
+            summary = json.load(f)
+        runs = [os.path.join(path, m["run_dir"]) for m in summary.get("members", []) if m.get("finished")]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise UserError(f"RUN_DIR: {where} is not an ensemble's summary ({type(e).__name__}: {e})") from None
     if not runs:
         raise UserError(f"{path}: its {SUMMARY} lists no finished member")
     return runs
