@@ -87,7 +87,8 @@ def test_evaluate_reports_an_ensembles_spread(setup, ensemble, tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "ensemble.json").write_text("{not json")
-    assert main(["--quiet", "evaluate", str(bad), "--data", str(data), "--out", str(tmp_path / "b.json")]) == 2
+    argv = ["--quiet", "evaluate", str(bad), "--data", str(data), "--out", str(tmp_path / "b.json")]
+    assert main(argv) == 2
 
 
 def test_a_killed_ensemble_continues_on_two_processes_to_the_same_result(setup, ensemble, tmp_path):

@@ -243,6 +243,26 @@ def test_the_sweep_figure_explains_the_massless_members_end_difference():
     assert not plot_tension_vs_mass(members).axes[1].texts  # without the floor, no claim
 
 
+def test_the_gradient_check_figure_tells_its_curves_apart():
+    from udeslung.plots import gradcheck_panels, plot_fd_sweeps
+
+    curve = lambda e: {"steps": [1e-2, 1e-4, 1e-6], "rel_l2": e, "best_step": 1e-4, "best_rel_l2": e[1]}
+    report = {"points": {"random": {"cases": {"rk4": {
+        "fd_sweep": {"float64": {"forward": curve([1e-2, 1e-4, 1e-3]), "central": curve([1e-4, 1e-8, 1e-6])},
+                     "float32": {"forward": curve([1e-2, 1e-3, 1e-1])}},
+        "methods": [{"name": "reverse", "kind": "reverse", "dtype": "float64", "rel_l2": 1e-14}]}}}}}
+    fig = plot_fd_sweeps(gradcheck_panels(report))
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels == ["forward differences (1st order), float64", "central differences (2nd order), float64",
+                      "forward differences (1st order), float32", "the best step of each curve"]
+    ax = fig.axes[0]
+    assert ax.get_title() == "random parameters, rk4 solve"
+    assert [t.get_text() for t in ax.texts] == ["reverse (reverse-mode AD, float64) 1.0e-14"]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    f64, f32 = lines[labels[0]], lines[labels[2]]
+    assert f64.get_linestyle() != f32.get_linestyle() and f32.get_markerfacecolor() == "none"
+
+
 def test_loss_figure_with_stages_and_a_skipped_batch(tmp_path):
     from udeslung.plots import plot_loss
 

@@ -13,7 +13,10 @@ from ._style import FORMATS, new_figure, save
 __all__ = ["gradcheck_panels", "plot_fd_sweeps"]
 
 _STYLE = {"forward": ("o", "tab:blue"), "central": ("s", "tab:orange"), "five_point": ("^", "tab:green")}
+_SCHEME_NAME = {"forward": "forward differences (1st order)", "central": "central differences (2nd order)",
+                "five_point": "five-point differences (4th order)"}
 _DTYPE_LINE = {"float64": "-", "float32": "--"}
+_DTYPE_FILL = {"float64": None, "float32": "none"}  # float32: hollow markers on dashed lines
 
 
 def gradcheck_panels(report: dict) -> list[tuple[str, dict, list[dict]]]:
@@ -23,7 +26,7 @@ def gradcheck_panels(report: dict) -> list[tuple[str, dict, list[dict]]]:
     for pname, pt in report.get("points", {}).items():
         for cname, rep in pt.get("cases", {}).items():
             if rep.get("fd_sweep"):
-                panels.append((f"{pname} / {cname}", rep["fd_sweep"], rep.get("methods", [])))
+                panels.append((f"{pname} parameters, {cname} solve", rep["fd_sweep"], rep.get("methods", [])))
     return panels
 
 
@@ -31,8 +34,9 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None 
                    formats=FORMATS) -> list[str] | Figure:
     """One panel per `(title, fd_sweep, ad_rows)`: relative L2 error of each FD
     scheme against the reference versus the step h (log–log, dimensionless h in the
-    flattened parameter space), float64 solid and float32 dashed, the best step of
-    each curve circled; AD methods as horizontal lines (float64). `fd_sweep` is
+    flattened parameter space), float64 solid with filled markers and float32 dashed
+    with hollow ones, the best step of each curve circled; automatic differentiation
+    (reverse and forward mode, float64) as grey horizontal lines. `fd_sweep` is
     `report["fd_sweep"]`, `ad_rows` the report's method rows. With `path`, writes it
     as PNG and PDF (a `.png` suffix on `path` is dropped) and returns the paths; without,
     returns the `Figure`."""
@@ -49,14 +53,16 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None 
                 if not pts:
                     continue
                 marker, color = _STYLE.get(scheme, ("x", "k"))
-                ax.loglog(*zip(*pts, strict=True), _DTYPE_LINE.get(dname, ":"), marker=marker, ms=3,
-                          color=color, label=f"{scheme} {dname}")
+                ax.loglog(*zip(*pts, strict=True), _DTYPE_LINE.get(dname, ":"), marker=marker, ms=3.5,
+                          mfc=_DTYPE_FILL.get(dname), color=color,
+                          label=f"{_SCHEME_NAME.get(scheme, scheme)}, {dname}")
                 if s.get("best_step") is not None:
                     ax.loglog([s["best_step"]], [s["best_rel_l2"]], "o", ms=11, mfc="none", color=color)
         for r in ad_rows:
             if r["kind"] in ("reverse", "forward") and r["dtype"] == "float64" and r["rel_l2"]:
                 ax.axhline(max(r["rel_l2"], 1e-17), lw=0.8, ls=":", color="gray")
-                ax.annotate(f"{r['name']} {r['rel_l2']:.1e}", (0.98, max(r["rel_l2"], 1e-17)),
+                ax.annotate(f"{r['name']} ({r['kind']}-mode AD, float64) {r['rel_l2']:.1e}",
+                            (0.98, max(r["rel_l2"], 1e-17)),
                             xycoords=("axes fraction", "data"), fontsize=6, color="gray", va="bottom",
                             ha="right")
         ax.set_title(title, fontsize=9)
@@ -68,5 +74,9 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None 
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
     if handles:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], ls="none", marker="o", ms=9, mfc="none", color="k"))
+        labels.append("the best step of each curve")
         fig.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), 2 * cols), fontsize=8)
     return fig if path is None else save(fig, path, formats)
