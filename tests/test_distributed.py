@@ -164,14 +164,14 @@ def test_evaluate_spreads_its_windows_over_devices_with_the_same_figures(env, tm
     spec = ModelSpec(width=6, final_init=0.1)
     net = TensionNetwork(spec, Normalisation.identity(spec.in_size), key=jax.random.PRNGKey(0))
     model = save_model(str(tmp_path / "net"), net, n=3)
-    figures = []
-    for devices in ("1", "3"):  # 5 windows: 2 + 2 + 1 and a padded copy
-        out = tmp_path / f"e{devices}.json"
-        proc = subprocess.run([sys.executable, "-m", "udeslung", "--quiet", "evaluate", model, "--data",
-                               str(data), "--horizon", "0.2", "--devices", devices, "--out", str(out)],
-                              env=env, capture_output=True, text=True, timeout=TIMEOUT_S)
-        assert proc.returncode == 0, proc.stderr
-        figures.append({k: v for k, v in json.loads(out.read_text()).items() if k != "model"})
+    argv = ["--quiet", "evaluate", model, "--data", str(data), "--horizon", "0.2"]
+    assert main([*argv, "--out", str(tmp_path / "e1.json")]) == 0  # this process: one device
+    proc = subprocess.run([sys.executable, "-m", "udeslung", *argv, "--devices", "3", "--out",
+                           str(tmp_path / "e3.json")], env=env, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)  # 5 windows: 2 + 2 + 1 and a padded copy
+    assert proc.returncode == 0, proc.stderr
+    figures = [{k: v for k, v in json.loads((tmp_path / f"e{d}.json").read_text()).items() if k != "model"}
+               for d in (1, 3)]
     # the same figures to rounding: a device's block is a smaller vmapped batch, which XLA
     # vectorises differently (a window's last bits depend on its place in the batch)
     one, three = figures

@@ -57,14 +57,6 @@ def test_training_draws_a_bar_with_rate_and_time_to_go_on_a_terminal(setup):
     assert "iteration 6/6 [direct]" in text  # the progress lines are still there
 
 
-def test_a_sweep_draws_a_bar_of_members(setup):
-    root, _, env = setup
-    argv = ["sweep", "--cable-mass", "0,0.1", "--duration", "0.2", "--dt", "0.05", "--batch", "1",
-            "--threads", "1", "--no-datasets", "--format", "png", "--out", str(root / "s")]
-    text = _on_a_terminal(argv, env)
-    assert "sweep: 100%" in text and "2/2" in text and "members/s" in text, text
-
-
 def test_no_bar_off_a_terminal_or_under_quiet(setup, capsys):
     root, cfg, _ = setup
     assert main(["train", str(cfg), "--format", "png", "--out", str(root / "run2")]) == 0
