@@ -25,6 +25,7 @@ nav:
       - Overview: index.md
       - Architecture: architecture.md
   - Tutorial: tutorial.md
+  - In a notebook (Python): notebook.md
   - Theory:
       - Equations, frames and signs: theory.md
       - Training data by flatness: flatness.md
