@@ -77,16 +77,9 @@ json.dump({"x": 0.5}, open(sys.argv[1] + "/fig/m.json", "w"))
 
 
 def test_docs_gets_the_report_and_its_figures_and_only_its_own_page_is_replaced(tmp_path, capsys):
-    plan = tmp_path / "plan.toml"
-    plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
-                    'figures = ["{out}/fig/a.png", "{out}/fig/missing.png"]\n'
-                    '[[step.targets]]\nname = "x small"\nfile = "{out}/fig/m.json"\nkey = "x"\nmax = 1.0\n')
-    out, docs = tmp_path / "out", tmp_path / "docs"
-    (out / "fig").mkdir(parents=True)
-    docs.mkdir()
-    (out / "fig.py").write_text(FIGURE_STEP)
-    args = ["--quiet", "reproduce", "--jobs", "1", "--plan", str(plan), "--out", str(out),
-            "--docs", str(docs)]
+    out, docs, args = _figure_study(
+        tmp_path, figures='"{out}/fig/a.png", "{out}/fig/missing.png"',
+        targets='[[step.targets]]\nname = "x small"\nfile = "{out}/fig/m.json"\nkey = "x"\nmax = 1.0\n')
     (docs / "study").mkdir()  # a folder of the same name, not written by reproduce: refused
     assert main(args) == 2
     assert "--docs: " in capsys.readouterr().err
@@ -450,12 +443,13 @@ def test_docs_refuses_a_study_folder_that_is_a_link(tmp_path, capsys):
     assert _files(docs, elsewhere) == before and not (tmp_path / "out").exists()
 
 
-def _figure_study(tmp_path):
+def _figure_study(tmp_path, figures: str = '"{out}/fig/a.png"', targets: str = ""):
     """A one-step plan whose step draws `OUT/fig/a.png` (`FIGURE_STEP`), published with
-    `--docs`: `(out, docs, argv)`."""
+    `--docs`: `(out, docs, argv)`. `figures`: the step's figure list (TOML items);
+    `targets`: TOML appended to the step."""
     plan = tmp_path / "plan.toml"
     plan.write_text('[[step]]\nname = "f"\nrun = ["python", "{out}/fig.py", "{out}"]\n'
-                    'figures = ["{out}/fig/a.png"]\n')
+                    f'figures = [{figures}]\n' + targets)
     out, docs = tmp_path / "out", tmp_path / "docs"
     (out / "fig").mkdir(parents=True)
     docs.mkdir()
