@@ -12,6 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _figures import hidden_series, narrow_axes
+
 import udeslung as u
 from udeslung.cli import main
 from udeslung.data.dataset import load_dataset
@@ -95,9 +97,11 @@ def _make_runs(root):
                    '[solver]\nmethod = "rk4"\ndt = 0.025\n')
     run = study / "train"
     assert main(["--quiet", "train", str(cfg), "--out", str(run)]) == 0
-    # what `udeslung evaluate RUN --data member_1.npz --out RUN/check.json` writes, less the figures
+    # what `udeslung evaluate RUN --data member_1.npz --baseline rigid --baseline chain
+    # --baseline-beads 1 --out RUN/check.json` writes, less the figures
     check = {"model": str(run), "solver": {"method": "rk4", "dt": 0.025}, "horizon_s": None,
-             "inputs": "recorded", "records": [{"source": str(data)}], "load_position_rmse_m": 0.0}
+             "inputs": "recorded", "records": [{"source": str(data)}], "load_position_rmse_m": 0.0,
+             "baselines": {"rigid": {"model": "rigid"}, "chain": {"model": "chain", "beads": 1}}}
     (run / "check.json").write_text(json.dumps(check))
     gc = study / "gradcheck"
     gc.mkdir()
@@ -121,7 +125,7 @@ def test_plot_regenerates_every_figure_of_a_study(runs, tmp_path):
     assert main(["--quiet", "plot", str(runs["study"]), "--out", str(out), "--format", "png"]) == 0
     png = ("png",)
     _assert_figures(out / "train", ("loss", *RECORD_FIGURES, "ends",
-                                    *(f"check_{f}" for f in (*RECORD_FIGURES, "ends"))), png)
+                                    *(f"check_{f}" for f in (*RECORD_FIGURES, "ends", "baselines"))), png)
     _assert_figures(out / "sweep", ("tension_vs_mass", "member_1_ends", "member_1_scene"), png)
     _assert_figures(out / "gradcheck", ("report",), png)
     assert not any(f.endswith(".pdf") for _, _, files in os.walk(out) for f in files)
@@ -294,8 +298,10 @@ DIMENSIONLESS = {"iteration", "relative L2 error vs reference"}
 
 def _figure_problems(fig) -> list[str]:
     """Every axis labelled (a 2-D axes may leave its x label to an axes it shares x
-    with), every label with a unit in parentheses or in `DIMENSIONLESS`, and nothing
-    drawn outside the figure (measured after a draw, which runs the constrained layout)."""
+    with), every label with a unit in parentheses or in `DIMENSIONLESS`, nothing
+    drawn outside the figure (measured after a draw, which runs the constrained layout),
+    every position and force axis at least its physical floor wide, and every series
+    visible (`_figures`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig).draw()
@@ -321,7 +327,7 @@ def _figure_problems(fig) -> list[str]:
     tol = 1.0 / fig.dpi
     if box.x0 < -tol or box.y0 < -tol or box.x1 > w + tol or box.y1 > h + tol:
         problems.append(f"drawn outside the figure: {box.bounds} in a {w} x {h} in figure")
-    return problems
+    return problems + narrow_axes(fig) + hidden_series(fig, dpi=fig.dpi)
 
 
 def test_every_figure_labels_its_axes_with_units_and_draws_nothing_outside(runs, tmp_path, monkeypatch):
@@ -334,13 +340,15 @@ def test_every_figure_labels_its_axes_with_units_and_draws_nothing_outside(runs,
         # figures are written atomically: into a file `.NAME.XXXX.tmp`, renamed to NAME
         name = os.path.basename(getattr(path, "name", path))
         name = re.sub(r"^\.(.+)\.[^.]+\.tmp$", r"\1", name)
-        checked[name] = _figure_problems(fig)
-        return savefig(fig, path, *args, **kwargs)
+        written = savefig(fig, path, *args, **kwargs)
+        checked[name] = _figure_problems(fig)  # after: the visibility check re-renders the figure
+        return written
 
     monkeypatch.setattr(Figure, "savefig", checking_savefig)
     out = tmp_path / "figs"
     assert main(["--quiet", "plot", str(runs["study"]), "--out", str(out), "--format", "png"]) == 0
     stems = {name.rsplit(".", 1)[0] for name in checked}
-    assert {"loss", *RECORD_FIGURES, "ends", "tension_vs_mass", "report"} <= stems, sorted(stems)
+    assert {"loss", *RECORD_FIGURES, "ends", "tension_vs_mass", "report", "check_baselines"} <= stems, \
+        sorted(stems)
     bad = {name: p for name, p in checked.items() if p}
     assert not bad, bad

@@ -74,6 +74,7 @@ def test_the_tutorial_runs_as_written(tmp_path):
         for ext in ("png", "pdf"):
             assert (run_dir / f"{fig}.{ext}").is_file(), f"{fig}.{ext}"
     assert list(run_dir.glob("figure8_rollout.png")) and list(run_dir.glob("figure8_error.png"))
+    assert list(run_dir.glob("figure8_baselines.png"))  # the evaluation asked for --baseline elastic
 
     metrics = json.loads((run_dir / "metrics.json").read_text())
     table = TUTORIAL.read_text().split("## 7. Reading `metrics.json`")[1]

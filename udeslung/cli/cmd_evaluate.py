@@ -29,17 +29,16 @@ prior, are evaluated once, with the first member (they depend on no seed).
 
 import os
 
-import numpy as np
-
 from ..data.dataset import load_dataset
 from ..solve.solvers import METHODS
+from ..ude.evaluation import BASELINE_MODELS, MASSLESS_BASELINES
 from . import UserError
 from ._common import positive_float, progress, whole_number, write_json
 
 HELP = "roll a trained UDE out on datasets (whole record or every --horizon window) and report errors"
 
-BASELINES = ("none", "elastic", "rigid", "chain", "lumped")
-MASSLESS = ("elastic", "rigid")
+BASELINES = ("none", *BASELINE_MODELS)
+MASSLESS = MASSLESS_BASELINES
 DEFAULT_BEADS = 2
 FIGURES = ("load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse", "tension_load_rel_rmse")
 
@@ -82,33 +81,18 @@ def add_arguments(p):
 
 
 def baseline_builder(name: str, solver, beads: int):
-    """`build(ds) -> (cable model, solver)` of the baseline `name` (module docstring)."""
-    import jax.numpy as jnp
-
-    from ..cables import ElasticCable, LumpedCable, RigidCable, RigidChainCable
-    from ..cables.lumped import rk4_step_and_floor
+    """`build(ds) -> (cable model, solver)` of the baseline `name`
+    (`udeslung.ude.evaluation.baseline_model`)."""
     from ..errors import ConfigError
-    from ..solve.solvers import SolverConfig
+    from ..ude.evaluation import baseline_model
 
-    if name == "elastic":
-        return lambda ds: (ElasticCable(), solver)
-    if name == "rigid":
-        return lambda ds: (RigidCable(), solver)
-    if name == "chain":
-        return lambda ds: (RigidChainCable(beads=beads), solver)
-
-    def lumped(ds):
-        if solver.method != "rk4":
-            return LumpedCable(beads=beads), solver
-        dt = float(np.median(np.diff(ds.t)))
+    def build(ds):
         try:
-            step, floor = rk4_step_and_floor(ds.system_params(), beads, dt)
+            return baseline_model(name, ds, solver, beads)
         except ConfigError as e:
-            raise UserError(f"--baseline lumped with --baseline-beads {beads} on {ds.source}: {e}") from None
-        return (LumpedCable(beads=beads, min_bead_mass=jnp.asarray(floor)),
-                SolverConfig(method="rk4", dt=step))
+            raise UserError(f"--baseline {name} with --baseline-beads {beads} on {ds.source}: {e}") from None
 
-    return lumped
+    return build
 
 
 def data_against_training(paths, header) -> list[dict]:

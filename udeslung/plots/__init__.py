@@ -25,10 +25,12 @@ from .tensions import plot_end_tensions as plot_end_tensions
 from .tensions import plot_relative_motion as plot_relative_motion
 from .tensions import plot_tension_vs_mass as plot_tension_vs_mass
 from .training import plot_loss as plot_loss
+from .trajectories import plot_baseline_errors as plot_baseline_errors
 from .trajectories import plot_position_error as plot_position_error
 from .trajectories import plot_trajectories as plot_trajectories
 
-__all__ = ["FORMATS", "RunFolderError", "folder_kind", "gradcheck_panels", "plot_end_tensions",
-           "plot_fd_sweeps", "plot_folder", "plot_loss", "plot_position_error", "plot_relative_motion",
+__all__ = ["FORMATS", "RunFolderError", "folder_kind", "gradcheck_panels", "plot_baseline_errors",
+           "plot_end_tensions", "plot_fd_sweeps", "plot_folder", "plot_loss", "plot_position_error",
+           "plot_relative_motion",
            "plot_scene", "plot_tension_vs_mass", "plot_trajectories", "record_figure_data", "record_figures",
            "save", "train_figures"]

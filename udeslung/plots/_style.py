@@ -17,10 +17,15 @@ FORMATS = ("png", "pdf")
 """Formats `save` writes by default."""
 
 DPI = 150
-DATA = {"ls": "none", "marker": ".", "ms": 3.5}
-"""Recorded data: points."""
-MODEL = {"ls": "-", "lw": 1.1}
-"""Model prediction: lines."""
+DATA = {"ls": "none", "marker": "o", "ms": 3.0, "mew": 0.0, "alpha": 0.6, "zorder": 2}
+"""Recorded data: translucent points, under every line (where the points of two drones
+coincide, both show through)."""
+MODEL = {"ls": "-", "lw": 1.1, "zorder": 3}
+"""Model prediction: lines, over the data."""
+LINE_STYLES = ("-", (0, (5, 2)), (0, (1, 1.5)), (0, (6, 1.5, 1, 1.5)), (0, (3, 1.5)),
+               (0, (8, 1.5, 1, 1.5, 1, 1.5)))
+"""The line style of drone / cable i (`line_style`): where the lines of two drones
+coincide (a level formation, a symmetric one), the later one's gaps show the earlier."""
 
 
 def new_figure(width: float, height: float) -> Figure:
@@ -32,6 +37,23 @@ def new_figure(width: float, height: float) -> Figure:
 def colour(i: int) -> str:
     """Colour of drone / cable `i` (the same in every figure)."""
     return f"C{i % 10}"
+
+
+def line_style(i: int):
+    """Line style of drone / cable `i` (the same in every figure, `LINE_STYLES`)."""
+    return LINE_STYLES[i % len(LINE_STYLES)]
+
+
+def data_style(i: int, n: int) -> dict:
+    """Style of the recorded points of drone / cable `i` of `n`: `DATA`, the first
+    drone's points largest and the last's smallest, so that points of drones that
+    coincide each keep a visible rim."""
+    return {**DATA, "ms": DATA["ms"] + 2.4 * (n - 1 - i) / max(n - 1, 1)}
+
+
+def model_style(i: int) -> dict:
+    """Style of the model line of drone / cable `i`: `MODEL` with `line_style(i)`."""
+    return {**MODEL, "ls": line_style(i)}
 
 
 def check_formats(formats) -> tuple[str, ...]:
@@ -110,13 +132,15 @@ def windows(t, y):
 
 def legend(fig: Figure, n: int, what: str = "cable", *, data: str | None = "data",
            model: str | None = "model") -> None:
-    """A compact figure legend below the axes (never over the data): one colour per
-    drone / cable (`what i`), then the styles of data (points) and model (lines)."""
+    """A compact figure legend below the axes (never over the data): one colour and line
+    style per drone / cable (`what i`), then the styles of data (points) and model
+    (lines, in each drone's line style)."""
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=colour(i), lw=2.5, label=f"{what} {i + 1}") for i in range(n)]
+    handles = [Line2D([], [], color=colour(i), lw=1.8, ls=line_style(i), label=f"{what} {i + 1}")
+               for i in range(n)]
     if data:
-        handles.append(Line2D([], [], color="k", label=data, **DATA))
+        handles.append(Line2D([], [], color="k", label=data, **{**DATA, "ms": 4.0}))
     if model:
         handles.append(Line2D([], [], color="k", label=model, **MODEL))
     fig.legend(handles=handles, fontsize=7, ncol=min(len(handles), 6), loc="outside lower center")

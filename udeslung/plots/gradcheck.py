@@ -17,6 +17,9 @@ _SCHEME_NAME = {"forward": "forward differences (1st order)", "central": "centra
                 "five_point": "five-point differences (4th order)"}
 _DTYPE_LINE = {"float64": "-", "float32": "--"}
 _DTYPE_FILL = {"float64": None, "float32": "none"}  # float32: hollow markers on dashed lines
+# float32 wide and large under float64: where the two agree (truncation-dominated
+# steps) the float32 rim shows around the float64 curve
+_DTYPE_SIZE = {"float64": {"ms": 3.5, "lw": 1.0, "zorder": 3}, "float32": {"ms": 7.5, "lw": 2.2, "zorder": 2}}
 
 
 def gradcheck_panels(report: dict) -> list[tuple[str, dict, list[dict]]]:
@@ -53,11 +56,12 @@ def plot_fd_sweeps(panels: list[tuple[str, dict, list[dict]]], path: str | None 
                 if not pts:
                     continue
                 marker, color = _STYLE.get(scheme, ("x", "k"))
-                ax.loglog(*zip(*pts, strict=True), _DTYPE_LINE.get(dname, ":"), marker=marker, ms=3.5,
-                          mfc=_DTYPE_FILL.get(dname), color=color,
+                ax.loglog(*zip(*pts, strict=True), _DTYPE_LINE.get(dname, ":"), marker=marker,
+                          mfc=_DTYPE_FILL.get(dname), color=color, **_DTYPE_SIZE.get(dname, {}),
                           label=f"{_SCHEME_NAME.get(scheme, scheme)}, {dname}")
                 if s.get("best_step") is not None:
-                    ax.loglog([s["best_step"]], [s["best_rel_l2"]], "o", ms=11, mfc="none", color=color)
+                    ax.loglog([s["best_step"]], [s["best_rel_l2"]], "o", ms=13, mfc="none", color=color,
+                              zorder=4)
         for r in ad_rows:
             if r["kind"] in ("reverse", "forward") and r["dtype"] == "float64" and r["rel_l2"]:
                 ax.axhline(max(r["rel_l2"], 1e-17), lw=0.8, ls=":", color="gray")

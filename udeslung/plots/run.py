@@ -8,7 +8,9 @@ Folder kinds (`folder_kind`):
   `relative` = relative motion and tensions, `ends` for cables with mass, `scene`),
   named without a prefix for the first record and `train_<record>_…` for the others;
   and for every `udeslung evaluate` JSON in the folder the same figures for its
-  records at its horizon, `<json>_<record>_…` (`<json>_…` for a single record).
+  records at its horizon, `<json>_<record>_…` (`<json>_…` for a single record), plus
+  `…baselines` where the evaluation reported a physics prior or baselines: the
+  model's position error against theirs on the same windows.
 - **sweep**: written by `udeslung sweep` (`summary.json` with `members`):
   `tension_vs_mass`, and for the heaviest member with a dataset, `member_<k>_ends`
   and `member_<k>_scene`.
@@ -35,9 +37,10 @@ from ._style import FORMATS, check_formats
 from .scene import pick_instants, plot_scene
 from .tensions import plot_end_tensions, plot_relative_motion, plot_tension_vs_mass
 from .training import plot_loss
-from .trajectories import plot_position_error, plot_trajectories
+from .trajectories import plot_baseline_errors, plot_position_error, plot_trajectories
 
-__all__ = ["KINDS", "MAX_DEPTH", "RecordFigureData", "RunFolderError", "folder_kind", "plot_folder",
+__all__ = ["KINDS", "MAX_DEPTH", "EvaluationFigures", "RecordFigureData", "RunFolderError",
+           "evaluation_baselines", "folder_kind", "plot_folder",
            "plot_gradcheck", "plot_sweep", "plot_train_run", "record_figure_data", "record_figures",
            "train_figures"]
 
@@ -69,6 +72,9 @@ class RecordFigureData:
       "rollout" (models with cable state). `massive`: the model has distinct cable ends.
     - `horizon_s`: window length, s (None: the whole record). `inputs`: drone inputs
       of the rollouts ("recorded": open loop).
+    - `baselines`: `(label, load_err (W, H), drone_err (W, H, n))` of every model the
+      model is judged against, on the same windows (its physics prior, the physics
+      baselines of `udeslung evaluate --baseline`); empty where none was computed.
     """
 
     source: str
@@ -94,6 +100,7 @@ class RecordFigureData:
     horizon_s: float | None
     inputs: str = "recorded"
     forces_along: str = "recorded states"
+    baselines: tuple = ()
 
     @property
     def forces_along_words(self) -> str:
@@ -127,15 +134,27 @@ def _attach_and_rel(attach_body, load_pos, load_quat, drone_pos):
 
 
 def record_figure_data(model, ds, solver, horizon_s: float | None = None,
-                       inputs: str = "recorded") -> RecordFigureData:
+                       inputs: str = "recorded", baselines=()) -> RecordFigureData:
     """Roll `model` (a `TensionNetwork` or any cable model) out on dataset `ds` (whole
     record, or back-to-back windows of `horizon_s` s) with `solver` and drone
     `inputs` ("recorded": open loop; "controller": the record's controller, closed
     loop), and evaluate its forces at the recorded states, or along its rollout for a
-    model with cable state (the definitions of `udeslung.ude.evaluation`)."""
+    model with cable state (the definitions of `udeslung.ude.evaluation`).
+
+    `baselines`: `(label, build)` pairs, `build(ds) -> (cable model, solver, massless)`
+    (`massless`: None, or `"elastic"`/`"rigid"` for a massless model whose length is
+    set per window): each is rolled out on the same windows for `RecordFigureData.baselines`."""
     from ..ude.evaluation import is_stateful, record_forces, trajectory_errors
 
     el, ed, ok, pred, w = trajectory_errors(model, ds, solver, horizon_s, inputs)
+    compared = []
+    for label, build in baselines:
+        bm, bs, massless = build(ds)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverged rollout is a gap
+            bl, bd, bok, _, _ = trajectory_errors(bm, ds, bs, horizon_s, inputs, massless=massless)
+            bl, bd = np.sqrt(bl), np.sqrt(bd)
+        bl[~bok], bd[~bok] = np.nan, np.nan
+        compared.append((label, bl, bd))
     rho = np.asarray(ds.system_params().attach)
     attach, rel = _attach_and_rel(rho, ds.load_pos, ds.load_quat, ds.drone_pos)
     p_load, p_quat = np.asarray(pred.load.pos), np.asarray(pred.load.quat)
@@ -153,12 +172,13 @@ def record_figure_data(model, ds, solver, horizon_s: float | None = None,
         pred_rel=p_rel, ok=np.asarray(ok), load_err=np.sqrt(el), drone_err=np.sqrt(ed),
         model_drone=np.asarray(md), model_load=np.asarray(ml),
         massive=bool(spec is not None and spec.massive), horizon_s=horizon_s, inputs=inputs,
-        forces_along="rollout" if is_stateful(model, ds) else "recorded states")
+        forces_along="rollout" if is_stateful(model, ds) else "recorded states", baselines=tuple(compared))
 
 
 def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: str = "",
                    formats=FORMATS) -> list[str]:
     """The per-record figures of `d` into `out_dir`: `<tag>rollout`, `<tag>error`,
+    `<tag>baselines` (where `d` holds baselines: the model's error against theirs),
     `<tag>relative`, `<tag>ends` (cables with mass only) and `<tag>scene`."""
     stem = lambda name: os.path.join(out_dir, f"{tag}{name}")
     how = "whole-record rollout" if d.horizon_s is None else f"rollouts over {d.horizon_s:g} s windows"
@@ -171,6 +191,11 @@ def record_figures(d: RecordFigureData, out_dir: str, tag: str = "", *, title: s
                             title=head, formats=formats)
     out += plot_position_error(d.pred_t[:, 1:], d.load_err, d.drone_err, stem("error"),
                                title=f"{head}: position error (world frame)", formats=formats)
+    if d.baselines:
+        ok_err = lambda e: np.where(d.ok.reshape((-1,) + (1,) * (e.ndim - 1)), e, np.nan)
+        out += plot_baseline_errors(d.pred_t[:, 1:], [("the model", ok_err(d.load_err), ok_err(d.drone_err)),
+                                                      *d.baselines], stem("baselines"),
+                                    title=f"{head}: the model against its baselines", formats=formats)
     norm = lambda f: None if f is None else np.linalg.norm(f, axis=-1)
     out += plot_relative_motion(d.t, d.rel, stem("relative"), tension=norm(d.tension_drone),
                                 pred_t=d.pred_t, pred_rel=d.pred_rel, model_tension=norm(d.model_drone),
@@ -208,30 +233,76 @@ def _safe_name(path: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", base)
 
 
+@dataclasses.dataclass(frozen=True)
+class EvaluationFigures:
+    """One evaluation of a run's model to draw (what `udeslung evaluate` computed):
+    figures `<name>_<record>_…` (`<name>_…` for a single record).
+
+    - `datasets`: the records; `horizon_s`: window length, s (None: whole records);
+      `solver`, `inputs`: as the evaluation ran.
+    - `prior_only`: the evaluated model was the hybrid's physics prior alone
+      (`evaluate --prior`), which is then what is drawn.
+    - `baselines`: `(label, build)` pairs drawn beside the model
+      (`record_figure_data`)."""
+
+    name: str
+    datasets: tuple
+    horizon_s: float | None
+    solver: object
+    inputs: str = "recorded"
+    prior_only: bool = False
+    baselines: tuple = ()
+
+
 def train_figures(out_dir: str, history: list[dict] | None, model, datasets, solver, *,
                   inputs: str = "recorded", evaluations=(), formats=FORMATS,
                   progress: Callable[[str], None] | None = None) -> list[str]:
     """Figures of a training run: `loss` from `history` (skipped if None or empty),
     the per-record figures of every record in `datasets` (whole-record rollouts with
     `inputs`; the first record without a prefix, the others `train_<record>_`), and
-    of every evaluation in `evaluations`: `(name, datasets, horizon_s, solver,
-    inputs)` tuples (`<name>_<record>_`, or `<name>_` for a single record)."""
+    of every `EvaluationFigures` in `evaluations`."""
+    from ..ude.models import zero_correction
+
     say = progress or (lambda m: None)
     formats = check_formats(formats)
     out = []
     if history:
         out += plot_loss(history, os.path.join(out_dir, "loss"), formats=formats)
-    jobs = [("" if k == 0 else f"train_{_safe_name(ds.source)}_", ds, None, solver, inputs)
+    jobs = [("" if k == 0 else f"train_{_safe_name(ds.source)}_", ds, None, solver, inputs, model, ())
             for k, ds in enumerate(datasets)]
-    for name, eds, horizon, esolver, einputs in evaluations:
-        jobs += [(f"{name}_" if len(eds) == 1 else f"{name}_{_safe_name(ds.source)}_", ds, horizon, esolver,
-                  einputs) for ds in eds]
-    for k, (tag, ds, horizon, sv, inp) in enumerate(jobs, 1):
+    for ev in evaluations:
+        em = zero_correction(model) if ev.prior_only else model
+        jobs += [(f"{ev.name}_" if len(ev.datasets) == 1 else f"{ev.name}_{_safe_name(ds.source)}_", ds,
+                  ev.horizon_s, ev.solver, ev.inputs, em, ev.baselines) for ds in ev.datasets]
+    for k, (tag, ds, horizon, sv, inp, m, baselines) in enumerate(jobs, 1):
         say(f"plot: [{k}/{len(jobs)}] rolling out on {os.path.basename(ds.source)} "
-            + ("(whole record)" if horizon is None else f"({horizon:g} s windows)") + " ...")
-        d = record_figure_data(model, ds, sv, horizon, inp)
+            + ("(whole record)" if horizon is None else f"({horizon:g} s windows)")
+            + (f" with {len(baselines)} baseline(s)" if baselines else "") + " ...")
+        d = record_figure_data(m, ds, sv, horizon, inp, baselines)
         out += record_figures(d, out_dir, tag, title=os.path.basename(ds.source), formats=formats)
     return out
+
+
+def evaluation_baselines(ev: dict, model, solver) -> tuple:
+    """The `(label, build)` pairs of what an evaluation JSON (`udeslung evaluate`'s)
+    reports beside the model: its physics prior (`prior`) and every physics baseline
+    (`baselines`, with its bead count), each run with `solver`."""
+    from ..ude.evaluation import BASELINE_MODELS, MASSLESS_BASELINES, baseline_model
+    from ..ude.models import zero_correction
+
+    out = []
+    if isinstance(ev.get("prior"), dict) and not ev.get("prior_only"):
+        prior = zero_correction(model)
+        out.append(("physics prior alone (correction zero)", lambda ds: (prior, solver, None)))
+    for name, summary in (ev.get("baselines") or {}).items():
+        if name not in BASELINE_MODELS:
+            continue
+        beads = int(summary.get("beads", 2)) if isinstance(summary, dict) else 2
+        label = f"{name} baseline" + (f", {beads} beads" if name in ("chain", "lumped") else " (massless)")
+        massless = name if name in MASSLESS_BASELINES else None
+        out.append((label, lambda ds, name=name, beads=beads, massless=massless:
+                    (*baseline_model(name, ds, solver, beads), massless)))
+    return tuple(out)
 
 
 def _read_json(path):
@@ -317,9 +388,11 @@ def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
         ev = _read_json(os.path.join(run_dir, f)) if f.endswith(".json") else None
         if _is_evaluation(ev):
             kw = {"method": "rk4", "dt": 0.01, **ev["solver"]}
+            esolver = SolverConfig(**kw)
             eds = records([r["source"] for r in ev["records"]], f"evaluation ({f})")
-            evaluations.append((_safe_name(f), eds, ev.get("horizon_s"), SolverConfig(**kw),
-                                ev.get("inputs", "recorded")))
+            evaluations.append(EvaluationFigures(
+                _safe_name(f), tuple(eds), ev.get("horizon_s"), esolver, ev.get("inputs", "recorded"),
+                prior_only=bool(ev.get("prior_only")), baselines=evaluation_baselines(ev, model, esolver)))
     return train_figures(out_dir, history, model, datasets, solver, inputs=cfg.inputs,
                          evaluations=evaluations, formats=formats, progress=say)
 

@@ -12,14 +12,14 @@ from matplotlib.figure import Figure
 
 from ..errors import DataError
 from ._style import (
-    DATA,
     FORCE_FLOOR_N,
     FORMATS,
-    MODEL,
     POSITION_FLOOR_M,
     colour,
+    data_style,
     finite_or_nan,
     legend,
+    model_style,
     new_figure,
     save,
     span_at_least,
@@ -49,19 +49,19 @@ def plot_relative_motion(t, rel, path=None, *, tension=None, pred_t=None, pred_r
     for c in range(3):
         ax = axes[c]
         for i in range(n):
-            ax.plot(t, rel[:, i, c], color=colour(i), **DATA)
+            ax.plot(t, rel[:, i, c], color=colour(i), **data_style(i, n))
             if pred_t is not None:
                 for tw, rw in zip(pt, pr, strict=True):
-                    ax.plot(tw, rw[:, i, c], color=colour(i), **MODEL)
+                    ax.plot(tw, rw[:, i, c], color=colour(i), **model_style(i))
         ax.set_ylabel(f"r {'xyz'[c]} (m)")
         ax.grid(True, alpha=0.3)
         span_at_least(ax, POSITION_FLOOR_M)
     ax = axes[3]
     for i in range(n):
         if tension is not None:
-            ax.plot(t, finite_or_nan(tension)[:, i], color=colour(i), **DATA)
+            ax.plot(t, finite_or_nan(tension)[:, i], color=colour(i), **data_style(i, n))
         if model_tension is not None:
-            ax.plot(t, finite_or_nan(model_tension)[:, i], color=colour(i), **MODEL)
+            ax.plot(t, finite_or_nan(model_tension)[:, i], color=colour(i), **model_style(i))
     ax.set_ylabel("tension at drone (N)")
     ax.set_xlabel("t (s)")
     ax.grid(True, alpha=0.3)
@@ -97,9 +97,9 @@ def plot_end_tensions(t, drone_end, load_end, path=None, *, model_t=None, model_
             ("drone end − load end (N)", fd - fl, (md - ml) if has_model else None)]
     for ax, (label, data, model) in zip(axes, rows, strict=True):
         for i in range(n):
-            ax.plot(t, data[:, i], color=colour(i), **DATA)
+            ax.plot(t, data[:, i], color=colour(i), **data_style(i, n))
             if model is not None:
-                ax.plot(mt, model[:, i], color=colour(i), **MODEL)
+                ax.plot(mt, model[:, i], color=colour(i), **model_style(i))
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         span_at_least(ax, FORCE_FLOOR_N)
@@ -128,35 +128,40 @@ def plot_tension_vs_mass(members: list[dict], path=None, *, title: str = "", bea
     col = lambda k: finite_or_nan([float(members[j].get(k, np.nan)) for j in order])
     fig = new_figure(7.0, 6.5)
     axes = fig.subplots(3, 1, sharex=True)
+    # in every panel: maximum solid with triangles, mean dashed with circles; drone end
+    # large hollow markers under the load end's small filled ones (equal ends both show)
     ax = axes[0]
-    for key, lab, c in (("drone_end", "drone end", "C0"), ("load_end", "load end", "C1")):
-        ax.plot(m[ok], col(f"{key}_max")[ok], "-", marker="^", ms=3, color=c, label=f"{lab}, max")
-        ax.plot(m[ok], col(f"{key}_mean")[ok], "--", marker="o", ms=3, color=c, label=f"{lab}, mean")
+    for key, lab, c, big in (("drone_end", "drone end", "C0", True), ("load_end", "load end", "C1", False)):
+        marker = {"ms": 7, "mfc": "none", "mew": 1.2} if big else {"ms": 3.5}
+        ax.plot(m[ok], col(f"{key}_max")[ok], "-", marker="^", color=c, label=f"{lab}, max", **marker)
+        ax.plot(m[ok], col(f"{key}_mean")[ok], "--", marker="o", color=c, label=f"{lab}, mean", **marker)
     ax.set_ylabel("tension (N)")
     ax.legend(fontsize=7, ncol=2, loc="best")
-    axes[1].plot(m[ok], col("end_difference_mean")[ok], "-", marker="o", ms=3, color="C2",
-                 label="mean (drone end − load end)")
     if any("end_difference_max" in r for r in members):
-        axes[1].plot(m[ok], col("end_difference_max")[ok], "--", marker="^", ms=3, color="C2",
+        axes[1].plot(m[ok], col("end_difference_max")[ok], "-", marker="^", ms=7, mfc="none", color="C2",
                      label="max |drone end − load end|")
+    axes[1].plot(m[ok], col("end_difference_mean")[ok], "--", marker="o", ms=3.5, color="C2",
+                 label="mean (drone end − load end)")
     axes[1].set_ylabel("end difference (N)")
     axes[1].legend(fontsize=7, loc="best")
     if beads and bead_floor:
         note = (f"bead inertia floor {bead_floor:.3g} kg × {beads} beads: a cable lighter than "
                 f"{beads * bead_floor:.3g} kg\nmoves with that much inertia (its ends differ at 0 kg)")
         axes[1].text(0.01, 0.97, note, transform=axes[1].transAxes, fontsize=6.5, va="top", color="0.3")
-    for key, lab, c in (("load_tracking_max", "load", "k"), ("drone_tracking_max", "drones", "C3")):
+    for key, lab, c, marker in (("load_tracking_max", "load", "k", {"ms": 7, "mfc": "none", "mew": 1.2}),
+                                ("drone_tracking_max", "drones", "C3", {"ms": 3.5})):
         if any(key in r for r in members):
-            axes[2].plot(m[ok], col(key)[ok], "-", marker="o", ms=3, color=c, label=f"{lab}, max")
+            axes[2].plot(m[ok], col(key)[ok], "-", marker="^", color=c, label=f"{lab}, max", **marker)
     axes[2].set_ylabel("tracking error (m)")
     axes[2].set_xlabel("cable mass per cable (kg)")
     if axes[2].get_legend_handles_labels()[0]:
         axes[2].legend(fontsize=7, loc="best")
-    for ax in axes:
+    for ax, floor in zip(axes, (FORCE_FLOOR_N, FORCE_FLOOR_N, POSITION_FLOOR_M), strict=True):
         ax.grid(True, alpha=0.3)
         if not ok.all():
             ax.plot(m[~ok], np.zeros((~ok).sum()), "rx", ms=6,
                     label="failed" if ax is axes[0] else None)
+        span_at_least(ax, floor)
     if not ok.all():
         axes[0].legend(fontsize=7, ncol=2, loc="best")
     fig.suptitle((title + "\n" if title else "") + "closed-loop lumped-cable sweep over cable mass",

@@ -33,7 +33,8 @@ from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
 from .models import TensionNetwork, with_dense
 
-__all__ = ["BEAD_CANDIDATES", "compare_with_baselines", "converged_beads", "evaluate_model", "is_stateful",
+__all__ = ["BASELINE_MODELS", "BEAD_CANDIDATES", "MASSLESS_BASELINES", "baseline_model",
+           "compare_with_baselines", "converged_beads", "evaluate_model", "is_stateful",
            "massless_lengths", "record_forces", "rollout_forces", "rollout_windows", "trajectory_errors",
            "window_indices"]
 
@@ -127,15 +128,51 @@ def record_forces(model, ds: Dataset, windows: Windows, pred):
 
 
 def trajectory_errors(model, ds: Dataset, solver: SolverConfig, horizon_s: float | None = None,
-                      inputs: str = "recorded", cable_shape: str = "auto"):
-    """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred)`."""
+                      inputs: str = "recorded", cable_shape: str = "auto", massless: str | None = None):
+    """Squared position errors of one record: `(load (W, H), drone (W, H, n), ok (W,), pred,
+    windows)`. `massless`: as in `evaluate_model`."""
     k = _horizon_samples(ds, horizon_s)
     w = make_windows([ds], k, k, inputs=inputs, cable_shape=cable_shape)
+    if massless:
+        w = _with_lengths(w, massless_lengths(ds, np.asarray(w.start), massless))
     sub = substeps_for(solver, float(np.median(np.diff(ds.t))))
     pred, ok = rollout_windows(model, w, solver, sub)
     el = np.sum((np.asarray(pred.load.pos) - np.asarray(w.target.load.pos))[:, 1:] ** 2, -1)
     ed = np.sum((np.asarray(pred.drones.pos) - np.asarray(w.target.drones.pos))[:, 1:] ** 2, -1)
     return el, ed, np.asarray(ok), pred, w
+
+
+BASELINE_MODELS = ("elastic", "rigid", "chain", "lumped")
+"""The physics baselines `baseline_model` builds."""
+MASSLESS_BASELINES = ("elastic", "rigid")
+"""The massless ones: evaluated with each window's cable length (`massless_lengths`)."""
+
+
+def baseline_model(name: str, ds: Dataset, solver: SolverConfig, beads: int = 2):
+    """The physics baseline `name` (`BASELINE_MODELS`) for record `ds`: `(cable model,
+    solver)`. `elastic`, `rigid`: the massless cables (`ElasticCable`, `RigidCable`; run
+    them with `massless=name`, which sets each window's length); `chain`: `beads` beads
+    per cable on inextensible links (`RigidChainCable`); `lumped`: `beads` spring beads
+    (`LumpedCable`, the truth simulator's model), with RK4 at the step and inertia
+    floor its axial modes need at the record's sample interval (`rk4_step_and_floor`).
+    The chain and lumped cables take the record's cable mass and length. Raises
+    `ConfigError` for an unknown name or a lumped cable RK4 cannot hold."""
+    from ..cables import ElasticCable, LumpedCable, RigidCable, RigidChainCable
+    from ..cables.lumped import rk4_step_and_floor
+
+    if name == "elastic":
+        return ElasticCable(), solver
+    if name == "rigid":
+        return RigidCable(), solver
+    if name == "chain":
+        return RigidChainCable(beads=beads), solver
+    if name != "lumped":
+        raise ConfigError(f"baseline: expected one of {list(BASELINE_MODELS)}, got {name!r}",
+                          field="baseline")
+    if solver.method != "rk4":
+        return LumpedCable(beads=beads), solver
+    step, floor = rk4_step_and_floor(ds.system_params(), beads, float(np.median(np.diff(ds.t))))
+    return LumpedCable(beads=beads, min_bead_mass=jnp.asarray(floor)), SolverConfig(method="rk4", dt=step)
 
 
 def massless_lengths(ds: Dataset, starts, kind: str) -> np.ndarray:
