@@ -7,7 +7,7 @@ module imports no JAX, so that the command line can check its arguments first.
 
 import dataclasses
 
-SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile")
+SECTIONS = ("forward", "gradient", "training", "sweep", "scaling", "compile", "peers")
 """The sections in the order they run and appear in the JSON result and the report."""
 
 
@@ -28,6 +28,9 @@ class BenchConfig:
     - `shard_devices`: CPU devices of the sharding subprocess (0: skip); `shard_batch`.
     - `straggler_members`, `straggler_duration`: the adaptive wait-for-the-slowest test.
     - `drones`, `beads`: scaling grids; `scaling_duration`: s simulated per point.
+    - `peer_batches`: batch sizes of the PyTorch peers' table; `peer_repeats`: timed
+      calls of each peer (each is slow); `peer_gradient_max_batch`: the largest batch
+      whose gradients are timed.
     """
 
     repeats: int = 7
@@ -48,9 +51,13 @@ class BenchConfig:
     drones: tuple = (2, 4, 8, 16, 32)
     beads: tuple = (0, 1, 2, 4, 8, 16, 32, 64)
     scaling_duration: float = 0.25
+    peer_batches: tuple = (1, 16, 64, 256, 1024, 4096)
+    peer_repeats: int = 3
+    peer_gradient_max_batch: int = 4096
 
     def __post_init__(self):
-        for name in ("repeats", "scipy_repeats", "direct_iterations", "pullback_loops"):
+        for name in ("repeats", "scipy_repeats", "direct_iterations", "pullback_loops", "peer_repeats",
+                     "peer_gradient_max_batch"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"BenchConfig.{name}: must be an integer >= 1, got {getattr(self, name)!r}")
         for name in ("train_direct_iterations", "train_ude_iterations"):
@@ -67,6 +74,8 @@ class BenchConfig:
                 raise ValueError(f"BenchConfig.{name}: must be > 0 s, got {getattr(self, name)!r}")
         if not self.sweep_batches or any(int(b) < 1 for b in self.sweep_batches):
             raise ValueError(f"BenchConfig.sweep_batches: batch sizes >= 1, got {self.sweep_batches!r}")
+        if not self.peer_batches or any(int(b) < 1 for b in self.peer_batches):
+            raise ValueError(f"BenchConfig.peer_batches: batch sizes >= 1, got {self.peer_batches!r}")
         if not self.drones or any(int(n) < 2 for n in self.drones):
             raise ValueError(f"BenchConfig.drones: drone counts >= 2, got {self.drones!r}")
         if not self.beads or any(int(b) < 0 for b in self.beads):
@@ -92,6 +101,8 @@ QUICK = BenchConfig(
     drones=(2, 4, 8, 16),
     beads=(0, 1, 4, 16),
     scaling_duration=0.1,
+    peer_batches=(1, 16, 64),
+    peer_repeats=1,
 )
 """Smaller batches, grids, repeats and training runs."""
 
@@ -113,6 +124,8 @@ TINY = BenchConfig(
     drones=(2, 3),
     beads=(0, 1),
     scaling_duration=0.02,
+    peer_batches=(2,),
+    peer_repeats=1,
 )
 """Smoke-test sizes (seconds of compute, figures meaningless)."""
 

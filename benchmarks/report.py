@@ -427,6 +427,34 @@ def _compile(cp: dict) -> list[str]:
     return L
 
 
+def _peers(pe: dict) -> list[str]:
+    """The `peers` section's part of the page."""
+    L = ["## 7. Against the PyTorch peers (torchdiffeq, torchode)", ""]
+    if not pe.get("available"):
+        return L + ["Not measured: PyTorch, torchdiffeq or torchode was not installed (the extra `peers`).",
+                    ""]
+    v = pe["versions"]
+    L += [
+        f"The paper's UDE written by hand for PyTorch (`benchmarks/peers.py`: the same network and "
+        f"weights, float64, the right-hand side equal to udeslung's to rounding, `tests/test_peers.py`), "
+        f"solved by torchdiffeq {v['torchdiffeq']} and torchode {v['torchode']} on torch {v['torch']}, "
+        f"against udeslung's `simulate` vmapped under `jit`, in one process that could run on "
+        f"{pe['cpus']} CPU(s), PyTorch on {pe['torch_threads']} thread(s). Tolerances rtol {pe['rtol']:g}, "
+        f"atol {pe['atol']:g} (dopri5, Tsit5); RK4 at dt {pe['rk4_dt']:g} s (torchdiffeq's `rk4` is the 3/8 "
+        "rule). Gradients: of the load-position trajectory loss over all members, with respect to the "
+        "network's parameters. Ratio = peer / udeslung (above 1: udeslung ahead); udeslung's compile "
+        "time is apart (its first call minus the median), the peers' first call beside it.",
+        "",
+        "| task | B | peer | peer (s) | udeslung (s) | ratio | udeslung members/s | udeslung compile (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in pe["rows"]:
+        L.append(f"| `{r['task']}` | {r['batch']} | {r['peer']} | {_f(r['peer_s'])} | {_f(r['udeslung_s'])} "
+                 f"| {_f(r['ratio'])}× | {_f(r['batch'] / r['udeslung_s'])} "
+                 f"| {_f(r['udeslung_compile_s'])} |")
+    return L + [""]
+
+
 def markdown(res: dict, command: str = "python -m benchmarks --out bench.json",
              notes: str | None = None) -> str:
     """The page of the result `res` of `run_benchmarks` (as JSON, or as returned), which
@@ -458,7 +486,7 @@ def markdown(res: dict, command: str = "python -m benchmarks --out bench.json",
     L.append("")
     L += _targets(res)
     for name, part in (("forward", _forward), ("gradient", _gradient), ("training", _training),
-                       ("sweep", _sweep), ("scaling", _scaling), ("compile", _compile)):
+                       ("sweep", _sweep), ("scaling", _scaling), ("compile", _compile), ("peers", _peers)):
         if name in res:
             L += part(res[name])
     if notes:

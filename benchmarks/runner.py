@@ -10,12 +10,13 @@ from .compile_times import bench_compile
 from .config import FULL, SECTIONS, BenchConfig
 from .forward import bench_forward
 from .gradient import bench_gradient
+from .peers import bench_peers
 from .problems import paper_problem
 from .scaling import bench_scaling
 from .sweep import bench_sweep
 from .training import bench_training, check_configs
 
-NEEDS_PAPER_PROBLEM = ("forward", "gradient", "sweep", "compile")
+NEEDS_PAPER_PROBLEM = ("forward", "gradient", "sweep", "compile", "peers")
 """The sections that time the forward problem (`problems.paper_problem`), built once for all."""
 
 
@@ -47,6 +48,7 @@ def run_benchmarks(
         "sweep": lambda: bench_sweep(cfg, pp, progress),
         "scaling": lambda: bench_scaling(cfg, progress),
         "compile": lambda: bench_compile(cfg, pp, progress),
+        "peers": lambda: bench_peers(cfg, pp, progress),
     }
     for s in SECTIONS:
         if s in sections:

@@ -1,0 +1,79 @@
+"""The PyTorch peers of the benchmark suite (`benchmarks/peers.py`) solve the same
+problem as udeslung: the hand-written PyTorch right-hand side equals udeslung's vector
+field to rounding, torchdiffeq's and torchode's trajectories equal udeslung's to the
+solvers' tolerance, and the gradients of the same loss agree. Needs the extra `peers`
+(in the extra `test`)."""
+
+import jax
+import numpy as np
+import pytest
+
+import udeslung as u
+from benchmarks import peers, problems
+from benchmarks.config import TINY
+from benchmarks.report import markdown
+
+torch = pytest.importorskip("torch", reason="the extra `peers` (PyTorch) is not installed")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return problems.paper_problem(horizon=0.3, direct_iterations=5)
+
+
+def test_torch_rhs_equals_the_vector_field(paper):
+    model = peers.torch_model(paper)
+    npm = problems.NumpyPaperModel(paper.system)
+    states, flat = peers.batch_states(paper, 3)
+    for t in (0.0, 0.137, 0.3):
+        member = lambda k: jax.tree_util.tree_map(lambda x: x[k], states)
+        ref = np.stack([npm.flatten_state(u.vector_field(t, member(k), paper.system)) for k in range(3)])
+        got = model(torch.tensor(t, dtype=torch.float64), torch.tensor(flat)).detach().numpy()
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.max(np.abs(ref)))
+        # per-member times (torchode's call) give the same
+        per = model(torch.full((3,), t, dtype=torch.float64), torch.tensor(flat)).detach().numpy()
+        np.testing.assert_array_equal(per, got)
+
+
+def test_peer_trajectories_and_gradients_agree_with_udeslung(paper):
+    torch_, torchdiffeq, torchode = peers.torch_peers()
+    model = peers.torch_model(paper)
+    solvers = peers.torch_solvers(torch_, torchdiffeq, torchode, model, paper.ts)
+    states, flat = peers.batch_states(paper, 2)
+    ref = np.array(paper.problem.target.load.pos)
+    ours = peers.udeslung_tasks(paper, states, ref)
+    y0 = torch.tensor(flat)
+    load = lambda ys: ys[..., -13:-10].detach().numpy()
+    pos_tsit5 = np.asarray(ours["forward_tsit5"]()[0])
+    for name in ("torchdiffeq dopri5", "torchode tsit5"):  # adaptive, rtol 1e-6: to about 1e-6 m here
+        np.testing.assert_allclose(load(solvers[name](y0)), pos_tsit5, atol=2e-5, err_msg=name)
+    # RK4 at the same step, torchdiffeq's the 3/8 rule and udeslung's the classical one:
+    # their fourth-order errors differ, by 3e-7 m over 0.3 s here
+    np.testing.assert_allclose(load(solvers["torchdiffeq rk4"](y0)), np.asarray(ours["forward_rk4"]()[0]),
+                               atol=1e-6)
+    loss, grad = ours["gradient_rk4"]()
+    model.zero_grad()
+    tl = peers._load_loss_torch(torch, solvers["torchdiffeq rk4"](y0), torch.tensor(ref))
+    tl.backward()
+    assert tl.item() == pytest.approx(float(loss), rel=2e-6)  # 4.5e-7 apart: the two RK4 schemes
+    # the network's parameters in the same order: layer by layer, weight then bias
+    ours_flat = np.concatenate([np.ravel(np.asarray(x)) for lay in grad.mlp.layers
+                                for x in (lay.weight, lay.bias)])
+    theirs = np.concatenate([np.ravel(p.grad.numpy())
+                             for W, b in zip(model.weights, model.biases, strict=True) for p in (W, b)])
+    assert np.max(np.abs(theirs - ours_flat)) < 2e-5 * np.max(np.abs(ours_flat))  # 3e-6 here
+
+
+def test_the_peers_section_runs_and_reports(paper):
+    res = peers.bench_peers(TINY, paper, progress=lambda m: None)
+    assert res["available"] and res["cpus"] >= 1 and res["torch_threads"] == 1
+    tasks = {r["task"] for r in res["rows"]}
+    assert {"forward_tsit5_b2", "forward_rk4_b2", "gradient_tsit5_b2", "gradient_rk4_b2"} <= tasks, tasks
+    assert all(r["peer_s"] > 0 and r["udeslung_s"] > 0 and r["ratio"] == r["peer_s"] / r["udeslung_s"]
+               for r in res["rows"])
+    page = markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "backend": "cpu", "devices": ["cpu:0"],
+                                 "platform": "p", "python": "3", "jax": "j", "jaxlib": "j", "diffrax": "d",
+                                 "equinox": "e", "numpy": "n", "scipy": "s", "load_average": [0, 0, 0]},
+                     "peers": res}, notes="")
+    assert "## 7. Against the PyTorch peers" in page
+    assert "| `gradient_rk4_b2` | 2 | torchdiffeq rk4 adjoint |" in page
