@@ -48,4 +48,5 @@ nav:
       - Measured scaling (generated): scale-measured.md
   - Benchmarks: benchmarks.md
   - CLI reference: cli.md
+  - The live bar on a terminal (generated): terminal.md
   - Changelog: changelog.md

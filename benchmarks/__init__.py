@@ -17,5 +17,6 @@ never imports this one. The suite's modules:
 Scripts beside it measure what bounds the figures, outside the suite: `loops`,
 `kernels`, `stage_loop`, `constraint_solves` (each `python -m benchmarks.<name>`),
 `speedup` (one run's figures against another's) and `device_check.sh` (the suite on a
-GPU machine). `docs/benchmarks.md` has the latest figures.
+GPU machine). `docs/benchmarks.md` has the latest figures. `terminal` records the live
+progress bar of `udeslung train` on a pseudo-terminal (`docs/terminal.md`).
 """

@@ -1,6 +1,7 @@
 """Cable-mass sweeps: stability floor, vmap equals a single run, CLI output."""
 
 import csv
+import itertools
 import json
 import os
 import re
@@ -114,6 +115,42 @@ def test_padded_sweeps_of_any_size_and_trajectory_share_one_program(small_sweep,
     np.testing.assert_allclose(one.drone_pos[0], r.drone_pos[1], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(one.on_drone[0], r.on_drone[1], rtol=1e-10, atol=1e-10)
     assert not np.allclose(fig8.drone_pos[0], one.drone_pos[0])
+
+
+def test_a_sweep_in_time_segments_gives_the_one_shot_numbers():
+    # Two one-member chunks, 6 saved intervals, in segments of 2 intervals, each from the
+    # last state of the one before, the forces at the end (what `generate --cable-model
+    # lumped` does for long records): every array equal to the one-shot solve's to
+    # rounding (the programs differ, so their last bits may), every flag and step count
+    # exactly, `on_segment` called with the saved times solved so far.
+
+    kw = dict(duration=0.3, save_dt=0.05, beads=2, batch=1)
+    one = cable_mass_sweep(u.presets.seed(), Circle(radius=2.0, speed=5.0), [0.0, 0.3], **kw)
+    reached = []
+    seg = cable_mass_sweep(u.presets.seed(), Circle(radius=2.0, speed=5.0), [0.0, 0.3], segments=3,
+                           on_segment=reached.append, **kw)
+    assert sorted(seg.arrays) == sorted(one.arrays) and reached == [3, 5, 7] * 2
+    for k, x in one.arrays.items():
+        np.testing.assert_allclose(seg.arrays[k], x, rtol=1e-12, atol=1e-12 * np.max(np.abs(x)), err_msg=k)
+    np.testing.assert_array_equal(seg.success, one.success)
+    np.testing.assert_array_equal(seg.num_steps, one.num_steps)
+    assert one.success.all()
+
+
+def test_time_segments_have_two_intervals_or_more_and_at_most_two_lengths():
+    from udeslung.studies.sweep import time_segments
+
+    assert time_segments(6, 3) == [(0, 2), (2, 4), (4, 6)]
+    assert time_segments(7, 3) == [(0, 3), (3, 7)]  # a last interval alone joins the one before
+    assert time_segments(3, 20) == [(0, 3)]  # too short to split
+    for intervals in range(1, 60):
+        for segments in (1, 2, 3, 20):
+            spans = time_segments(intervals, segments)
+            assert spans[0][0] == 0 and spans[-1][1] == intervals
+            assert all(a1 == b0 for (_, a1), (b0, _) in itertools.pairwise(spans))
+            lengths = {b - a for a, b in spans}
+            assert len(spans) == 1 or (min(lengths) >= 2 and len(lengths) <= 2), (intervals, segments, spans)
+            assert len(spans) <= max(1, segments)
 
 
 def test_threads_change_no_number_and_progress_stays_in_order(small_sweep):

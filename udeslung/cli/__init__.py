@@ -21,6 +21,7 @@ import sys
 import warnings
 
 from ..errors import ClusterError, ConfigError, DataError, DataWarning, SolverError, UdeslungError
+from ._common import say_line  # a line above the live bar of a `reproduce` running this in-process
 
 
 class UserError(ConfigError):
@@ -111,7 +112,7 @@ def main(argv=None) -> int:
 
 def _warn(command: str, message) -> None:
     """A warning as one line on stderr (printed under --quiet too: it is about the user's data)."""
-    print(f"udeslung {command}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    say_line(f"udeslung {command}: warning: {' '.join(str(message).split())}")
 
 
 EXIT_BAD_INPUT = 2
@@ -148,13 +149,13 @@ def _report(e: Exception, command: str, parser) -> int:
     if path_error and e.errno in _PATH_REASONS:
         one_line += f" ({_PATH_REASONS[e.errno]})"
     if path_error or isinstance(e, ConfigError | DataError | FileNotFoundError):
-        print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
+        say_line(f"udeslung {command}: error: {one_line}")
         return EXIT_BAD_INPUT
     if isinstance(e, SolverError | ClusterError):  # the run failed, as such: not a bug, not bad input
-        print(f"udeslung {command}: error: {one_line}", file=sys.stderr)
+        say_line(f"udeslung {command}: error: {one_line}")
         return EXIT_SOLVER
-    print(f"udeslung {command}: internal error: {type(e).__name__}: {e} "
-          "(rerun with --debug for the traceback)", file=sys.stderr)
+    say_line(f"udeslung {command}: internal error: {type(e).__name__}: {e} "
+             "(rerun with --debug for the traceback)")
     return EXIT_INTERNAL
 
 

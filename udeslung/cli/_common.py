@@ -138,9 +138,19 @@ def run_inputs(run_dir: str) -> list[tuple[str, str]]:
 
 
 def warn(args, msg: str) -> None:
-    """A warning or a failure the user must see: printed even under `--quiet`."""
-    print(f"udeslung {getattr(args, 'command', '')}: {msg}".replace("udeslung : ", "udeslung: "),
-          file=sys.stderr, flush=True)
+    """A warning or a failure the user must see: printed even under `--quiet` (above the
+    live bar if one is drawn)."""
+    say_line(f"udeslung {getattr(args, 'command', '')}: {msg}".replace("udeslung : ", "udeslung: "))
+
+
+def say_line(msg: str, file=None) -> None:
+    """`msg` as a line on `file` (default stderr), above the live bars if any are drawn
+    (`live_bar`: they are cleared, the line written, and they are drawn again below it)."""
+    file = sys.stderr if file is None else file
+    if _BARS:
+        _BARS[-1].write(msg, file=file)
+    else:
+        print(msg, file=file, flush=True)
 
 
 def add_format_argument(p) -> None:
@@ -161,21 +171,24 @@ def progress(args, msg: str) -> None:
     drawn (`live_bar`)."""
     if getattr(args, "quiet", False):
         return
-    if _BARS:
-        _BARS[-1].write(msg, file=sys.stderr)
-    else:
-        print(msg, file=sys.stderr, flush=True)
+    say_line(msg)
 
 
 _BARS: list = []  # the live bars drawn now, innermost last
+
+
+def draws_bar(args) -> bool:
+    """`live_bar` draws a bar: stderr is a terminal and not `--quiet`."""
+    return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
 @contextlib.contextmanager
 def live_bar(args, total: int, unit: str, desc: str, initial: int = 0):
     """A live progress bar on stderr (tqdm: done/total, rate, elapsed, time to go) while
     the block runs, when stderr is a terminal and not `--quiet`; else nothing (the
-    progress lines alone). Yields `update(done, **postfix)` (done: the count reached)."""
-    if getattr(args, "quiet", False) or not sys.stderr.isatty():
+    progress lines alone). Yields `update(done, **postfix)` (done: the count reached).
+    A bar opened while another is drawn (a `reproduce` step's own bar) is drawn below it."""
+    if not draws_bar(args):
         yield lambda done, **postfix: None
         return
     import shutil

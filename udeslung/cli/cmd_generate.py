@@ -10,7 +10,7 @@ from ..control.trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
 from ..data.dataset import MAX_SAMPLES
 from ..system.presets import PRESETS, get_preset
 from . import UserError
-from ._common import positive_float, prepare_output, progress
+from ._common import live_bar, positive_float, prepare_output, progress
 
 HELP = "generate an exact dataset for a load trajectory by differential flatness"
 
@@ -141,10 +141,26 @@ def system_params(args):
     return get_preset(name), f"preset {name}"
 
 
+SEGMENT_S = 5.0
+"""Simulated seconds per time segment of a lumped-cable record (`cable_mass_sweep(
+segments=...)`, each segment from the last state of the one before: the one solve's
+numbers to rounding, tests/test_sweep.py): a record of T s is solved in round(T / 5 s)
+segments, the live bar's steps; a record of 7.5 s or less in one solve (the segments'
+programs take a few seconds longer to compile than one solve's). The segments depend on
+the record alone, never on whether a bar is drawn."""
+
+
+def record_segments(duration: float) -> int | None:
+    """The time segments of a lumped-cable record of `duration` s (`SEGMENT_S`); None: one solve."""
+    k = int(round(duration / SEGMENT_S))
+    return k if k > 1 else None
+
+
 def lumped_record(args, params, traj, ts, settings):
     """The closed-loop lumped-cable record, its RK4 step and bead inertia floor from the
     chain's axial modes (`rk4_step_and_floor`), checked afterwards
-    (`end_force_balance`): a `SolverError` if the end forces do not balance."""
+    (`end_force_balance`): a `SolverError` if the end forces do not balance. Simulated in
+    `record_segments` time segments; on a terminal a live bar over the saved samples."""
     import equinox as eqx
     import jax.numpy as jnp
 
@@ -168,8 +184,11 @@ def lumped_record(args, params, traj, ts, settings):
     step, floor = rk4_step_and_floor(member, beads, dt, step=args.step)
     progress(args, f"lumped cables: {beads} beads of {mass / beads:.4g} kg, RK4 step {step:.4g} s, "
                    f"bead inertia floor {floor:.4g} kg")
-    res = cable_mass_sweep(params, traj, [mass], duration=float(ts[-1]), save_dt=dt, beads=beads,
-                           solver=SolverConfig(method="rk4", dt=step), batch=1, min_bead_mass=floor)
+    with live_bar(args, ts.size, "samples", "simulating") as update:
+        res = cable_mass_sweep(params, traj, [mass], duration=float(ts[-1]), save_dt=dt, beads=beads,
+                               solver=SolverConfig(method="rk4", dt=step), batch=1, min_bead_mass=floor,
+                               segments=record_segments(float(ts[-1])),
+                               on_segment=lambda k: update(k, t=f"{ts[k - 1]:.6g}/{ts[-1]:.6g} s"))
     if not res.success[0]:
         raise SolverError(f"closed-loop simulation with {mass:g} kg cables failed (solver failure or "
                           "non-finite state)")

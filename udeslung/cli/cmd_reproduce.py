@@ -43,7 +43,7 @@ from .._toml import check_keys, read_toml
 from ..errors import ConfigError
 from ..files import atomic_open, atomic_write
 from . import UserError
-from ._common import count_or_auto, progress, write_json
+from ._common import count_or_auto, live_bar, progress, say_line, write_json
 
 HELP = ("reproduce the paper's study end to end (data, direct and UDE training, generalisation, "
         "cable mass, gradcheck)")
@@ -193,14 +193,47 @@ def _script_env() -> dict:
 
 
 def _run_here(argv) -> int:
+    from . import _common
     from . import main as cli_main
 
     if argv and argv[0] == "python":
+        if _common._BARS:  # its output goes above the live bar, line by line
+            return _run_script_below_bar([sys.executable, *argv[1:]])
         return subprocess.run([sys.executable, *argv[1:]], env=_script_env()).returncode
     try:
         return cli_main(argv)
     except SystemExit as e:  # argparse errors inside a step
         return int(e.code or 0)
+
+
+def _run_script_below_bar(cmd) -> int:
+    """Run a `python SCRIPT` step with its stdout and stderr read through pipes, each of
+    its lines written above the live bar on the stream it came from (`say_line`; of a
+    line it rewrote with carriage returns, the last state), so that the two do not mix."""
+    env = {**_script_env(), "PYTHONUNBUFFERED": "1"}  # its lines as it writes them
+    proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+
+    def relay(pipe, file):
+        for raw in iter(pipe.readline, b""):
+            line = raw.decode(errors="replace").rstrip("\r\n").rsplit("\r", 1)[-1]
+            say_line(line, file=file)
+        pipe.close()
+
+    readers = [threading.Thread(target=relay, args=(proc.stdout, sys.stdout), daemon=True),
+               threading.Thread(target=relay, args=(proc.stderr, sys.stderr), daemon=True)]
+    for r in readers:
+        r.start()
+    try:
+        code = proc.wait()
+    except BaseException:  # Ctrl-C: the script is in this process group and got it too
+        proc.kill()
+        proc.wait()
+        raise
+    finally:
+        for r in readers:
+            r.join(timeout=5)
+    return code
 
 
 class _Worker:
@@ -292,10 +325,11 @@ def run(args) -> int:
         progress(args, f"{name}: {r['status']}")
     todo = [s for s in steps if s["name"] not in not_run]
     jobs = min(jobs, max(1, len(todo)))  # no idle workers
-    if jobs == 1:
-        results, failed = _run_sequential(args, todo, mode, subs, quiet)
-    else:
-        results, failed = _run_parallel(args, todo, mode, subs, quiet, jobs, out, t_all)
+    with live_bar(args, len(todo), "step", "reproduce") as bar:
+        if jobs == 1:
+            results, failed = _run_sequential(args, todo, mode, subs, quiet, bar)
+        else:
+            results, failed = _run_parallel(args, todo, mode, subs, quiet, jobs, out, t_all, bar)
     by_name = {r["name"]: r for r in results} | not_run
     results = [by_name[s["name"]] for s in steps]
     targets = [t for r in results for t in r.get("targets", [])]
@@ -326,9 +360,9 @@ def run(args) -> int:
 
 def _say(args, msg: str, error: bool = False) -> None:
     """A line on stderr: progress (not under `--quiet`), or, `error`, a failed or skipped
-    step (always)."""
+    step (always); above the live bar if one is drawn."""
     if error:
-        print(msg, file=sys.stderr, flush=True)
+        say_line(msg)
     else:
         progress(args, msg)
 
@@ -418,10 +452,16 @@ def _finish(rec, step, code, wall_s, subs):
     rec["figures"] = [f for f in _fmt(step.get("figures", []), subs) if os.path.exists(f)]
 
 
-def _run_sequential(args, steps, mode, subs, quiet):
+def _no_bar(done, **postfix) -> None:
+    pass
+
+
+def _run_sequential(args, steps, mode, subs, quiet, bar=_no_bar):
+    """The steps one after another in this process; `bar(done, step=NAME)`: the live bar."""
     results, failed = [], set()
     for k, step in enumerate(steps, 1):
         name = step["name"]
+        bar(k - 1, step=name)
         argv, command = _step_argv(step, mode, subs, quiet)
         rec = {"name": name, "title": step.get("title", name), "command": command}
         missing = [n for n in step.get("needs", []) if n in failed]
@@ -430,6 +470,7 @@ def _run_sequential(args, steps, mode, subs, quiet):
             failed.add(name)
             results.append(rec)
             _say(args, f"[{k}/{len(steps)}] {name}: skipped ({rec['reason']})", error=True)
+            bar(k, step=name)
             continue
         progress(args, f"[{k}/{len(steps)}] {name}: {shown_command(rec['command'], subs, args.out)}")
         t0 = time.perf_counter()
@@ -439,6 +480,7 @@ def _run_sequential(args, steps, mode, subs, quiet):
             failed.add(name)
         results.append(rec)
         _say(args, f"[{k}/{len(steps)}] {name}: {rec['status']} in {rec['wall_s']} s", error=code != 0)
+        bar(k, step=name)
     return results, failed
 
 
@@ -482,13 +524,14 @@ class _Relay:
                 emit(name, lines[-1][:160])
 
 
-def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
+def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all, bar=_no_bar):
     """Start each step once the steps it needs (among those selected) are done, in
     plan order, up to `jobs` at once; an exclusive step waits for the others to end
     and holds back every later step while it runs. The steps run in `jobs` worker
     processes (`udeslung.cli._worker`), each step in whichever worker is free; a
     worker that dies fails its step and is replaced. Unless `quiet`, the newest line
-    of each running step's log is echoed now and then (`_Relay`)."""
+    of each running step's log is echoed now and then (`_Relay`). `bar(done,
+    step=NAMES)`: the live bar, the steps running now as its postfix."""
     selected = {s["name"] for s in steps}
     relay = _Relay()
     recs = {s["name"]: {"name": s["name"], "title": s.get("title", s["name"])} for s in steps}
@@ -499,6 +542,12 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
     tag = lambda name: f"[{order[name]}/{len(steps)}] {name}"
     answers: queue.Queue = queue.Queue()
     workers: list[_Worker] = []
+    shown = [""]  # the steps the bar names: those running, else the last one to end
+
+    def draw():
+        shown[0] = ", ".join(running) or shown[0]
+        bar(len(steps) - len(pending) - len(running), step=shown[0])
+
     try:
         for k in range(jobs):
             workers.append(_Worker(k, answers, logs))
@@ -532,6 +581,7 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 pending.remove(step)
                 progress(args, f"{tag(name)}: started ({shown_command(command, subs, args.out)}; log "
                                f"{os.path.join(args.out, os.path.relpath(log_path, out))})")
+            draw()  # also every second while steps run: the elapsed time moves on
             if not running:
                 continue
             try:
@@ -561,6 +611,8 @@ def _run_parallel(args, steps, mode, subs, quiet, jobs, out, t_all):
                 last = _last_line(recs[name]["log"])
                 said += f" (log {recs[name]['log']}" + (f": {last}" if last else "") + ")"
             _say(args, said, error=code != 0)
+            shown[0] = name
+        draw()
     finally:
         for w in workers:
             w.close(kill=bool(running))

@@ -15,9 +15,11 @@ recorded in every dataset's settings.
 """
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Callable
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -30,10 +32,11 @@ from ..cables.lumped import LumpedCable, LumpedCableState, bead_nodes, rk4_bead_
 from ..control.flatness import FlatnessMap, _settings_of
 from ..control.geometric import ControllerGains, GeometricController, SampledReference, sample_reference
 from ..data.dataset import Dataset, dataset_from_solution, make_meta
-from ..dynamics import SlungLoadSystem, external_wrenches
+from ..dynamics import SlungLoadSystem, external_wrenches, vector_field
 from ..errors import ConfigError, SolverError
 from ..scenarios import prestretched_start, pretensioned_start
-from ..solve.simulate import simulate
+from ..solve._integrate import Integration, integrate
+from ..solve.simulate import _solution, simulate
 from ..solve.solvers import SolverConfig
 from ..system.params import SystemParams
 from ..system.rotations import rot_to_quat, vee
@@ -41,7 +44,7 @@ from ..system.state import BodyState, SystemState
 
 __all__ = ["SweepResult", "cable_mass_sweep", "closed_loop_dataset", "closed_loop_record",
            "closed_loop_setup", "controller_record", "fixed_substeps", "load_state", "run_members",
-           "sweep_chunks"]
+           "sweep_chunks", "time_segments"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,18 +228,81 @@ def run_members(masses, params, ref, cable, state0, ts, solver, gains=None, subs
     return _members(masses, params, ref, cable, state0, ts, solver, gains, substeps)
 
 
-def _member(mass, params, ref, cable, state0, ts, solver, gains, substeps=None):
-    """One closed-loop simulation with every cable of mass `mass` (kg), from `state0`
-    with its chains pre-tensioned (`pretensioned_start`: the segments carry the
-    link forces of inextensible cables at t = 0, so the load is not dropped);
-    `substeps`: as in `simulate`."""
+def _member_system(mass, params, ref, cable, gains):
+    """`(parameters, closed-loop system)` of the member whose every cable has mass `mass` kg."""
     n = params.n
     p = eqx.tree_at(lambda q: q.cable_mass, params, jnp.broadcast_to(mass, (n,)))
     k = ControllerGains.default(p) if gains is None else gains
-    system = SlungLoadSystem(params=p, cable=cable, inputs=GeometricController(ref, k))
-    thrust, moment = system.inputs(ts[0], state0, p)
-    state0 = pretensioned_start(p, cable, state0, external_wrenches(p, state0, thrust, moment))
+    return p, SlungLoadSystem(params=p, cable=cable, inputs=GeometricController(ref, k))
+
+
+def _pretensioned(p, system, cable, state0, t0):
+    """`state0` with its chains pre-tensioned for the inputs at `t0` (`pretensioned_start`:
+    the segments carry the link forces of inextensible cables, so the load is not dropped)."""
+    thrust, moment = system.inputs(t0, state0, p)
+    return pretensioned_start(p, cable, state0, external_wrenches(p, state0, thrust, moment))
+
+
+def _member(mass, params, ref, cable, state0, ts, solver, gains, substeps=None):
+    """One closed-loop simulation with every cable of mass `mass` (kg), from `state0`
+    with its chains pre-tensioned (`_pretensioned`); `substeps`: as in `simulate`."""
+    p, system = _member_system(mass, params, ref, cable, gains)
+    state0 = _pretensioned(p, system, cable, state0, ts[0])
     return simulate(system, state0, ts, solver, substeps)
+
+
+# `_member` in time segments (`cable_mass_sweep(segments=...)`): the start, the states of
+# each segment from the last state of the one before, and the forces at every saved time.
+# With RK4 stepping onto the saved times each interval is its own solve from the state
+# saved at its start, so the pieces give the one-shot solve's numbers (to the bit on
+# XLA:CPU for segments of two intervals or more: tests/test_sweep.py).
+
+def _member_start(mass, params, ref, cable, state0, t0, gains):
+    p, system = _member_system(mass, params, ref, cable, gains)
+    return _pretensioned(p, system, cable, state0, t0), diffrax.RESULTS.successful
+
+
+def _member_span(mass, y0, result, params, ref, cable, ts, solver, gains, substeps):
+    _, system = _member_system(mass, params, ref, cable, gains)
+    out = integrate(vector_field, y0, jnp.asarray(ts, dtype=float), solver, system, substeps=substeps)
+    result = diffrax.RESULTS.where(result == diffrax.RESULTS.successful, out.result, result)
+    return out.ys, result, out.num_steps
+
+
+def _member_finish(mass, y0, ys, result, steps, params, ref, cable, ts, gains):
+    _, system = _member_system(mass, params, ref, cable, gains)
+    return _solution(system, jnp.asarray(ts, dtype=float), y0,
+                     Integration(ys=ys, result=result, num_steps=steps, num_accepted_steps=steps,
+                                 num_rejected_steps=jnp.zeros_like(steps)))
+
+
+def _starts(masses, params, ref, cable, state0, t0, gains):
+    return jax.vmap(_member_start, in_axes=(0, None, None, None, None, None, None))(
+        masses, params, ref, cable, state0, t0, gains)
+
+
+def _spans(members, params, ref, cable, ts, solver, gains, substeps):
+    return jax.vmap(_member_span, in_axes=(0, 0, 0) + (None,) * 7)(
+        *members, params, ref, cable, ts, solver, gains, substeps)
+
+
+def _finishes(members, params, ref, cable, ts, gains):
+    return jax.vmap(_member_finish, in_axes=(0,) * 5 + (None,) * 5)(*members, params, ref, cable, ts, gains)
+
+
+def time_segments(intervals: int, segments: int) -> list[tuple[int, int]]:
+    """`(first, last)` saved-time indices of about `segments` consecutive time segments of
+    a record of `intervals` saved intervals: each of two intervals or more (an interval
+    alone compiles differently), of at most two lengths (each compiles once); one
+    `(0, intervals)` if it has fewer than four."""
+    segments = max(1, min(int(segments), intervals // 2))
+    if segments == 1:
+        return [(0, intervals)]
+    size = math.ceil(intervals / segments)
+    bounds = list(range(0, intervals, size)) + [intervals]
+    if bounds[-1] - bounds[-2] < 2:  # a last interval alone joins the segment before
+        del bounds[-2]
+    return list(itertools.pairwise(bounds))
 
 
 def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: float = 2.5,
@@ -245,8 +311,9 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
                      batch: int = 64, min_bead_mass: float | None = None,
                      gains: ControllerGains | None = None, pad: bool = False, threads: int = 1,
                      devices=None, chunks=None, on_round: Callable[["SweepResult"], None] | None = None,
-                     collect: bool = True,
-                     progress: Callable[[str], None] | None = None) -> "SweepResult | None":
+                     collect: bool = True, progress: Callable[[str], None] | None = None,
+                     segments: int | None = None,
+                     on_segment: Callable[[int], None] | None = None) -> "SweepResult | None":
     """Closed-loop lumped-cable simulations for every cable mass in `masses` (kg,
     the same for every cable).
 
@@ -292,6 +359,13 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     - `collect`: False (with `on_round`): the rounds are handed to `on_round` and not
       kept, so that memory holds `threads` rounds however large the sweep; returns None.
     - `progress`: called with a one-line message after each round of chunks, in order.
+    - `segments` (fixed-step RK4 only): solve each chunk in about that many consecutive
+      time segments (`time_segments`), each from the last state of the one before, with
+      the forces at the saved times computed at the end: the same numbers as one solve
+      (to the bit on XLA:CPU, tests/test_sweep.py), and a point between segments to
+      report progress at. `on_segment(k)`: called after each segment (once, at the end,
+      where the record is too short to split) with the saved times solved so far, on
+      the thread that solves the chunk (the simulated time reached is `ts[k - 1]`).
 
     Failed members (solver failure or non-finite state) are flagged in `success`,
     never raised.
@@ -321,20 +395,50 @@ def cable_mass_sweep(params: SystemParams, trajectory, masses, *, duration: floa
     index = np.concatenate([every[c] for c in chunks]) if chunks else np.zeros(0, dtype=int)
     ts = np.arange(0.0, duration + 0.5 * save_dt, save_dt)
     substeps = fixed_substeps(save_dt, solver)
+    if segments is not None:
+        segments = integer("cable_mass_sweep.segments", segments, 1)
+    if segments is not None and substeps is None:
+        raise ConfigError(f"cable_mass_sweep.segments: time segments need the fixed-step RK4 solver, got "
+                          f"{solver.method!r}")
+    spans = time_segments(ts.size - 1, segments or 1)
     fm, ref, cable, state0 = closed_loop_setup(params, trajectory, beads=beads, duration=duration,
                                                min_bead_mass=jnp.asarray(min_bead_mass, dtype=float))
     out = []
     t_wall = time.perf_counter()
     D = len(devices)
     rounds = [chunks[r:r + D] for r in range(0, len(chunks), D)]
-    solve_blocks = map_members(_members, member_mesh(devices))
+    mesh = member_mesh(devices)
+    solve_blocks = map_members(_members, mesh)
+    if len(spans) > 1:
+        start_blocks, span_blocks, finish_blocks = (map_members(f, mesh)
+                                                    for f in (_starts, _spans, _finishes))
+
+    def in_segments(members):
+        tsj = jnp.asarray(ts)
+        y0, result = start_blocks(members, params, ref, cable, state0, tsj[0], gains)
+        y, steps, parts = y0, 0, []
+        for a, b in spans:
+            ys, result, n = span_blocks((members, y, result), params, ref, cable, tsj[a:b + 1], solver, gains,
+                                        substeps)
+            jax.block_until_ready(ys)
+            parts.append(ys if not parts else jax.tree_util.tree_map(lambda x: x[:, 1:], ys))
+            y, steps = jax.tree_util.tree_map(lambda x: x[:, -1], ys), steps + n
+            if on_segment is not None:
+                on_segment(b + 1)
+        ys = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=1), *parts)
+        return finish_blocks((members, y0, ys, result, steps), params, ref, cable, tsj, gains)
 
     def solve(round_):
         blocks = [masses[every[c]] for c in round_] + [masses[every[round_[-1]]]] * (D - len(round_))
         padded = np.concatenate([np.concatenate([b, np.full(batch - b.size, b[-1])]) for b in blocks])
-        sol = solve_blocks(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver, gains,
-                           substeps)
+        if len(spans) > 1:
+            sol = in_segments(jnp.asarray(padded))
+        else:
+            sol = solve_blocks(jnp.asarray(padded), params, ref, cable, state0, jnp.asarray(ts), solver,
+                               gains, substeps)
         sol = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(sol))
+        if len(spans) == 1 and on_segment is not None:
+            on_segment(ts.size)
         keep = np.concatenate([np.arange(k * batch, k * batch + every[c].size) for k, c in enumerate(round_)])
         return jax.tree_util.tree_map(lambda x: x[keep], sol)
 
