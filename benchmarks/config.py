@@ -30,7 +30,8 @@ class BenchConfig:
     - `drones`, `beads`: scaling grids; `scaling_duration`: s simulated per point.
     - `peer_batches`: batch sizes of the PyTorch peers' table; `peer_repeats`: timed
       calls of each peer (each is slow); `peer_gradient_max_batch`: the largest batch
-      whose gradients are timed.
+      whose gradients are timed (PyTorch's backpropagation through the RK4 solve holds
+      every stage: about 4 GB at B = 1024, four times that at 4096).
     """
 
     repeats: int = 7
@@ -52,8 +53,8 @@ class BenchConfig:
     beads: tuple = (0, 1, 2, 4, 8, 16, 32, 64)
     scaling_duration: float = 0.25
     peer_batches: tuple = (1, 16, 64, 256, 1024, 4096)
-    peer_repeats: int = 3
-    peer_gradient_max_batch: int = 4096
+    peer_repeats: int = 2
+    peer_gradient_max_batch: int = 1024
 
     def __post_init__(self):
         for name in ("repeats", "scipy_repeats", "direct_iterations", "pullback_loops", "peer_repeats",
