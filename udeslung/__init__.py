@@ -96,6 +96,7 @@ from .solve import Solution as Solution  # noqa: E402
 from .solve import SolverConfig as SolverConfig  # noqa: E402
 from .solve import integrate as integrate  # noqa: E402
 from .solve import simulate as simulate  # noqa: E402
+from .solve import simulate_batch as simulate_batch  # noqa: E402
 from .system import AbstractInputs as AbstractInputs  # noqa: E402
 from .system import Accelerations as Accelerations  # noqa: E402
 from .system import BodyState as BodyState  # noqa: E402

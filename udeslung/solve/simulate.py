@@ -15,7 +15,7 @@ from ..system.state import SystemState
 from ._integrate import check_substeps, integrate
 from .solvers import SolverConfig
 
-__all__ = ["Solution", "simulate"]
+__all__ = ["BATCH_CHUNK", "Solution", "simulate", "simulate_batch"]
 
 
 class Solution(eqx.Module):
@@ -174,3 +174,43 @@ simulate.__doc__ = _simulate.__doc__ + """
     Concrete `ts` are checked first (`ConfigError` naming the field): at least 2
     finite, strictly increasing times; and `substeps` (an integer >= 1, RK4 only).
     """
+
+
+BATCH_CHUNK = 64
+"""Members `simulate_batch` solves at once by default. A vmapped solve's working set
+grows with the batch; past some dozens of members of the slung-load system it leaves
+the CPU's caches and every step slows down, so a large batch is solved in chunks of
+this size (the measured effect: `docs/benchmarks.md`, the peers section)."""
+
+
+def _simulate_batch(system, states0, ts, solver, substeps, chunk):
+    one = lambda s: _simulate(system, s, ts, solver, substeps)
+    batch = jax.tree_util.tree_leaves(states0)[0].shape[0]
+    if chunk is None or chunk >= batch:
+        return jax.vmap(one)(states0)
+    return jax.lax.map(one, states0, batch_size=chunk)
+
+
+_simulate_batch_jit = eqx.filter_jit(_simulate_batch)
+
+
+def simulate_batch(system: SlungLoadSystem, states0: SystemState, ts: Float[Array, " T"],
+                   solver: SolverConfig = SolverConfig(), substeps: int | None = None, *,
+                   chunk: int | None = BATCH_CHUNK) -> Solution:
+    """`simulate` from B initial states at once: `states0` is a `SystemState` whose every
+    leaf has a leading batch axis of B members (e.g. `jax.tree_util.tree_map` of
+    `jnp.stack` over B states); so has every leaf of the returned `Solution`
+    (`Solution.success` (B,), `states.load.pos` (B, T, 3) m, …). `system`, `ts`,
+    `solver` and `substeps` are shared, as in `simulate`.
+
+    The members are solved `chunk` at a time (vmapped within a chunk, one chunk after
+    another by `jax.lax.map`; `BATCH_CHUNK` by default, None: all at once), which keeps
+    the working set of a large batch in the CPU's caches. Each member's numbers are the
+    ones `simulate` gives it (to rounding: the compiled programs differ); an adaptive
+    chunk steps until its slowest member is done. Jittable and differentiable (the
+    adjoint of `solver`)."""
+    substeps = check_substeps(solver, substeps)
+    _check_times(ts)
+    if chunk is not None and not (isinstance(chunk, int) and not isinstance(chunk, bool) and chunk >= 1):
+        raise ConfigError(f"simulate_batch.chunk: expected an integer >= 1 or None, got {chunk!r}")
+    return _simulate_batch_jit(system, states0, ts, solver, substeps, chunk)
