@@ -11,7 +11,8 @@ leading axis) and solved by
 - **torchode**: Tsit5 with its integral step-size controller at the same tolerances,
   one step size per member of a batch, gradients through `AutoDiffAdjoint`;
 
-against udeslung's `simulate` (vmapped under `jit` for a batch) with Tsit5 and RK4, in
+against udeslung's `simulate_batch` (chunks of `BATCH_CHUNK` members; the whole batch
+vmapped at once beside it) with Tsit5 and RK4, in
 the same process, PyTorch on one intra-op thread (`torch.set_num_threads(1)`; on these
 small tensors more threads only add overhead) and XLA:CPU running each solve on one
 core. Run the section pinned to one core (`taskset -c 0 python -m benchmarks
@@ -41,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from udeslung.solve import SolverConfig, simulate
+from udeslung.solve import BATCH_CHUNK, SolverConfig, simulate_batch
 
 from ._timing import time_call
 from .config import BenchConfig
@@ -210,9 +211,10 @@ def _load_loss_torch(torch, ys, ref):
     return torch.mean(torch.sum((ys[..., -13:-10] - ref) ** 2, -1))
 
 
-def udeslung_tasks(pp: PaperProblem, states, ref):
+def udeslung_tasks(pp: PaperProblem, states, ref, chunk: int | None = BATCH_CHUNK):
     """`{task: fn() -> JAX arrays}` of udeslung's forward solves and gradients for the
-    batch `states`."""
+    batch `states`, by `simulate_batch` in chunks of `chunk` members (None: the whole
+    batch vmapped at once)."""
     prob = pp.problem
     ts = pp.ts
     tsit5 = SolverConfig(rtol=RTOL, atol=ATOL)
@@ -220,14 +222,13 @@ def udeslung_tasks(pp: PaperProblem, states, ref):
 
     @eqx.filter_jit
     def forward(system, states, solver):
-        sol = jax.vmap(simulate, in_axes=(None, 0, None, None))(system, states, ts, solver)
+        sol = simulate_batch(system, states, ts, solver, chunk=chunk)
         return sol.states.load.pos, sol.success
 
     @eqx.filter_jit
     def grad(theta, states, solver):
         def loss(theta):
-            sol = jax.vmap(simulate, in_axes=(None, 0, None, None))(prob.make_system(theta), states, ts,
-                                                                    solver)
+            sol = simulate_batch(prob.make_system(theta), states, ts, solver, chunk=chunk)
             return jnp.mean(jnp.sum((sol.states.load.pos - ref[None]) ** 2, -1))
 
         return jax.value_and_grad(loss)(theta)
@@ -253,8 +254,9 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     """The section's JSON-ready dict (see the module docstring): `available`, `cpus`,
     `torch_threads`,
     `versions`, `rows` (one per task, batch and peer: `task` e.g. `forward_tsit5_b64`,
-    `batch`, `peer`, `peer_s`, `udeslung_s`, `ratio`, `udeslung_compile_s`,
-    `peer_first_s`)."""
+    `batch`, `peer`, `peer_s`, `udeslung_s` (`simulate_batch`, chunks of `BATCH_CHUNK`),
+    `udeslung_vmap_s` (the whole batch vmapped at once), `ratio` (peer / udeslung),
+    `udeslung_compile_s`, `peer_first_s`)."""
     peers = torch_peers()
     if peers is None:
         progress("peers: PyTorch, torchdiffeq or torchode not installed (pip install -e '.[peers]'): skipped")
@@ -272,10 +274,12 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
         states, flat = batch_states(pp, int(B))
         y0 = torch.tensor(flat)
         ours = udeslung_tasks(pp, states, ref)
+        at_once = udeslung_tasks(pp, states, ref, chunk=None)
         for task, names in PEERS_OF.items():
             if task.startswith("gradient") and B > cfg.peer_gradient_max_batch:
                 continue
             tm, _ = time_call(ours[task], cfg.repeats)
+            tv = tm if B <= BATCH_CHUNK else time_call(at_once[task], cfg.repeats)[0]
             for name in names:
                 solve = solvers[name]
                 if task.startswith("forward"):
@@ -291,7 +295,7 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
                 first, med, _ = _time_torch(fn, cfg.peer_repeats)
                 row = {"task": f"{task}_b{B}", "batch": int(B), "peer": name, "peer_s": med,
                        "peer_first_s": first, "udeslung_s": tm.median, "udeslung_compile_s": tm.compile,
-                       "ratio": med / tm.median}
+                       "udeslung_vmap_s": tv.median, "ratio": med / tm.median}
                 rows.append(row)
                 progress(f"peers: {row['task']}: {name} {med:.3g} s, udeslung {tm.median:.3g} s "
                          f"({row['ratio']:.3g}x)")

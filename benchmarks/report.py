@@ -438,20 +438,22 @@ def _peers(pe: dict) -> list[str]:
         f"The paper's UDE written by hand for PyTorch (`benchmarks/peers.py`: the same network and "
         f"weights, float64, the right-hand side equal to udeslung's to rounding, `tests/test_peers.py`), "
         f"solved by torchdiffeq {v['torchdiffeq']} and torchode {v['torchode']} on torch {v['torch']}, "
-        f"against udeslung's `simulate` vmapped under `jit`, in one process that could run on "
+        f"against udeslung's `simulate_batch` (chunks of 64 members, vmapped within a chunk; the whole "
+        f"batch vmapped at once in its own column), in one process that could run on "
         f"{pe['cpus']} CPU(s), PyTorch on {pe['torch_threads']} thread(s). Tolerances rtol {pe['rtol']:g}, "
         f"atol {pe['atol']:g} (dopri5, Tsit5); RK4 at dt {pe['rk4_dt']:g} s (torchdiffeq's `rk4` is the 3/8 "
         "rule). Gradients: of the load-position trajectory loss over all members, with respect to the "
         "network's parameters. Ratio = peer / udeslung (above 1: udeslung ahead); udeslung's compile "
         "time is apart (its first call minus the median), the peers' first call beside it.",
         "",
-        "| task | B | peer | peer (s) | udeslung (s) | ratio | udeslung members/s | udeslung compile (s) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | B | peer | peer (s) | udeslung (s) | ratio | udeslung members/s | udeslung compile (s) "
+        "| udeslung, all at once (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in pe["rows"]:
         L.append(f"| `{r['task']}` | {r['batch']} | {r['peer']} | {_f(r['peer_s'])} | {_f(r['udeslung_s'])} "
                  f"| {_f(r['ratio'])}× | {_f(r['batch'] / r['udeslung_s'])} "
-                 f"| {_f(r['udeslung_compile_s'])} |")
+                 f"| {_f(r['udeslung_compile_s'])} | {_f(r.get('udeslung_vmap_s'))} |")
     return L + [""]
 
 
