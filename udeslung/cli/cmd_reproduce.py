@@ -6,8 +6,9 @@ line (or `python SCRIPT ...` for a script, run with this interpreter), with extr
 arguments for `--quick` and `--smoke`, and the targets its
 output must meet (a JSON value, or the ratio `key / over` of two). Every step writes
 its own run folder under `--out`; the runner then writes `summary.json` (each
-headline figure, its target and pass/fail) and `report.md` (the table and every PNG
-the steps wrote).
+headline figure, its target and pass/fail) and `report.md` (the table, and for each
+step the figures the plan names for it, embedded; every other figure stays in the
+step's run folder).
 
 `--jobs N` runs up to N steps at once, each as soon as the steps it `needs` have
 finished, in N worker processes that each run one step at a time in-process as the
