@@ -31,7 +31,9 @@ class BenchConfig:
     - `peer_batches`: batch sizes of the PyTorch peers' table; `peer_repeats`: timed
       calls of each peer (each is slow); `peer_gradient_max_batch`: the largest batch
       whose gradients are timed (PyTorch's backpropagation through the RK4 solve holds
-      every stage: about 4 GB at B = 1024, four times that at 4096).
+      every stage: about 4 GB at B = 1024, four times that at 4096); `peer_cold_start`:
+      also time fresh processes to their first gradient and `udeslung train
+      experiments/paper_ude.toml` (a few minutes).
     """
 
     repeats: int = 7
@@ -55,6 +57,7 @@ class BenchConfig:
     peer_batches: tuple = (1, 16, 64, 256, 1024, 4096)
     peer_repeats: int = 2
     peer_gradient_max_batch: int = 1024
+    peer_cold_start: bool = True
 
     def __post_init__(self):
         for name in ("repeats", "scipy_repeats", "direct_iterations", "pullback_loops", "peer_repeats",
@@ -104,6 +107,7 @@ QUICK = BenchConfig(
     scaling_duration=0.1,
     peer_batches=(1, 16, 64),
     peer_repeats=1,
+    peer_cold_start=False,
 )
 """Smaller batches, grids, repeats and training runs."""
 
@@ -127,6 +131,7 @@ TINY = BenchConfig(
     scaling_duration=0.02,
     peer_batches=(2,),
     peer_repeats=1,
+    peer_cold_start=False,
 )
 """Smoke-test sizes (seconds of compute, figures meaningless)."""
 

@@ -33,6 +33,7 @@ udeslung: above 1, udeslung is ahead). Without PyTorch, torchdiffeq or torchode 
 optional extra `peers`) the section says so and times nothing.
 """
 
+import json
 import os
 import statistics
 import time
@@ -45,6 +46,7 @@ import numpy as np
 from udeslung.solve import BATCH_CHUNK, SolverConfig, simulate_batch
 
 from ._timing import time_call
+from ._torch_model import torch_model_class
 from .config import BenchConfig
 from .problems import NumpyPaperModel, PaperProblem, perturbed_states
 
@@ -63,100 +65,12 @@ def torch_peers():
     return torch, torchdiffeq, torchode
 
 
-def _torch_model_class(torch):
-    class TorchPaperModel(torch.nn.Module):
-        """`NumpyPaperModel`'s right-hand side in PyTorch, float64, batched: `forward(t, y)`
-        with `y` (B, 13 (n + 1)) in `NumpyPaperModel`'s layout and `t` a scalar or (B,)
-        tensor (s); the network's weights and biases are the module's parameters."""
-
-        def __init__(self, ref: NumpyPaperModel):
-            super().__init__()
-            T = lambda x: torch.tensor(np.array(x, dtype=np.float64))
-            self.n = ref.n
-            for name in ("m", "J", "JL", "Jinv", "JLinv", "rho", "cd", "mean", "scale", "ts"):
-                self.register_buffer(name, T(getattr(ref, name)))
-            self.mL, self.grav, self.cL = ref.mL, ref.grav, float(ref.cL)
-            self.fs, self.quat_gain = ref.fs, ref.quat_gain
-            self.register_buffer("coeffs", torch.stack([T(c) for c in ref.coeffs]))  # (4, T-1, n, 4): d c b a
-            self.weights = torch.nn.ParameterList([torch.nn.Parameter(T(W)) for W, _ in ref.layers])
-            self.biases = torch.nn.ParameterList([torch.nn.Parameter(T(b)) for _, b in ref.layers])
-
-        @staticmethod
-        def rot(q):
-            q = q / torch.linalg.norm(q, dim=-1, keepdim=True)
-            w, x, y, z = q.unbind(-1)
-            rows = [torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                    torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                    torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)]
-            return torch.stack(rows, -2)
-
-        def qdot(self, q, w):
-            qw, qv = q[..., :1], q[..., 1:]
-            dw = -torch.sum(qv * w, -1, keepdim=True)
-            dv = qw * w + torch.linalg.cross(qv, w)
-            norm = 1 - torch.sum(q * q, -1, keepdim=True)
-            return 0.5 * torch.cat([dw, dv], -1) + self.quat_gain * norm * q
-
-        def inputs(self, t, B):
-            t = torch.as_tensor(t, dtype=torch.float64).reshape(-1).expand(B)
-            t = torch.clamp(t, self.ts[0], self.ts[-1])
-            idx = torch.clamp(torch.searchsorted(self.ts, t, side="left") - 1, 0, self.ts.shape[0] - 2)
-            fr = (t - self.ts[idx])[:, None, None]
-            d, c, b, a = self.coeffs[:, idx]  # each (B, n, 4)
-            v = a + fr * (b + fr * (c + fr * d))
-            return v[..., 0], v[..., 1:]
-
-        def forward(self, t, y):
-            B, n = y.shape[0], self.n
-            sizes = [3 * n, 3 * n, 4 * n, 3 * n, 3, 3, 4, 3]
-            x, v, q, w, xl, vl, ql, wl = torch.split(y, sizes, dim=-1)
-            x, v, q, w = x.reshape(B, n, 3), v.reshape(B, n, 3), q.reshape(B, n, 4), w.reshape(B, n, 3)
-            e3 = torch.tensor([0.0, 0.0, 1.0], dtype=y.dtype)
-            thrust, moment = self.inputs(t, B)
-            R, RL = self.rot(q), self.rot(ql)  # (B, n, 3, 3), (B, 3, 3): body → world
-            weight = (self.m * self.grav)[:, None] * e3
-            f_ext = thrust[..., None] * R[..., :, 2] - weight - self.cd[:, None] * v
-            fL_ext = -self.mL * self.grav * e3 - self.cL * vl
-            rho_w = torch.einsum("bij,nj->bni", RL, self.rho)
-            wl_w = torch.einsum("bij,bj->bi", RL, wl)
-            p = xl[:, None] + rho_w
-            pdot = vl[:, None] + torch.linalg.cross(wl_w[:, None].expand_as(rho_w), rho_w)
-            aL0 = fL_ext / self.mL
-            alL0 = torch.einsum("ij,bj->bi", self.JLinv, -torch.linalg.cross(wl, wl @ self.JL.T))
-            rho = self.rho.expand(B, n, 3)
-            body = (torch.linalg.cross(alL0[:, None].expand_as(rho), rho)
-                    + torch.linalg.cross(wl[:, None].expand_as(rho),
-                                         torch.linalg.cross(wl[:, None].expand_as(rho), rho)))
-            pdd0 = aL0[:, None] + torch.einsum("bij,bnj->bni", RL, body)
-            to_load = lambda a: torch.einsum("bni,bij->bnj", a, RL)  # world → load frame
-            rel_acc = f_ext / self.m[:, None] - pdd0
-            feats = torch.cat([to_load(x - p), to_load(v - pdot), to_load(rel_acc)], -1)
-            h = (feats - self.mean) / self.scale
-            for k, (W, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-                h = h @ W.T + b
-                if k < len(self.weights) - 1:
-                    h = torch.tanh(h)
-            on_drone = torch.einsum("bij,bnj->bni", RL, self.fs * h)
-            on_load = -on_drone
-            fL = fL_ext + on_load.sum(1)
-            mL = torch.linalg.cross(rho, torch.einsum("bni,bij->bnj", on_load, RL)).sum(1)
-            acc = (f_ext + on_drone) / self.m[:, None]
-            Jw = torch.einsum("nij,bnj->bni", self.J, w)
-            alpha = torch.einsum("nij,bnj->bni", self.Jinv, moment - torch.linalg.cross(w, Jw))
-            accL = fL / self.mL
-            alphaL = torch.einsum("ij,bj->bi", self.JLinv, mL - torch.linalg.cross(wl, wl @ self.JL.T))
-            parts = [v, acc, self.qdot(q, w), alpha]
-            return torch.cat([*(a.reshape(B, -1) for a in parts), vl, accL, self.qdot(ql, wl), alphaL], -1)
-
-    return TorchPaperModel
-
-
 def torch_model(pp: PaperProblem):
-    """The problem's `TorchPaperModel` (None without the peers)."""
+    """The problem's `TorchPaperModel` (`_torch_model`; None without the peers)."""
     peers = torch_peers()
     if peers is None:
         return None
-    return _torch_model_class(peers[0])(NumpyPaperModel(pp.system))
+    return torch_model_class(peers[0])(NumpyPaperModel(pp.system))
 
 
 def batch_states(pp: PaperProblem, batch: int):
@@ -301,5 +215,118 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
                          f"({row['ratio']:.3g}x)")
     versions = {"torch": torch.__version__, "torchdiffeq": getattr(torchdiffeq, "__version__", "?"),
                 "torchode": getattr(torchode, "__version__", "?")}
-    return {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(),
-            "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows}
+    out = {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(),
+           "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows}
+    if cfg.peer_cold_start:
+        out["cold_start"] = cold_start(pp, progress)
+    return out
+
+
+_UDESLUNG_FIRST_GRADIENT = """
+import time
+t0 = time.perf_counter()
+import jax, jax.numpy as jnp
+import udeslung as u
+u.configure()
+from udeslung.ude import paper_ude_problem
+prob = paper_ude_problem(horizon=2.5)
+kw = {{"dt": {dt}}} if {method!r} == "rk4" else {{"rtol": {rtol}, "atol": {atol}}}
+solver = u.SolverConfig(method={method!r}, **kw)
+ref = jnp.asarray(prob.target.load.pos)
+loss = lambda th: jnp.mean(jnp.sum((u.simulate(prob.make_system(th), prob.state0, prob.ts, solver)
+                                    .states.load.pos - ref) ** 2, -1))
+jax.block_until_ready(jax.jit(jax.grad(loss))(prob.theta))
+print(time.perf_counter() - t0)
+"""
+
+_TORCH_FIRST_GRADIENT = """
+import time
+t0 = time.perf_counter()
+import numpy as np, torch, torchdiffeq
+torch.set_num_threads(1)
+from benchmarks._torch_model import ModelArrays, torch_model_class
+a = np.load({path!r})
+model = torch_model_class(torch)(ModelArrays(a))
+t, ref = torch.tensor(a["t_eval"]), torch.tensor(a["ref"])
+kw = {{"options": {{"step_size": {dt}}}}} if {method!r} == "rk4" else {{"rtol": {rtol}, "atol": {atol}}}
+ys = torchdiffeq.odeint(model, torch.tensor(a["y0"])[None], t, method={method!r}, **kw).transpose(0, 1)
+torch.mean(torch.sum((ys[..., -13:-10] - ref) ** 2, -1)).backward()
+print(time.perf_counter() - t0)
+"""
+
+
+def _wall(code: str, env: dict) -> float:
+    """The seconds a fresh `python -c code` reports (its last stdout line), run from the
+    repository root; `RuntimeError` with its stderr if it fails."""
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True,
+                         timeout=1800)
+    if out.returncode != 0:
+        raise RuntimeError(f"cold start failed: {out.stderr[-2000:]}")
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def cold_start(pp: PaperProblem, progress=print) -> dict:
+    """The clock a user waits: a fresh process from `import` to the first finished
+    gradient of the trajectory loss of one 2.5 s solve, udeslung (the paper's UDE, JAX's
+    persistent compilation cache empty, then warm from the first run) against
+    torchdiffeq (`odeint`, backpropagation), for RK4 at dt 0.01 s and the adaptive
+    solvers; and `udeslung train experiments/paper_ude.toml` to its end (its targets
+    met or not, its own `metrics.json`), with its cache empty and warm. Each a
+    subprocess on this process's CPUs. Returns `{rows: [...], train: {...}}`."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from ._torch_model import model_arrays
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="udeslung-cold-") as tmp:
+        arrays = model_arrays(NumpyPaperModel(pp.system))
+        _, flat = batch_states(pp, 1)
+        arrays.update(y0=flat[0], t_eval=np.array(pp.ts), ref=np.array(pp.problem.target.load.pos))
+        path = os.path.join(tmp, "model.npz")
+        np.savez(path, **arrays)
+        base = {**os.environ, "JAX_PLATFORMS": "cpu"}
+        for method, peer_method in (("rk4", "rk4"), ("tsit5", "dopri5")):
+            kw = {"dt": RK4_DT, "rtol": RTOL, "atol": ATOL}
+            cache = os.path.join(tmp, f"cache-{method}")
+            env = {**base, "JAX_COMPILATION_CACHE_DIR": cache,
+                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+                   "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+            cold = _wall(_UDESLUNG_FIRST_GRADIENT.format(method=method, **kw), env)
+            warm = _wall(_UDESLUNG_FIRST_GRADIENT.format(method=method, **kw), env)
+            peer = _wall(_TORCH_FIRST_GRADIENT.format(path=path, method=peer_method, **kw), base)
+            rows.append({"solver": method, "peer": f"torchdiffeq {peer_method}", "udeslung_cold_s": cold,
+                         "udeslung_warm_cache_s": warm, "peer_s": peer, "ratio_cold": peer / cold,
+                         "ratio_warm": peer / warm})
+            progress(f"peers: cold start, {method}: udeslung {cold:.3g} s (warm cache {warm:.3g} s), "
+                     f"torchdiffeq {peer_method} {peer:.3g} s")
+        train = {}
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = {**base, "UDESLUNG_CACHE": os.path.join(tmp, "cli-cache")}
+        data = os.path.join(tmp, "ude_data")
+        r = subprocess.run([sys.executable, "-m", "udeslung", "--quiet", "records", "--out", data, "--only",
+                            "paper_circle"], cwd=root, env=env, capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            raise RuntimeError(f"udeslung records failed: {r.stderr[-2000:]}")
+        for which in ("empty_cache_s", "warm_cache_s"):
+            out = os.path.join(tmp, f"run-{which}")
+            t0 = time.perf_counter()
+            argv = [sys.executable, "-m", "udeslung", "--quiet", "train", "experiments/paper_ude.toml",
+                    "--set", f'data.train=["{data}/paper_circle.npz"]', "--out", out]
+            r = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, timeout=3600)
+            train[which] = time.perf_counter() - t0
+            if r.returncode != 0:
+                raise RuntimeError(f"udeslung train failed: {r.stderr[-2000:]}")
+            with open(os.path.join(out, "metrics.json")) as f:
+                m = json.load(f)
+            train[which.replace("_s", "_figures")] = {k: m.get(k) for k in (
+                "load_position_rmse_m", "drone_position_rmse_m", "tension_drone_rel_rmse",
+                "tension_load_rel_rmse", "iterations", "wall_s")}
+        progress(f"peers: udeslung train experiments/paper_ude.toml: {train['empty_cache_s']:.3g} s with an "
+                 f"empty cache, {train['warm_cache_s']:.3g} s warm")
+    return {"rows": rows, "train_paper_ude": train}

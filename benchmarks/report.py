@@ -454,6 +454,23 @@ def _peers(pe: dict) -> list[str]:
         L.append(f"| `{r['task']}` | {r['batch']} | {r['peer']} | {_f(r['peer_s'])} | {_f(r['udeslung_s'])} "
                  f"| {_f(r['ratio'])}× | {_f(r['batch'] / r['udeslung_s'])} "
                  f"| {_f(r['udeslung_compile_s'])} | {_f(r.get('udeslung_vmap_s'))} |")
+    cs = pe.get("cold_start")
+    if cs:
+        L += ["", "Cold start, the clock a user waits: a fresh process from `import` to the first finished "
+              "gradient of one 2.5 s solve's trajectory loss (udeslung's persistent compilation cache empty, "
+              "then warm from that run; torchdiffeq, backpropagation):", "",
+              "| solver | udeslung, empty cache (s) | udeslung, warm cache (s) | peer | peer (s) "
+              "| peer / udeslung, empty / warm |", "|---|---|---|---|---|---|"]
+        for r in cs["rows"]:
+            L.append(f"| {r['solver']} | {_f(r['udeslung_cold_s'])} | {_f(r['udeslung_warm_cache_s'])} "
+                     f"| {r['peer']} | {_f(r['peer_s'])} | {_f(r['ratio_cold'])}× / {_f(r['ratio_warm'])}× |")
+        tr = cs.get("train_paper_ude")
+        if tr:
+            fig = tr.get("empty_cache_figures", {})
+            L += ["", f"`udeslung train experiments/paper_ude.toml` in a fresh process, to its end: "
+                  f"{_f(tr['empty_cache_s'])} s with an empty compilation cache, {_f(tr['warm_cache_s'])} s "
+                  f"with a warm one (load / drone position RMSE {_f(fig.get('load_position_rmse_m'))} / "
+                  f"{_f(fig.get('drone_position_rmse_m'))} m after {fig.get('iterations')} iterations)."]
     return L + [""]
 
 

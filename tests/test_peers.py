@@ -4,6 +4,8 @@ field to rounding, torchdiffeq's and torchode's trajectories equal udeslung's to
 solvers' tolerance, and the gradients of the same loss agree. Needs the extra `peers`
 (in the extra `test`)."""
 
+import os
+
 import jax
 import numpy as np
 import pytest
@@ -77,3 +79,23 @@ def test_the_peers_section_runs_and_reports(paper):
                      "peers": res}, notes="")
     assert "## 7. Against the PyTorch peers" in page
     assert "| `gradient_rk4_b2` | 2 | torchdiffeq rk4 adjoint |" in page
+
+
+def test_the_peers_cold_start_process_builds_the_same_model_from_its_arrays(paper, tmp_path):
+    from benchmarks._torch_model import ModelArrays, model_arrays, torch_model_class
+
+    arrays = model_arrays(problems.NumpyPaperModel(paper.system))
+    np.savez(tmp_path / "m.npz", **arrays)
+    again = torch_model_class(torch)(ModelArrays(np.load(tmp_path / "m.npz")))
+    _, flat = peers.batch_states(paper, 2)
+    t, y = torch.tensor(0.21, dtype=torch.float64), torch.tensor(flat)
+    want = peers.torch_model(paper)(t, y).detach().numpy()
+    np.testing.assert_array_equal(again(t, y).detach().numpy(), want)
+    # the fresh process of the cold start: PyTorch alone, to its first gradient
+    _, flat1 = peers.batch_states(paper, 1)
+    arrays.update(y0=flat1[0], t_eval=np.array(paper.ts), ref=np.array(paper.problem.target.load.pos))
+    np.savez(tmp_path / "cold.npz", **arrays)
+    code = peers._TORCH_FIRST_GRADIENT.format(path=str(tmp_path / "cold.npz"), method="rk4", dt=0.01,
+                                              rtol=1e-6, atol=1e-8)
+    assert 0.0 < peers._wall(code, {**os.environ}) < 120.0
+    compile(peers._UDESLUNG_FIRST_GRADIENT.format(method="tsit5", dt=0.01, rtol=1e-6, atol=1e-8), "u", "exec")
