@@ -253,7 +253,7 @@ def compile_cache(enabled: bool) -> str | None:
     in use (None: off).
 
     On for the commands whose programs a rerun, a resume or an evaluation of the same
-    problem compiles again (train, evaluate, plot, simulate, sweep). Off for the
+    problem compiles again (train, evaluate, plot, simulate, sweep, generate, records). Off for the
     commands that report compile times (gradcheck, the benchmarks): a warm cache would turn
     those into cache loads. Commands of `udeslung reproduce` run one after another
     in one process, so each sets it for itself."""

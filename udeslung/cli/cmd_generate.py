@@ -10,7 +10,7 @@ from ..control.trajectories import TRAJECTORIES, LoadAttitude, make_trajectory
 from ..data.dataset import MAX_SAMPLES
 from ..system.presets import PRESETS, get_preset
 from . import UserError
-from ._common import live_bar, positive_float, prepare_output, progress
+from ._common import compile_cache, live_bar, positive_float, prepare_output, progress
 
 HELP = "generate an exact dataset for a load trajectory by differential flatness"
 
@@ -212,6 +212,7 @@ def run(args) -> int:
     from ..data.dataset import save_dataset
 
     prepare_output("--out", args.out, suffix=".npz", inputs=[("--params", getattr(args, "params", None))])
+    compile_cache(True)  # a second record of the same kind compiles nothing
     lumped = getattr(args, "cable_model", "rigid") == "lumped"
     _check_applicable(args, lumped)
     params, system = system_params(args)

@@ -20,6 +20,8 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..studies.records import write_records
+    from ._common import compile_cache
 
+    compile_cache(True)
     write_records(args.out, groups=args.group, only=args.only, progress=lambda m: progress(args, m))
     return 0
