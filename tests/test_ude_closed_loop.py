@@ -84,3 +84,36 @@ def test_config_validates_data_inputs():
         config_from_dict({"data": {"train": ["a.npz"], "input": "controller"}})
     with pytest.raises(ValueError, match=r"config top level: unknown key\(s\) \['extra'\]"):
         config_from_dict({"data": {"train": ["a.npz"]}, "extra": 1})
+
+
+@pytest.mark.parametrize("case", ["shape", "nan", "text", "gain", "missing gain"])
+def test_malformed_controller_arrays_are_one_line_naming_the_array(record, case, tmp_path):
+    import dataclasses
+
+    from udeslung.errors import DataError
+
+    extras, settings = dict(record.extras), dict(record.meta["settings"])
+    gains = dict(settings["controller_gains"])
+    if case == "shape":
+        extras["reference_rot"] = extras["reference_rot"][..., 0]  # (T, n, 3): the first column only
+        want = r"reference_rot: expected shape \(\d+, 3, 3, 3\).*got \(\d+, 3, 3\)"
+    elif case == "nan":
+        pos = np.array(extras["reference_pos"])
+        pos[7, 1, 2] = np.nan
+        extras["reference_pos"] = pos
+        want = r"reference_pos: non-finite values at sample 7 \(t = 0\.14 s\)"
+    elif case == "text":
+        extras["reference_thrust"] = np.full(extras["reference_thrust"].shape, "1.5")
+        want = r"reference_thrust: expected numbers, got dtype <U3"
+    elif case == "gain":
+        gains["kx"] = [-1.0, 2.0, 2.0]
+        want = r"controller_gains: ControllerGains.kx: every gain must be finite and > 0"
+    else:
+        del gains["komega"]
+        want = r"controller_gains: expected keys kx, kv, kr, komega, missing komega"
+    settings["controller_gains"] = gains
+    bad = dataclasses.replace(record, extras=extras, meta={**record.meta, "settings": settings})
+    assert has_controller(bad)
+    with pytest.raises(DataError, match=want) as e:
+        make_windows([bad], None, None, inputs="controller")
+    assert len(str(e.value).splitlines()) == 1 and str(e.value).startswith(record.source)

@@ -27,8 +27,8 @@ from ..system.params import SystemParams
 from ..system.state import BodyState, SystemState
 
 __all__ = ["CABLE_SHAPES", "CHANNELS", "INPUTS", "Samples", "WindowController", "WindowInputs", "Windows",
-           "check_compatible", "has_cable_shape", "has_controller", "make_samples", "make_windows",
-           "record_states", "stack", "uses_cable_shape"]
+           "check_compatible", "check_controller", "has_cable_shape", "has_controller", "make_samples",
+           "make_windows", "record_states", "stack", "uses_cable_shape"]
 
 _BODY = ("pos", "vel", "quat", "omega")
 CHANNELS = tuple(f"{b}_{k}" for b in ("load", "drone") for k in _BODY)
@@ -82,11 +82,48 @@ def has_controller(ds: Dataset) -> bool:
             and "controller_gains" in ds.meta.get("settings", {}))
 
 
+_REF_SHAPES = {"pos": (3,), "vel": (3,), "acc": (3,), "jerk": (3,), "rot": (3, 3), "omega": (3,),
+               "alpha": (3,), "thrust": (), "moment": (3,)}
+"""Per-sample, per-drone shape of each `reference_*` extra (docs/dataset.md)."""
+
+
+def check_controller(ds: Dataset) -> None:
+    """A record's controller arrays (docs/dataset.md, "Controller arrays"): every
+    `reference_<f>` extra of shape (T, n, …) as `_REF_SHAPES` states, numeric and
+    finite, and gains `ControllerGains` accepts. `DataError` naming the record, the
+    array, what was found and what was expected."""
+    from ..control.geometric import ControllerGains
+
+    T, n = ds.t.shape[0], ds.n
+    for f in _REF_FIELDS:
+        a = np.asarray(ds.extras[f"reference_{f}"])
+        want = (T, n, *_REF_SHAPES[f])
+        if a.shape != want:
+            raise DataError(f"{ds.source}: extra reference_{f}: expected shape {want} (T = {T} samples, "
+                            f"n = {n} drones), got {a.shape}")
+        if a.dtype.kind not in "fiu":
+            raise DataError(f"{ds.source}: extra reference_{f}: expected numbers, got dtype {a.dtype}")
+        bad = np.nonzero(~np.all(np.isfinite(a.reshape(T, -1)), axis=1))[0]
+        if bad.size:
+            raise DataError(f"{ds.source}: extra reference_{f}: non-finite values at sample {int(bad[0])} "
+                            f"(t = {ds.t[bad[0]]:.6g} s)")
+    g = ds.meta["settings"]["controller_gains"]
+    missing = [k for k in ("kx", "kv", "kr", "komega") if not isinstance(g, dict) or k not in g]
+    if missing:
+        raise DataError(f"{ds.source}: meta settings.controller_gains: expected keys kx, kv, kr, komega, "
+                        f"missing {', '.join(missing)}")
+    try:
+        ControllerGains(g["kx"], g["kv"], g["kr"], g["komega"], n=n)
+    except (ConfigError, TypeError, ValueError) as e:
+        raise DataError(f"{ds.source}: meta settings.controller_gains: {e}") from None
+
+
 def _controller_parts(ds: Dataset, ri: int):
     if not has_controller(ds):
         raise DataError(f"data.inputs 'controller': record {ri} ({ds.source}) does not carry its "
                          "controller (extras reference_* and meta settings.controller_gains, written "
                          "by `udeslung sweep` / closed-loop generators); use inputs 'recorded'")
+    check_controller(ds)
     per_field = {f: spline_coefficients(ds.t, ds.extras[f"reference_{f}"]) for f in _REF_FIELDS}
     coeffs = tuple(DroneReference(**{f: c[j] for f, c in per_field.items()}) for j in range(4))
     g = ds.meta["settings"]["controller_gains"]
