@@ -217,6 +217,7 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
                 "torchode": getattr(torchode, "__version__", "?")}
     out = {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(),
            "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows}
+    out["floor"] = floor(pp, batch=min(1024, max(int(b) for b in cfg.peer_batches)), repeats=cfg.repeats)
     if cfg.peer_cold_start:
         out["cold_start"] = cold_start(pp, progress)
     return out
@@ -253,6 +254,28 @@ ys = torchdiffeq.odeint(model, torch.tensor(a["y0"])[None], t, method={method!r}
 torch.mean(torch.sum((ys[..., -13:-10] - ref) ** 2, -1)).backward()
 print(time.perf_counter() - t0)
 """
+
+
+def floor(pp: PaperProblem, batch: int = 1024, repeats: int = 20) -> dict:
+    """What bounds a batched solve: XLA's cost analysis of the vector field vmapped over
+    `batch` members (floating-point operations and bytes accessed per member and
+    evaluation), its measured time per member and evaluation, and this machine's rate on
+    a dense float64 matrix product (1024³, compiled by XLA on this process's threads)."""
+    from udeslung.dynamics import vector_field
+
+    states = perturbed_states(pp.state0, batch)
+    rhs = jax.jit(jax.vmap(lambda s: vector_field(0.37, s, pp.system))).lower(states).compile()
+    cost = rhs.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    tm, _ = time_call(lambda: rhs(states), repeats)
+    a = jnp.ones((1024, 1024))
+    mm = jax.jit(lambda a: a @ a).lower(a).compile()
+    tmm, _ = time_call(lambda: mm(a), 5)
+    flops, nbytes = float(cost["flops"]) / batch, float(cost["bytes accessed"]) / batch
+    per_eval = tm.median / batch
+    return {"batch": batch, "rhs_flops": flops, "rhs_bytes": nbytes, "rhs_s_per_member": per_eval,
+            "rhs_gflops": flops / per_eval / 1e9, "rhs_gbytes_per_s": nbytes / per_eval / 1e9,
+            "dense_gflops": 2 * 1024**3 / tmm.median / 1e9}
 
 
 def _wall(code: str, env: dict) -> float:

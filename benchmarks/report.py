@@ -454,6 +454,15 @@ def _peers(pe: dict) -> list[str]:
         L.append(f"| `{r['task']}` | {r['batch']} | {r['peer']} | {_f(r['peer_s'])} | {_f(r['udeslung_s'])} "
                  f"| {_f(r['ratio'])}× | {_f(r['batch'] / r['udeslung_s'])} "
                  f"| {_f(r['udeslung_compile_s'])} | {_f(r.get('udeslung_vmap_s'))} |")
+    fl = pe.get("floor")
+    if fl:
+        L += ["", f"What bounds a batched solve: XLA's cost analysis of the vector field vmapped over "
+              f"{fl['batch']} members counts {_f(fl['rhs_flops'])} floating-point operations and "
+              f"{_f(fl['rhs_bytes'])} bytes accessed per member and evaluation; one evaluation took "
+              f"{_f(1e6 * fl['rhs_s_per_member'])} µs per member, {_f(fl['rhs_gflops'])} GFLOP/s and "
+              f"{_f(fl['rhs_gbytes_per_s'])} GB/s, against {_f(fl['dense_gflops'])} GFLOP/s on a dense "
+              "1024³ float64 matrix product here: the batched vector field is bound by memory traffic, "
+              "not arithmetic (its working set per evaluation is the batch times the bytes above)."]
     cs = pe.get("cold_start")
     if cs:
         L += ["", "Cold start, the clock a user waits: a fresh process from `import` to the first finished "

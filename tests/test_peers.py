@@ -69,6 +69,8 @@ def test_peer_trajectories_and_gradients_agree_with_udeslung(paper):
 def test_the_peers_section_runs_and_reports(paper):
     res = peers.bench_peers(TINY, paper, progress=lambda m: None)
     assert res["available"] and res["cpus"] >= 1 and res["torch_threads"] == 1
+    fl = res["floor"]
+    assert fl["rhs_flops"] > 100 and fl["rhs_bytes"] > 100 and fl["dense_gflops"] > 0
     tasks = {r["task"] for r in res["rows"]}
     assert {"forward_tsit5_b2", "forward_rk4_b2", "gradient_tsit5_b2", "gradient_rk4_b2"} <= tasks, tasks
     assert all(r["peer_s"] > 0 and r["udeslung_s"] > 0 and r["ratio"] == r["peer_s"] / r["udeslung_s"]
