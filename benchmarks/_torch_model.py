@@ -71,7 +71,7 @@ def torch_model_class(torch):
             return 0.5 * torch.cat([dw, dv], -1) + self.quat_gain * norm * q
 
         def inputs(self, t, B):
-            t = torch.as_tensor(t, dtype=torch.float64).reshape(-1).expand(B)
+            t = torch.as_tensor(t, dtype=torch.float64, device=self.ts.device).reshape(-1).expand(B)
             t = torch.clamp(t, self.ts[0], self.ts[-1])
             idx = torch.clamp(torch.searchsorted(self.ts, t, side="left") - 1, 0, self.ts.shape[0] - 2)
             fr = (t - self.ts[idx])[:, None, None]
@@ -84,7 +84,7 @@ def torch_model_class(torch):
             sizes = [3 * n, 3 * n, 4 * n, 3 * n, 3, 3, 4, 3]
             x, v, q, w, xl, vl, ql, wl = torch.split(y, sizes, dim=-1)
             x, v, q, w = x.reshape(B, n, 3), v.reshape(B, n, 3), q.reshape(B, n, 4), w.reshape(B, n, 3)
-            e3 = torch.tensor([0.0, 0.0, 1.0], dtype=y.dtype)
+            e3 = torch.tensor([0.0, 0.0, 1.0], dtype=y.dtype, device=y.device)
             thrust, moment = self.inputs(t, B)
             R, RL = self.rot(q), self.rot(ql)  # (B, n, 3, 3), (B, 3, 3): body → world
             weight = (self.m * self.grav)[:, None] * e3

@@ -3,7 +3,8 @@
 #
 #     bash benchmarks/device_check.sh OUT_DIR [--quick | --tiny]
 #
-# The suite's sweep and training sections (`python -m benchmarks`) on JAX's default backend
+# The suite's sweep and training sections (`python -m benchmarks`) and the peers at GPU batch
+# sizes (`python -m benchmarks.gpu_peers`) on JAX's default backend
 # (the GPU there), each section's JSON written as soon as it ends, then their speed-up
 # over the CPU run merged in docs/data/bench.json (`benchmarks/speedup.py`: only figures
 # measured at the same size in both, so a --quick run compares few).
@@ -21,6 +22,10 @@ for section in sweep training; do
     python -m benchmarks --sections "$section" --out "$out/bench_$section.json" "$@" \
         2>&1 | tee "$out/bench_$section.log"
 done
+# udeslung against the PyTorch peers to B = 65536 (where torch and the peers are importable;
+# else the JSON says they were not), the device named in the JSON
+tiny=""; for a in "$@"; do [ "$a" = "--tiny" ] && tiny="--tiny"; done
+python -m benchmarks.gpu_peers --out "$out/bench_peers.json" $tiny 2>&1 | tee "$out/bench_peers.log"
 python -m benchmarks.speedup docs/data/bench.json "$out/bench_sweep.json" "$out/bench_training.json" \
     --out "$out/speedup.md"
 cat "$out/speedup.md"

@@ -84,7 +84,7 @@ def batch_states(pp: PaperProblem, batch: int):
 
 def torch_solvers(torch, torchdiffeq, torchode, model, ts):
     """`{name: solve(y0 (B, D) tensor) -> (B, T, D) tensor}` of the peers' solvers."""
-    t = torch.tensor(np.array(ts, dtype=np.float64))
+    t = torch.tensor(np.array(ts, dtype=np.float64), device=next(model.buffers()).device)
 
     def tdq(method, adjoint=False, **kw):
         odeint = torchdiffeq.odeint_adjoint if adjoint else torchdiffeq.odeint
@@ -125,10 +125,11 @@ def _load_loss_torch(torch, ys, ref):
     return torch.mean(torch.sum((ys[..., -13:-10] - ref) ** 2, -1))
 
 
-def udeslung_tasks(pp: PaperProblem, states, ref, chunk: int | None = BATCH_CHUNK):
+def udeslung_tasks(pp: PaperProblem, states, ref, chunk: int | str | None = "auto"):
     """`{task: fn() -> JAX arrays}` of udeslung's forward solves and gradients for the
-    batch `states`, by `simulate_batch` in chunks of `chunk` members (None: the whole
-    batch vmapped at once)."""
+    batch `states`, by `simulate_batch` with `chunk` (its default "auto": chunks of
+    `BATCH_CHUNK` on a CPU, the whole batch on a GPU; None: the whole batch vmapped at
+    once)."""
     prob = pp.problem
     ts = pp.ts
     tsit5 = SolverConfig(rtol=RTOL, atol=ATOL)
@@ -178,22 +179,24 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     torch, torchdiffeq, torchode = peers
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     torch.set_num_threads(1)
-    model = torch_model(pp)
+    device = "cuda" if torch.cuda.is_available() else "cpu"  # beside JAX's own GPU, where it has one
+    model = torch_model(pp).to(device)
     ref_np = np.array(pp.problem.target.load.pos)
     ref = jnp.asarray(ref_np)
-    ref_t = torch.tensor(ref_np)
+    ref_t = torch.tensor(ref_np, device=device)
     solvers = torch_solvers(torch, torchdiffeq, torchode, model, pp.ts)
     rows = []
     for B in cfg.peer_batches:
         states, flat = batch_states(pp, int(B))
-        y0 = torch.tensor(flat)
+        y0 = torch.tensor(flat, device=device)
         ours = udeslung_tasks(pp, states, ref)
         at_once = udeslung_tasks(pp, states, ref, chunk=None)
         for task, names in PEERS_OF.items():
             if task.startswith("gradient") and B > cfg.peer_gradient_max_batch:
                 continue
             tm, _ = time_call(ours[task], cfg.repeats)
-            tv = tm if B <= BATCH_CHUNK else time_call(at_once[task], cfg.repeats)[0]
+            chunked = jax.default_backend() == "cpu" and B > BATCH_CHUNK
+            tv = time_call(at_once[task], cfg.repeats)[0] if chunked else tm
             for name in names:
                 solve = solvers[name]
                 if task.startswith("forward"):
@@ -215,7 +218,8 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
                          f"({row['ratio']:.3g}x)")
     versions = {"torch": torch.__version__, "torchdiffeq": getattr(torchdiffeq, "__version__", "?"),
                 "torchode": getattr(torchode, "__version__", "?")}
-    out = {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(),
+    out = {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(), "torch_device": device,
+           "jax_backend": jax.default_backend(),
            "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows}
     out["floor"] = floor(pp, batch=min(1024, max(int(b) for b in cfg.peer_batches)), repeats=cfg.repeats)
     if cfg.peer_cold_start:

@@ -4,6 +4,7 @@ field to rounding, torchdiffeq's and torchode's trajectories equal udeslung's to
 solvers' tolerance, and the gradients of the same loss agree. Needs the extra `peers`
 (in the extra `test`)."""
 
+import json
 import os
 
 import jax
@@ -12,7 +13,6 @@ import pytest
 
 import udeslung as u
 from benchmarks import peers, problems
-from benchmarks.config import TINY
 from benchmarks.report import markdown
 
 torch = pytest.importorskip("torch", reason="the extra `peers` (PyTorch) is not installed")
@@ -66,21 +66,27 @@ def test_peer_trajectories_and_gradients_agree_with_udeslung(paper):
     assert np.max(np.abs(theirs - ours_flat)) < 2e-5 * np.max(np.abs(ours_flat))  # 3e-6 here
 
 
-def test_the_peers_section_runs_and_reports(paper):
-    res = peers.bench_peers(TINY, paper, progress=lambda m: None)
-    assert res["available"] and res["cpus"] >= 1 and res["torch_threads"] == 1
-    fl = res["floor"]
+def test_the_peers_section_runs_through_the_gpu_script_on_the_cpu_and_reports(tmp_path):
+    # the GPU script at its tiny size, here on the CPU: the section, its JSON and its page
+    from benchmarks import gpu_peers
+
+    out = tmp_path / "gpu.json"
+    assert gpu_peers.main(["--quiet", "--tiny", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["command"] == f"python -m benchmarks.gpu_peers --tiny --out {out}"
+    pe = res["peers"]
+    assert pe["available"] and pe["cpus"] >= 1 and pe["torch_threads"] == 1
+    assert pe["jax_backend"] == "cpu" == res["machine"]["backend"] and pe["torch_device"] == "cpu"
+    fl = pe["floor"]
     assert fl["rhs_flops"] > 100 and fl["rhs_bytes"] > 100 and fl["dense_gflops"] > 0
-    tasks = {r["task"] for r in res["rows"]}
-    assert {"forward_tsit5_b2", "forward_rk4_b2", "gradient_tsit5_b2", "gradient_rk4_b2"} <= tasks, tasks
+    tasks = {r["task"] for r in pe["rows"]}
+    assert tasks == {"forward_tsit5_b2", "forward_rk4_b2", "gradient_tsit5_b2", "gradient_rk4_b2"}, tasks
     assert all(r["peer_s"] > 0 and r["udeslung_s"] > 0 and r["ratio"] == r["peer_s"] / r["udeslung_s"]
-               for r in res["rows"])
-    page = markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "backend": "cpu", "devices": ["cpu:0"],
-                                 "platform": "p", "python": "3", "jax": "j", "jaxlib": "j", "diffrax": "d",
-                                 "equinox": "e", "numpy": "n", "scipy": "s", "load_average": [0, 0, 0]},
-                     "peers": res}, notes="")
+               for r in pe["rows"])
+    page = markdown(res, res["command"], notes="")
     assert "## 7. Against the PyTorch peers" in page
     assert "| `gradient_rk4_b2` | 2 | torchdiffeq rk4 adjoint |" in page
+    assert gpu_peers.main(["--out", str(tmp_path / "x.txt")]) == 2
 
 
 def test_the_peers_cold_start_process_builds_the_same_model_from_its_arrays(paper, tmp_path):

@@ -34,7 +34,7 @@ def test_each_member_is_what_simulate_gives_it(case, solver):
     member = lambda sol, k: jax.tree_util.tree_map(lambda x: np.asarray(x[k]), sol)
     ones = [u.simulate(system, jax.tree_util.tree_map(lambda x, k=k: x[k], states), ts, solver)
             for k in range(B)]
-    for chunk in (2, None):  # two chunks of two and a remainder of one; all at once
+    for chunk in (2, None, "auto"):  # two chunks of two and a remainder of one; all at once; the default
         sol = u.simulate_batch(system, states, ts, solver, chunk=chunk)
         assert sol.states.load.pos.shape == (B, 7, 3) and np.asarray(sol.success).all()
         for k, one in enumerate(ones):
@@ -64,8 +64,8 @@ def test_it_differentiates_as_the_members_do(case):
     assert float(jax.grad(loss)(m, 2)) == pytest.approx(float(want), rel=1e-10)  # in chunks
 
 
-@pytest.mark.parametrize("chunk", [0, -1, 2.5, True])
+@pytest.mark.parametrize("chunk", [0, -1, 2.5, True, "all"])
 def test_a_bad_chunk_is_one_clear_error(case, chunk):
     system, states, ts = case
-    with pytest.raises(u.ConfigError, match=r"simulate_batch.chunk: expected an integer >= 1 or None"):
+    with pytest.raises(u.ConfigError, match=r"simulate_batch.chunk: expected an integer >= 1, 'auto' or Non"):
         u.simulate_batch(system, states, ts, chunk=chunk)

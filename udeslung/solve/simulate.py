@@ -177,14 +177,17 @@ simulate.__doc__ = _simulate.__doc__ + """
 
 
 BATCH_CHUNK = 64
-"""Members `simulate_batch` solves at once by default. A vmapped solve's working set
-grows with the batch; past some dozens of members of the slung-load system it leaves
-the CPU's caches and every step slows down, so a large batch is solved in chunks of
-this size (the measured effect: `docs/benchmarks.md`, the peers section)."""
+"""Members `simulate_batch` solves at once on a CPU (`chunk="auto"`). A vmapped solve's
+working set grows with the batch; past some dozens of members of the slung-load system
+it leaves the CPU's caches and every step slows down, so a large batch is solved in
+chunks of this size (the measured effect: `docs/benchmarks.md`, the peers section). On
+a GPU the whole batch is one vmapped solve: its parallelism is the batch."""
 
 
 def _simulate_batch(system, states0, ts, solver, substeps, chunk):
     one = lambda s: _simulate(system, s, ts, solver, substeps)
+    if chunk == "auto":
+        chunk = BATCH_CHUNK if jax.default_backend() == "cpu" else None
     batch = jax.tree_util.tree_leaves(states0)[0].shape[0]
     if chunk is None or chunk >= batch:
         return jax.vmap(one)(states0)
@@ -196,7 +199,7 @@ _simulate_batch_jit = eqx.filter_jit(_simulate_batch)
 
 def simulate_batch(system: SlungLoadSystem, states0: SystemState, ts: Float[Array, " T"],
                    solver: SolverConfig = SolverConfig(), substeps: int | None = None, *,
-                   chunk: int | None = BATCH_CHUNK) -> Solution:
+                   chunk: int | str | None = "auto") -> Solution:
     """`simulate` from B initial states at once: `states0` is a `SystemState` whose every
     leaf has a leading batch axis of B members (e.g. `jax.tree_util.tree_map` of
     `jnp.stack` over B states); so has every leaf of the returned `Solution`
@@ -204,13 +207,15 @@ def simulate_batch(system: SlungLoadSystem, states0: SystemState, ts: Float[Arra
     `solver` and `substeps` are shared, as in `simulate`.
 
     The members are solved `chunk` at a time (vmapped within a chunk, one chunk after
-    another by `jax.lax.map`; `BATCH_CHUNK` by default, None: all at once), which keeps
-    the working set of a large batch in the CPU's caches. Each member's numbers are the
+    another by `jax.lax.map`; None: all at once; `"auto"`, the default: `BATCH_CHUNK` on
+    a CPU, which keeps the working set of a large batch in its caches, and all at once
+    on a GPU or TPU). Each member's numbers are the
     ones `simulate` gives it (to rounding: the compiled programs differ); an adaptive
     chunk steps until its slowest member is done. Jittable and differentiable (the
     adjoint of `solver`)."""
     substeps = check_substeps(solver, substeps)
     _check_times(ts)
-    if chunk is not None and not (isinstance(chunk, int) and not isinstance(chunk, bool) and chunk >= 1):
-        raise ConfigError(f"simulate_batch.chunk: expected an integer >= 1 or None, got {chunk!r}")
+    whole = isinstance(chunk, int) and not isinstance(chunk, bool) and chunk >= 1
+    if not (whole or chunk is None or chunk == "auto"):
+        raise ConfigError(f"simulate_batch.chunk: expected an integer >= 1, 'auto' or None, got {chunk!r}")
     return _simulate_batch_jit(system, states0, ts, solver, substeps, chunk)
