@@ -4,6 +4,7 @@ evaluation on a spring-bead truth record, gradients against finite differences,
 save/load."""
 
 import dataclasses
+import json
 
 import equinox as eqx
 import jax
@@ -181,3 +182,31 @@ def test_the_bead_count_is_chosen_by_convergence_on_the_data():
     for c in cands:
         if c < n:
             assert any(errs[c][k] > bound[k] for k in keys), (c, errs)
+
+
+def test_model_beads_auto_or_a_list_is_chosen_on_the_training_records(record, tmp_path):
+    from udeslung.ude import Trainer, converged_beads
+    from udeslung.ude.training import BEAD_SELECTION
+
+    with pytest.raises(ValueError, match="model.beads: 'auto' .* applies to physics = 'chain'"):
+        ModelSpec(kind="massive", output="structured", physics="rigid", beads="auto")
+    with pytest.raises(ValueError, match="model.beads"):
+        ModelSpec(kind="massive", output="structured", physics="chain", beads=[1, 0])
+    with pytest.raises(ValueError, match="chosen on the data first"):
+        ModelSpec(kind="massive", output="structured", physics="chain", beads="auto").prior()
+    d = {"model": {"kind": "massive", "output": "structured", "physics": "chain", "beads": [1, 2],
+                   "width": 4},
+         "training": {"mode": "direct", "iterations": 2, "validation": 0.0, "horizons": [0.2]},
+         "solver": {"method": "rk4", "dt": 0.02}}
+    cfg = config_from_dict(d)
+    assert cfg.model.beads == (1, 2) and cfg.to_dict()["model"]["beads"] == [1, 2]
+    said = []
+    trainer = Trainer(cfg, [record], run_dir=str(tmp_path / "run"), progress=said.append)
+    want = converged_beads([record], cfg.solver, 0.2, candidates=(1, 2))["beads"]
+    assert trainer.cfg.model.beads == want and isinstance(want, int)
+    result = trainer.run()
+    save_model(str(tmp_path / "model"), result)
+    assert result.model.spec.beads == want and load_model(str(tmp_path / "model"))[0].spec.beads == want
+    table = json.loads((tmp_path / "run" / BEAD_SELECTION).read_text())
+    assert table["beads"] == want and set(table["errors"]) == {"1", "2"}
+    assert any(f"beads: {want} (the fewest within 25% of" in m for m in said), said

@@ -45,6 +45,7 @@ from .training import Trainer as Trainer
 from .training import TrainingError as TrainingError
 from .training import TrainResult as TrainResult
 from .training import build_model as build_model
+from .training import resolve_beads as resolve_beads
 from .training import train as train
 
 __all__ = ["ChannelScales", "CheckpointError", "LossStatic", "ModelFileError", "ModelSpec", "Normalisation",
@@ -53,6 +54,6 @@ __all__ = ["ChannelScales", "CheckpointError", "LossStatic", "ModelFileError", "
            "compare_with_baselines", "config_from_dict", "converged_beads", "evaluate_model",
            "fit_channel_scales", "load_config", "load_model", "load_run_config", "make_samples",
            "make_windows", "num_parameters", "paper_ude_problem", "predict_forces", "relative_motion",
-           "save_model", "split", "state_error", "state_error_loss", "tension_loss", "train", "train_direct",
-           "trainable_filter", "trajectory_loss", "trajectory_loss_terms", "ude_loss", "with_dense",
-           "zero_correction"]
+           "resolve_beads", "save_model", "split", "state_error", "state_error_loss", "tension_loss", "train",
+           "train_direct", "trainable_filter", "trajectory_loss", "trajectory_loss_terms", "ude_loss",
+           "with_dense", "zero_correction"]

@@ -31,7 +31,7 @@ from ..errors import ConfigError
 from ..solve.solvers import SolverConfig
 from .data import Windows, make_samples, make_windows
 from .losses import predict_forces, rollout, substeps_for
-from .models import TensionNetwork, with_dense
+from .models import BEAD_CANDIDATES, TensionNetwork, with_dense
 
 __all__ = ["BASELINE_MODELS", "BEAD_CANDIDATES", "MASSLESS_BASELINES", "baseline_model",
            "compare_with_baselines", "converged_beads", "evaluate_model", "is_stateful",
@@ -320,7 +320,6 @@ def compare_with_baselines(model: TensionNetwork, datasets: list[Dataset], solve
     return out
 
 
-BEAD_CANDIDATES = (1, 2, 3, 4, 6, 8, 12, 16)
 
 
 def converged_beads(datasets: list[Dataset], solver: SolverConfig, horizon_s: float | None = 1.0, *,

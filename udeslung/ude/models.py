@@ -51,8 +51,9 @@ from ..system.kinematics import Wrenches
 from ..system.rotations import matvec
 from .features import Normalisation, cable_features
 
-__all__ = ["ACTIVATIONS", "AT_REST", "BEAD_FEATURES", "BEAD_POSITION_SCALE", "BEAD_SPEED_SCALE", "DENSE",
-           "ELEMENTWISE_MAX_WINDOWS", "KINDS", "ModelSpec", "OUTPUTS", "PHYSICS", "TensionNetwork",
+__all__ = ["ACTIVATIONS", "AT_REST", "BEAD_CANDIDATES", "BEAD_FEATURES", "BEAD_POSITION_SCALE",
+           "BEAD_SPEED_SCALE", "DENSE", "ELEMENTWISE_MAX_WINDOWS", "KINDS", "ModelSpec", "OUTPUTS", "PHYSICS",
+           "TensionNetwork",
            "apply_mlp", "bead_features", "num_parameters", "split", "trainable_filter", "with_dense",
            "zero_correction"]
 
@@ -74,7 +75,11 @@ class ModelSpec:
     - `final_init`: scale of the last layer's initial weights (its bias starts at 0).
     - `rigid_alpha`: Baumgarte rate (1/s) for `physics="rigid"` and `"chain"`.
     - `beads` (≥ 1) and `min_bead_mass` (> 0 kg, bead inertia floor): the chain
-      prior of `physics="chain"` (`RigidChainCable`); unused otherwise.
+      prior of `physics="chain"` (`RigidChainCable`); unused otherwise. `beads =
+      "auto"` (or a list of candidate counts): chosen by convergence on the training
+      data before training (`resolve_beads`: the fewest beads whose physics chain is
+      within 25 % of the most beads' error, `udeslung.ude.evaluation.converged_beads`,
+      among `BEAD_CANDIDATES` or the list).
     - `cable_start`: where the chain's beads start a window whose record carries no
       cable shape: `"static"` (the chain's static shape between the window's first
       drone and attachment positions) or `"straight"` (the chord).
@@ -102,7 +107,7 @@ class ModelSpec:
     use_accel: bool = True
     final_init: float = 1.0
     rigid_alpha: float = 10.0
-    beads: int = 1
+    beads: int | str | tuple = 1
     min_bead_mass: float = 1e-3
     cable_start: str = "static"
     bead_correction: bool = False
@@ -124,7 +129,17 @@ class ModelSpec:
         if self.physics == "chain" and self.kind != "massive":
             raise ConfigError("model.kind: physics='chain' (a cable with mass) needs kind='massive', "
                              f"got {self.kind!r}")
-        integer("model.beads", self.beads, 1)
+        if isinstance(self.beads, list | tuple):
+            object.__setattr__(self, "beads", tuple(self.beads))
+            if not self.beads:
+                raise ConfigError("model.beads: a list of candidate bead counts must not be empty")
+            for b in self.beads:
+                integer("model.beads", b, 1)
+        elif self.beads != "auto":
+            integer("model.beads", self.beads, 1)
+        if self.choose_beads and self.physics != "chain":
+            raise ConfigError(f"model.beads: {self.beads!r} (chosen by convergence) applies to physics = "
+                              f"'chain', got physics = {self.physics!r}")
         flag("model.bead_correction", self.bead_correction)
         if self.bead_correction and self.physics != "chain":
             raise ConfigError(f"model.bead_correction: acts on a chain's beads; needs physics = 'chain', got "
@@ -147,6 +162,16 @@ class ModelSpec:
         return self.kind == "massive"
 
     @property
+    def choose_beads(self) -> bool:
+        """The bead count is to be chosen on the data (`beads` "auto" or a list)."""
+        return self.beads == "auto" or isinstance(self.beads, tuple)
+
+    @property
+    def bead_candidates(self) -> tuple:
+        """The counts `resolve_beads` chooses among."""
+        return BEAD_CANDIDATES if self.beads == "auto" else tuple(self.beads)
+
+    @property
     def stateful(self) -> bool:
         """Whether the model carries cable state (beads) in `SystemState.cable`."""
         return self.physics == "chain"
@@ -158,6 +183,9 @@ class ModelSpec:
         if self.physics == "elastic":
             return ElasticCable()
         if self.physics == "chain":
+            if self.choose_beads:
+                raise ConfigError(f"model.beads: {self.beads!r} is chosen on the data first "
+                                  "(udeslung.ude.resolve_beads; training does it)")
             return RigidChainCable(beads=self.beads, alpha=self.rigid_alpha, min_bead_mass=self.min_bead_mass,
                                    start=self.cable_start)
         return None
@@ -173,7 +201,10 @@ class ModelSpec:
         return 1 + (6 if self.massive else 3)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if isinstance(self.beads, tuple):
+            d["beads"] = list(self.beads)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelSpec":
@@ -183,6 +214,9 @@ class ModelSpec:
             raise ConfigError(f"model: unknown key(s) {sorted(unknown)}; allowed {sorted(fields)}")
         return cls(**d)
 
+
+BEAD_CANDIDATES = (1, 2, 3, 4, 6, 8, 12, 16)
+"""The bead counts `model.beads = "auto"` chooses among."""
 
 DENSE = ("dot", "elementwise", "auto")
 ELEMENTWISE_MAX_WINDOWS = 8

@@ -70,10 +70,33 @@ from .losses import (
 )
 from .models import TensionNetwork, split, zero_correction
 
-__all__ = ["CHECKPOINT", "TrainResult", "Trainer", "TrainingError", "build_model", "force_scale",
-           "init_opt_state", "make_optimizer", "split_in_time", "train", "training_features"]
+__all__ = ["BEAD_SELECTION", "CHECKPOINT", "TrainResult", "Trainer", "TrainingError", "build_model",
+           "force_scale", "init_opt_state", "make_optimizer", "resolve_beads", "split_in_time", "train",
+           "training_features"]
 
 CHECKPOINT = "checkpoint.ckpt"
+BEAD_SELECTION = "beads.json"
+"""Where a run whose `model.beads` is chosen on the data records the choice
+(`resolve_beads`'s table)."""
+
+
+def resolve_beads(cfg: TrainConfig, datasets: list[Dataset]) -> tuple[TrainConfig, dict | None]:
+    """`cfg` with `model.beads` chosen on `datasets` where it is `"auto"` or a list of
+    candidates (`ModelSpec.choose_beads`), and the choice (`converged_beads`' result,
+    JSON-ready: `beads`, `rtol`, `horizon_s`, `errors` per candidate); `(cfg, None)`
+    where the bead count is given. The physics chain is evaluated with `cfg`'s solver,
+    inputs and cable start on windows of the curriculum's last horizon."""
+    if not cfg.model.choose_beads:
+        return cfg, None
+    from .evaluation import converged_beads
+
+    last = cfg.training.horizons[-1]
+    horizon = None if last == "full" else float(last)
+    spec = cfg.model
+    sel = converged_beads(datasets, cfg.solver, horizon, candidates=spec.bead_candidates, inputs=cfg.inputs,
+                          cable_shape=cfg.cable_shape, min_bead_mass=spec.min_bead_mass)
+    sel = {**sel, "errors": {str(k): v for k, v in sel["errors"].items()}}
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, beads=int(sel["beads"]))), sel
 
 
 class TrainingError(SolverError):
@@ -278,8 +301,6 @@ class Trainer:
                  should_stop: Callable[[], bool] | None = None, progress_every: int = 10,
                  init_model: TensionNetwork | None = None, validation: list[Dataset] | None = None,
                  on_iteration: Callable[[dict], None] | None = None):
-        if init_model is not None and init_model.spec != cfg.model:
-            raise ConfigError(f"init_model: its spec {init_model.spec} is not the config's model {cfg.model}")
         self.init_model = init_model
         self.cfg = cfg
         self.datasets = list(datasets)
@@ -296,6 +317,16 @@ class Trainer:
             self.validation, self.selection_on = None, "the training windows of the last horizon"
         self.run_dir = run_dir  # made when the run starts (`run`)
         self.progress = progress or (lambda msg: None)
+        self.bead_selection = None
+        if cfg.model.choose_beads:  # on the training part of the records, never the held-out part
+            self.progress(f"model.beads = {cfg.model.beads!r}: the physics chain's error on the training "
+                          f"records with {', '.join(map(str, cfg.model.bead_candidates))} beads ...")
+            cfg, self.bead_selection = resolve_beads(cfg, self.datasets)
+            self.cfg = cfg
+            self.progress(f"beads: {cfg.model.beads} (the fewest within {self.bead_selection['rtol']:.0%} of "
+                          f"the most beads' error; {BEAD_SELECTION} in the run folder)")
+        if init_model is not None and init_model.spec != cfg.model:
+            raise ConfigError(f"init_model: its spec {init_model.spec} is not the config's model {cfg.model}")
         self.on_iteration = on_iteration or (lambda entry: None)
         self.should_stop = should_stop or (lambda: False)
         self.progress_every = progress_every
@@ -454,6 +485,13 @@ class Trainer:
         cfg, tr = self.cfg, self.cfg.training
         if self.run_dir is not None:
             os.makedirs(self.run_dir, exist_ok=True)
+            if self.bead_selection is not None:
+                import json
+
+                from ..files import atomic_write
+
+                atomic_write(os.path.join(self.run_dir, BEAD_SELECTION),
+                             json.dumps(self.bead_selection, indent=2, sort_keys=True) + "\n")
         t_start = time.perf_counter()
         key = jax.random.PRNGKey(cfg.seed)
         init_key, batch_key = jax.random.split(key)
