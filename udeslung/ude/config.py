@@ -16,7 +16,8 @@ cable_shape = "auto"             # a chain's beads at window starts: "auto" (the
                                  #   "recorded" (required) or "none" (always model.cable_start)
 [model]                          # ModelSpec: kind, output, physics, width, depth,
 kind = "massless"                #   activation, use_accel, final_init, rigid_alpha,
-                                 #   beads, min_bead_mass, cable_start (physics = "chain")
+                                 #   beads, min_bead_mass, cable_start (physics = "chain";
+                                 #   beads = "auto" or a list: chosen on the data, resolve_beads)
 [training]
 mode = "ude"                     # "direct" | "ude" | "direct+ude" (warm start)
 iterations = 300                 # UDE iterations (direct: direct iterations)
