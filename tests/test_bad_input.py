@@ -760,3 +760,10 @@ def test_a_file_among_the_output_folders_fails_before_the_work(files, capsys, mo
     command = [{"CSV": str(files["csv"]), "PARAMS": str(files["params"])}.get(a, a) for a in command]
     line = cli_error(capsys, ["--quiet", *command, "--out", out])
     assert line.endswith(f"--out: cannot make the folder {blocker / 'sub'}: {blocker} is a file"), line
+
+
+def test_a_missing_run_to_evaluate_is_named_as_typed(files, capsys):
+    line = cli_error(capsys, ["evaluate", "no-such-run", "--data", "x.npz", "--out",
+                              str(files["dir"] / "e.json")])
+    assert line == ("udeslung evaluate: error: RUN_DIR no-such-run: not found (expected a `udeslung train` "
+                    "run folder, an ensemble's folder or a model .json)"), line

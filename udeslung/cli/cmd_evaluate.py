@@ -134,6 +134,9 @@ def run(args) -> int:
     runs = ensemble_runs(args.run_dir) if ensemble else [args.run_dir]
     prepare_output("--out", args.out, suffix=".json",
                    inputs=[i for r in runs for i in run_inputs(r)] + [("--data", d) for d in args.data])
+    if not os.path.exists(args.run_dir) and not os.path.exists(f"{args.run_dir}.json"):
+        raise UserError(f"RUN_DIR {args.run_dir}: not found (expected a `udeslung train` run folder, an "
+                        "ensemble's folder or a model .json)")
     if not ensemble:
         out = evaluate_run(args, args.run_dir)
         write_json(args.out, out)
