@@ -18,6 +18,7 @@ never imports this one. The suite's modules:
 Scripts beside it measure what bounds the figures, outside the suite: `loops`,
 `kernels`, `stage_loop`, `constraint_solves` (each `python -m benchmarks.<name>`),
 `speedup` (one run's figures against another's), `gpu_peers` (the peers at GPU batch
-sizes) and `device_check.sh` (the suite on a GPU machine). `docs/benchmarks.md` has the latest figures. `terminal` records the live
-progress bar of `udeslung train` on a pseudo-terminal (`docs/terminal.md`).
+sizes) and `device_check.sh` (the suite on a GPU machine). `docs/benchmarks.md` has the
+latest figures. `terminal` records the live progress bar of `udeslung train` on a
+pseudo-terminal (`docs/terminal.md`).
 """

@@ -171,7 +171,8 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     `versions`, `rows` (one per task, batch and peer: `task` e.g. `forward_tsit5_b64`,
     `batch`, `peer`, `peer_s`, `udeslung_s` (`simulate_batch`, chunks of `BATCH_CHUNK`),
     `udeslung_vmap_s` (the whole batch vmapped at once), `ratio` (peer / udeslung),
-    `udeslung_compile_s`, `peer_first_s`)."""
+    `udeslung_compile_s`, `peer_first_s`); `udeslung_alone`: udeslung's gradients at the
+    batches above `peer_gradient_max_batch`, where no peer is timed."""
     peers = torch_peers()
     if peers is None:
         progress("peers: PyTorch, torchdiffeq or torchode not installed (pip install -e '.[peers]'): skipped")
@@ -185,16 +186,19 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
     ref = jnp.asarray(ref_np)
     ref_t = torch.tensor(ref_np, device=device)
     solvers = torch_solvers(torch, torchdiffeq, torchode, model, pp.ts)
-    rows = []
+    rows, alone = [], []
     for B in cfg.peer_batches:
         states, flat = batch_states(pp, int(B))
         y0 = torch.tensor(flat, device=device)
         ours = udeslung_tasks(pp, states, ref)
         at_once = udeslung_tasks(pp, states, ref, chunk=None)
         for task, names in PEERS_OF.items():
-            if task.startswith("gradient") and B > cfg.peer_gradient_max_batch:
-                continue
             tm, _ = time_call(ours[task], cfg.repeats)
+            if task.startswith("gradient") and B > cfg.peer_gradient_max_batch:  # udeslung alone
+                alone.append({"task": f"{task}_b{B}", "batch": int(B), "udeslung_s": tm.median,
+                              "udeslung_compile_s": tm.compile})
+                progress(f"peers: {task}_b{B}: udeslung {tm.median:.3g} s (no peer at this batch)")
+                continue
             chunked = jax.default_backend() == "cpu" and B > BATCH_CHUNK
             tv = time_call(at_once[task], cfg.repeats)[0] if chunked else tm
             for name in names:
@@ -220,7 +224,8 @@ def bench_peers(cfg: BenchConfig, pp: PaperProblem, progress=print) -> dict:
                 "torchode": getattr(torchode, "__version__", "?")}
     out = {"available": True, "cpus": cpus, "torch_threads": torch.get_num_threads(), "torch_device": device,
            "jax_backend": jax.default_backend(),
-           "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows}
+           "versions": versions, "rtol": RTOL, "atol": ATOL, "rk4_dt": RK4_DT, "rows": rows,
+           "udeslung_alone": alone}
     out["floor"] = floor(pp, batch=min(1024, max(int(b) for b in cfg.peer_batches)), repeats=cfg.repeats)
     if cfg.peer_cold_start:
         out["cold_start"] = cold_start(pp, progress)

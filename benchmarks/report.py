@@ -454,6 +454,11 @@ def _peers(pe: dict) -> list[str]:
         L.append(f"| `{r['task']}` | {r['batch']} | {r['peer']} | {_f(r['peer_s'])} | {_f(r['udeslung_s'])} "
                  f"| {_f(r['ratio'])}× | {_f(r['batch'] / r['udeslung_s'])} "
                  f"| {_f(r['udeslung_compile_s'])} | {_f(r.get('udeslung_vmap_s'))} |")
+    if pe.get("udeslung_alone"):
+        L += ["", "udeslung alone, at batches where the peers' gradients are not timed: "
+              + "; ".join(f"`{r['task']}` {_f(r['udeslung_s'])} s "
+                          f"({_f(1e3 * r['udeslung_s'] / r['batch'])} ms per member)"
+                          for r in pe["udeslung_alone"]) + "."]
     fl = pe.get("floor")
     if fl:
         L += ["", f"What bounds a batched solve: XLA's cost analysis of the vector field vmapped over "
