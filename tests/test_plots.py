@@ -11,7 +11,6 @@ import re
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from _figures import hidden_series, narrow_axes
 
 import udeslung as u
