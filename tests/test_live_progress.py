@@ -2,39 +2,21 @@
 progress lines; nothing of it when stderr is not a terminal."""
 
 import os
-import pty
-import select
-import subprocess
 import sys
 
 import pytest
 from _checks import TINY_TRAIN_CONFIG
 
-from benchmarks.terminal import render
+from benchmarks.terminal import on_a_terminal, render
 from udeslung.cli import main
 
 
 def _on_a_terminal(argv, env) -> str:
-    """Run `udeslung ARGV` with stdout and stderr on a pseudo-terminal; all it wrote."""
-    master, slave = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "udeslung", *argv], env=env, stdout=slave, stderr=slave,
-                            stdin=subprocess.DEVNULL)
-    os.close(slave)
-    out = b""
-    while True:
-        ready, _, _ = select.select([master], [], [], 1.0)
-        if ready:
-            try:
-                chunk = os.read(master, 65536)
-            except OSError:  # the other end closed
-                break
-            if not chunk:
-                break
-            out += chunk
-        elif proc.poll() is not None:
-            break
-    os.close(master)
-    assert proc.wait(timeout=300) == 0, out.decode(errors="replace")
+    """Run `udeslung ARGV` with stdout and stderr on a 120-column pseudo-terminal
+    (`benchmarks.terminal.on_a_terminal`); all it wrote."""
+    code, out = on_a_terminal([sys.executable, "-m", "udeslung", *argv], env, columns=120, rows=30,
+                              timeout=300)
+    assert code == 0, out.decode(errors="replace")
     return out.decode(errors="replace")
 
 
