@@ -298,7 +298,8 @@ def evaluation_baselines(ev: dict, model, solver) -> tuple:
         if name not in BASELINE_MODELS:
             continue
         beads = int(summary.get("beads", 2)) if isinstance(summary, dict) else 2
-        label = f"{name} baseline" + (f", {beads} beads" if name in ("chain", "lumped") else " (massless)")
+        count = f", {beads} bead{'s' if beads != 1 else ''}"
+        label = f"{name} baseline" + (count if name in ("chain", "lumped") else " (massless)")
         massless = name if name in MASSLESS_BASELINES else None
         out.append((label, lambda ds, name=name, beads=beads, massless=massless:
                     (*baseline_model(name, ds, solver, beads), massless)))

@@ -209,10 +209,9 @@ def simulate_batch(system: SlungLoadSystem, states0: SystemState, ts: Float[Arra
     The members are solved `chunk` at a time (vmapped within a chunk, one chunk after
     another by `jax.lax.map`; None: all at once; `"auto"`, the default: `BATCH_CHUNK` on
     a CPU, which keeps the working set of a large batch in its caches, and all at once
-    on a GPU or TPU). Each member's numbers are the
-    ones `simulate` gives it (to rounding: the compiled programs differ); an adaptive
-    chunk steps until its slowest member is done. Jittable and differentiable (the
-    adjoint of `solver`)."""
+    on a GPU or TPU). Each member's numbers are the ones `simulate` gives it (to
+    rounding: the compiled programs differ); an adaptive chunk steps until its slowest
+    member is done. Jittable and differentiable (the adjoint of `solver`)."""
     substeps = check_substeps(solver, substeps)
     _check_times(ts)
     whole = isinstance(chunk, int) and not isinstance(chunk, bool) and chunk >= 1

@@ -53,9 +53,8 @@ from .features import Normalisation, cable_features
 
 __all__ = ["ACTIVATIONS", "AT_REST", "BEAD_CANDIDATES", "BEAD_FEATURES", "BEAD_POSITION_SCALE",
            "BEAD_SPEED_SCALE", "DENSE", "ELEMENTWISE_MAX_WINDOWS", "KINDS", "ModelSpec", "OUTPUTS", "PHYSICS",
-           "TensionNetwork",
-           "apply_mlp", "bead_features", "num_parameters", "split", "trainable_filter", "with_dense",
-           "zero_correction"]
+           "TensionNetwork", "apply_mlp", "bead_features", "num_parameters", "split", "trainable_filter",
+           "with_dense", "zero_correction"]
 
 KINDS = ("massless", "massive")
 OUTPUTS = ("vector", "structured")
