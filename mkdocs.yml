@@ -41,6 +41,7 @@ nav:
       - Reproducing it: reproduce.md
       - The latest full study (generated): study.md
       - Learning on another engine's records (generated): external.md
+      - Flying with what was learned (generated): flight.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
   - Past one machine:

@@ -86,10 +86,16 @@ def _gradcheck():
     return P.plot_fd_sweeps(P.gradcheck_panels(report))
 
 
+def _tracking():
+    err = 1e-2 * (1.1 + np.sin(t))  # the learned feed-forward as good as the oracle's
+    return P.plot_tracking_errors(t, [("massless", 30 * err), ("physics chain", 2 * err), ("learned", err),
+                                      ("oracle", err)])
+
+
 FIGURES = {"trajectories": _trajectories, "position_error": _error,
            "baseline_errors": _error_with_baselines, "relative_motion": _relative,
            "end_tensions": _ends, "tension_vs_mass": _tension_vs_mass, "loss": _loss, "scene": _scene,
-           "fd_sweeps": _gradcheck}
+           "fd_sweeps": _gradcheck, "tracking_errors": _tracking}
 
 
 @pytest.mark.parametrize("name", sorted(FIGURES))

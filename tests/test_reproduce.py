@@ -16,7 +16,7 @@ def test_reproduce_smoke_runs_every_step(tmp_path):
     names = [s["name"] for s in summary["steps"]]
     assert names == ["data", "data_closed_loop", "data_mass", "paper_direct", "paper_ude",
                      "paper_ude_closed_loop", "generalise_train", "generalise_eval",
-                     "cable_mass_train", "cable_mass_eval", "engine_check", "gradcheck", "sweep"]
+                     "cable_mass_train", "cable_mass_eval", "engine_check", "gradcheck", "sweep", "control"]
     truth_data = {"data_closed_loop", "data_mass"}  # the smoke steps train on the flatness circle
     assert all(s["status"] == ("not run in smoke mode" if s["name"] in truth_data else "ok")
                for s in summary["steps"]), summary["steps"]

@@ -36,7 +36,8 @@ from ..system.state import BodyState, SystemState
 from .trajectories import AbstractTrajectory
 
 __all__ = ["DroneReference", "E3", "FlatSample", "FlatnessMap", "POLICIES", "generate_dataset",
-           "internal_force_pattern", "min_tension_pretension", "sample", "thrust_attitude"]
+           "internal_force_pattern", "min_tension_pretension", "quadrotor_reference", "sample",
+           "thrust_attitude"]
 
 POLICIES = ("min-norm", "pretension", "min-tension")
 """Internal-force policies. `FlatnessMap` takes the first two; `generate` also
@@ -115,6 +116,27 @@ def thrust_attitude(u: Float[Array, "n 3"], yaw: Float[Array, " n"]) -> Float[Ar
     b2 = b2 / jnp.linalg.norm(b2, axis=-1, keepdims=True)
     b1 = jnp.cross(b2, b3)
     return jnp.stack([b1, b2, b3], axis=-1)
+
+
+def quadrotor_reference(p: SystemParams, yaw, x, on_drone) -> DroneReference:
+    """The quadrotors' flatness: the `DroneReference` of drones whose positions have the
+    derivatives `x = (pos, vel, acc, jerk, snap)` ((n, 3) each, world) under the cable
+    forces `on_drone = (F, Ḟ, F̈)` ((n, 3) each, N, world: the cable's pull on each drone),
+    with headings `yaw` (n,) rad: thrust vector `u = m(ẍ + g e₃) + c ẋ − F`, attitude
+    from `u` and the yaw, body rates and moments from its first two derivatives."""
+    pos, vel, acc, jerk, snap = x
+    m, c = p.drone_mass[:, None], p.drone_drag[:, None]
+    u = m * (acc + p.g * E3[None]) + c * vel - on_drone[0]
+    u1 = m * jerk + c * acc - on_drone[1]
+    u2 = m * snap + c * jerk - on_drone[2]
+    r, (rd, rdd) = jet.jet(lambda u: thrust_attitude(u, yaw), (u,), ((u1, u2),))
+    rt = jnp.swapaxes(r, -1, -2)
+    omega = vee(rt @ rd)
+    alpha = vee(rt @ rdd)
+    jw = jnp.einsum("nij,nj->ni", p.drone_inertia, omega)
+    moment = jnp.einsum("nij,nj->ni", p.drone_inertia, alpha) + jnp.cross(omega, jw)
+    return DroneReference(pos=pos, vel=vel, acc=acc, jerk=jerk, rot=r, omega=omega, alpha=alpha,
+                          thrust=jnp.linalg.norm(u, axis=-1), moment=moment)
 
 
 class FlatnessMap(eqx.Module):
@@ -315,18 +337,7 @@ def _flat_from_series(s: _Static, xs, rs) -> FlatSample:
     series = tuple(tuple(q[k + 1:k + 5]) for q in (xs, rs) for k in range(3))
     (f, pos), (fser, ds) = jet.jet(geometry, primals, series)
     vel, acc, jerk, snap = ds
-    m, c = p.drone_mass[:, None], p.drone_drag[:, None]
-    u = m * (acc + p.g * E3[None]) + c * vel + f
-    u1 = m * jerk + c * acc + fser[0]
-    u2 = m * snap + c * jerk + fser[1]
-    r, (rd, rdd) = jet.jet(lambda u: thrust_attitude(u, s.drone_yaw), (u,), ((u1, u2),))
-    rt = jnp.swapaxes(r, -1, -2)
-    omega = vee(rt @ rd)
-    alpha = vee(rt @ rdd)
-    jw = jnp.einsum("nij,nj->ni", p.drone_inertia, omega)
-    moment = jnp.einsum("nij,nj->ni", p.drone_inertia, alpha) + jnp.cross(omega, jw)
-    drones = DroneReference(pos=pos, vel=vel, acc=acc, jerk=jerk, rot=r, omega=omega,
-                            alpha=alpha, thrust=jnp.linalg.norm(u, axis=-1), moment=moment)
+    drones = quadrotor_reference(p, s.drone_yaw, (pos, vel, acc, jerk, snap), (-f, -fser[0], -fser[1]))
     xl, vl, al = xs[0], xs[1], xs[2]
     rl = rs[0]
     wl, wdl = vee(rl.T @ rs[1]), vee(rl.T @ rs[2])

@@ -12,6 +12,7 @@ the import columns (`drone1_x`, docs/import.md): array index i is drone i + 1.
 
 from ._style import FORMATS as FORMATS
 from ._style import save as save
+from .flight import plot_tracking_errors as plot_tracking_errors
 from .gradcheck import gradcheck_panels as gradcheck_panels
 from .gradcheck import plot_fd_sweeps as plot_fd_sweeps
 from .run import RunFolderError as RunFolderError
@@ -31,6 +32,5 @@ from .trajectories import plot_trajectories as plot_trajectories
 
 __all__ = ["FORMATS", "RunFolderError", "folder_kind", "gradcheck_panels", "plot_baseline_errors",
            "plot_end_tensions", "plot_fd_sweeps", "plot_folder", "plot_loss", "plot_position_error",
-           "plot_relative_motion",
-           "plot_scene", "plot_tension_vs_mass", "plot_trajectories", "record_figure_data", "record_figures",
-           "save", "train_figures"]
+           "plot_relative_motion", "plot_scene", "plot_tension_vs_mass", "plot_tracking_errors",
+           "plot_trajectories", "record_figure_data", "record_figures", "save", "train_figures"]

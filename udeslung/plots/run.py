@@ -14,6 +14,9 @@ Folder kinds (`folder_kind`):
 - **sweep**: written by `udeslung sweep` (`summary.json` with `members`):
   `tension_vs_mass`, and for the heaviest member with a dataset, `member_<k>_ends`
   and `member_<k>_scene`.
+- **fly**: written by `udeslung fly` (`config.json` with a `fly` table and
+  `metrics.json`): `tracking_error`, the load's error of every controller flown,
+  from its dataset (`<controller>.npz`) and the configured trajectory.
 - **gradcheck**: a folder holding a `udeslung gradcheck` report (`*.json` with
   `points`): `<report>` (error versus step; `report.png` for `report.json`).
 - **collection** (e.g. `udeslung reproduce`'s output): a folder whose sub-folders
@@ -336,13 +339,16 @@ def _listdir(path: str) -> list[str]:
 
 
 def folder_kind(path: str, _depth: int = 0) -> str | None:
-    """`"train"`, `"sweep"`, `"gradcheck"`, `"collection"` or None (see the module
+    """`"train"`, `"fly"`, `"sweep"`, `"gradcheck"`, `"collection"` or None (see the module
     docstring). A collection has a run folder at most `MAX_DEPTH` levels down."""
     if not os.path.isdir(path):
         return None
     has = lambda f: os.path.isfile(os.path.join(path, f))
     if has("model.json") and has("config.json"):
         return "train"
+    if has("config.json") and has("metrics.json") and isinstance(
+            (_read_json(os.path.join(path, "config.json")) or {}).get("fly"), dict):
+        return "fly"
     summary = _read_json(os.path.join(path, "summary.json")) if has("summary.json") else None
     if isinstance(summary, dict) and isinstance(summary.get("members"), list):
         return "sweep"
@@ -352,6 +358,39 @@ def folder_kind(path: str, _depth: int = 0) -> str | None:
                                   for s in _listdir(path) if os.path.isdir(os.path.join(path, s))):
         return "collection"
     return None
+
+
+def plot_fly_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
+                 progress: Callable[[str], None] | None = None) -> list[str]:
+    """`tracking_error` of a `udeslung fly` folder: the load's distance from the
+    configured trajectory in every controller's dataset (those missing are reported
+    through `progress` and skipped)."""
+    import jax
+
+    from ..control.flight import FlyConfig
+    from ..data.dataset import load_dataset
+    from .flight import plot_tracking_errors
+
+    say = progress or (lambda m: None)
+    raw = dict(_read_json(os.path.join(run_dir, "config.json"))["fly"])
+    raw["controllers"] = tuple(raw.get("controllers", ()))
+    cfg = FlyConfig(**raw)
+    traj = cfg.load_trajectory()
+    curves, t = [], None
+    for name in cfg.controllers:
+        path = os.path.join(run_dir, f"{name}.npz")
+        if not os.path.isfile(path):
+            say(f"plot: {path} not found; {name} left out")
+            continue
+        ds = load_dataset(path)
+        want = np.asarray(jax.jit(jax.vmap(traj.position))(ds.t))
+        curves.append((name, np.linalg.norm(ds.load_pos - want, axis=-1)))
+        t = ds.t
+    if not curves:
+        return []
+    title = f"{cfg.trajectory}, {cfg.cable_mass:g} kg cables, {cfg.truth_beads}-bead truth"
+    return plot_tracking_errors(t, curves, os.path.join(out_dir or run_dir, "tracking_error"), title=title,
+                                formats=formats)
 
 
 def plot_train_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
@@ -468,7 +507,7 @@ def plot_folder(run_dir: str, out_dir: str | None = None, formats=FORMATS,
     if kind is None:
         raise RunFolderError(
             f"RUN_DIR {run_dir}: not a run folder (expected a `udeslung train` run with model.json and "
-            "config.json, a `udeslung sweep` folder with summary.json, a gradcheck report, or a folder "
+            "config.json, a `udeslung fly` or `udeslung sweep` folder, a gradcheck report, or a folder "
             "of those such as `udeslung reproduce`'s output)")
     out_dir = out_dir or run_dir
     say = progress or (lambda m: None)
@@ -480,5 +519,6 @@ def plot_folder(run_dir: str, out_dir: str | None = None, formats=FORMATS,
                 out += plot_folder(sub, os.path.join(out_dir, s), formats, progress)
         return out
     say(f"plot: {run_dir} ({kind} run)")
-    fn = {"train": plot_train_run, "sweep": plot_sweep, "gradcheck": plot_gradcheck}[kind]
+    fn = {"train": plot_train_run, "fly": plot_fly_run, "sweep": plot_sweep,
+          "gradcheck": plot_gradcheck}[kind]
     return fn(run_dir, out_dir, formats, progress)

@@ -11,11 +11,13 @@ Conventions (see `docs/theory.md`):
 All functions broadcast over leading batch axes.
 """
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-__all__ = ["hat", "matvec", "quat_derivative", "quat_mul", "quat_normalize", "quat_to_rot", "quat_to_rpy",
-           "rmatvec", "rot_to_quat", "rot_to_rpy", "rpy_to_quat", "rpy_to_rot", "vee"]
+__all__ = ["hat", "matvec", "quat_branch", "quat_derivative", "quat_mul", "quat_normalize", "quat_to_rot",
+           "quat_to_rpy", "rmatvec", "rot_to_quat", "rot_to_quat_branch", "rot_to_rpy", "rpy_to_quat",
+           "rpy_to_rot", "vee"]
 
 
 def matvec(m: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
@@ -92,6 +94,29 @@ def rot_to_quat(r: Float[Array, "*b 3 3"]) -> Float[Array, "*b 4"]:
     Uses the branch-free form of the four Shepperd candidates, picking the best
     conditioned one, so it is accurate for every rotation (including 180°).
     """
+    return rot_to_quat_branch(r, quat_branch(r))
+
+
+def quat_branch(r: Float[Array, "*b 3 3"]):
+    """`(branch, sign)`: the best-conditioned Shepperd candidate of `r` as a one-hot
+    (*b, 4) and the sign (*b, 1) that makes its w ≥ 0. Constant near a rotation, so
+    `rot_to_quat_branch(r, quat_branch(r0))` is smooth in r near r0 (Taylor-mode
+    autodiff has no rule for the choice itself)."""
+    cands, diag = _shepperd(r)
+    onehot = jax.nn.one_hot(jnp.argmax(diag, axis=-1), 4, dtype=r.dtype)
+    q = jnp.einsum("...c,...cq->...q", onehot, cands)
+    return onehot, jnp.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def rot_to_quat_branch(r: Float[Array, "*b 3 3"], branch) -> Float[Array, "*b 4"]:
+    """The unit quaternion of `r` from the Shepperd candidate and sign `branch`
+    (`quat_branch`): a smooth function of r."""
+    onehot, sign = branch
+    cands, _ = _shepperd(r)
+    return quat_normalize(jnp.einsum("...c,...cq->...q", onehot, cands)) * sign
+
+
+def _shepperd(r):
     m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     tr = m00 + m11 + m22
     cands = jnp.stack(
@@ -108,10 +133,7 @@ def rot_to_quat(r: Float[Array, "*b 3 3"]) -> Float[Array, "*b 4"]:
         axis=-2,
     )
     diag = jnp.stack([1 + tr, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    idx = jnp.argmax(diag, axis=-1)
-    q = jnp.take_along_axis(cands, idx[..., None, None], axis=-2)[..., 0, :]
-    q = quat_normalize(q)
-    return q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
+    return cands, diag
 
 
 def quat_derivative(q: Float[Array, "*b 4"], omega_body: Float[Array, "*b 3"],

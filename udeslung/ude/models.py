@@ -40,6 +40,7 @@ import dataclasses
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._validate import flag, integer, number
 from ..cables._base import AbstractCableModel, CableForces, Correction, soft_plus
@@ -337,6 +338,19 @@ class TensionNetwork(AbstractCableModel):
             z = z - net(self.norm(x.at[:, 3:6].set(0.0)))
         return z
 
+    def bead_forces(self, params, state):
+        """The learned force on every bead, (n, N, 3) N world (`spec.bead_correction`),
+        or None without a bead network. A function of the state alone: the drones' and
+        beads' positions and velocities and the load's pose and velocities."""
+        if self.bead_mlp is None:
+            return None
+        x = bead_features(params, state)
+        zb = jax.vmap(jax.vmap(self.bead_mlp))(x)  # (n, N, 3) load frame
+        if self.spec.at_rest == "zero":  # minus the same cable at rest relative to its ends
+            # a product, not `.at[].set`: Taylor mode (the chain feed-forward) has no scatter rule
+            zb = zb - jax.vmap(jax.vmap(self.bead_mlp))(x * _AT_REST_BEADS[None, None])
+        return jnp.einsum("ij,nbj->nbi", state.load.rot, (self.norm.force_scale / self.spec.beads) * zb)
+
     def __call__(self, t, state, params, ext: Wrenches) -> CableForces:
         spec = self.spec
         s = self.norm.force_scale
@@ -354,13 +368,7 @@ class TensionNetwork(AbstractCableModel):
         c_d = to_world(s * z[:, 1:4])
         c_l = to_world(s * z[:, 4:7]) if spec.massive else -c_d
         if self.prior is not None:
-            on_beads = None
-            if self.bead_mlp is not None:
-                x = bead_features(params, state)
-                zb = jax.vmap(jax.vmap(self.bead_mlp))(x)  # (n, N, 3) load frame
-                if spec.at_rest == "zero":  # minus the same cable at rest relative to its ends
-                    zb = zb - jax.vmap(jax.vmap(self.bead_mlp))(x.at[..., 3:6].set(0.0))
-                on_beads = jnp.einsum("ij,nbj->nbi", rot, (s / spec.beads) * zb)
+            on_beads = self.bead_forces(params, state)
             return self.prior.corrected(t, state, params, ext,
                                         Correction(on_drone=c_d, on_load=c_l, tension=s * z[:, 0],
                                                    smoothing=0.01 * s, on_beads=on_beads))
@@ -371,6 +379,7 @@ class TensionNetwork(AbstractCableModel):
 
 
 BEAD_FEATURES = 11
+_AT_REST_BEADS = (np.arange(BEAD_FEATURES) // 3 != 1).astype(float)  # velocity features (3:6) set to 0
 AT_REST = ("free", "zero")
 BEAD_POSITION_SCALE = 0.1
 """Bead offsets from the chord are divided by this fraction of the cable length."""
