@@ -143,6 +143,9 @@ def test_fly_writes_its_folder_and_the_cable_models_order_the_controllers(tmp_pa
         assert (out / f"{name}.npz").is_file()
         assert m[name]["thrust_min_n"] > 0
     assert json.loads((out / "config.json").read_text())["fly"]["truth_beads"] == 3
+    again = tmp_path / "again"
+    assert main(argv[:-3] + ["--out", str(again), "--quiet"]) == 0
+    assert (again / "metrics.json").read_bytes() == (out / "metrics.json").read_bytes()  # a rerun is the run
     first = (out / "tracking_error.png").read_bytes()
     (out / "tracking_error.png").unlink()
     assert main(["plot", str(out), "--format", "png", "--quiet"]) == 0  # redrawn from the folder
@@ -157,6 +160,18 @@ def test_fly_refuses_a_learned_model_with_end_corrections(tmp_path, capsys):
                  "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "model.end_correction = false" in err[0], err
+    before = (tmp_path / "model.json").read_bytes()
+    code = main(["fly", "--controllers", "massless", "--run", str(tmp_path / "model"), "--duration", "0.1",
+                 "--out", str(tmp_path)])  # the model's own folder
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "never writes over its inputs" in err[0], err
+    other = tmp_path / "other_run"
+    other.mkdir()
+    (other / "model.eqx").write_bytes(b"weights")
+    code = main(["fly", "--controllers", "massless", "--duration", "0.1", "--out", str(other)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "training run folder" in err[0], err
+    assert (tmp_path / "model.json").read_bytes() == before and not (other / "config.json").exists()
 
 
 def test_offset_reference_interpolates_the_offsets_and_their_slope():

@@ -56,12 +56,17 @@ def _config(args) -> FlyConfig:
 def run(args) -> int:
     from ..control.flight import flight_dataset, flight_metrics, fly
     from ..data.dataset import save_dataset
+    from ..files import RUN_MARKERS
     from ..plots.run import plot_fly_run
-    from ._common import compile_cache, figure_formats, prepare_output, write_json
+    from . import UserError
+    from ._common import compile_cache, figure_formats, prepare_output, run_inputs, write_json
 
     cfg = _config(args)
-    inputs = [("CONFIG", args.config)] if args.config else []
+    inputs = ([("CONFIG", args.config)] if args.config else []) + (run_inputs(cfg.run) if cfg.run else [])
     prepare_output("--out", args.out, inputs=inputs, folder=True)
+    if any(os.path.isfile(os.path.join(args.out, m)) for m in RUN_MARKERS):
+        raise UserError(f"--out: {args.out} is a training run folder; fly writes its own config.json and "
+                        "metrics.json, so it takes a folder of its own")
     compile_cache(True)
     model = None
     if "learned" in cfg.controllers:

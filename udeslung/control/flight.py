@@ -1,4 +1,6 @@
-"""Flying a load trajectory in a truth simulator with a chosen feed-forward.
+"""Flying a load trajectory in a truth simulator with a chosen feed-forward, or with the
+receding-horizon correction of one (`udeslung.control.mpc`: `"physics-mpc"`,
+`"learned-mpc"`, `"oracle-mpc"`, each predicting with its feed-forward's cable model).
 
 The drones run the geometric controller (`udeslung.control.geometric`); what differs is
 the reference it tracks, i.e. what the feed-forward knows about the cables:
