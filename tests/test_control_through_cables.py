@@ -112,6 +112,9 @@ def test_config_is_validated_and_read_from_toml(tmp_path):
         FlyConfig(controllers=("learned",))
     with pytest.raises(ConfigError, match="fly.cable_mass"):
         FlyConfig(cable_mass=-1.0)
+    with pytest.raises(ConfigError, match="fly.truth"):
+        FlyConfig(truth="mujoco")
+    assert type(FlyConfig(truth="lumped", truth_beads=3).truth_cable()).__name__ == "LumpedCable"
     path = tmp_path / "fly.toml"
     path.write_text('[fly]\ntrajectory = "figure8"\ncontrollers = ["oracle"]\nduration = 1.5\n')
     cfg = FlyConfig.from_toml(str(path))
@@ -208,3 +211,22 @@ def test_the_receding_horizon_controller_flies_stably_and_reports_its_cost(tmp_p
     with pytest.raises(ConfigError, match="replan"):
         fly("physics-mpc", p, CIRCLE, truth=truth, duration=0.3, beads=1,
             mpc=MPCSettings(horizon=0.2, replan=0.015, knots=3))
+
+
+def test_spring_beads_start_stretched_by_their_forces_and_the_oracle_tracks_them():
+    from udeslung.cables import LumpedCable
+    from udeslung.control.flight import flight_metrics, fly, oracle_chain, stretched_start
+
+    p, truth = _params(0.2), LumpedCable(beads=2)
+    chain = oracle_chain(truth)
+    cm = ChainFlatnessMap(p, CIRCLE, chain)
+    s = cm.sample(0.0)
+    state = stretched_start(p, truth, cm.state(0.0), s.segment)
+    attach = u.system.kinematics.attachment_points(p, state.load)[0]
+    nodes = jnp.concatenate([state.drones.pos[:, None], state.cable.pos, attach[:, None]], axis=1)
+    length = jnp.linalg.norm(nodes[:, 1:] - nodes[:, :-1], axis=-1)
+    k, _ = truth.segment_stiffness(p)
+    np.testing.assert_allclose(length, truth.segment_rest(p) + s.segment / k, rtol=1e-12)
+    oracle = flight_metrics(fly("oracle", p, CIRCLE, truth=truth, duration=0.3))
+    massless = flight_metrics(fly("massless", p, CIRCLE, truth=truth, duration=0.3))
+    assert oracle["load_position_max_m"] < 0.01 * massless["load_position_max_m"], (oracle, massless)

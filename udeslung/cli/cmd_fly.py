@@ -5,7 +5,7 @@
 import dataclasses
 import os
 
-from ..control.flight import CONTROLLERS, FLY_TRAJECTORIES, FlyConfig
+from ..control.flight import CONTROLLERS, FLY_TRAJECTORIES, TRUTHS, FlyConfig
 from ..system.presets import PRESETS
 from ._common import add_format_argument, positive_float, progress, whole_number
 
@@ -24,8 +24,10 @@ def add_arguments(p):
     p.add_argument("--drones", type=whole_number("drones", 3), help="drones of --preset ring (>= 3)")
     p.add_argument("--cable-mass", type=float, help="kg per cable (default 0.225)")
     p.add_argument("--trajectory", choices=sorted(FLY_TRAJECTORIES), help="load trajectory (default circle)")
+    p.add_argument("--truth", choices=TRUTHS,
+                   help="the truth simulator's cables: chain (links, default) or lumped (spring beads)")
     p.add_argument("--truth-beads", type=whole_number("truth-beads"),
-                   help="beads per cable of the truth simulator's link chain (default 8)")
+                   help="beads per cable of the truth simulator's cables (default 8)")
     p.add_argument("--beads", type=whole_number("beads"),
                    help="beads per cable of the 'physics' feed-forward chain (default 2)")
     p.add_argument("--controllers", help=f"comma-separated, from {', '.join(CONTROLLERS)} "
@@ -76,21 +78,19 @@ def run(args) -> int:
         model, _ = load_model(cfg.run)
         check_learned(model)
     params = cfg.system()
-    from ..cables.chain import RigidChainCable
-
-    truth = RigidChainCable(beads=cfg.truth_beads)
+    truth = cfg.truth_cable()
     traj = cfg.load_trajectory()
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "config.json"), {"fly": dataclasses.asdict(cfg)})
     metrics = {}
     for name in cfg.controllers:
         progress(args, f"flying {cfg.trajectory} for {cfg.duration:g} s with the {name} controller "
-                       f"({cfg.truth_beads}-bead truth, {cfg.cable_mass:g} kg cables) ...")
+                       f"({cfg.truth_beads}-bead {cfg.truth} truth, {cfg.cable_mass:g} kg cables) ...")
         flight = fly(name, params, traj, truth=truth, duration=cfg.duration, save_dt=cfg.dt, step=cfg.step,
                      beads=cfg.beads, model=model, mpc=cfg.mpc)
         m = flight_metrics(flight)
         metrics[name] = m
-        settings = {"controller": name, "fly": dataclasses.asdict(cfg), "truth": f"RigidChainCable, "
+        settings = {"controller": name, "fly": dataclasses.asdict(cfg), "truth": f"{type(truth).__name__}, "
                     f"{cfg.truth_beads} beads", "metrics": m}
         save_dataset(os.path.join(args.out, f"{name}.npz"), flight_dataset(flight, params, settings))
         replan = (f"; replanning {m['replan_ms_median']:.3g} ms (median) every {cfg.mpc.replan:g} s"

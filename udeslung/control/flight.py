@@ -13,9 +13,13 @@ the reference it tracks, i.e. what the feed-forward knows about the cables:
   forces on the beads (`TensionNetwork.bead_forces`).
 - `"oracle"`: through the truth simulator's own cable model (the ceiling).
 
-The truth is a `RigidChainCable` of many beads (`truth`), started on the oracle's
-reference state at t = 0 (the load on its trajectory, the cables on the shape they hold
-there), whichever controller flies; solved by RK4 at a fixed step.
+The truth (`truth`) is a `RigidChainCable` of many beads, or a `LumpedCable` of spring
+beads, started on the oracle's reference state at t = 0 (the load on its trajectory, the
+cables on the shape they hold there; spring beads with each segment stretched by the
+force it carries there, `stretched_start`), whichever controller flies; solved by RK4 at
+a fixed step. For a link chain the oracle is the truth's own model, and its feed-forward
+is exact; for spring beads it is the link chain of the same beads and inertia, which
+does not know the stretch.
 
 Frames: positions and velocities world (z up, m, m/s); thrust N along each drone's body z.
 """
@@ -28,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..cables.chain import RigidChainCable
+from ..cables.lumped import LumpedCable, LumpedCableState, rk4_step_and_floor
 from ..dynamics import SlungLoadSystem
 from ..errors import ConfigError, SolverError
 from ..solve.simulate import Solution, simulate
@@ -41,8 +46,12 @@ from .geometric import ControllerGains, GeometricController, SampledReference, s
 from .mpc import MPCSettings, OffsetReference, Planner, estimate_beads, shift, wall_ms
 from .trajectories import AbstractTrajectory
 
-__all__ = ["CONTROLLERS", "FLY_TRAJECTORIES", "Flight", "FlyConfig", "check_learned", "feedforward",
-           "flight_dataset", "flight_metrics", "fly", "tracking_error"]
+__all__ = ["CONTROLLERS", "FLY_TRAJECTORIES", "Flight", "FlyConfig", "TRUTHS", "check_learned", "feedforward",
+           "flight_dataset", "flight_metrics", "fly", "oracle_chain", "stretched_start", "tracking_error"]
+
+TRUTHS = ("chain", "lumped")
+"""The truth simulators `udeslung fly` takes: link chains (`RigidChainCable`) or spring
+beads (`LumpedCable`)."""
 
 CONTROLLERS = ("massless", "physics", "learned", "oracle", "physics-mpc", "learned-mpc", "oracle-mpc")
 """Feed-forward controllers, then the receding-horizon ones (`udeslung.control.mpc`),
@@ -120,18 +129,25 @@ def fly(controller: str, params: SystemParams, trajectory: AbstractTrajectory, *
     `"<feed-forward>-mpc"` controllers fly the receding-horizon correction of that
     feed-forward (`mpc`, default `MPCSettings()`), predicting with its cable model.
     Raises `SolverError` if the truth's solve fails or leaves finite numbers."""
-    if not isinstance(truth, RigidChainCable):
-        raise ConfigError(f"fly: truth expected a RigidChainCable, got {type(truth).__name__}")
+    if not isinstance(truth, RigidChainCable | LumpedCable):
+        raise ConfigError("fly: truth expected a RigidChainCable or a LumpedCable, got "
+                          f"{type(truth).__name__}")
     if controller not in CONTROLLERS:
         raise ConfigError(f"fly: controller expected one of {CONTROLLERS}, got {controller!r}")
     count = int(np.floor(duration / save_dt + 1e-9)) + 1
     if count < 2:
         raise ConfigError(f"fly: duration {duration} s is shorter than one save interval {save_dt} s")
     ts = save_dt * np.arange(count)
-    oracle = ChainFlatnessMap(params, trajectory, truth)
+    if isinstance(truth, LumpedCable):  # its RK4 step and bead inertia floor from its axial modes
+        step, floor = rk4_step_and_floor(params, truth.beads, save_dt, max_step=step)
+        truth = dataclasses.replace(truth, min_bead_mass=floor)
+    chain = oracle_chain(truth)
+    oracle = ChainFlatnessMap(params, trajectory, chain)
     state0 = oracle.state(0.0)
+    if isinstance(truth, LumpedCable):
+        state0 = stretched_start(params, truth, state0, oracle.sample(0.0).segment)
     base = controller.removesuffix("-mpc")
-    ref, weight = feedforward(base, params, trajectory, truth=truth, beads=beads, model=model)
+    ref, weight = feedforward(base, params, trajectory, truth=chain, beads=beads, model=model)
     # the last plans look a horizon past the end
     ahead = (mpc or MPCSettings()).horizon if controller.endswith("-mpc") else 0.0
     table = SampledReference.tabulate(ref, 0.0, float(ts[-1]) + ahead, reference_dt)
@@ -140,7 +156,7 @@ def fly(controller: str, params: SystemParams, trajectory: AbstractTrajectory, *
     solver = SolverConfig(method="rk4", dt=save_dt / sub)
     replan_ms = None
     if controller.endswith("-mpc"):
-        predictor = {"physics": ref.cable, "learned": model, "oracle": truth}[base]
+        predictor = {"physics": ref.cable, "learned": model, "oracle": chain}[base]
         sol, replan_ms = _fly_mpc(params, trajectory, truth, predictor, ref, table, k, state0, ts, solver,
                                   sub, mpc or MPCSettings(), exact_beads=base == "oracle")
     else:
@@ -194,6 +210,33 @@ def _fly_mpc(params, trajectory, truth, predictor, ref, table, gains, state0, ts
             disturbance = disturbance + (state.load.pos - model_state.load.pos)
         offsets = jnp.asarray(shift(np.asarray(offsets), settings))
     return _joined(pieces), times[1:] or times  # the first replanning compiles
+
+
+def oracle_chain(truth) -> RigidChainCable:
+    """The link chain the oracle inverts: the truth itself, or for spring beads
+    (`LumpedCable`) the chain of the same beads, inertia floor and drag."""
+    if isinstance(truth, RigidChainCable):
+        return truth
+    return RigidChainCable(beads=truth.beads, min_bead_mass=truth.min_bead_mass,
+                           drag_linear=truth.drag_linear)
+
+
+def stretched_start(params: SystemParams, cable: LumpedCable, state: SystemState, segment) -> SystemState:
+    """`state` (beads of a link chain at their rest lengths) for spring beads: from the
+    attachment point up, every segment j stretched along its own direction by
+    `segment[:, j] / k_j` (its force, N, over its axial stiffness), the beads and the
+    drone moved accordingly (velocities kept). World frame."""
+    from ..system.kinematics import attachment_points
+
+    k, _ = cable.segment_stiffness(params)  # (n, N + 1), drone end first
+    p, _ = attachment_points(params, state.load)
+    nodes = jnp.concatenate([state.drones.pos[:, None], state.cable.pos, p[:, None]], axis=1)
+    d = nodes[:, 1:] - nodes[:, :-1]  # (n, N + 1, 3)
+    stretched = d * (1.0 + jnp.maximum(segment, 0.0) / (k * jnp.linalg.norm(d, axis=-1)))[..., None]
+    new = p[:, None] - jnp.flip(jnp.cumsum(jnp.flip(stretched, axis=1), axis=1), axis=1)  # nodes 0 … N
+    drones = eqx.tree_at(lambda b: b.pos, state.drones, new[:, 0])
+    beads = LumpedCableState(pos=new[:, 1:], vel=state.cable.vel)
+    return SystemState(drones=drones, load=state.load, cable=beads)
 
 
 @eqx.filter_jit
@@ -278,7 +321,8 @@ class FlyConfig:
       around a 0.5 kg load (`udeslung.system.presets.ring`); `drones`: an integer ≥ 3,
       for `"ring"` only. `cable_mass`: kg per cable (≥ 0).
     - `trajectory`: `"circle"` (the paper's, r = 2 m, 5 m/s) or `"figure8"` (A = 2 m).
-    - `truth_beads`: beads of the truth's `RigidChainCable` (≥ 1).
+    - `truth`: `"chain"` (a `RigidChainCable`) or `"lumped"` (spring beads, `LumpedCable`);
+      `truth_beads`: its beads per cable (≥ 1).
     - `beads`: beads of the `"physics"` feed-forward chain (≥ 1).
     - `controllers`: names from `CONTROLLERS`, flown in this order.
     - `run`: a trained run folder (or model) for `"learned"`; None without it.
@@ -290,6 +334,7 @@ class FlyConfig:
     drones: int | None = None
     cable_mass: float = 0.225
     trajectory: str = "circle"
+    truth: str = "chain"
     truth_beads: int = 8
     beads: int = 2
     controllers: tuple = ("massless", "physics", "oracle")
@@ -318,6 +363,8 @@ class FlyConfig:
                               f"{self.trajectory!r}")
         number("fly.cable_mass", self.cable_mass, at_least=0, unit=" kg")
         integer("fly.truth_beads", self.truth_beads, 1)
+        if self.truth not in TRUTHS:
+            raise ConfigError(f"fly.truth: expected one of {TRUTHS}, got {self.truth!r}")
         integer("fly.beads", self.beads, 1)
         for name in ("duration", "dt", "step"):
             number(f"fly.{name}", getattr(self, name), above=0, unit=" s")
@@ -350,6 +397,10 @@ class FlyConfig:
 
         p = ring(self.drones) if self.preset == "ring" else get_preset(self.preset)
         return eqx.tree_at(lambda q: q.cable_mass, p, jnp.full((p.n,), float(self.cable_mass)))
+
+    def truth_cable(self):
+        """The truth's cable model (`truth`, `truth_beads`)."""
+        return (RigidChainCable if self.truth == "chain" else LumpedCable)(beads=self.truth_beads)
 
     def load_trajectory(self) -> AbstractTrajectory:
         return FLY_TRAJECTORIES[self.trajectory]()

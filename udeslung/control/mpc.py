@@ -26,10 +26,10 @@ beads at that time, moved with the measured ends (each bead by the offsets of th
 measured drone and attachment point from the reference's, interpolated along the cable
 at its station; `estimate_beads`), or (`beads_from = "model"`) carried by the model as
 an observer, the last plan's predicted beads moved the same way; the oracle's are
-measured. On the seed circle with 0.225 kg cables in an 8-bead truth (6 s, physics
-chain of 2 beads) the observer drifted (the load's error grew to 2 cm by 5 s), the
-reference estimate held it near 0.25 cm, and so did the disturbance estimate off
-against on (0.26 against 0.29 cm): those are the defaults.
+measured. On the seed circle with 0.225 kg cables in an 8-bead truth (6 s, a physics
+chain of 2 beads) the observer drifted (the load's error grew to 2 cm by 5 s) where the
+reference estimate held it near 0.26 cm, and the disturbance estimate made that 0.29 cm:
+the defaults are the reference estimate without the disturbance estimate.
 
 Frames: world (z up), SI.
 """

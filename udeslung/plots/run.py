@@ -388,7 +388,7 @@ def plot_fly_run(run_dir: str, out_dir: str | None = None, formats=FORMATS,
         t = ds.t
     if not curves:
         return []
-    title = f"{cfg.trajectory}, {cfg.cable_mass:g} kg cables, {cfg.truth_beads}-bead truth"
+    title = f"{cfg.trajectory}, {cfg.cable_mass:g} kg cables, {cfg.truth_beads}-bead {cfg.truth} truth"
     return plot_tracking_errors(t, curves, os.path.join(out_dir or run_dir, "tracking_error"), title=title,
                                 formats=formats)
 
