@@ -101,3 +101,13 @@ def test_a_lumped_record_draws_a_bar_over_its_samples(setup):
     assert "simulating: 100%" in text and "7/7" in text and "t=0.3/0.3 s" in text, text
     assert "samples/s" in text or "s/samples" in text
     assert "wrote " in text and "closed loop" in text  # the progress lines are still there
+
+
+def test_fly_draws_a_bar_over_its_flights(setup):
+    root, _, env = setup
+    text = _on_a_terminal(["fly", "--duration", "0.2", "--truth-beads", "2", "--beads", "1",
+                           "--controllers", "massless,physics", "--format", "png", "--out",
+                           str(root / "fly")], env)
+    assert "fly: 100%" in text and "2/2" in text and "flown=physics" in text, text
+    assert "flights/s" in text or "s/flights" in text
+    assert "physics: load RMSE" in text  # the progress lines are still there

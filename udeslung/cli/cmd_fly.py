@@ -61,7 +61,7 @@ def run(args) -> int:
     from ..files import RUN_MARKERS
     from ..plots.run import plot_fly_run
     from . import UserError
-    from ._common import compile_cache, figure_formats, prepare_output, run_inputs, write_json
+    from ._common import compile_cache, figure_formats, live_bar, prepare_output, run_inputs, write_json
 
     cfg = _config(args)
     inputs = ([("CONFIG", args.config)] if args.config else []) + (run_inputs(cfg.run) if cfg.run else [])
@@ -83,21 +83,23 @@ def run(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     write_json(os.path.join(args.out, "config.json"), {"fly": dataclasses.asdict(cfg)})
     metrics = {}
-    for name in cfg.controllers:
-        progress(args, f"flying {cfg.trajectory} for {cfg.duration:g} s with the {name} controller "
-                       f"({cfg.truth_beads}-bead {cfg.truth} truth, {cfg.cable_mass:g} kg cables) ...")
-        flight = fly(name, params, traj, truth=truth, duration=cfg.duration, save_dt=cfg.dt, step=cfg.step,
-                     beads=cfg.beads, model=model, mpc=cfg.mpc)
-        m = flight_metrics(flight)
-        metrics[name] = m
-        settings = {"controller": name, "fly": dataclasses.asdict(cfg), "truth": f"{type(truth).__name__}, "
-                    f"{cfg.truth_beads} beads", "metrics": m}
-        save_dataset(os.path.join(args.out, f"{name}.npz"), flight_dataset(flight, params, settings))
-        replan = (f"; replanning {m['replan_ms_median']:.3g} ms (median) every {cfg.mpc.replan:g} s"
-                  if "replan_ms_median" in m else "")
-        progress(args, f"  {name}: load RMSE {m['load_position_rmse_m']:.3g} m, max "
-                       f"{m['load_position_max_m']:.3g} m; drones {m['drone_position_rmse_m']:.3g} m; "
-                       f"thrust max {m['thrust_max_n']:.3g} N{replan}")
+    with live_bar(args, len(cfg.controllers), "flights", "fly") as update:
+        for i, name in enumerate(cfg.controllers):
+            progress(args, f"flying {cfg.trajectory} for {cfg.duration:g} s with the {name} controller "
+                           f"({cfg.truth_beads}-bead {cfg.truth} truth, {cfg.cable_mass:g} kg cables) ...")
+            flight = fly(name, params, traj, truth=truth, duration=cfg.duration, save_dt=cfg.dt,
+                         step=cfg.step, beads=cfg.beads, model=model, mpc=cfg.mpc)
+            m = flight_metrics(flight)
+            metrics[name] = m
+            settings = {"controller": name, "fly": dataclasses.asdict(cfg),
+                        "truth": f"{type(truth).__name__}, {cfg.truth_beads} beads", "metrics": m}
+            save_dataset(os.path.join(args.out, f"{name}.npz"), flight_dataset(flight, params, settings))
+            replan = (f"; replanning {m['replan_ms_median']:.3g} ms (median) every {cfg.mpc.replan:g} s"
+                      if "replan_ms_median" in m else "")
+            progress(args, f"  {name}: load RMSE {m['load_position_rmse_m']:.3g} m, max "
+                           f"{m['load_position_max_m']:.3g} m; drones {m['drone_position_rmse_m']:.3g} m; "
+                           f"thrust max {m['thrust_max_n']:.3g} N{replan}")
+            update(i + 1, flown=name)
     if "massless" in metrics:
         base = metrics["massless"]["load_position_rmse_m"]
         for m in metrics.values():
