@@ -105,6 +105,11 @@ def test_a_learned_bead_force_is_fed_forward_by_the_fixed_point():
     assert float(learned.sample(0.7).residual) < 1e-5  # N, against end forces of about 4 N
 
 
+def test_a_quadratic_drag_is_refused_by_name():
+    with pytest.raises(ConfigError, match="drag_quadratic"):
+        ChainFlatnessMap(_params(0.2), CIRCLE, RigidChainCable(beads=1, drag_quadratic=0.1))
+
+
 def test_config_is_validated_and_read_from_toml(tmp_path):
     with pytest.raises(ConfigError, match="fly.controllers"):
         FlyConfig(controllers=("massless", "wizard"))

@@ -44,7 +44,6 @@ import math
 from collections.abc import Callable
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import jet
@@ -53,7 +52,7 @@ from jaxtyping import Array, Float
 from ..cables.chain import RigidChainCable
 from ..cables.lumped import LumpedCableState, segment_rest
 from ..errors import ConfigError
-from ..system.params import SystemParams
+from ..system.params import SystemParams, _concrete, wrench_map
 from ..system.rotations import quat_branch, rot_to_quat, rot_to_quat_branch, vee
 from ..system.state import BodyState, SystemState
 from .flatness import E3, DroneReference, FlatnessMap, _jet, internal_force_pattern, quadrotor_reference
@@ -126,6 +125,10 @@ class ChainFlatnessMap(eqx.Module):
         if not isinstance(cable, RigidChainCable):
             raise ConfigError("ChainFlatnessMap.cable: expected a RigidChainCable, got "
                               f"{type(cable).__name__}")
+        q = _concrete(jnp.asarray(cable.drag_quadratic))
+        if q is not None and q != 0:
+            raise ConfigError(f"ChainFlatnessMap.cable.drag_quadratic: expected 0 (a drag |v| v is not "
+                              f"smooth where a bead is at rest), got {q}; use drag_linear")
         if isinstance(iterations, bool) or not isinstance(iterations, int | np.integer) or iterations < 1:
             raise ConfigError(f"ChainFlatnessMap.iterations: expected an integer >= 1, got {iterations!r}")
         fm = FlatnessMap(params, trajectory, internal_force, pretension=pretension, drone_yaw=drone_yaw)
@@ -217,7 +220,7 @@ def _chain_from_series(cm: ChainFlatnessMap, xs, rs) -> ChainSample:
     base = _drone_terms(cm)
     rest = segment_rest(p.cable_length, nb)  # (n, N + 1), drone end first
     m_g, m_i = cable.bead_mass(p)
-    pinv = jnp.linalg.pinv(_wrench_map(p))
+    pinv = jnp.linalg.pinv(wrench_map(p.attach))
     pre = cm.pretension if cm.internal_force == "pretension" else jnp.zeros_like(cm.pretension)
 
     # the load: cable forces F_i = R_L μ_i (world) and attachment points, to order K = 4 + 2N
@@ -236,9 +239,6 @@ def _chain_from_series(cm: ChainFlatnessMap, xs, rs) -> ChainSample:
     f_load = _mul("ab,nb->na", r, mu)  # (K+1, n, 3) world
     attach = xs[:k - 1, None, :] + jnp.einsum("kab,nb->kna", r, p.attach)
 
-    if not _concrete_zero(cable.drag_quadratic):
-        raise ConfigError("ChainFlatnessMap.cable.drag_quadratic: expected 0 (a drag |v| v is not smooth "
-                          "where a bead is at rest); use drag_linear")
     grav = -(m_g * p.g)[:, None] * E3[None, :]
 
     def chain(extra):
@@ -340,16 +340,3 @@ def _lift1(fn, *series):
         return [fn(*primals)]
     p, ts = jet.jet(fn, primals, tuple(tuple(s[1:k]) for s in series))
     return [p, *ts]
-
-
-def _wrench_map(p: SystemParams):
-    from ..system.params import wrench_map
-
-    return wrench_map(p.attach)
-
-
-def _concrete_zero(x) -> bool:
-    try:
-        return float(x) == 0.0
-    except (TypeError, jax.errors.ConcretizationTypeError):
-        return False
