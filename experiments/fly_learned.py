@@ -2,8 +2,10 @@
 as the feed-forward of the drones' controller on trajectories and cable masses it was
 not trained on, beside the massless, the physics-chain and the oracle feed-forward.
 
-The truth is a link chain of `--truth-beads` beads per cable (`RigidChainCable`). Its
-training records are flights of the truth with the physics feed-forward (circles of
+The truth is a link chain of `--truth-beads` beads per cable (`RigidChainCable`), or
+with `--truth lumped` spring beads (`LumpedCable`, the seed's axial stiffness and
+damping; the oracle is then the link chain of the same beads, which does not know the
+stretch). Its training records are flights of the truth with the physics feed-forward (circles of
 two sizes at two cable masses outside the test range, a Lissajous figure and a hover;
 10 s each at 100 Hz, the cables' shape recorded). The model is a chain hybrid of
 `--beads` beads with a learned force on each bead (`model.bead_correction`, no end
@@ -13,8 +15,8 @@ The test flights: the paper's circle (r = 2 m, 5 m/s) at 0.15, 0.225 and 0.3 kg 
 figure-8 at 0.1 and 0.3 kg, each with the massless, physics, learned and oracle
 feed-forward and the receding-horizon correction of the physics and learned ones.
 
-    python experiments/fly_learned.py --out runs/fly_learned [--truth-beads 8]
-        [--beads 2] [--iterations 60] [--duration 10] [--doc docs/flight.md]
+    python experiments/fly_learned.py --out runs/fly_learned [--truth chain|lumped]
+        [--truth-beads 8] [--beads 2] [--iterations 60] [--duration 10] [--doc docs/flight.md]
 
 Writes `records/*.npz`, the training run (`run/`), one `udeslung fly`-style folder
 per test flight (`flights/<case>/`), `results.json` and, with `--doc`, the generated
@@ -33,7 +35,7 @@ import jax
 import jax.numpy as jnp
 
 import udeslung as u
-from udeslung.cables import RigidChainCable
+from udeslung.cables import LumpedCable, RigidChainCable
 from udeslung.control.flight import flight_dataset, flight_metrics, fly, tracking_error
 from udeslung.control.trajectories import Circle, Figure8, Hover, Lissajous
 from udeslung.data.dataset import load_dataset, save_dataset
@@ -53,6 +55,16 @@ TEST = (("circle_m0.15", 0.15, lambda: Circle(radius=2.0, speed=5.0)),
         ("figure8_m0.1", 0.1, lambda: Figure8()),
         ("figure8_m0.3", 0.3, lambda: Figure8()))
 CONTROLLERS = ("massless", "physics", "learned", "oracle", "physics-mpc", "learned-mpc")
+TRUTHS = {"chain": RigidChainCable, "lumped": LumpedCable}
+TRUTH_TEXT = {"chain": "a link chain of {n} beads (`RigidChainCable`), RK4 at 2 ms",
+              "lumped": "{n} spring beads (`LumpedCable`, the seed's axial stiffness and damping), RK4 at "
+                        "the step and bead inertia floor its axial modes need (`rk4_step_and_floor`), "
+                        "started with each segment stretched by the force it carries"}
+ORACLE_TEXT = {"chain": "The oracle flies the truth's own chain, so its feed-forward is exact (what remains "
+                        "is rounding).",
+               "lumped": "The oracle inverts the link chain of the truth's beads: it knows their mass and "
+                         "number, not the stretch of the springs between them, so it is the ceiling of a "
+                         "rigid-link feed-forward, not an exact one."}
 
 
 def _params(mass):
@@ -92,6 +104,7 @@ def _records(folder, truth, duration, beads):
 
 
 def _doc(res, path):
+    res = {"truth": "chain", **res}  # results written before the spring-bead truth
     f = lambda v: f"{100 * v:.3g}"
     rows = ["| test flight | " + " | ".join(res["labels"][c] for c in CONTROLLERS) + " |",
             "|---|" + "---|" * len(CONTROLLERS)]
@@ -99,14 +112,20 @@ def _doc(res, path):
         rows.append(f"| {case} | " + " | ".join(
             f"{f(m[c]['load_position_rmse_m'])} / {f(m[c]['load_position_max_m'])}"
             for c in CONTROLLERS) + " |")
-    ratio = ["| test flight | massless / learned | physics / learned | physics / physics, receding horizon | "
-             "learned / learned, receding horizon |", "|---|---|---|---|---|"]
+    ratio = ["| test flight | massless / learned | physics / learned | learned / oracle | physics / physics, "
+             "receding horizon | learned / learned, receding horizon | thrust max (N), limit |",
+             "|---|---|---|---|---|---|---|"]
     for case, m in res["flights"].items():
         def r(a, b, m=m):
             return m[a]["load_position_rmse_m"] / m[b]["load_position_rmse_m"]
 
+        top = max(m[c]["thrust_max_n"] for c in CONTROLLERS)
+        saturated = any(m[c].get("thrust_saturated_fraction", 0) > 0 for c in CONTROLLERS)
+        limit = m["massless"].get("thrust_limit_n")
+        thrust = f"{top:.3g}, {limit:g}" + (" (saturated)" if saturated else "") if limit else f"{top:.3g}"
         ratio.append(f"| {case} | {r('massless', 'learned'):.3g} | {r('physics', 'learned'):.3g} | "
-                     f"{r('physics', 'physics-mpc'):.3g} | {r('learned', 'learned-mpc'):.3g} |")
+                     f"{r('learned', 'oracle'):.3g} | {r('physics', 'physics-mpc'):.3g} | "
+                     f"{r('learned', 'learned-mpc'):.3g} | {thrust} |")
     mpcs = [c for c in CONTROLLERS if c.endswith("-mpc")]
     cost = ["| test flight | " + " | ".join(f"{c} median / max (ms)" for c in mpcs) + " |",
             "|---|" + "---|" * len(mpcs)]
@@ -120,18 +139,19 @@ def _doc(res, path):
                "returned is the prior itself (correction zero).")
     text = "\n".join([
         "# Flying with what was learned", "",
-        f"Generated by `python experiments/fly_learned.py --out {res['out']} --truth-beads "
-        f"{res['truth_beads']} --beads {res['beads']} --iterations {res['iterations']} --duration "
-        f"{res['duration']:g} --doc {path}` on {res['machine']}, {res['date']} (JAX {res['jax']}).", "",
-        f"Truth: the seed system, each cable a link chain of {res['truth_beads']} beads "
-        "(`RigidChainCable`), RK4 at 2 ms, the geometric controller with the default gains. Training "
+        f"Generated by `python experiments/fly_learned.py --out {res['out']} --truth {res['truth']} "
+        f"--truth-beads {res['truth_beads']} --beads {res['beads']} --iterations {res['iterations']} "
+        f"--duration {res['duration']:g} --doc {path}` on {res['machine']}, {res['date']} "
+        f"(JAX {res['jax']}).", "",
+        f"Truth: the seed system, each cable {TRUTH_TEXT[res['truth']].format(n=res['truth_beads'])}, "
+        "the geometric controller with the default gains. Training "
         f"records: truth flights with the physics feed-forward, {', '.join(res['train'])} "
         f"({res['duration']:g} s each, 100 Hz). The model: "
         f"a {res['beads']}-bead chain hybrid with a learned force on each bead, trained in "
         f"{res['train_wall_s']:.0f} s. {verdict}", "",
         "Load position RMSE / max over the flight (cm), every flight from the truth's reference state at "
         f"t = 0, {res['duration']:g} s:", "", *rows, "",
-        "The oracle flies the truth's own chain, so its feed-forward is exact (what remains is rounding).",
+        ORACLE_TEXT[res["truth"]],
         "", "Ratios of the load position RMSE:", "", *ratio, "",
         "Wall time of one replanning step of the receding-horizon controllers (every 0.1 s, a 0.5 s horizon, "
         "at most 3 Levenberg-Marquardt steps; compile apart; faster than real time below 100 ms):", "", *cost,
@@ -144,6 +164,7 @@ def _doc(res, path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
+    ap.add_argument("--truth", choices=sorted(TRUTHS), default="chain")
     ap.add_argument("--truth-beads", type=int, default=8)
     ap.add_argument("--beads", type=int, default=2)
     ap.add_argument("--iterations", type=int, default=60)
@@ -157,7 +178,7 @@ def main(argv=None) -> int:
             _doc(json.load(fh), args.doc)
         return 0
     u.configure()
-    truth = RigidChainCable(beads=args.truth_beads)
+    truth = TRUTHS[args.truth](beads=args.truth_beads)
     train = _records(os.path.join(args.out, "records"), truth, args.duration, args.beads)
     cfg = _config(args.beads, args.iterations)
     t0 = time.perf_counter()
@@ -183,13 +204,15 @@ def main(argv=None) -> int:
             json.dump(metrics, fh, indent=2)
         flights[case] = metrics
     res = {"out": args.out, "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
-           "date": datetime.date.today().isoformat(), "jax": jax.__version__, "truth_beads": args.truth_beads,
+           "date": datetime.date.today().isoformat(), "jax": jax.__version__, "truth": args.truth,
+           "truth_beads": args.truth_beads,
            "beads": args.beads, "iterations": result.iterations, "duration": args.duration,
            "train": [n for n, _, _ in TRAIN], "test": [n for n, _, _ in TEST], "train_wall_s": wall,
            "selection": result.selection, "flights": flights,
            "labels": {"massless": "massless", "physics": f"physics chain ({args.beads} beads)",
                       "learned": f"learned ({args.beads}-bead hybrid)",
-                      "oracle": f"oracle ({args.truth_beads}-bead truth)",
+                      "oracle": (f"oracle ({args.truth_beads}-bead truth)" if args.truth == "chain" else
+                                 f"oracle ({args.truth_beads}-bead link chain)"),
                       "physics-mpc": "physics, receding horizon", "learned-mpc": "learned, receding horizon"}}
     with open(os.path.join(args.out, "results.json"), "w") as fh:
         json.dump(res, fh, indent=2)

@@ -115,6 +115,8 @@ def test_config_is_validated_and_read_from_toml(tmp_path):
         FlyConfig(controllers=("massless", "wizard"))
     with pytest.raises(ConfigError, match="fly.run"):
         FlyConfig(controllers=("learned",))
+    with pytest.raises(ConfigError, match="fly.run"):
+        FlyConfig(controllers=("massless", "learned-mpc"))
     with pytest.raises(ConfigError, match="fly.cable_mass"):
         FlyConfig(cable_mass=-1.0)
     with pytest.raises(ConfigError, match="fly.truth"):
@@ -235,3 +237,52 @@ def test_spring_beads_start_stretched_by_their_forces_and_the_oracle_tracks_them
     oracle = flight_metrics(fly("oracle", p, CIRCLE, truth=truth, duration=0.3))
     massless = flight_metrics(fly("massless", p, CIRCLE, truth=truth, duration=0.3))
     assert oracle["load_position_max_m"] < 0.01 * massless["load_position_max_m"], (oracle, massless)
+
+
+def test_thrust_limits_round_trip_and_are_refused_where_not_positive(tmp_path):
+    from udeslung.system.params import SystemParams
+
+    p = u.system.presets.seed()
+    assert np.all(np.asarray(p.thrust_max) == 15.0)
+    assert SystemParams.from_dict(p.to_dict()).thrust_max.tolist() == [15.0] * 3
+    free = u.system.presets.seed(thrust_max=float("inf"))
+    assert "thrust_max" not in free.to_dict()  # JSON has no infinity: absent means none
+    assert np.all(np.isinf(SystemParams.from_dict(free.to_dict()).thrust_max))
+    mixed = u.system.presets.seed(thrust_max=[15.0, float("inf"), 12.0])
+    d = json.loads(json.dumps(mixed.to_dict(), allow_nan=False))
+    assert d["thrust_max"] == [15.0, None, 12.0]
+    assert SystemParams.from_dict(d).thrust_max.tolist() == [15.0, float("inf"), 12.0]
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ConfigError, match=r"^SystemParams.thrust_max: must be > 0 N"):
+            u.system.presets.seed(thrust_max=bad)
+
+
+def test_the_controller_saturates_at_the_thrust_limit_and_the_flight_reports_it():
+    from udeslung.control.flight import flight_metrics, fly
+
+    truth = RigidChainCable(beads=2)
+    ok = flight_metrics(fly("physics", _params(0.2), CIRCLE, truth=truth, duration=0.3, beads=1))
+    assert ok["thrust_saturated_fraction"] == 0.0 and ok["thrust_limit_n"] == 15.0
+    assert ok["thrust_max_n"] < 15.0
+    # the circle needs about 10.5 N per drone: a 10 N limit holds every drone at it
+    tight = eqx.tree_at(lambda q: q.thrust_max, _params(0.2), jnp.full((3,), 10.0))
+    m = flight_metrics(fly("physics", tight, CIRCLE, truth=truth, duration=0.3, beads=1))
+    assert m["thrust_max_n"] == 10.0 and m["thrust_saturated_fraction"] > 0.5, m
+
+
+def test_the_plan_is_charged_for_thrust_within_its_headroom_of_the_limit():
+    from udeslung.control.geometric import ControllerGains, SampledReference
+    from udeslung.control.mpc import MPCSettings, Planner
+
+    settings = MPCSettings(horizon=0.1, replan=0.05, knots=2, iterations=1, thrust_headroom=0.1)
+
+    def over(limit):
+        p = eqx.tree_at(lambda q: q.thrust_max, _params(0.2), jnp.full((3,), limit))
+        ref = ChainFlatnessMap(p, CIRCLE, RigidChainCable(beads=1))
+        table = SampledReference.tabulate(ref, 0.0, 0.2, 0.01)
+        planner = Planner(params=p, model=ref.cable, table=table, gains=ControllerGains.default(p),
+                          trajectory=CIRCLE, settings=settings, cable_weight_feedforward=False)
+        return planner.residuals(jnp.zeros((2, 3, 3)), (ref.state(0.0), jnp.asarray(0.0), jnp.zeros(3)))[2]
+
+    assert float(jnp.max(over(15.0))) == 0.0  # 10.5 N is below 0.9 · 15 N
+    assert float(jnp.min(over(11.0))) > 0.0  # and above 0.9 · 11 N

@@ -71,7 +71,7 @@ def run(args) -> int:
                         "metrics.json, so it takes a folder of its own")
     compile_cache(True)
     model = None
-    if "learned" in cfg.controllers:
+    if cfg.needs_model:
         from ..control.flight import check_learned
         from ..ude.serialization import load_model
 

@@ -78,10 +78,15 @@ def feedforward(controller: str, params: SystemParams, trajectory: AbstractTraje
         return ChainFlatnessMap(params, trajectory, truth), False
     if controller == "learned":
         check_learned(model)
-        force = (lambda s: model.bead_forces(params, s)) if model.bead_mlp is not None else None
+        # a Partial of a module-level function: the compiled map is reused across models and masses
+        force = eqx.Partial(_learned_bead_forces, model, params) if model.bead_mlp is not None else None
         cm = ChainFlatnessMap(params, trajectory, model.prior, bead_force=force, iterations=iterations)
         return cm, False
     raise ConfigError(f"fly: controller expected one of {CONTROLLERS}, got {controller!r}")
+
+
+def _learned_bead_forces(model, params, state):
+    return model.bead_forces(params, state)
 
 
 def check_learned(model) -> None:
@@ -110,7 +115,8 @@ class Flight:
     """One flight: `solution` (the truth's `Solution`), the saved times `ts` (T,) s, the
     load's desired position `load_ref` (T, 3) m and the drones' references
     `drone_ref` (T, n, 3) m (world); `replan_ms`: the wall time of every replanning step
-    after the first (which compiles), ms (receding-horizon controllers; None otherwise)."""
+    after the first (which compiles), ms (receding-horizon controllers; None otherwise);
+    `thrust_max` (n,) N: the drones' thrust limits (`SystemParams.thrust_max`)."""
 
     controller: str
     solution: Solution
@@ -118,6 +124,7 @@ class Flight:
     load_ref: np.ndarray
     drone_ref: np.ndarray
     replan_ms: list | None = None
+    thrust_max: np.ndarray | None = None
 
 
 def fly(controller: str, params: SystemParams, trajectory: AbstractTrajectory, *, truth: RigidChainCable,
@@ -169,7 +176,7 @@ def fly(controller: str, params: SystemParams, trajectory: AbstractTrajectory, *
     load_ref = np.asarray(_positions(trajectory, jnp.asarray(ts)))
     drone_ref = np.asarray(sample_reference(table, jnp.asarray(ts)).pos)  # the feed-forward's, no offsets
     return Flight(controller=controller, solution=sol, ts=ts, load_ref=load_ref, drone_ref=drone_ref,
-                  replan_ms=replan_ms)
+                  replan_ms=replan_ms, thrust_max=np.asarray(params.thrust_max))
 
 
 def _fly_mpc(params, trajectory, truth, predictor, ref, table, gains, state0, ts, solver, sub,
@@ -273,8 +280,11 @@ def flight_metrics(flight: Flight) -> dict:
     """The tracking figures of a flight: `load_position_rmse_m`, `load_position_max_m`
     (the load against its desired path), `drone_position_rmse_m` (every drone against
     its own reference), `load_tilt_rmse_deg` (the load's body z from the world's),
-    `thrust_max_n`, `thrust_min_n`; for a receding-horizon controller also
-    `replan_ms_median`, `replan_ms_max` (wall time of a replanning step, compile apart)."""
+    `thrust_max_n`, `thrust_min_n`, `thrust_saturated_fraction` (of the samples of every
+    drone, those where the controller's thrust sat at its limit; 0: within the limits
+    throughout) and, where the drones have one, `thrust_limit_n` (the lowest); for a
+    receding-horizon controller also `replan_ms_median`, `replan_ms_max` (wall time of a
+    replanning step, compile apart)."""
     s = flight.solution.states
     e_load = np.linalg.norm(np.asarray(s.load.pos) - flight.load_ref, axis=-1)
     e_drone = np.linalg.norm(np.asarray(s.drones.pos) - flight.drone_ref, axis=-1)
@@ -283,6 +293,10 @@ def flight_metrics(flight: Flight) -> dict:
     thrust = np.asarray(flight.solution.thrust)
     extra = {} if not flight.replan_ms else {"replan_ms_median": float(np.median(flight.replan_ms)),
                                              "replan_ms_max": float(np.max(flight.replan_ms))}
+    limit = np.full(thrust.shape[-1], np.inf) if flight.thrust_max is None else flight.thrust_max
+    extra["thrust_saturated_fraction"] = float(np.mean(thrust >= limit * (1 - 1e-12)))
+    if np.any(np.isfinite(limit)):
+        extra["thrust_limit_n"] = float(np.min(limit))
     return {**extra, "load_position_rmse_m": float(np.sqrt(np.mean(e_load**2))),
             "load_position_max_m": float(np.max(e_load)),
             "drone_position_rmse_m": float(np.sqrt(np.mean(e_drone**2))),
@@ -376,8 +390,9 @@ class FlyConfig:
                 raise ConfigError(f"fly.controllers: expected names from {CONTROLLERS}, got {c!r}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError(f"fly.controllers: each controller once, got {list(self.controllers)}")
-        if "learned" in self.controllers and self.run is None:
-            raise ConfigError("fly.run: the 'learned' controller needs a trained run folder (run = \"DIR\")")
+        if self.needs_model and self.run is None:
+            raise ConfigError("fly.run: the 'learned' and 'learned-mpc' controllers need a trained run "
+                              "folder (run = \"DIR\")")
         if self.run is not None and not isinstance(self.run, str):
             raise ConfigError(f"fly.run: expected a path (a string), got {self.run!r}")
         if isinstance(self.mpc, dict):
@@ -388,6 +403,11 @@ class FlyConfig:
             raise ConfigError(f"fly.mpc: expected a table of MPCSettings fields, got {self.mpc!r}")
         if self.duration / self.dt < 1:
             raise ConfigError(f"fly.duration: {self.duration} s is shorter than one dt ({self.dt} s)")
+
+    @property
+    def needs_model(self) -> bool:
+        """Whether a controller flies a trained model (`learned`, `learned-mpc`)."""
+        return any(c.removesuffix("-mpc") == "learned" for c in self.controllers)
 
     def system(self) -> SystemParams:
         """The preset with every cable's mass set to `cable_mass`."""

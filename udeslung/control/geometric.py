@@ -5,7 +5,7 @@ with the same fields) with feed-forward thrust and moment:
 
     e_x = x − x_d,  e_v = v − v_d                                   (world)
     F   = f_d R_d e₃ + m_c,i g e₃ − k_x e_x − k_v e_v                 (world, N)
-    f   = F · R e₃   (clipped at 0)                                   (N)
+    f   = F · R e₃   (saturated to [0, f_max], `thrust_max`)          (N)
     b₃c = F / |F|,   b₂c ∝ b₃c × R_d e₁,   R_c = [b₂c × b₃c, b₂c, b₃c]
     e_R = ½ vee(R_cᵀ R − Rᵀ R_c),   e_Ω = Ω − Rᵀ R_c Ω_d              (body)
     M   = −k_R e_R − k_Ω e_Ω + Ω × J Ω − J(Ω̂ Rᵀ R_c Ω_d − Rᵀ R_c Ω̇_d)   (body, N m)
@@ -223,7 +223,7 @@ class GeometricController(AbstractInputs):
         if self.cable_weight_feedforward:
             f_ref = f_ref + (params.cable_mass * params.g)[:, None] * _E3[None, :]
         force = f_ref - g.kx[:, None] * e_x - g.kv[:, None] * e_v
-        thrust = jnp.maximum(jnp.sum(force * r[..., :, 2], axis=-1), 0.0)
+        thrust = jnp.clip(jnp.sum(force * r[..., :, 2], axis=-1), 0.0, params.thrust_max)  # saturated
 
         b3 = force / jnp.linalg.norm(force, axis=-1, keepdims=True)
         b2 = jnp.cross(b3, ref.rot[..., :, 0])

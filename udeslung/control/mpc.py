@@ -8,8 +8,11 @@ geometric controller in the loop, tracking the feed-forward reference plus offse
 horizon (linear in between; the velocity reference gets δ's slope), and descends
 
     J(δ) = mean_t |x_L(t) + d − x_L,des(t)|² / σ_x² + w · mean_j |δ_j|² / σ_δ²
+           + mean_t Σ_i max(f_i(t) − (1 − h) f_max,i, 0)² / σ_f²
 
-a nonlinear least-squares problem in δ, by at most `iterations` Levenberg–Marquardt
+a nonlinear least-squares problem in δ (the last term keeps a headroom h of every
+drone's thrust limit `thrust_max` free for the feedback; the controller saturates the
+thrust at the limit in the prediction as in flight), by at most `iterations` Levenberg–Marquardt
 steps (`optimistix.LevenbergMarquardt`: the residuals' Jacobian by forward-mode
 autodiff through the solver, diffrax; with K·n·3 unknowns against the horizon's
 3·samples residuals, forward mode is the cheaper direction), warm-started from the
@@ -58,6 +61,8 @@ class MPCSettings:
     """- `horizon` s, `replan` s (≤ horizon), `knots` (≥ 2) per horizon.
     - `iterations` (≥ 1): Levenberg–Marquardt steps per replanning, at most.
     - `effort`: w, the weight of the offsets; `position_scale` σ_x m, `offset_scale` σ_δ m.
+    - `thrust_headroom` h (in [0, 0.9]): the fraction of each drone's thrust limit the
+      plan keeps free; `thrust_scale` σ_f N.
     - `dt`: the model rollout's RK4 step, s. `disturbance`: the offset-free estimate d
       (module docstring) on. `beads_from`: how the model's beads are estimated,
       `"reference"` (the feed-forward's reference beads, moved with the measured ends)
@@ -74,6 +79,8 @@ class MPCSettings:
     effort: float = 1.0
     position_scale: float = 0.01
     offset_scale: float = 0.01
+    thrust_headroom: float = 0.1
+    thrust_scale: float = 0.1
     dt: float = 0.01
     disturbance: bool = False
     beads_from: str = "reference"
@@ -81,9 +88,10 @@ class MPCSettings:
     def __post_init__(self):
         from .._validate import flag, integer, number
 
-        for name in ("horizon", "replan", "position_scale", "offset_scale", "dt"):
+        for name in ("horizon", "replan", "position_scale", "offset_scale", "thrust_scale", "dt"):
             number(f"mpc.{name}", getattr(self, name), above=0)
         number("mpc.effort", self.effort, at_least=0)
+        number("mpc.thrust_headroom", self.thrust_headroom, at_least=0, at_most=0.9)
         integer("mpc.knots", self.knots, 2)
         integer("mpc.iterations", self.iterations, 1)
         flag("mpc.disturbance", self.disturbance)
@@ -146,36 +154,39 @@ class Planner(eqx.Module):
     settings: MPCSettings = eqx.field(static=True)
     cable_weight_feedforward: bool = eqx.field(static=True)
 
-    def _rollout(self, offsets, state, t, states: bool = False):
+    def _rollout(self, offsets, state, t):
+        """`(times (S + 1,) s, states, the controller's thrust (S + 1, n) N)` of the
+        model flown for one horizon from `state` at `t` with the references moved by
+        `offsets`."""
         from .geometric import GeometricController
 
         st = self.settings
         spacing = st.horizon / (st.knots - 1)
         ref = OffsetReference(self.table, t, spacing, offsets)
-        system = SlungLoadSystem(params=self.params, cable=self.model,
-                                 inputs=GeometricController(ref, self.gains, self.cable_weight_feedforward))
+        controller = GeometricController(ref, self.gains, self.cable_weight_feedforward)
+        system = SlungLoadSystem(params=self.params, cable=self.model, inputs=controller)
         steps = int(round(st.horizon / st.dt))
         ts = t + st.dt * jnp.arange(steps + 1)
         solver = SolverConfig(method="rk4", dt=st.dt, adjoint="forward")  # LM's Jacobian: forward mode
-        out = integrate(vector_field, state, ts, solver, system, substeps=1, save_steps=True)
-        if states:
-            return out.ys
-        return ts, out.ys.load.pos
+        ys = integrate(vector_field, state, ts, solver, system, substeps=1, save_steps=True).ys
+        thrust = jax.vmap(lambda tk, y: controller(tk, y, self.params)[0])(ts, ys)
+        return ts, ys, thrust
 
     def residuals(self, offsets, args):
         """The weighted residuals whose squares sum to J (`MPCSettings`)."""
         state, t, disturbance = args
         st = self.settings
-        ts, xl = self._rollout(offsets, state, t)
+        ts, ys, thrust = self._rollout(offsets, state, t)
         want = jax.vmap(self.trajectory.position)(ts)
-        track = (xl[1:] + disturbance[None] - want[1:]) / (st.position_scale * np.sqrt(ts.shape[0] - 1))
+        per = 1.0 / np.sqrt(ts.shape[0] - 1)
+        track = (ys.load.pos[1:] + disturbance[None] - want[1:]) * (per / st.position_scale)
         effort = offsets * (np.sqrt(st.effort / st.knots) / st.offset_scale)
-        return track, effort
+        over = jnp.maximum(thrust[1:] - (1.0 - st.thrust_headroom) * self.params.thrust_max[None], 0.0)
+        return track, effort, over * (per / st.thrust_scale)
 
     def cost(self, offsets, state, t, disturbance):
         """J of `offsets` (K, n, 3) m from `state` at time `t` s."""
-        track, effort = self.residuals(offsets, (state, t, disturbance))
-        return jnp.sum(track**2) + jnp.sum(effort**2)
+        return sum(jnp.sum(r**2) for r in self.residuals(offsets, (state, t, disturbance)))
 
     @eqx.filter_jit
     def plan(self, offsets, state, t, disturbance):
@@ -186,7 +197,7 @@ class Planner(eqx.Module):
                                  (state, t, disturbance), max_steps=st.iterations, throw=False)
         x = sol.value
         k = int(round(st.replan / st.dt))
-        return x, jax.tree_util.tree_map(lambda y: y[k], self._rollout(x, state, t, states=True))
+        return x, jax.tree_util.tree_map(lambda y: y[k], self._rollout(x, state, t)[1])
 
 
 def shift(offsets, settings: MPCSettings):

@@ -67,7 +67,7 @@ import numpy as np
 from .._validate import describe, json_array
 from ..errors import ConfigError, DataError, DataWarning
 from ..files import atomic_open
-from ..system.params import _FIELDS, SystemParams
+from ..system.params import _FIELDS, SystemParams, thrust_from_json
 
 __all__ = ["BOUNDS", "CABLE_SHAPE", "CHORD_MAX_FACTOR", "CHORD_MAX_SLACK", "CHORD_MIN_FACTOR", "Dataset",
            "DatasetError", "FORMAT_VERSION", "MAX_BYTES", "MAX_SAMPLES", "MOVING_M", "NpyHeader", "OPTIONAL",
@@ -123,6 +123,7 @@ BOUNDS = {
     "drone_drag": (0.0, 1e6, "N s/m"),
     "load_drag": (0.0, 1e6, "N s/m"),
     "g": (0.0, 100.0, "m/s^2"),
+    "thrust_max": (1e-3, float("inf"), "N"),
 }
 """Wide physical bounds (low, high, unit) of each `SystemParams` field, inclusive:
 outside them a value is a unit mistake (grams for kilograms, millimetres for metres)."""
@@ -211,7 +212,7 @@ def _params(src: str, meta) -> SystemParams:
         found = "None (missing)" if "format_version" not in meta else describe(version)
         _err(src, f"format_version is {found}; expected the integer {FORMAT_VERSION} (this udeslung reads "
                   f"version {FORMAT_VERSION})")
-    fields = meta["params"]
+    fields = thrust_from_json(meta["params"])
     for k in _FIELDS:
         if k in fields:
             try:

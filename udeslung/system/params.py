@@ -66,6 +66,9 @@ class SystemParams(eqx.Module):
     - `cable_damping`: (n,) N s, ≥ 0. Axial damping C: axial force = EA ε + C ε̇.
     - `drone_drag`, `load_drag`: (n,), () N s/m, ≥ 0. Linear aerodynamic drag −c v.
     - `g`: () m/s², ≥ 0. Gravity acts along −z (world frame, z up); 0 switches it off.
+    - `thrust_max`: (n,) N, > 0, may be `inf` (the default: no limit). The most thrust
+      each drone's rotors give; controllers saturate their command there. `to_dict`
+      leaves it out while every drone's is `inf`.
     """
 
     drone_mass: Float[Array, " n"]
@@ -80,6 +83,7 @@ class SystemParams(eqx.Module):
     drone_drag: Float[Array, " n"]
     load_drag: Float[Array, ""]
     g: Float[Array, ""]
+    thrust_max: Float[Array, " n"]
 
     def __init__(
         self,
@@ -96,6 +100,7 @@ class SystemParams(eqx.Module):
         drone_drag=0.0,
         load_drag=0.0,
         g=9.81,
+        thrust_max=float("inf"),
     ):
         attach = _as_float("attach", attach)
         if attach.ndim != 2 or attach.shape[-1] != 3:
@@ -132,6 +137,7 @@ class SystemParams(eqx.Module):
         self.drone_drag = per_drone("drone_drag", drone_drag)
         self.load_drag = scalar("load_drag", load_drag)
         self.g = scalar("g", g)
+        self.thrust_max = per_drone("thrust_max", thrust_max)
 
     def __check_init__(self):
         def check(name, cond_fn, allowed):
@@ -154,6 +160,9 @@ class SystemParams(eqx.Module):
         check("drone_drag", lambda v: np.all(v >= 0), ">= 0 N s/m")
         check("load_drag", lambda v: np.all(v >= 0), ">= 0 N s/m")
         check("g", lambda v: np.all(v >= 0), ">= 0 m/s^2")
+        t = _concrete(self.thrust_max)
+        if t is not None and not np.all((t > 0) & ~np.isnan(t)):
+            _fail("thrust_max", f"must be > 0 N (inf: no limit), got {t}")
         check("attach", lambda v: True, "finite")
         for name in ("drone_inertia", "load_inertia"):
             v = _concrete(getattr(self, name))
@@ -191,15 +200,30 @@ class SystemParams(eqx.Module):
         return self.load_mass + jnp.sum(self.drone_mass) + jnp.sum(self.cable_mass)
 
     def to_dict(self) -> dict:
-        """JSON-ready dict of every field (nested lists, SI units)."""
-        return {k: np.asarray(getattr(self, k)).tolist() for k in _FIELDS}
+        """JSON-ready dict of every field (nested lists, SI units); `thrust_max` only
+        where some drone's is finite (JSON has no infinity)."""
+        out = {k: np.asarray(getattr(self, k)).tolist() for k in _FIELDS}
+        t = np.asarray(self.thrust_max)
+        if np.all(np.isinf(t)):
+            del out["thrust_max"]
+        elif not np.all(np.isfinite(t)):
+            out["thrust_max"] = [float(x) if np.isfinite(x) else None for x in t]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "SystemParams":
         unknown = set(d) - set(_FIELDS)
         if unknown:
             raise ConfigError(f"SystemParams: unknown field(s) {sorted(unknown)}; allowed {_FIELDS}")
-        return cls(**d)
+        return cls(**thrust_from_json(d))
+
+
+def thrust_from_json(d: dict) -> dict:
+    """`d` (a `to_dict` form) with `null` entries of `thrust_max` read as `inf` (no limit)."""
+    t = d.get("thrust_max")
+    if isinstance(t, list) and any(x is None for x in t):
+        d = {**d, "thrust_max": [float("inf") if x is None else x for x in t]}
+    return d
 
 
 _FIELDS = (
@@ -215,4 +239,5 @@ _FIELDS = (
     "drone_drag",
     "load_drag",
     "g",
+    "thrust_max",
 )

@@ -9,6 +9,12 @@
 - `rotortm`: the payload/drone parameters of RotorTM's three-drone example.
 - `ring(n)`: n identical drones on a regular polygon of attachment points, for tests
   and scaling studies with any n ≥ 2.
+
+Thrust limits (`thrust_max`, N per drone): none of the sources gives one, so each
+preset assumes about twice the hover thrust of a drone with its share of the load and
+a heavy cable, the thrust-to-weight ratio of 2 typical of camera and payload
+quadrotors: seed 15 N ((0.5 + 0.075 + 0.2) kg · g ≈ 7.6 N hover), x500 50 N,
+rotortm 7 N, ring 15 N. Override with `thrust_max=inf` for unlimited drones.
 """
 
 import numpy as np
@@ -33,6 +39,7 @@ def seed(**overrides) -> SystemParams:
         cable_ea=2.0e3,  # N; 1 m cable -> 2000 N/m
         cable_damping=5.0,  # N s
         g=9.81,
+        thrust_max=15.0,  # N, assumed (module docstring)
     )
     kw.update(overrides)
     return SystemParams(**kw)
@@ -55,6 +62,7 @@ def x500(**overrides) -> SystemParams:
         cable_ea=5.0e3,
         cable_damping=10.0,
         g=9.81,
+        thrust_max=50.0,
     )
     kw.update(overrides)
     return SystemParams(**kw)
@@ -72,6 +80,7 @@ def rotortm(**overrides) -> SystemParams:
         cable_ea=2.0e3,
         cable_damping=5.0,
         g=9.81,
+        thrust_max=7.0,
     )
     kw.update(overrides)
     return SystemParams(**kw)
@@ -101,6 +110,7 @@ def ring(n: int, *, radius: float = 0.3, **overrides) -> SystemParams:
         cable_mass=0.0,
         cable_ea=2.0e3,
         cable_damping=5.0,
+        thrust_max=15.0,
     )
     kw.update(overrides)
     return SystemParams(**kw)
