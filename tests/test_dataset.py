@@ -180,3 +180,26 @@ def test_cli_simulate_replays_a_generated_dataset(tmp_path):
     err = sim.meta["settings"]["load_position_error_m"]["max"]
     assert err == pytest.approx(float(np.max(np.linalg.norm(sim.load_pos - ds.load_pos, axis=-1))))
     assert err < 0.01  # interpolated inputs: the error is the interpolation's, not the model's
+
+
+def test_a_solutions_quaternions_are_written_normalised():
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from udeslung.cables import RigidCable
+    from udeslung.data.dataset import dataset_from_solution
+    from udeslung.dynamics import SlungLoadSystem
+    from udeslung.scenarios import hover
+    from udeslung.solve.simulate import simulate
+    from udeslung.solve.solvers import SolverConfig
+
+    p = presets.seed()
+    state, inputs, _ = hover(p)
+    system = SlungLoadSystem(params=p, cable=RigidCable(), inputs=inputs)
+    sol = simulate(system, state, jnp.linspace(0.0, 0.1, 6), SolverConfig(method="rk4", dt=0.01))
+    # a solver's truncation error takes the norm off 1; the attitude is the normalised one's
+    off = eqx.tree_at(lambda s: (s.states.drones.quat, s.states.load.quat), sol,
+                      (1.001 * sol.states.drones.quat, 0.999 * sol.states.load.quat))
+    ds = dataset_from_solution(off, p, "test")
+    np.testing.assert_allclose(ds.drone_quat, np.asarray(sol.states.drones.quat), rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(ds.load_quat, np.asarray(sol.states.load.quat), rtol=1e-15, atol=1e-15)

@@ -75,13 +75,13 @@ class MPCSettings:
     horizon: float = 0.5
     replan: float = 0.1
     knots: int = 6
-    iterations: int = 3
+    iterations: int = 2
     effort: float = 1.0
     position_scale: float = 0.01
     offset_scale: float = 0.01
     thrust_headroom: float = 0.1
     thrust_scale: float = 0.1
-    dt: float = 0.01
+    dt: float = 0.02
     disturbance: bool = False
     beads_from: str = "reference"
 

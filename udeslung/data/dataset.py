@@ -608,13 +608,18 @@ def make_meta(params: SystemParams, generator: str, settings: dict | None = None
 
 def dataset_from_solution(sol, params: SystemParams, generator: str, settings: dict | None = None,
                           **more) -> Dataset:
-    """A `Dataset` from an (unbatched) `Solution` of `simulate`."""
+    """A `Dataset` from an (unbatched) `Solution` of `simulate`. The quaternions are
+    written normalised: a solver's step leaves their norm off 1 by its truncation error
+    (of order 1e-4 over a fast 10 s flight at a 2 ms RK4 step), while the attitude they
+    stand for is that of the normalised quaternion (`quat_to_rot`)."""
     s = sol.states
     f = lambda x: np.asarray(x, dtype=np.float64)
+    unit = lambda q: q / np.linalg.norm(q, axis=-1, keepdims=True)
+    body = lambda b, k: unit(f(b.quat)) if k == "quat" else f(getattr(b, k))
     return Dataset(
         t=f(sol.ts),
-        **{f"drone_{k}": f(getattr(s.drones, k)) for k in _BODY},
-        **{f"load_{k}": f(getattr(s.load, k)) for k in _BODY},
+        **{f"drone_{k}": body(s.drones, k) for k in _BODY},
+        **{f"load_{k}": body(s.load, k) for k in _BODY},
         thrust=f(sol.thrust), moment=f(sol.moment),
         tension_drone=f(sol.cable.on_drone), tension_load=f(sol.cable.on_load),
         meta=make_meta(params, generator, settings, **more),
