@@ -42,6 +42,7 @@ nav:
       - The latest full study (generated): study.md
       - Learning on another engine's records (generated): external.md
       - Flying with what was learned (generated): flight.md
+      - Flying with what was learned, spring-bead truth (generated): flight-lumped.md
       - The paper and this project: paper.md
   - Gradient accuracy: gradcheck.md
   - Past one machine:

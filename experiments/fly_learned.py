@@ -11,8 +11,9 @@ two sizes at two cable masses outside the test range, a Lissajous figure and a h
 `--beads` beads with a learned force on each bead (`model.bead_correction`, no end
 correction, corrections that vanish at rest), trained by L-BFGS on 0.5 s and 1 s
 open-loop windows, the best iterate on the held-out last 20 % of each record kept.
-The test flights: the paper's circle (r = 2 m, 5 m/s) at 0.15, 0.225 and 0.3 kg and the
-figure-8 at 0.1 and 0.3 kg, each with the massless, physics, learned and oracle
+The test flights: the paper's circle (r = 2 m, 5 m/s) at 0.15, 0.225 and 0.3 kg, the
+figure-8 at 0.1 and 0.3 kg, and the circle with four drones (`presets.ring(4)`, 0.2 kg
+cables; the model was trained on three), each with the massless, physics, learned and oracle
 feed-forward and the receding-horizon correction of the physics and learned ones.
 
     python experiments/fly_learned.py --out runs/fly_learned [--truth chain|lumped]
@@ -24,6 +25,7 @@ report (machine and date in it) and its JSON in `docs/data/`.
 """
 
 import argparse
+import dataclasses
 import datetime
 import json
 import os
@@ -37,8 +39,10 @@ import jax.numpy as jnp
 import udeslung as u
 from udeslung.cables import LumpedCable, RigidChainCable
 from udeslung.control.flight import flight_dataset, flight_metrics, fly, tracking_error
+from udeslung.control.mpc import MPCSettings
 from udeslung.control.trajectories import Circle, Figure8, Hover, Lissajous
-from udeslung.data.dataset import load_dataset, save_dataset
+from udeslung.data.dataset import DatasetError, load_dataset, save_dataset
+from udeslung.errors import SolverError
 from udeslung.plots import plot_tracking_errors
 from udeslung.ude import config_from_dict, save_model
 from udeslung.ude.training import Trainer
@@ -53,7 +57,10 @@ TEST = (("circle_m0.15", 0.15, lambda: Circle(radius=2.0, speed=5.0)),
         ("circle_m0.225", 0.225, lambda: Circle(radius=2.0, speed=5.0)),
         ("circle_m0.3", 0.3, lambda: Circle(radius=2.0, speed=5.0)),
         ("figure8_m0.1", 0.1, lambda: Figure8()),
-        ("figure8_m0.3", 0.3, lambda: Figure8()))
+        ("figure8_m0.3", 0.3, lambda: Figure8()),
+        ("ring4_circle_m0.2", 0.2, lambda: Circle(radius=2.0, speed=5.0)))
+"""Test flights: (name, cable mass kg, trajectory); a name starting `ring4` flies four
+drones around a 0.5 kg load (`presets.ring(4)`), the others the seed's three."""
 CONTROLLERS = ("massless", "physics", "learned", "oracle", "physics-mpc", "learned-mpc")
 TRUTHS = {"chain": RigidChainCable, "lumped": LumpedCable}
 TRUTH_TEXT = {"chain": "a link chain of {n} beads (`RigidChainCable`), RK4 at 2 ms",
@@ -67,8 +74,8 @@ ORACLE_TEXT = {"chain": "The oracle flies the truth's own chain, so its feed-for
                          "rigid-link feed-forward, not an exact one."}
 
 
-def _params(mass):
-    p = u.system.presets.seed()
+def _params(mass, case=""):
+    p = u.system.presets.ring(4) if case.startswith("ring4") else u.system.presets.seed()
     return eqx.tree_at(lambda q: q.cable_mass, p, jnp.full((p.n,), float(mass)))
 
 
@@ -89,22 +96,45 @@ def _config(beads, iterations):
 
 
 def _records(folder, truth, duration, beads):
+    """`(records, skipped)`: the truth's flights of `TRAIN` (cached in `folder`), and
+    `{name: why}` for those whose truth flight failed or left the dataset format's
+    checks (a cable folded, a solver failure), which training then goes without."""
     os.makedirs(folder, exist_ok=True)
-    out = []
+    out, skipped = [], {}
     for name, mass, make in TRAIN:
         path = os.path.join(folder, f"{name}.npz")
         if not os.path.exists(path):
             t0 = time.perf_counter()
             p = _params(mass)
-            f = fly("physics", p, make(), truth=truth, duration=duration, beads=beads)
-            save_dataset(path, flight_dataset(f, p, {"record": name, "controller": "physics"}))
+            try:
+                f = fly("physics", p, make(), truth=truth, duration=duration, beads=beads)
+                save_dataset(path, flight_dataset(f, p, {"record": name, "controller": "physics"}))
+            except (DatasetError, SolverError) as e:
+                skipped[name] = str(e)
+                print(f"record {name}: skipped, {e}", flush=True)
+                continue
             print(f"record {name}: {time.perf_counter() - t0:.1f} s", flush=True)
         out.append(load_dataset(path))
-    return out
+    return out, skipped
+
+
+def _skipped(res):
+    """The doc's words on the training flights the truth could not fly (none: empty)."""
+    why = res.get("skipped", {})
+    return "".join(f"; without {name}, whose truth flight failed: {msg}" for name, msg in why.items())
+
+
+def _threads():
+    """Which cores this process may run on, in words (`taskset` pins it)."""
+    n = len(os.sched_getaffinity(0))
+    return f"pinned to {n} of {os.cpu_count()} cores" if n < os.cpu_count() else f"all {n} cores"
 
 
 def _doc(res, path):
-    res = {"truth": "chain", **res}  # results written before the spring-bead truth
+    # results written before the spring-bead truth and the settings were recorded
+    res = {"truth": "chain", "mpc": {"replan": 0.1, "horizon": 0.5, "knots": 6, "iterations": 3, "dt": 0.01},
+           **res}
+    mpc = res["mpc"]
     f = lambda v: f"{100 * v:.3g}"
     rows = ["| test flight | " + " | ".join(res["labels"][c] for c in CONTROLLERS) + " |",
             "|---|" + "---|" * len(CONTROLLERS)]
@@ -119,12 +149,14 @@ def _doc(res, path):
         def r(a, b, m=m):
             return m[a]["load_position_rmse_m"] / m[b]["load_position_rmse_m"]
 
+        exact = m["oracle"]["load_position_rmse_m"] < 1e-6  # a link-chain truth's own chain: rounding
+        vs_oracle = "— (oracle exact)" if exact else f"{r('learned', 'oracle'):.3g}"
         top = max(m[c]["thrust_max_n"] for c in CONTROLLERS)
         saturated = any(m[c].get("thrust_saturated_fraction", 0) > 0 for c in CONTROLLERS)
         limit = m["massless"].get("thrust_limit_n")
         thrust = f"{top:.3g}, {limit:g}" + (" (saturated)" if saturated else "") if limit else f"{top:.3g}"
         ratio.append(f"| {case} | {r('massless', 'learned'):.3g} | {r('physics', 'learned'):.3g} | "
-                     f"{r('learned', 'oracle'):.3g} | {r('physics', 'physics-mpc'):.3g} | "
+                     f"{vs_oracle} | {r('physics', 'physics-mpc'):.3g} | "
                      f"{r('learned', 'learned-mpc'):.3g} | {thrust} |")
     mpcs = [c for c in CONTROLLERS if c.endswith("-mpc")]
     cost = ["| test flight | " + " | ".join(f"{c} median / max (ms)" for c in mpcs) + " |",
@@ -138,7 +170,8 @@ def _doc(res, path):
                "No trained iterate scored better than the physics prior on the held-out tails, so the model "
                "returned is the prior itself (correction zero).")
     text = "\n".join([
-        "# Flying with what was learned", "",
+        "# Flying with what was learned" + (", spring-bead truth" if res["truth"] == "lumped" else ""),
+        "",
         f"Generated by `python experiments/fly_learned.py --out {res['out']} --truth {res['truth']} "
         f"--truth-beads {res['truth_beads']} --beads {res['beads']} --iterations {res['iterations']} "
         f"--duration {res['duration']:g} --doc {path}` on {res['machine']}, {res['date']} "
@@ -146,16 +179,18 @@ def _doc(res, path):
         f"Truth: the seed system, each cable {TRUTH_TEXT[res['truth']].format(n=res['truth_beads'])}, "
         "the geometric controller with the default gains. Training "
         f"records: truth flights with the physics feed-forward, {', '.join(res['train'])} "
-        f"({res['duration']:g} s each, 100 Hz). The model: "
+        f"({res['duration']:g} s each, 100 Hz){_skipped(res)}. The model: "
         f"a {res['beads']}-bead chain hybrid with a learned force on each bead, trained in "
         f"{res['train_wall_s']:.0f} s. {verdict}", "",
         "Load position RMSE / max over the flight (cm), every flight from the truth's reference state at "
         f"t = 0, {res['duration']:g} s:", "", *rows, "",
         ORACLE_TEXT[res["truth"]],
         "", "Ratios of the load position RMSE:", "", *ratio, "",
-        "Wall time of one replanning step of the receding-horizon controllers (every 0.1 s, a 0.5 s horizon, "
-        "at most 3 Levenberg-Marquardt steps; compile apart; faster than real time below 100 ms):", "", *cost,
-        "",
+        f"Wall time of one replanning step of the receding-horizon controllers (every {mpc['replan']:g} s, a "
+        f"{mpc['horizon']:g} s horizon, {mpc['knots']} knots, at most {mpc['iterations']} "
+        f"Levenberg-Marquardt steps, RK4 at {mpc['dt']:g} s; compile apart; "
+        f"{res.get('threads', 'both cores')}; faster than real time below {1e3 * mpc['replan']:g} ms):", "",
+        *cost, "",
         "Figures: `flights/<case>/tracking_error.png` in the output folder.", ""])
     with open(path, "w") as fh:
         fh.write(text)
@@ -179,7 +214,7 @@ def main(argv=None) -> int:
         return 0
     u.configure()
     truth = TRUTHS[args.truth](beads=args.truth_beads)
-    train = _records(os.path.join(args.out, "records"), truth, args.duration, args.beads)
+    train, skipped = _records(os.path.join(args.out, "records"), truth, args.duration, args.beads)
     cfg = _config(args.beads, args.iterations)
     t0 = time.perf_counter()
     result = Trainer(cfg, train, run_dir=os.path.join(args.out, "run"),
@@ -188,7 +223,7 @@ def main(argv=None) -> int:
     save_model(os.path.join(args.out, "run", "model"), result.model, result.n)
     flights = {}
     for case, mass, make in TEST:
-        p, traj = _params(mass), make()
+        p, traj = _params(mass, case), make()
         folder = os.path.join(args.out, "flights", case)
         os.makedirs(folder, exist_ok=True)
         metrics, curves = {}, []
@@ -207,8 +242,10 @@ def main(argv=None) -> int:
            "date": datetime.date.today().isoformat(), "jax": jax.__version__, "truth": args.truth,
            "truth_beads": args.truth_beads,
            "beads": args.beads, "iterations": result.iterations, "duration": args.duration,
-           "train": [n for n, _, _ in TRAIN], "test": [n for n, _, _ in TEST], "train_wall_s": wall,
-           "selection": result.selection, "flights": flights,
+           "train": [n for n, _, _ in TRAIN if n not in skipped], "skipped": skipped,
+           "test": [n for n, _, _ in TEST], "train_wall_s": wall,
+           "selection": result.selection, "flights": flights, "mpc": dataclasses.asdict(MPCSettings()),
+           "threads": _threads(),
            "labels": {"massless": "massless", "physics": f"physics chain ({args.beads} beads)",
                       "learned": f"learned ({args.beads}-bead hybrid)",
                       "oracle": (f"oracle ({args.truth_beads}-bead truth)" if args.truth == "chain" else
