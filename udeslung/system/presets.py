@@ -12,8 +12,7 @@
 
 Thrust limits (`thrust_max`, N per drone): none of the sources gives one, so each
 preset assumes about twice the hover thrust of a drone with its share of the load and
-a heavy cable, the thrust-to-weight ratio of 2 typical of camera and payload
-quadrotors: seed 15 N ((0.5 + 0.075 + 0.2) kg · g ≈ 7.6 N hover), x500 50 N,
+a heavy cable: seed 15 N ((0.5 + 0.075 + 0.2) kg · g ≈ 7.6 N at hover), x500 50 N,
 rotortm 7 N, ring 15 N. Override with `thrust_max=inf` for unlimited drones.
 """
 
